@@ -1,0 +1,5 @@
+import sys
+
+from fswmpc.cli import main
+
+sys.exit(main())

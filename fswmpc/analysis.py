@@ -1,0 +1,168 @@
+"""Frequency-domain analysis with exact delays: margins, bandwidth, the Fig. 32 map.
+
+All responses are evaluated as exp(-j w Td) times the rational part, with the
+phase summed factor by factor (:class:`fswmpc.models.process.Factors`), so
+crossings are found on a continuous phase and refined with Brent's method.
+Results are objects with a ``stable`` flag callers check.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from fswmpc.models.process import Factors, force_factors, temperature_factors
+from fswmpc.recipe import IntegralParams, ModelParams, Recipe
+
+W_MIN, W_MAX, N_GRID = 1e-4, 1e3, 6000
+
+
+def _grid() -> np.ndarray:
+    return np.logspace(math.log10(W_MIN), math.log10(W_MAX), N_GRID)
+
+
+def _crossings(f, w: np.ndarray, values: np.ndarray) -> list[float]:
+    """Refined roots of f between grid points where ``values`` changes sign."""
+    idx = np.flatnonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)
+    return [brentq(f, w[i], w[i + 1], xtol=1e-12, rtol=1e-12) for i in idx]
+
+
+@dataclass(frozen=True)
+class LoopAnalysis:
+    """Margins of one loop L(jw) = controller x process, exact delay."""
+
+    loop: str
+    gain_margin_db: float
+    phase_margin_deg: float
+    crossover_hz: float
+    phase_crossover_hz: float
+    bandwidth_hz: float
+    stable: bool
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+def analyze_loop(L: Factors, name: str = "") -> LoopAnalysis:
+    """Gain and phase margins, crossovers and closed-loop -3 dB bandwidth of L.
+
+    Gain margin: smallest 1/|L| over all frequencies where the phase crosses an
+    odd multiple of -180 deg. Phase margin: smallest 180 + phase over the gain
+    crossovers. ``stable``: every phase crossing has |L| < 1 (Nyquist for an
+    open loop without right-half-plane poles and a single gain crossover).
+    """
+    w = _grid()
+    logmag = np.log(L.magnitude(w))
+    phase = L.phase(w)
+    wc_list = _crossings(lambda x: float(np.log(L.magnitude(np.array([x]))[0])), w, logmag)
+    w180: list[float] = []
+    levels = np.arange(-np.pi, phase.min() - np.pi, -2 * np.pi)
+    for level in levels:
+        w180 += _crossings(lambda x, lv=level: float(L.phase(np.array([x]))[0] - lv), w, phase - level)
+    if w180:
+        mags = L.magnitude(np.array(w180))
+        i = int(np.argmax(mags))
+        gm_db = float(-20 * np.log10(mags[i]))
+        w_pc = w180[i]
+    else:
+        gm_db, w_pc = math.inf, math.nan
+    if wc_list:
+        pms = [(math.degrees(float(L.phase(np.array([x]))[0])) + 180.0 + 180.0) % 360.0 - 180.0 for x in wc_list]
+        j = int(np.argmin(pms))
+        pm, wc = pms[j], wc_list[j]
+    else:
+        pm, wc = math.inf, math.nan
+    stable = not w180 or bool(np.all(L.magnitude(np.array(w180)) < 1.0))
+    return LoopAnalysis(
+        loop=name,
+        gain_margin_db=gm_db,
+        phase_margin_deg=float(pm),
+        crossover_hz=wc / (2 * math.pi),
+        phase_crossover_hz=w_pc / (2 * math.pi),
+        bandwidth_hz=closed_loop_bandwidth(L) / (2 * math.pi),
+        stable=stable,
+    )
+
+
+def closed_loop_bandwidth(L: Factors) -> float:
+    """Lowest frequency [rad/s] where |L/(1+L)| falls 3 dB below its DC value (1 with integral action)."""
+    w = _grid()
+
+    def excess(x: float | np.ndarray) -> np.ndarray:
+        Lj = L.response(np.atleast_1d(x))
+        return np.abs(Lj / (1 + Lj)) - 1 / math.sqrt(2)
+
+    vals = excess(w)
+    roots = _crossings(lambda x: float(excess(x)[0]), w, vals)
+    down = [r for r, i in zip(roots, range(len(roots)), strict=False) if excess(r * 1.0001)[0] < 0]
+    return down[0] if down else math.nan
+
+
+def integral_loops(model: ModelParams, gains: IntegralParams) -> dict[str, Factors]:
+    """Open loops of the paper's controller: Kc_T/s x eq. (7), Kc_F/s x eq. (8)."""
+    return {
+        "temperature": temperature_factors(model).with_integrator(gains.Kc_T),
+        "force": force_factors(model).with_integrator(gains.Kc_F),
+    }
+
+
+def analyze_paper_controller(recipe: Recipe) -> dict[str, LoopAnalysis]:
+    """Margins of both loops of ``[controller.integral]`` on the recipe's ``[model]``."""
+    loops = integral_loops(recipe.model, recipe.controller("integral"))
+    return {name: analyze_loop(L, name) for name, L in loops.items()}
+
+
+# ---------------------------------------------------------------- Fig. 32 map
+@dataclass(frozen=True)
+class CrossoverMap:
+    """Largest crossover frequency [Hz] of a stable integral force loop, per (delay, fn)."""
+
+    delays_s: np.ndarray
+    fn_hz: np.ndarray
+    crossover_hz: np.ndarray  # shape (len(delays_s), len(fn_hz))
+    Kc_max: np.ndarray  # critical integral gain [mm/(N s)]
+
+    def as_dict(self) -> dict:
+        return {
+            "delays_s": self.delays_s.tolist(),
+            "fn_hz": self.fn_hz.tolist(),
+            "crossover_hz": self.crossover_hz.tolist(),
+            "Kc_max_mm_per_Ns": self.Kc_max.tolist(),
+        }
+
+
+def max_stable_crossover(model: ModelParams) -> tuple[float, float]:
+    """(critical Kc_F, crossover [Hz] at that gain) of an integral controller on eq. (8).
+
+    The closed loop is stable for 0 < Kc < Kc_crit; the crossover frequency at
+    Kc_crit is the largest a stable integral loop can reach.
+    """
+    L1 = force_factors(model).with_integrator(1.0)
+    w = _grid()
+    phase = L1.phase(w)
+    w180: list[float] = []
+    for level in np.arange(-np.pi, phase.min() - np.pi, -2 * np.pi):
+        w180 += _crossings(lambda x, lv=level: float(L1.phase(np.array([x]))[0] - lv), w, phase - level)
+    if not w180:
+        return math.inf, math.inf
+    Kc = float(1.0 / np.max(L1.magnitude(np.array(w180))))
+    L = L1.scaled(Kc)
+    logmag = np.log(L.magnitude(w))
+    wc = _crossings(lambda x: float(np.log(L.magnitude(np.array([x]))[0])), w, logmag)
+    return Kc, (wc[0] / (2 * math.pi) if wc else math.nan)
+
+
+def crossover_map(model: ModelParams, delays_s: np.ndarray, fn_hz: np.ndarray) -> CrossoverMap:
+    """Fig. 32: the largest stable crossover over delay and natural frequency (other parameters from ``model``)."""
+    delays_s = np.asarray(delays_s, float)
+    fn_hz = np.asarray(fn_hz, float)
+    out = np.zeros((len(delays_s), len(fn_hz)))
+    kc = np.zeros_like(out)
+    for i, d in enumerate(delays_s):
+        for j, f in enumerate(fn_hz):
+            kc[i, j], out[i, j] = max_stable_crossover(model.replace(Td_F=float(d), fn_hz=float(f)))
+    return CrossoverMap(delays_s, fn_hz, out, kc)

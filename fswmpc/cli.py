@@ -1,0 +1,45 @@
+"""The ``fswmpc`` command line. Each subcommand lives in :mod:`fswmpc.commands`.
+
+Errors a user can fix (bad recipe, unknown scenario, missing file, bad
+argument) end with one line on stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from fswmpc.commands import COMMAND_MODULES, CLIError
+from fswmpc.schema import ConfigError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="fswmpc", description="Closed-loop control of robotic friction stir welding.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for module in COMMAND_MODULES:
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, CLIError) as exc:
+        print(f"fswmpc: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"fswmpc: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,51 @@
+"""``fswmpc map``: Fig. 32, the largest stable crossover vs delay and natural frequency."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fswmpc.commands import CLIError, load_recipe_arg, print_json
+
+
+def register(sub) -> None:
+    p = sub.add_parser("map", help="Fig. 32: largest stable crossover of an integral force loop vs delay and fn")
+    p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", metavar="PNG", help="write the map as a contour plot")
+    p.add_argument("--delays", default="0:0.25:26", help="delay grid start:stop:count in s (default 0:0.25:26)")
+    p.add_argument("--fn", default="0.5:5:24", help="natural frequency grid start:stop:count in Hz, log-spaced")
+    p.set_defaults(func=run)
+
+
+def _grid(text: str, name: str, log: bool) -> np.ndarray:
+    try:
+        a, b, n = text.split(":")
+        a, b, n = float(a), float(b), int(n)
+    except ValueError:
+        raise CLIError(f"--{name} {text!r}: expected start:stop:count, e.g. 0:0.25:26") from None
+    if n < 2 or b <= a or (log and a <= 0) or a < 0:
+        raise CLIError(f"--{name} {text!r}: need 0 <= start < stop (start > 0 for fn) and count >= 2")
+    return np.logspace(np.log10(a), np.log10(b), n) if log else np.linspace(a, b, n)
+
+
+def run(args) -> int:
+    from fswmpc.analysis import crossover_map
+
+    recipe = load_recipe_arg(args.recipe)
+    delays = _grid(args.delays, "delays", log=False)
+    fns = _grid(args.fn, "fn", log=True)
+    m = crossover_map(recipe.model, delays, fns)
+    if args.plot:
+        from fswmpc.plots import plot_crossover_map
+
+        plot_crossover_map(m, recipe, args.plot)
+    if args.json:
+        print_json(m.as_dict())
+        return 0
+    print("largest stable crossover [Hz] of an integral force loop (rows: delay s, columns: fn Hz)")
+    print("delay\\fn " + " ".join(f"{f:6.2f}" for f in fns))
+    for d, row in zip(delays, m.crossover_hz, strict=True):
+        print(f"{d:8.3f} " + " ".join(f"{v:6.3f}" for v in row))
+    if args.plot:
+        print(f"plot: {args.plot}")
+    return 0

@@ -1,0 +1,38 @@
+"""``fswmpc recipe show|check``: print or validate a recipe."""
+
+from __future__ import annotations
+
+from fswmpc.commands import load_recipe_arg
+
+
+def register(sub) -> None:
+    p = sub.add_parser("recipe", help="show or check a recipe (the shared model and limits)")
+    rsub = p.add_subparsers(dest="recipe_command", required=True)
+    show = rsub.add_parser("show", help="print the recipe (default: the paper's recipe)")
+    show.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
+    show.set_defaults(func=_show)
+    check = rsub.add_parser("check", help="validate a recipe and print a summary")
+    check.add_argument("recipe", help="recipe TOML file")
+    check.set_defaults(func=_check)
+
+
+def _show(args) -> int:
+    from fswmpc.recipe import recipe_text
+
+    load_recipe_arg(args.recipe)  # validate before printing
+    print(recipe_text(args.recipe), end="")
+    return 0
+
+
+def _check(args) -> int:
+    from fswmpc.models.cell import delay_budget
+
+    r = load_recipe_arg(args.recipe)
+    print(f"{r.source}: ok")
+    for loop in ("T", "F"):
+        b = delay_budget(r, loop)
+        print(
+            f"  Td_{loop} = {b.total_s:.3f} s: link {b.link_s:.3f} + robot wait {b.robot_wait_s:.3f} "
+            f"+ filter {b.filter_s:.3f} + process transport {b.transport_s:.3f}"
+        )
+    return 0

@@ -1,0 +1,69 @@
+"""``fswmpc simulate``: run one scenario with one controller in the simulated cell."""
+
+from __future__ import annotations
+
+from fswmpc.commands import CLIError, load_recipe_arg, print_json, resolve_scenario
+
+
+def register(sub) -> None:
+    from fswmpc.controllers import controller_names
+    from fswmpc.scenarios import LOOPS, scenario_names
+
+    p = sub.add_parser("simulate", help="run a scenario in the simulated cell")
+    p.add_argument("--scenario", required=True, help=f"one of: {', '.join(scenario_names())}")
+    p.add_argument("--controller", default="integral", help=f"one of: {', '.join(controller_names())}")
+    p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
+    p.add_argument("--loops", choices=LOOPS, help="override which loops are closed")
+    p.add_argument("--feedback", choices=("probe", "shoulder"), default="probe", help="thermocouple to regulate")
+    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
+    p.add_argument("--seed", type=int, help="sensor noise seed (default: the recipe's [cell] seed)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", metavar="PNG", help="write a figure in the paper's style")
+    p.add_argument("--log", metavar="CSV", help="write the control-rate log (weld log format)")
+    p.set_defaults(func=run)
+
+
+def prepared_scenario(args, recipe):
+    sc = resolve_scenario(args.scenario, recipe)
+    if args.loops:
+        sc = sc.with_loops(args.loops)
+    if args.duration is not None:
+        if args.duration <= sc.settle_s:
+            raise CLIError(f"--duration {args.duration}: must exceed the scenario's settling window ({sc.settle_s} s)")
+        sc = sc.with_duration(args.duration)
+    return sc
+
+
+def check_controller(name: str) -> None:
+    from fswmpc.controllers import controller_names
+
+    if name not in controller_names():
+        raise CLIError(f"unknown controller {name!r}; choose one of: {', '.join(controller_names())}")
+
+
+def run(args) -> int:
+    from fswmpc.loop import simulate
+
+    recipe = load_recipe_arg(args.recipe)
+    sc = prepared_scenario(args, recipe)
+    check_controller(args.controller)
+    res = simulate(recipe, sc, args.controller, seed=args.seed, feedback=args.feedback)
+    if args.plot:
+        from fswmpc.plots import plot_runs
+
+        plot_runs([res], args.plot)
+    if args.log:
+        from fswmpc.logformat import write_sim_log
+
+        write_sim_log(res, args.log)
+    if args.json:
+        print_json(res.to_json())
+        return 0
+    print(f"{sc.title}  [controller: {res.controller}, {sc.duration_s:g} s simulated in {res.wall_s:.2f} s]")
+    for k, v in res.metrics.as_dict().items():
+        if v is not None:
+            print(f"  {k:<22} {v:.4g}" if isinstance(v, float) else f"  {k:<22} {v}")
+    for name, path in (("plot", args.plot), ("log", args.log)):
+        if path:
+            print(f"{name}: {path}")
+    return 0

@@ -1,0 +1,25 @@
+"""Controllers sharing one interface (:class:`fswmpc.controllers.base.Controller`)."""
+
+from __future__ import annotations
+
+from fswmpc.controllers.base import Controller, Plan, StepResult
+from fswmpc.controllers.integral import IntegralController
+from fswmpc.recipe import Recipe
+
+CONTROLLERS: dict[str, type[Controller]] = {IntegralController.name: IntegralController}
+
+
+def controller_names() -> list[str]:
+    return list(CONTROLLERS)
+
+
+def make_controller(name: str, recipe: Recipe) -> Controller:
+    """A controller by name, tuned from the recipe's [controller.NAME] section."""
+    try:
+        cls = CONTROLLERS[name]
+    except KeyError:
+        raise KeyError(f"unknown controller {name!r}; choose one of: {', '.join(CONTROLLERS)}") from None
+    return cls(recipe)
+
+
+__all__ = ["CONTROLLERS", "Controller", "Plan", "StepResult", "controller_names", "make_controller"]

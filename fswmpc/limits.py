@@ -1,0 +1,93 @@
+"""Actuator bounds and rate limits: the one limiter every controller and loop uses.
+
+Controllers limit their own output (so that their anti-windup knows what was
+applied); the closed loop applies the same limiter again as the last line of
+defence before anything reaches the robot, and records when it had to act.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fswmpc.recipe import Limits
+
+#: Relative and absolute slack for float round-off when checking a trace.
+RATE_RTOL = 1e-9
+ABS_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class LimitFlags:
+    """Which limit shaped a command (True = that limit was active)."""
+
+    rpm_bound: bool = False
+    rpm_rate: bool = False
+    z_bound: bool = False
+    z_rate: bool = False
+
+    @property
+    def any(self) -> bool:
+        return self.rpm_bound or self.rpm_rate or self.z_bound or self.z_rate
+
+
+class CommandLimiter:
+    """Clamp (rpm, z*) to the bounds and to rate * Ts from the previous command."""
+
+    def __init__(self, limits: Limits, Ts: float):
+        self.limits = limits
+        self.Ts = Ts
+        self.d_rpm = limits.rpm_rate * Ts
+        self.d_z = limits.z_rate * Ts
+
+    def clamp(self, rpm: float, z_mm: float, prev_rpm: float, prev_z_mm: float) -> tuple[float, float, LimitFlags]:
+        L = self.limits
+        r_rate = min(max(rpm, prev_rpm - self.d_rpm), prev_rpm + self.d_rpm)
+        z_rate = min(max(z_mm, prev_z_mm - self.d_z), prev_z_mm + self.d_z)
+        r = min(max(r_rate, L.rpm_min), L.rpm_max)
+        z = min(max(z_rate, L.z_min_mm), L.z_max_mm)
+        flags = LimitFlags(
+            rpm_bound=r != r_rate,
+            rpm_rate=r_rate != rpm,
+            z_bound=z != z_rate,
+            z_rate=z_rate != z_mm,
+        )
+        return r, z, flags
+
+    def clamp_position(self, rpm: float, z_mm: float) -> tuple[float, float]:
+        """Bounds only (for a start value that has no predecessor)."""
+        L = self.limits
+        return min(max(rpm, L.rpm_min), L.rpm_max), min(max(z_mm, L.z_min_mm), L.z_max_mm)
+
+
+def count_violations(rpm: np.ndarray, z_mm: np.ndarray, limits: Limits, Ts: float) -> int:
+    """Commands outside the bounds, or steps faster than the rates, in a recorded trace."""
+    rpm = np.asarray(rpm, float)
+    z = np.asarray(z_mm, float)
+    bad = (rpm < limits.rpm_min - ABS_TOL) | (rpm > limits.rpm_max + ABS_TOL)
+    bad |= (z < limits.z_min_mm - ABS_TOL) | (z > limits.z_max_mm + ABS_TOL)
+    n = int(np.count_nonzero(bad))
+    if len(rpm) > 1:
+        dr = np.abs(np.diff(rpm))
+        dz = np.abs(np.diff(z))
+        fast = dr > limits.rpm_rate * Ts * (1 + RATE_RTOL) + ABS_TOL
+        fast |= dz > limits.z_rate * Ts * (1 + RATE_RTOL) + ABS_TOL
+        n += int(np.count_nonzero(fast))
+    return n
+
+
+def count_limit_hits(rpm: np.ndarray, z_mm: np.ndarray, limits: Limits, Ts: float, rtol: float = 1e-6) -> int:
+    """Control cycles whose command sat on a bound or moved at a rate limit."""
+    rpm = np.asarray(rpm, float)
+    z = np.asarray(z_mm, float)
+    span_r = limits.rpm_max - limits.rpm_min
+    span_z = limits.z_max_mm - limits.z_min_mm
+    hit = (np.abs(rpm - limits.rpm_min) <= rtol * span_r) | (np.abs(rpm - limits.rpm_max) <= rtol * span_r)
+    hit |= (np.abs(z - limits.z_min_mm) <= rtol * span_z) | (np.abs(z - limits.z_max_mm) <= rtol * span_z)
+    if len(rpm) > 1:
+        dr = np.abs(np.diff(rpm, prepend=rpm[0]))
+        dz = np.abs(np.diff(z, prepend=z[0]))
+        hit |= dr >= limits.rpm_rate * Ts * (1 - 1e-6)
+        hit |= dz >= limits.z_rate * Ts * (1 - 1e-6)
+    return int(np.count_nonzero(hit))

@@ -1,0 +1,177 @@
+"""The closed loop: measurement in, controller, guard, command out.
+
+:class:`ControlLoop` is the one place where a controller is driven; the
+offline simulator (:func:`simulate`) and the live runtime both use it. The
+guard applies the recipe's limiter once more to whatever the controller
+returned, so no command outside the bounds or rates can leave the loop even
+if a controller is wrong; each time the guard had to act is recorded.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fswmpc.controllers import Controller, Plan, StepResult, make_controller
+from fswmpc.limits import CommandLimiter
+from fswmpc.measurement import Measurement
+from fswmpc.models.cell import SimulatedCell
+from fswmpc.recipe import Recipe
+from fswmpc.scenarios import Scenario
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One control period: what the controller said and what was sent."""
+
+    rpm_cmd: float
+    z_cmd_mm: float
+    result: StepResult
+    guard_acted: bool
+    step_ms: float
+
+
+class ControlLoop:
+    """Drives one controller; the same code runs against the simulator and the cell."""
+
+    def __init__(self, controller: Controller, recipe: Recipe):
+        self.controller = controller
+        self.guard = CommandLimiter(recipe.limits, recipe.control_period_s)
+        self.rpm_sent = recipe.operating_point.rpm
+        self.z_sent = recipe.operating_point.z_mm
+
+    def start(self, t_s: float, meas: Measurement, plan: Plan) -> None:
+        self.rpm_sent, self.z_sent = self.guard.clamp_position(meas.rpm_applied, meas.z_applied_mm)
+        self.controller.start(t_s, meas, plan)
+
+    def tick(self, t_s: float, meas: Measurement) -> Tick:
+        t0 = time.perf_counter()
+        result = self.controller.step(t_s, meas)
+        step_ms = (time.perf_counter() - t0) * 1e3
+        rpm, z = result.rpm_cmd, result.z_cmd_mm
+        if not (math.isfinite(rpm) and math.isfinite(z)):
+            rpm, z = self.rpm_sent, self.z_sent
+        rpm_s, z_s, _ = self.guard.clamp(rpm, z, self.rpm_sent, self.z_sent)
+        acted = rpm_s != result.rpm_cmd or z_s != result.z_cmd_mm
+        self.rpm_sent, self.z_sent = rpm_s, z_s
+        return Tick(rpm_s, z_s, result, acted, step_ms)
+
+
+def plan_for(scenario: Scenario, recipe: Recipe, feedback: str = "probe") -> Plan:
+    return Plan(
+        T_ref=scenario.T_ref,
+        F_ref=scenario.F_ref,
+        rpm_program=scenario.rpm_open_loop(recipe),
+        z_program=scenario.z_open_loop(recipe),
+        temperature_loop=scenario.temperature_loop,
+        force_loop=scenario.force_loop,
+        feedback=feedback,
+    )
+
+
+TRACE_FIELDS = (
+    "t_s",
+    "T_ref_degC",
+    "F_ref_N",
+    "T_degC",
+    "T_probe_degC",
+    "T_shoulder_degC",
+    "F_N",
+    "rpm_cmd",
+    "z_cmd_mm",
+    "rpm_ctrl",
+    "z_ctrl_mm",
+    "rpm_applied",
+    "z_applied_mm",
+    "T_true_degC",
+    "F_true_N",
+    "step_ms",
+    "solve_ms",
+    "guard_acted",
+    "fallback",
+)
+
+
+@dataclass
+class SimResult:
+    """A simulated weld: the control-rate trace, the cell (raw streams) and the metrics."""
+
+    scenario: Scenario
+    controller: str
+    recipe: Recipe
+    trace: dict[str, np.ndarray]
+    cell: SimulatedCell
+    statuses: list[str]
+    terms: list[dict[str, float]] = field(repr=False, default_factory=list)
+    metrics: object = None
+    wall_s: float = 0.0
+
+    def to_json(self) -> dict:
+        return {"scenario": self.scenario.name, "controller": self.controller, "metrics": self.metrics.as_dict()}
+
+
+def simulate(
+    recipe: Recipe,
+    scenario: Scenario,
+    controller: str | Controller = "integral",
+    *,
+    seed: int | None = None,
+    feedback: str = "probe",
+) -> SimResult:
+    """Run ``controller`` on ``scenario`` in the simulated cell and compute the metrics."""
+    from fswmpc.metrics import compute_metrics
+
+    wall0 = time.perf_counter()
+    ctrl = make_controller(controller, recipe) if isinstance(controller, str) else controller
+    cell = SimulatedCell(recipe, scenario, seed=seed)
+    loop = ControlLoop(ctrl, recipe)
+    Ts = recipe.control_period_s
+    n = int(round(scenario.duration_s / Ts))
+    tr = {name: np.zeros(n) for name in TRACE_FIELDS}
+    statuses: list[str] = []
+    terms: list[dict[str, float]] = []
+    plan = plan_for(scenario, recipe, feedback)
+    T_ref = plan.T_ref(np.arange(n) * Ts)
+    F_ref = plan.F_ref(np.arange(n) * Ts)
+    for k in range(n):
+        t = k * Ts
+        cell.advance_to(t)
+        meas = cell.measure(t)
+        if k == 0:
+            loop.start(t, meas, plan)
+        tick = loop.tick(t, meas)
+        cell.command(t, tick.rpm_cmd, tick.z_cmd_mm)
+        res = tick.result
+        kk = cell.k - 1
+        row = (
+            t,
+            T_ref[k],
+            F_ref[k],
+            plan.temperature(meas),
+            meas.T_probe_degC,
+            meas.T_shoulder_degC,
+            meas.F_N,
+            tick.rpm_cmd,
+            tick.z_cmd_mm,
+            res.rpm_cmd,
+            res.z_cmd_mm,
+            meas.rpm_applied,
+            meas.z_applied_mm,
+            cell.op.T_degC + cell.T_dev[kk],
+            cell.op.F_N + cell.F_dev[kk],
+            tick.step_ms,
+            np.nan if res.solve_ms is None else res.solve_ms,
+            float(tick.guard_acted),
+            float(res.status == "fallback"),
+        )
+        for name, value in zip(TRACE_FIELDS, row, strict=True):
+            tr[name][k] = value
+        statuses.append(res.status)
+        terms.append(res.terms)
+    result = SimResult(scenario, ctrl.name, recipe, tr, cell, statuses, terms)
+    result.metrics = compute_metrics(result)
+    result.wall_s = time.perf_counter() - wall0
+    return result

@@ -1,0 +1,111 @@
+"""Closed-loop metrics, one definition for every controller, scenario and report.
+
+Errors are set-point minus the measured (revolution-averaged) signal the
+controller regulates, taken over the closed-loop traverse after the
+scenario's ``settle_s``. Limit counts are taken from the recorded command
+trace of the whole run, never from a limiter's own flags.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from fswmpc.limits import count_limit_hits, count_violations
+from fswmpc.signals import phase_lag_and_ratio
+
+#: Tolerance bands of the paper (Fig. 29 discussion) and the force equivalent.
+T_BAND_DEGC = 10.0
+F_BAND_N = 250.0
+#: Window for the end-of-weld force error (Fig. 23 ramp acceptance).
+END_WINDOW_S = 10.0
+
+
+@dataclass(frozen=True)
+class Metrics:
+    iae_T: float  # degC s
+    iae_F: float  # N s
+    max_abs_err_T: float  # degC
+    max_abs_err_F: float  # N
+    time_outside_T_s: float  # s outside +-10 degC
+    time_outside_F_s: float  # s outside +-250 N
+    mean_abs_err_F_end: float  # N, last 10 s
+    limit_hits: int  # control cycles at a bound or a rate limit
+    limit_violations: int  # sent commands outside bounds or rates (must be 0)
+    guard_interventions: int  # cycles where the loop's guard had to correct the controller
+    fallback_steps: int  # cycles where the controller used its safe fallback
+    z_cmd_max_mm: float
+    rpm_cmd_min: float
+    rpm_cmd_max: float
+    phase_lag_T_deg: float | None = None
+    magnitude_ratio_T: float | None = None
+    phase_lag_F_deg: float | None = None
+    magnitude_ratio_F: float | None = None
+    time_constant_F_s: float | None = None
+
+    def as_dict(self) -> dict:
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
+
+
+def step_time_constants(t: np.ndarray, y: np.ndarray, ref: np.ndarray, min_step: float) -> list[float]:
+    """Time to 63.2 % of each reference step of at least ``min_step`` (first-order equivalent)."""
+    out = []
+    jumps = np.flatnonzero(np.abs(np.diff(ref)) >= min_step) + 1
+    if len(jumps) == 0:
+        return out
+    ends = list(jumps[1:]) + [len(t)]
+    for j, end in zip(jumps, ends, strict=True):
+        y0, y1 = ref[j - 1], ref[j]
+        target = y0 + 0.632 * (y1 - y0)
+        seg = y[j:end]
+        crossed = np.flatnonzero((seg - target) * np.sign(y1 - y0) >= 0)
+        if len(crossed):
+            out.append(float(t[j + crossed[0]] - t[j]))
+    return out
+
+
+def compute_metrics(result) -> Metrics:
+    """Metrics of a :class:`fswmpc.loop.SimResult` (or anything with the same trace)."""
+    tr = result.trace
+    sc = result.scenario
+    recipe = result.recipe
+    Ts = recipe.control_period_s
+    t = tr["t_s"]
+    win = t >= sc.settle_s
+    e_T = tr["T_ref_degC"] - tr["T_degC"]
+    e_F = tr["F_ref_N"] - tr["F_N"]
+    end = t >= t[-1] - END_WINDOW_S + 0.5 * Ts
+    kw = {}
+    if sc.sine_hz:
+        tw = t[win]
+        if sc.temperature_loop and sc.T_ref.sine is not None:
+            kw["phase_lag_T_deg"], kw["magnitude_ratio_T"] = phase_lag_and_ratio(
+                tw, tr["T_ref_degC"][win], tr["T_degC"][win], sc.sine_hz
+            )
+        if sc.force_loop and sc.F_ref.sine is not None:
+            kw["phase_lag_F_deg"], kw["magnitude_ratio_F"] = phase_lag_and_ratio(
+                tw, tr["F_ref_N"][win], tr["F_N"][win], sc.sine_hz
+            )
+    if sc.force_loop and sc.F_ref.sine is None:
+        taus = step_time_constants(t, tr["F_N"], tr["F_ref_N"], min_step=100.0)
+        if taus:
+            kw["time_constant_F_s"] = float(np.mean(taus))
+    return Metrics(
+        iae_T=float(np.sum(np.abs(e_T[win])) * Ts),
+        iae_F=float(np.sum(np.abs(e_F[win])) * Ts),
+        max_abs_err_T=float(np.max(np.abs(e_T[win]))),
+        max_abs_err_F=float(np.max(np.abs(e_F[win]))),
+        time_outside_T_s=float(np.count_nonzero(np.abs(e_T[win]) > T_BAND_DEGC) * Ts),
+        time_outside_F_s=float(np.count_nonzero(np.abs(e_F[win]) > F_BAND_N) * Ts),
+        mean_abs_err_F_end=float(np.mean(np.abs(e_F[end]))),
+        limit_hits=count_limit_hits(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts),
+        limit_violations=count_violations(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts),
+        guard_interventions=int(np.sum(tr["guard_acted"])),
+        fallback_steps=int(np.sum(tr["fallback"])),
+        z_cmd_max_mm=float(np.max(tr["z_cmd_mm"])),
+        rpm_cmd_min=float(np.min(tr["rpm_cmd"])),
+        rpm_cmd_max=float(np.max(tr["rpm_cmd"])),
+        **kw,
+    )

@@ -1,0 +1,141 @@
+"""The MIMO process model of equations (7)-(8), built from a recipe's ``[model]``.
+
+Inputs: commanded spindle speed w* [rpm] and commanded vertical tool position
+z* [mm]; outputs: interface temperature T [degC] and axial force F [N]; all
+deviations from the operating point. Frequency responses use the exact delays
+exp(-j w Td); nothing here is a Pade stand-in unless its name says ``pade``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from fswmpc.recipe import ModelParams
+
+
+@dataclass(frozen=True)
+class Factors:
+    """A SISO response as a product of standard factors (exact, analytic phase).
+
+    gain * s^-integrators * prod 1/(tau s+1) * prod (tau s+1) * prod wn^2/(s^2+2 zeta wn s+wn^2)
+    * exp(-delay s). The phase is summed factor by factor, so it is continuous
+    in frequency with no unwrapping, which makes margin searches exact.
+    """
+
+    gain: float
+    integrators: int = 0
+    lags: tuple[float, ...] = ()
+    leads: tuple[float, ...] = ()
+    resonances: tuple[tuple[float, float], ...] = ()  # (wn rad/s, zeta)
+    delay: float = 0.0
+
+    def magnitude(self, w: np.ndarray) -> np.ndarray:
+        w = np.asarray(w, dtype=float)
+        m = np.full_like(w, abs(self.gain)) / np.power(w, self.integrators)
+        for tau in self.lags:
+            m = m / np.hypot(1.0, w * tau)
+        for tau in self.leads:
+            m = m * np.hypot(1.0, w * tau)
+        for wn, zeta in self.resonances:
+            m = m * wn**2 / np.hypot(wn**2 - w**2, 2 * zeta * wn * w)
+        return m
+
+    def phase(self, w: np.ndarray) -> np.ndarray:
+        """Unwrapped phase in rad."""
+        w = np.asarray(w, dtype=float)
+        p = np.full_like(w, np.pi if self.gain < 0 else 0.0) - self.integrators * np.pi / 2
+        for tau in self.lags:
+            p = p - np.arctan(w * tau)
+        for tau in self.leads:
+            p = p + np.arctan(w * tau)
+        for wn, zeta in self.resonances:
+            p = p - np.arctan2(2 * zeta * wn * w, wn**2 - w**2)
+        return p - w * self.delay
+
+    def response(self, w: np.ndarray) -> np.ndarray:
+        return self.magnitude(w) * np.exp(1j * self.phase(w))
+
+    def scaled(self, k: float) -> Factors:
+        return Factors(self.gain * k, self.integrators, self.lags, self.leads, self.resonances, self.delay)
+
+    def with_integrator(self, gain: float) -> Factors:
+        """This response behind an integral controller gain/s."""
+        return Factors(
+            self.gain * gain, self.integrators + 1, self.lags, self.leads, self.resonances, self.delay
+        )
+
+    def tf(self) -> control.TransferFunction:
+        """The delay-free rational part as a python-control transfer function."""
+        s = control.tf("s")
+        g = control.tf([self.gain], [1.0])
+        for _ in range(self.integrators):
+            g = g / s
+        for tau in self.lags:
+            g = g / (tau * s + 1)
+        for tau in self.leads:
+            g = g * (tau * s + 1)
+        for wn, zeta in self.resonances:
+            g = g * wn**2 / (s**2 + 2 * zeta * wn * s + wn**2)
+        return control.minreal(g, verbose=False) if self.integrators == 0 else g
+
+    def pade_tf(self, order: int) -> control.TransferFunction:
+        """Rational part times an order-``order`` Pade approximation of the delay."""
+        num, den = control.pade(self.delay, order)
+        return self.tf() * control.tf(num, den)
+
+
+def temperature_factors(m: ModelParams) -> Factors:
+    """T / (w* + Kp_W F), equation (7), degC/rpm."""
+    return Factors(m.Kp_T, lags=(m.tau_T,), delay=m.Td_T)
+
+
+def force_factors(m: ModelParams) -> Factors:
+    """F / (z* + Kp_Z T), equation (8), N/mm."""
+    leads = (m.tau_z, m.tau_z) if m.tau_z > 0 else ()
+    return Factors(m.K_F, leads=leads, resonances=((m.wn, m.zeta),), delay=m.Td_F)
+
+
+def frequency_response(m: ModelParams, w: np.ndarray) -> np.ndarray:
+    """Coupled 2x2 response G(jw), shape (len(w), 2, 2): rows (T, F), columns (w*, z*).
+
+    Solves T = a (w + Kp_W F), F = b (z + Kp_Z T) at every frequency, exact delays.
+    """
+    a = temperature_factors(m).response(w)
+    b = force_factors(m).response(w)
+    det = 1.0 - a * b * m.Kp_W * m.Kp_Z
+    G = np.empty((len(np.atleast_1d(w)), 2, 2), dtype=complex)
+    G[:, 0, 0] = a / det
+    G[:, 0, 1] = a * m.Kp_W * b / det
+    G[:, 1, 0] = b * m.Kp_Z * a / det
+    G[:, 1, 1] = b / det
+    return G
+
+
+def steady_state_gain(m: ModelParams) -> np.ndarray:
+    """DC gain matrix of the coupled model [[dT/dw, dT/dz], [dF/dw, dF/dz]]."""
+    return frequency_response(m, np.array([1e-9]))[0].real
+
+
+def force_state_space(m: ModelParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Delay-free (A, B, C, D) of the force block (8), N per mm of input."""
+    num = m.K_F * m.wn**2 * np.polymul([m.tau_z, 1.0], [m.tau_z, 1.0])
+    den = np.array([1.0, 2 * m.zeta * m.wn, m.wn**2])
+    D = num[0] / den[0]
+    r = num - D * den  # strictly proper remainder: r[1] s + r[2]
+    A = np.array([[0.0, 1.0], [-den[2], -den[1]]])
+    B = np.array([[0.0], [1.0]])
+    C = np.array([[r[2], r[1]]])
+    return A, B, C, np.array([[D]])
+
+
+def temperature_state_space(m: ModelParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Delay-free (A, B, C, D) of the temperature block (7), degC per rpm of input."""
+    return (
+        np.array([[-1.0 / m.tau_T]]),
+        np.array([[m.Kp_T / m.tau_T]]),
+        np.array([[1.0]]),
+        np.array([[0.0]]),
+    )

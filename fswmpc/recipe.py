@@ -1,0 +1,267 @@
+"""The weld recipe: the one shared model and constraint description.
+
+Every controller, the simulator, the virtual cell and the live runtime read the
+process model (Table 1 of the paper), the operating point, the actuator limits
+and their own tuning from one recipe file (TOML). ``load_recipe()`` validates
+it completely before anything runs; a bad value is reported with the file, the
+``[section] key`` and what is allowed (:class:`fswmpc.schema.ConfigError`).
+
+Signals in the model are deviations from ``[operating_point]``; limits are
+absolute values of the commands sent to the robot.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from fswmpc.schema import ConfigError, build, load_toml, spec
+
+DEFAULT_RECIPE_NAME = "paper.toml"
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Process model of equations (7)-(8), Table 1 of the paper.
+
+    T = Kp_T/(tau_T s+1) e^{-Td_T s} [w* + Kp_W F]
+    F = K_F wn^2 (tau_z s+1)^2/(s^2+2 zeta wn s+wn^2) e^{-Td_F s} [z* + Kp_Z T]
+    """
+
+    Kp_T: float = spec(unit="degC/rpm", doc="temperature gain", gt=0)
+    tau_T: float = spec(unit="s", doc="temperature time constant", gt=0)
+    Td_T: float = spec(unit="s", doc="temperature delay, whole cell (command to measurement)", gt=0, le=5)
+    Kp_W: float = spec(unit="rpm/N", doc="coupling: force acts on temperature like this many rpm per N")
+    Kp_Z: float = spec(unit="mm/degC", doc="coupling: temperature acts on force like this many mm per degC")
+    K_F: float = spec(unit="N/mm", doc="force DC gain (Kp_F / wn^2), half the lumped stiffness k", gt=0)
+    tau_z: float = spec(unit="s", doc="double-zero time constant of the force model", ge=0)
+    zeta: float = spec(doc="damping ratio of the robot-workpiece resonance", gt=0, lt=10)
+    fn_hz: float = spec(unit="Hz", doc="natural frequency of the resonance", gt=0)
+    Td_F: float = spec(unit="s", doc="force delay, whole cell (command to measurement)", gt=0, le=5)
+
+    @property
+    def wn(self) -> float:
+        """Natural frequency in rad/s."""
+        return 2.0 * math.pi * self.fn_hz
+
+    @property
+    def Kp_F(self) -> float:
+        """Numerator gain of equation (8) in N/mm*(rad/s)^2 (the paper's Kp_F)."""
+        return self.K_F * self.wn**2
+
+    def replace(self, **changes: float) -> ModelParams:
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Absolute values around which the model's deviations are taken."""
+
+    rpm: float = spec(unit="rpm", doc="spindle speed", gt=0)
+    z_mm: float = spec(unit="mm", doc="commanded vertical tool position z* (larger = deeper)")
+    T_degC: float = spec(unit="degC", doc="probe interface temperature")
+    F_N: float = spec(unit="N", doc="axial force", gt=0)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Hardware protection limits of the commands (absolute values).
+
+    Rates: the paper gives no numbers. 1000 rpm/s is a modest slew for a servo
+    spindle (fig21's 10 degC sinusoid at 0.2 Hz needs about 320 rpm/s at unit
+    magnitude); 2 mm/s is a gentle vertical correction for a loaded robot arm
+    (a 500 N force step is 1 mm of z*).
+    """
+
+    rpm_min: float = spec(unit="rpm", doc="lowest spindle speed command", gt=0)
+    rpm_max: float = spec(unit="rpm", doc="highest spindle speed command", gt=0)
+    z_min_mm: float = spec(unit="mm", doc="shallowest z* command")
+    z_max_mm: float = spec(unit="mm", doc="deepest z* command")
+    rpm_rate: float = spec(1000.0, unit="rpm/s", doc="largest spindle speed slew", gt=0)
+    z_rate: float = spec(2.0, unit="mm/s", doc="largest z* slew", gt=0)
+
+
+@dataclass(frozen=True)
+class IntegralParams:
+    """The paper's decoupled integral controller (section 3.4)."""
+
+    Kc_T: float = spec(20.0, unit="rpm/(degC s)", doc="temperature integral gain", ge=0)
+    Kc_F: float = spec(0.001, unit="mm/(N s)", doc="force integral gain", ge=0)
+    Khat_W: float = spec(250.0, unit="rpm/mm", doc="static decoupling z* -> w* (Kp_W K_F)")
+    Khat_Z: float = spec(0.0, unit="mm/rpm", doc="static decoupling w* -> z*")
+
+
+@dataclass(frozen=True)
+class CellParams:
+    """The cell around the process: rates, sensors, latencies, nonlinear plant.
+
+    Table 1's delays are the whole cell's. The simulated cell splits them into
+    the serial link latency, the robot's wait for its next update tick (half a
+    robot period on average), the revolution-average filter (half a revolution
+    at the operating speed) and the remaining process transport delay, so that
+    command-to-measurement delay equals Td_T / Td_F exactly (see
+    :func:`fswmpc.models.cell.delay_budget`).
+    """
+
+    control_rate_hz: float = spec(20.0, unit="Hz", doc="controller rate (commands sent)", gt=0, le=1000)
+    robot_rate_hz: float = spec(10.0, unit="Hz", doc="robot applies commands at this rate", gt=0, le=1000)
+    plant_rate_hz: float = spec(1000.0, unit="Hz", doc="plant integration rate in simulation", ge=500)
+    tc_rate_hz: float = spec(333.0, unit="Hz", doc="thermocouple sample rate", gt=0)
+    force_rate_hz: float = spec(2500.0, unit="Hz", doc="dynamometer sample rate", gt=0)
+    link_latency_s: float = spec(0.01, unit="s", doc="serial link latency laptop -> robot", ge=0)
+    T_ripple_probe_degC: float = spec(6.0, unit="degC", doc="probe ripple amplitude at spindle frequency", ge=0)
+    T_ripple_shoulder_degC: float = spec(3.0, unit="degC", doc="shoulder ripple amplitude", ge=0)
+    F_ripple_N: float = spec(750.0, unit="N", doc="axial force ripple amplitude at spindle frequency", ge=0)
+    T_noise_degC: float = spec(0.5, unit="degC", doc="thermocouple noise (std)", ge=0)
+    F_noise_N: float = spec(40.0, unit="N", doc="dynamometer noise (std)", ge=0)
+    shoulder_offset_degC: float = spec(-25.0, unit="degC", doc="shoulder minus probe temperature")
+    solidus_degC: float = spec(582.0, unit="degC", doc="6061 solidus", gt=0)
+    soften_onset_degC: float = spec(570.0, unit="degC", doc="above this the flow stress (force) falls", gt=0)
+    soften_depth: float = spec(0.6, doc="fraction of force lost at the solidus", ge=0, lt=1)
+    seed: int = spec(1, doc="random seed for sensor noise")
+
+
+@dataclass(frozen=True)
+class WeldParams:
+    """The recipe's own weld, run by ``--scenario recipe`` (and by the live runtime).
+
+    Set-points are schedules of ``[t_s, value]`` steps in absolute units.
+    """
+
+    duration_s: float = spec(40.0, unit="s", doc="traverse duration", gt=0)
+    settle_s: float = spec(5.0, unit="s", doc="metrics start after this", ge=0)
+    loops: str = spec("both", doc="closed loops", choices=("none", "temperature", "force", "both"))
+    travel_mm_min: float = spec(300.0, unit="mm/min", doc="travel speed", gt=0)
+    T_ref_degC: list[list[float]] = spec([[0.0, 550.0]], unit="degC", doc="probe temperature set-point steps")
+    F_ref_N: list[list[float]] = spec([[0.0, 4000.0]], unit="N", doc="axial force set-point steps")
+
+
+CONTROLLER_PARAMS: dict[str, type] = {"integral": IntegralParams}
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A validated recipe. ``plant`` is the simulated plant's model (mismatch studies)."""
+
+    model: ModelParams
+    operating_point: OperatingPoint
+    limits: Limits
+    controllers: dict[str, Any]
+    plant: ModelParams
+    cell: CellParams
+    weld: WeldParams
+    source: str
+    raw: dict[str, Any] = dataclasses.field(repr=False, compare=False)
+
+    def controller(self, name: str) -> Any:
+        """Tuning of controller ``name`` (defaults where the recipe is silent)."""
+        try:
+            return self.controllers[name]
+        except KeyError:
+            raise KeyError(f"no controller section {name!r}; known: {', '.join(self.controllers)}") from None
+
+    @property
+    def control_period_s(self) -> float:
+        return 1.0 / self.cell.control_rate_hz
+
+
+def _check_schedule(points: list[list[float]], source: str, where: str) -> None:
+    if not points:
+        raise ConfigError(source, where, "empty schedule; give at least one [t_s, value] pair")
+    last = -math.inf
+    for i, p in enumerate(points):
+        if len(p) != 2:
+            raise ConfigError(source, f"{where}[{i}]", f"expected [t_s, value], got {p!r}")
+        if p[0] < last:
+            raise ConfigError(source, f"{where}[{i}]", "times must not decrease")
+        last = p[0]
+
+
+def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
+    """Validate a parsed recipe table (see module docstring)."""
+    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld"}
+    for key in data:
+        if key not in known:
+            raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
+    for required in ("model", "operating_point", "limits"):
+        if required not in data:
+            raise ConfigError(source, f"[{required}]", "missing required section")
+    model = build(ModelParams, data["model"], source, "model")
+    op = build(OperatingPoint, data["operating_point"], source, "operating_point")
+    limits = build(Limits, data["limits"], source, "limits")
+    if not limits.rpm_min < limits.rpm_max:
+        raise ConfigError(source, "[limits] rpm_min", f"must be below rpm_max ({limits.rpm_min} >= {limits.rpm_max})")
+    if not limits.z_min_mm < limits.z_max_mm:
+        raise ConfigError(source, "[limits] z_min_mm", f"must be below z_max_mm ({limits.z_min_mm} >= {limits.z_max_mm})")
+    if not limits.rpm_min <= op.rpm <= limits.rpm_max:
+        raise ConfigError(
+            source, "[operating_point] rpm", f"{op.rpm} outside [limits] rpm_min..rpm_max ({limits.rpm_min}..{limits.rpm_max})"
+        )
+    if not limits.z_min_mm <= op.z_mm <= limits.z_max_mm:
+        raise ConfigError(
+            source, "[operating_point] z_mm", f"{op.z_mm} outside [limits] z_min_mm..z_max_mm ({limits.z_min_mm}..{limits.z_max_mm})"
+        )
+    ctrl_tables = data.get("controller", {})
+    if not isinstance(ctrl_tables, dict):
+        raise ConfigError(source, "[controller]", "expected tables such as [controller.integral]")
+    for name in ctrl_tables:
+        if name not in CONTROLLER_PARAMS:
+            raise ConfigError(source, f"[controller.{name}]", f"unknown controller; allowed: {', '.join(CONTROLLER_PARAMS)}")
+    controllers = {
+        name: build(cls, ctrl_tables.get(name, {}), source, f"controller.{name}")
+        for name, cls in CONTROLLER_PARAMS.items()
+    }
+    integral = controllers["integral"]
+    if abs(integral.Khat_W * integral.Khat_Z) >= 1.0:
+        raise ConfigError(source, "[controller.integral] Khat_Z", "|Khat_W * Khat_Z| must be < 1 for the decoupling to be invertible")
+    plant_table = data.get("plant", {})
+    if not isinstance(plant_table, dict):
+        raise ConfigError(source, "[plant]", "expected a table of [model] keys")
+    fields = {f.name: f for f in dataclasses.fields(ModelParams)}
+    for key in plant_table:
+        if key not in fields:
+            raise ConfigError(source, f"[plant] {key}", f"unknown key; [plant] takes [model] keys: {', '.join(fields)}")
+    plant = build(ModelParams, {**data["model"], **plant_table}, source, "plant")
+    cell = build(CellParams, data.get("cell", {}), source, "cell")
+    if not cell.soften_onset_degC < cell.solidus_degC:
+        raise ConfigError(source, "[cell] soften_onset_degC", "must be below solidus_degC")
+    if cell.robot_rate_hz > cell.control_rate_hz:
+        raise ConfigError(source, "[cell] robot_rate_hz", "the robot cannot apply commands faster than they are sent (control_rate_hz)")
+    weld = build(WeldParams, data.get("weld", {}), source, "weld")
+    _check_schedule(weld.T_ref_degC, source, "[weld] T_ref_degC")
+    _check_schedule(weld.F_ref_N, source, "[weld] F_ref_N")
+    if weld.settle_s >= weld.duration_s:
+        raise ConfigError(source, "[weld] settle_s", "must be shorter than duration_s")
+    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, source, data)
+    # Imported here: the delay budget lives with the simulated cell, one place.
+    from fswmpc.models.cell import delay_budget
+
+    for loop in ("T", "F"):
+        budget = delay_budget(recipe, loop, which="plant")
+        if budget.transport_s <= 0:
+            raise ConfigError(
+                source,
+                f"[plant] Td_{loop}" if f"Td_{loop}" in plant_table else f"[model] Td_{loop}",
+                f"{getattr(plant, 'Td_' + loop)} s is shorter than the cell's fixed latencies "
+                f"({budget.fixed_s:.3f} s: link, robot update, filter); increase it or reduce [cell] latencies",
+            )
+    return recipe
+
+
+def default_recipe_path() -> Path:
+    return Path(str(resources.files("fswmpc") / "data" / DEFAULT_RECIPE_NAME))
+
+
+def load_recipe(path: str | Path | None = None) -> Recipe:
+    """Load and validate a recipe; ``None`` gives the paper's recipe shipped with fswmpc."""
+    path = default_recipe_path() if path is None else Path(path)
+    return recipe_from_dict(load_toml(path), str(path))
+
+
+def recipe_text(path: str | Path | None = None) -> str:
+    path = default_recipe_path() if path is None else Path(path)
+    return Path(path).read_text()

@@ -1,0 +1,128 @@
+"""Signals shared by scenarios, the simulator, the drivers and the metrics.
+
+* :class:`Profile` -- a time function built from steps, linear segments and a
+  sinusoid: set-point schedules, open-loop command programs and disturbances.
+* :func:`revolution_average` -- the one decimation from sensor rate (333 Hz
+  thermocouples, 2500 Hz force) to the control rate: the mean over the last
+  spindle revolution. It nulls the ripple at the rotation frequency and its
+  harmonics (exactly when a revolution holds a whole number of samples) at the
+  cost of half a revolution of delay, which the cell's delay budget accounts for.
+* :func:`fit_sinusoid` -- amplitude and phase at a known frequency by least
+  squares (with offset and drift), for phase-lag / magnitude-ratio metrics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Sine:
+    """amplitude * sin(2 pi f (t - start_s) + phase) on [start_s, stop_s)."""
+
+    amplitude: float
+    freq_hz: float
+    phase_deg: float = 0.0
+    start_s: float = 0.0
+    stop_s: float = np.inf
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, float)
+        on = (t >= self.start_s) & (t < self.stop_s)
+        arg = 2 * np.pi * self.freq_hz * (t - self.start_s) + np.deg2rad(self.phase_deg)
+        return np.where(on, self.amplitude * np.sin(arg), 0.0)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A time function: ``points`` [(t_s, value)] held as steps or joined linearly, plus a sine.
+
+    Before the first point the first value holds; after the last, the last.
+    """
+
+    points: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
+    linear: bool = False
+    sine: Sine | None = None
+
+    @classmethod
+    def constant(cls, value: float) -> Profile:
+        return cls(((0.0, float(value)),))
+
+    @classmethod
+    def steps(cls, *points: tuple[float, float]) -> Profile:
+        return cls(tuple((float(t), float(v)) for t, v in points))
+
+    @classmethod
+    def ramp(cls, *points: tuple[float, float]) -> Profile:
+        return cls(tuple((float(t), float(v)) for t, v in points), linear=True)
+
+    def with_sine(self, sine: Sine) -> Profile:
+        return Profile(self.points, self.linear, sine)
+
+    def __call__(self, t: np.ndarray | float) -> np.ndarray:
+        t = np.asarray(t, float)
+        tp = np.array([p[0] for p in self.points])
+        vp = np.array([p[1] for p in self.points])
+        if self.linear:
+            out = np.interp(t, tp, vp)
+        else:
+            idx = np.searchsorted(tp, t, side="right") - 1
+            out = vp[np.clip(idx, 0, len(vp) - 1)]
+        if self.sine is not None:
+            out = out + self.sine(t)
+        return out
+
+    def value(self, t: float) -> float:
+        return float(self(np.array([t]))[0])
+
+
+def revolution_average(t: np.ndarray, x: np.ndarray, t_now: float, rpm: float) -> float:
+    """Mean of the samples ``x`` taken in (t_now - one revolution, t_now].
+
+    With fewer than one sample in the window (very high speed) the latest sample is used.
+    """
+    period = 60.0 / max(abs(rpm), 1e-6)
+    hi = np.searchsorted(t, t_now, side="right")
+    lo = np.searchsorted(t, t_now - period, side="right")
+    if hi == 0:
+        raise ValueError("no samples at or before t_now")
+    if hi <= lo:
+        return float(x[hi - 1])
+    return float(np.mean(x[lo:hi]))
+
+
+def revolution_window_samples(rate_hz: float, rpm: float) -> int:
+    """Whole samples in one revolution at ``rate_hz`` (at least one)."""
+    return max(1, int(round(rate_hz * 60.0 / rpm)))
+
+
+@dataclass(frozen=True)
+class SineFit:
+    amplitude: float
+    phase_rad: float
+    offset: float
+    residual_rms: float
+
+
+def fit_sinusoid(t: np.ndarray, x: np.ndarray, freq_hz: float) -> SineFit:
+    """Least-squares a sin(wt) + b cos(wt) + c + d t; amplitude and phase of the sine."""
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    w = 2 * np.pi * freq_hz
+    tc = t - t.mean()
+    M = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t), tc])
+    coef, *_ = np.linalg.lstsq(M, x, rcond=None)
+    a, b, c, _ = coef
+    resid = x - M @ coef
+    return SineFit(float(np.hypot(a, b)), float(np.arctan2(b, a)), float(c), float(np.sqrt(np.mean(resid**2))))
+
+
+def phase_lag_and_ratio(t: np.ndarray, ref: np.ndarray, out: np.ndarray, freq_hz: float) -> tuple[float, float]:
+    """(phase lag in degrees, magnitude ratio) of ``out`` behind ``ref`` at ``freq_hz``."""
+    fr = fit_sinusoid(t, ref, freq_hz)
+    fo = fit_sinusoid(t, out, freq_hz)
+    lag = np.rad2deg(fr.phase_rad - fo.phase_rad)
+    lag = (lag + 180.0) % 360.0 - 180.0
+    return float(lag), float(fo.amplitude / fr.amplitude)
