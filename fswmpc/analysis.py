@@ -130,9 +130,13 @@ class CrossoverMap:
         return {
             "delays_s": self.delays_s.tolist(),
             "fn_hz": self.fn_hz.tolist(),
-            "crossover_hz": self.crossover_hz.tolist(),
-            "Kc_max_mm_per_Ns": self.Kc_max.tolist(),
+            "crossover_hz": _finite_or_none(self.crossover_hz),
+            "Kc_max_mm_per_Ns": _finite_or_none(self.Kc_max),
         }
+
+
+def _finite_or_none(a: np.ndarray) -> list:
+    return [[float(v) if math.isfinite(v) else None for v in row] for row in a]
 
 
 def max_stable_crossover(model: ModelParams) -> tuple[float, float]:
@@ -157,7 +161,15 @@ def max_stable_crossover(model: ModelParams) -> tuple[float, float]:
 
 
 def crossover_map(model: ModelParams, delays_s: np.ndarray, fn_hz: np.ndarray) -> CrossoverMap:
-    """Fig. 32: the largest stable crossover over delay and natural frequency (other parameters from ``model``)."""
+    """Fig. 32: the largest stable crossover over delay and natural frequency.
+
+    Only the two axes change: Td_F and fn_hz, with the force gain, damping
+    ratio and zero of ``model`` kept. Where the phase never reaches -180 deg
+    (no delay, high fn: the double zero's lead wins) an integral loop has no
+    stability limit and the entry is inf. The light damping makes the surface
+    irregular at higher fn: where the resonance's phase happens to align
+    near a multiple of 360 deg, a higher gain stays stable.
+    """
     delays_s = np.asarray(delays_s, float)
     fn_hz = np.asarray(fn_hz, float)
     out = np.zeros((len(delays_s), len(fn_hz)))

@@ -92,22 +92,29 @@ class Scenario:
 
 T0, F0 = 550.0, 4000.0
 
-# fig29: titanium then copper backing plate. Heat loss (rpm-equivalent) as a
-# function of time: it starts ~2 s (10 mm at 300 mm/min) before the interface
-# at t = 20 s, rises to the level over the copper, keeps rising into the plate
-# centre and eases towards its far end (less heat flows where copper meets
-# air). Calibrated in docs/reproduction.md: without control the probe falls
-# ~80 degC (with the -3 mm ramp), the paper's controller dips ~27 degC.
-FIG29_INTERFACE_S = 20.0
-FIG29_HEAT_LOSS_RPM = Profile.ramp(
-    (0.0, 0.0),
-    (FIG29_INTERFACE_S - 2.0, 0.0),
-    (FIG29_INTERFACE_S - 1.0, -180.0),
-    (FIG29_INTERFACE_S + 0.5, -800.0),
-    (FIG29_INTERFACE_S + 3.0, -1000.0),
-    (FIG29_INTERFACE_S + 8.0, -1080.0),
-    (FIG29_INTERFACE_S + 14.0, -1000.0),
-)
+# fig29: titanium then copper backing plate. Heat loss (rpm-equivalent, so the
+# spindle range can compensate it: 1710 + 1150 rpm < 2900 rpm) as a function of
+# time: it starts 2 s (10 mm at 300 mm/min) before the interface, reaches 85 %
+# of its level within FIG29_ONSET_S, creeps to the full level towards the plate
+# centre and eases slightly towards the far end. Without control the probe
+# falls ~76 degC from the start of the weld (46 degC plate + 30 degC from the
+# -3 mm ramp, through Kp_W); see docs/reproduction.md for the calibration.
+FIG29_INTERFACE_S = 24.0
+FIG29_ONSET_S = 1.8
+FIG29_HEAT_LOSS_RPM = 1150.0
+
+
+def _backing_plate(interface_s: float, onset_s: float, loss_rpm: float, end_s: float) -> Profile:
+    t0 = interface_s - 2.0
+    return Profile.ramp(
+        (0.0, 0.0),
+        (t0, 0.0),
+        (t0 + 0.35 * onset_s, -0.25 * loss_rpm),
+        (t0 + onset_s, -0.85 * loss_rpm),
+        (interface_s + 4.0, -0.97 * loss_rpm),
+        (interface_s + 10.0, -loss_rpm),
+        (end_s, -0.96 * loss_rpm),
+    )
 
 
 def _weld_ramp(total_mm: float, length_mm: float, travel_mm_min: float, start_s: float = 0.0) -> Profile:
@@ -227,9 +234,9 @@ SCENARIOS: dict[str, Scenario] = {
             loops="both",
             T_ref=Profile.constant(T0),
             F_ref=Profile.constant(F0),
-            heat_rpm=FIG29_HEAT_LOSS_RPM,
+            heat_rpm=_backing_plate(FIG29_INTERFACE_S, FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM, 40.0),
             surface_mm=_weld_ramp(-3.0, 170.0, 300.0),
-            op_rpm=1750.0,
+            op_rpm=1710.0,
             travel_mm_min=300.0,
             events=((FIG29_INTERFACE_S, "Ti | Cu"),),
             paper="no control: T falls >80 degC over copper from ~2 s before the interface; "

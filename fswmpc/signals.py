@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +48,16 @@ class Profile:
     linear: bool = False
     sine: Sine | None = None
 
+    def __post_init__(self) -> None:
+        if not self.points:
+            raise ValueError("a profile needs at least one (t_s, value) point")
+        tp = tuple(float(p[0]) for p in self.points)
+        if any(b < a for a, b in zip(tp, tp[1:], strict=False)):
+            raise ValueError(f"profile times must not decrease: {tp}")
+        object.__setattr__(self, "_tp", np.array(tp))
+        object.__setattr__(self, "_vp", np.array([float(p[1]) for p in self.points]))
+        object.__setattr__(self, "_tl", tp)
+
     @classmethod
     def constant(cls, value: float) -> Profile:
         return cls(((0.0, float(value)),))
@@ -63,19 +75,31 @@ class Profile:
 
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
         t = np.asarray(t, float)
-        tp = np.array([p[0] for p in self.points])
-        vp = np.array([p[1] for p in self.points])
         if self.linear:
-            out = np.interp(t, tp, vp)
+            out = np.interp(t, self._tp, self._vp)
         else:
-            idx = np.searchsorted(tp, t, side="right") - 1
-            out = vp[np.clip(idx, 0, len(vp) - 1)]
+            idx = np.searchsorted(self._tp, t, side="right") - 1
+            out = self._vp[np.maximum(idx, 0)]
         if self.sine is not None:
             out = out + self.sine(t)
         return out
 
     def value(self, t: float) -> float:
-        return float(self(np.array([t]))[0])
+        """The profile at one instant (the controllers' per-step path, no arrays)."""
+        tp = self._tl
+        i = bisect.bisect_right(tp, t) - 1
+        if i < 0:
+            v = self.points[0][1]
+        elif not self.linear or i == len(tp) - 1:
+            v = self.points[i][1]
+        else:
+            (t0, v0), (t1, v1) = self.points[i], self.points[i + 1]
+            v = v0 if t1 == t0 else v0 + (v1 - v0) * (t - t0) / (t1 - t0)
+        if self.sine is not None:
+            sn = self.sine
+            if sn.start_s <= t < sn.stop_s:
+                v += sn.amplitude * math.sin(2 * math.pi * sn.freq_hz * (t - sn.start_s) + math.radians(sn.phase_deg))
+        return float(v)
 
 
 def revolution_average(t: np.ndarray, x: np.ndarray, t_now: float, rpm: float) -> float:
@@ -84,13 +108,13 @@ def revolution_average(t: np.ndarray, x: np.ndarray, t_now: float, rpm: float) -
     With fewer than one sample in the window (very high speed) the latest sample is used.
     """
     period = 60.0 / max(abs(rpm), 1e-6)
-    hi = np.searchsorted(t, t_now, side="right")
-    lo = np.searchsorted(t, t_now - period, side="right")
+    hi = int(t.searchsorted(t_now, side="right"))
+    lo = int(t.searchsorted(t_now - period, side="right"))
     if hi == 0:
         raise ValueError("no samples at or before t_now")
     if hi <= lo:
         return float(x[hi - 1])
-    return float(np.mean(x[lo:hi]))
+    return float(np.add.reduce(x[lo:hi])) / (hi - lo)
 
 
 def revolution_window_samples(rate_hz: float, rpm: float) -> int:

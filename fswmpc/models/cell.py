@@ -101,15 +101,17 @@ class SimulatedCell:
         # sensors have a revolution of history already at scenario time 0.
         self.W = WARMUP_S
         self._alloc(n)
-        self._grid = np.arange(self.chunk_max + 2, dtype=float)
-        self.k = self.pad  # next plant sample to compute
-        rng = np.random.default_rng(cell.seed if seed is None else seed)
-        self.rng = rng
+        self.k = self.pad  # next plant sample whose inputs are to be applied
+        self.k_out = self.pad  # outputs are computed up to here (exclusive)
+        seq = np.random.SeedSequence(cell.seed if seed is None else seed)
+        rng_phase, self.rng_tc, self.rng_f = (np.random.default_rng(s) for s in seq.spawn(3))
         self.tc_rate = cell.tc_rate_hz
         self.f_rate = cell.force_rate_hz
-        self._alloc_streams(horizon)
-        self.tc_phase = rng.uniform(0, 2 * np.pi)
-        self.f_phase = rng.uniform(0, 2 * np.pi)
+        self._noise_arrays = {"tc": np.zeros((2, 0)), "f": np.zeros(0)}
+        self._noise("tc", int((horizon + WARMUP_S) * self.tc_rate) + 64)
+        self._noise("f", int((horizon + WARMUP_S) * self.f_rate) + 256)
+        self.tc_phase = rng_phase.uniform(0, 2 * np.pi)
+        self.f_phase = rng_phase.uniform(0, 2 * np.pi)
         # robot: ticks at link + Tc/2 + j Tr, so the mean wait after arrival is Tr/2
         self.Tr = 1.0 / cell.robot_rate_hz
         self.tick0 = cell.link_latency_s + 0.5 / cell.control_rate_hz
@@ -161,12 +163,11 @@ class SimulatedCell:
             new[:n_old] = getattr(self, name)
             setattr(self, name, new)
         self._fill_disturbances(n_old, n)
-        self._grow_streams(n * self.dt)
 
     # ------------------------------------------------------------------ time
     @property
     def t_s(self) -> float:
-        """Time up to which the plant has been computed."""
+        """Time up to which the plant has been computed (inputs applied)."""
         return (self.k - self.pad) * self.dt - self.W
 
     def command(self, t_s: float, rpm: float, z_mm: float) -> None:
@@ -174,13 +175,21 @@ class SimulatedCell:
         self.pending.append((t_s + self.recipe.cell.link_latency_s, float(rpm), float(z_mm)))
 
     def advance_to(self, t_s: float) -> None:
-        """Compute the plant up to time ``t_s`` (whole plant samples)."""
+        """Compute the plant up to time ``t_s`` (whole plant samples).
+
+        Outputs run ahead of the inputs: outputs up to sample k + m - 1 depend
+        on inputs before k only (m = the shorter whole-sample transport delay),
+        so they are computed in batches of up to m samples, and each call only
+        fills in the inputs the robot applied.
+        """
         k_end = self.pad + int(round((t_s + self.W) / self.dt))
-        self._grow(k_end + 2)
+        self._grow(k_end + self.chunk_max + 2)
         while self.k < k_end:
             n = min(self.chunk_max, k_end - self.k)
+            if self.k_out < self.k + n:
+                self._outputs(self.k_out, self.k + self.chunk_max - self.k_out)
             self._apply_robot_ticks(self.k, n)
-            self._chunk(self.k, n)
+            self._inputs(self.k, n)
             self.k += n
 
     def _apply_robot_ticks(self, k0: int, n: int) -> None:
@@ -203,96 +212,83 @@ class SimulatedCell:
             self.next_tick += 1
         self.rpm_app[k : k0 + n], self.z_app[k : k0 + n] = self.applied
 
-    def _chunk(self, k0: int, n: int) -> None:
-        p, cell, op = self.p, self.recipe.cell, self.op
+    def _outputs(self, k0: int, n: int) -> None:
+        """Process outputs T, F over [k0, k0+n) from inputs already in the history."""
+        cell, op = self.recipe.cell, self.op
         sl = slice(k0, k0 + n)
         T = self.blockT.advance(self.uT, k0, n)
-        F_lin = self.blockF.advance(self.uF, k0, n)
+        F_abs = op.F_N + self.blockF.advance(self.uF, k0, n)
         self.T_dev[sl] = T
-        F_abs = op.F_N + F_lin
         if op.T_degC + T.max() > cell.soften_onset_degC:
             F_abs = F_abs * softening_factor(op.T_degC + T, cell.soften_onset_degC, cell.solidus_degC, cell.soften_depth)
-        F_dev = F_abs - op.F_N
-        self.F_dev[sl] = F_dev
+        self.F_dev[sl] = F_abs - op.F_N
+        self.k_out = k0 + n
+
+    def _inputs(self, k0: int, n: int) -> None:
+        """Coupled process inputs and spindle angle over [k0, k0+n) (outputs known there)."""
+        p, op = self.p, self.op
+        sl = slice(k0, k0 + n)
         rpm = self.rpm_app[sl]
-        self.uF[sl] = self.z_app[sl] - op.z_mm + self.d_z[sl] + p.Kp_Z * T
-        self.uT[sl] = rpm - op.rpm + self.d_w[sl] + p.Kp_W * F_dev
+        self.uF[sl] = self.z_app[sl] + (self.d_z[sl] + (p.Kp_Z * self.T_dev[sl] - op.z_mm))
+        self.uT[sl] = rpm + (self.d_w[sl] + (p.Kp_W * self.F_dev[sl] - op.rpm))
         self.theta[sl] = self.theta[k0 - 1] + np.cumsum(rpm) * (2 * np.pi / 60.0 * self.dt)
-        self._sense(k0, k0 + n)
 
     # ------------------------------------------------------------------ sensors
-    def _alloc_streams(self, horizon_s: float) -> None:
-        """Raw sensor streams for the run, generated chunk by chunk as the plant advances."""
-        cell = self.recipe.cell
-        n_tc = int(math.ceil((horizon_s + self.W) * self.tc_rate)) + 64
-        n_f = int(math.ceil((horizon_s + self.W) * self.f_rate)) + 256
-        self.tc_time = np.arange(n_tc) / self.tc_rate - self.W
-        self.f_time = np.arange(n_f) / self.f_rate - self.W
-        self.tc_probe = np.zeros(n_tc)
-        self.tc_shoulder = np.zeros(n_tc)
-        self.tc_angle = np.zeros(n_tc)
-        self.f_axial = np.zeros(n_f)
-        self.tc_noise = self.rng.standard_normal((2, n_tc)) * cell.T_noise_degC
-        self.f_noise = self.rng.standard_normal(n_f) * cell.F_noise_N
-        self.n_tc = 0  # samples generated so far
-        self.n_f = 0
+    def _noise(self, kind: str, j1: int) -> np.ndarray:
+        """Noise for sample indices < j1; drawn in blocks, so sample j always gets the same value."""
+        arr = self._noise_arrays[kind]
+        if j1 > arr.shape[-1]:
+            cell = self.recipe.cell
+            n_new = max(j1, int(arr.shape[-1] * 1.5) + 1024) - arr.shape[-1]
+            if kind == "tc":
+                more = self.rng_tc.standard_normal((2, n_new)) * cell.T_noise_degC
+            else:
+                more = self.rng_f.standard_normal(n_new) * cell.F_noise_N
+            arr = np.concatenate([arr, more], axis=-1)
+            self._noise_arrays[kind] = arr
+        return arr
 
-    def _grow_streams(self, horizon_s: float) -> None:
-        old = (self.tc_time, self.tc_probe, self.tc_shoulder, self.tc_angle, self.f_axial, self.tc_noise, self.f_noise)
-        n_tc_old, n_f_old = len(self.tc_time), len(self.f_time)
-        done = (self.n_tc, self.n_f)
-        self._alloc_streams(horizon_s)
-        self.n_tc, self.n_f = done
-        self.tc_probe[:n_tc_old], self.tc_shoulder[:n_tc_old], self.tc_angle[:n_tc_old] = old[1:4]
-        self.f_axial[:n_f_old] = old[4]
-        self.tc_noise[:, :n_tc_old] = old[5]
-        self.f_noise[:n_f_old] = old[6]
+    def _interp(self, j: np.ndarray, rate: float, *arrays: np.ndarray) -> list[np.ndarray]:
+        """Plant-rate arrays linearly interpolated at the sample instants tau = j / rate."""
+        pos = j * (1.0 / (rate * self.dt)) + self.pad
+        i = pos.astype(np.int64)
+        f = pos - i
+        i1 = i + 1
+        return [x[i] + f * (x[i1] - x[i]) for x in arrays]
 
-    def _interp(self, x: np.ndarray, tau: np.ndarray, k0: int, k1: int) -> np.ndarray:
-        """Linear interpolation of plant-rate array x (samples k0..k1-1) at internal times tau."""
-        return np.interp(tau * (1.0 / self.dt) + self.pad, self._grid[: k1 - k0] + k0, x[k0:k1])
-
-    def _sense(self, k0: int, k1: int) -> None:
-        """Generate the sensor samples that fall within plant samples [k0-1, k1-1]."""
-        cell = self.recipe.cell
-        lo = max(k0 - 1, 0)
-        tau_last = (k1 - 1 - self.pad) * self.dt
-        j1 = int(math.floor(tau_last * self.tc_rate + 1e-9)) + 1
-        if j1 > self.n_tc:
-            j = slice(self.n_tc, j1)
-            tau = self.tc_time[j] + self.W
-            T = self.op.T_degC + self._interp(self.T_dev, tau, lo, k1)
-            th = self._interp(self.theta, tau, lo, k1) + self.tc_phase
-            self.tc_probe[j] = T + cell.T_ripple_probe_degC * np.sin(th) + self.tc_noise[0, j]
-            self.tc_shoulder[j] = (
-                T + cell.shoulder_offset_degC + cell.T_ripple_shoulder_degC * np.sin(th + 0.6) + self.tc_noise[1, j]
-            )
-            self.tc_angle[j] = np.mod(th, 2 * np.pi)
-            self.n_tc = j1
-        j1 = int(math.floor(tau_last * self.f_rate + 1e-9)) + 1
-        if j1 > self.n_f:
-            j = slice(self.n_f, j1)
-            tau = self.f_time[j] + self.W
-            F = self.op.F_N + self._interp(self.F_dev, tau, lo, k1)
-            th = self._interp(self.theta, tau, lo, k1) + self.f_phase
-            self.f_axial[j] = F + cell.F_ripple_N * np.sin(th) + self.f_noise[j]
-            self.n_f = j1
+    def _indices(self, rate: float, t0: float, t1: float) -> np.ndarray:
+        """Sample indices j (sample at tau = j/rate) with t in (t0, t1], within computed plant time."""
+        tau1 = min(t1 + self.W, (self.k - 1 - self.pad) * self.dt)
+        j0 = max(0, int(math.floor((t0 + self.W) * rate + 1e-9)) + 1)
+        j1 = int(math.floor(tau1 * rate + 1e-9))
+        return np.arange(j0, max(j0, j1 + 1))
 
     def thermocouple_samples(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Raw 333 Hz samples with t in (t0, t1]: (t, probe degC, shoulder degC, rotation angle rad)."""
-        j0, j1 = self._stream_slice(self.tc_time, self.n_tc, t0, t1)
-        return self.tc_time[j0:j1], self.tc_probe[j0:j1], self.tc_shoulder[j0:j1], self.tc_angle[j0:j1]
+        cell = self.recipe.cell
+        j = self._indices(self.tc_rate, t0, t1)
+        if len(j) == 0:
+            e = np.empty(0)
+            return e, e, e, e
+        noise = self._noise("tc", int(j[-1]) + 1)
+        T, th = self._interp(j, self.tc_rate, self.T_dev, self.theta)
+        T = T + self.op.T_degC
+        th = th + self.tc_phase
+        probe = T + cell.T_ripple_probe_degC * np.sin(th) + noise[0, j]
+        shoulder = T + (cell.shoulder_offset_degC + cell.T_ripple_shoulder_degC * np.sin(th + 0.6)) + noise[1, j]
+        return j / self.tc_rate - self.W, probe, shoulder, np.mod(th, 2 * np.pi)
 
     def force_samples(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
         """Raw 2500 Hz axial force samples with t in (t0, t1]: (t, F N)."""
-        j0, j1 = self._stream_slice(self.f_time, self.n_f, t0, t1)
-        return self.f_time[j0:j1], self.f_axial[j0:j1]
-
-    @staticmethod
-    def _stream_slice(times: np.ndarray, n: int, t0: float, t1: float) -> tuple[int, int]:
-        j0 = int(np.searchsorted(times[:n], t0, side="right"))
-        j1 = int(np.searchsorted(times[:n], t1, side="right"))
-        return j0, j1
+        j = self._indices(self.f_rate, t0, t1)
+        if len(j) == 0:
+            e = np.empty(0)
+            return e, e
+        noise = self._noise("f", int(j[-1]) + 1)
+        F, th = self._interp(j, self.f_rate, self.F_dev, self.theta)
+        F = F + self.op.F_N
+        th = th + self.f_phase
+        return j / self.f_rate - self.W, F + self.recipe.cell.F_ripple_N * np.sin(th) + noise[j]
 
     def measure(self, t_s: float | None = None) -> Measurement:
         """Revolution averages of the sensors at ``t_s`` (default: now)."""
