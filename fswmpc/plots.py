@@ -98,7 +98,9 @@ def plot_crossover_map(m, recipe, path: str) -> None:
     ax.set_ylabel("Time delay [s]")
     model = recipe.model
     ax.plot([model.fn_hz], [min(model.Td_F, m.delays_s[-1])], "wo", mec="k")
-    ax.annotate("robot", (model.fn_hz, min(model.Td_F, m.delays_s[-1])), textcoords="offset points", xytext=(6, -12), color="w")
+    ax.annotate(
+        "robot", (model.fn_hz, min(model.Td_F, m.delays_s[-1])), textcoords="offset points", xytext=(6, -12), color="w"
+    )
     fn_cnc = model.fn_hz * np.sqrt(20.0)  # 0.05 mm/kN vs 1 mm/kN
     if m.fn_hz[0] <= fn_cnc <= m.fn_hz[-1]:
         ax.plot([fn_cnc], [m.delays_s[0]], "ws", mec="k")

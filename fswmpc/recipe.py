@@ -169,6 +169,11 @@ class Recipe:
         return 1.0 / self.cell.control_rate_hz
 
 
+def _require(ok: bool, source: str, where: str, problem: str) -> None:
+    if not ok:
+        raise ConfigError(source, where, problem)
+
+
 def _check_schedule(points: list[list[float]], source: str, where: str) -> None:
     if not points:
         raise ConfigError(source, where, "empty schedule; give at least one [t_s, value] pair")
@@ -193,31 +198,40 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     model = build(ModelParams, data["model"], source, "model")
     op = build(OperatingPoint, data["operating_point"], source, "operating_point")
     limits = build(Limits, data["limits"], source, "limits")
-    if not limits.rpm_min < limits.rpm_max:
-        raise ConfigError(source, "[limits] rpm_min", f"must be below rpm_max ({limits.rpm_min} >= {limits.rpm_max})")
-    if not limits.z_min_mm < limits.z_max_mm:
-        raise ConfigError(source, "[limits] z_min_mm", f"must be below z_max_mm ({limits.z_min_mm} >= {limits.z_max_mm})")
-    if not limits.rpm_min <= op.rpm <= limits.rpm_max:
-        raise ConfigError(
-            source, "[operating_point] rpm", f"{op.rpm} outside [limits] rpm_min..rpm_max ({limits.rpm_min}..{limits.rpm_max})"
-        )
-    if not limits.z_min_mm <= op.z_mm <= limits.z_max_mm:
-        raise ConfigError(
-            source, "[operating_point] z_mm", f"{op.z_mm} outside [limits] z_min_mm..z_max_mm ({limits.z_min_mm}..{limits.z_max_mm})"
-        )
+    L = limits
+    _require(L.rpm_min < L.rpm_max, source, "[limits] rpm_min", f"must be below rpm_max ({L.rpm_min} >= {L.rpm_max})")
+    z_problem = f"must be below z_max_mm ({L.z_min_mm} >= {L.z_max_mm})"
+    _require(L.z_min_mm < L.z_max_mm, source, "[limits] z_min_mm", z_problem)
+    _require(
+        L.rpm_min <= op.rpm <= L.rpm_max,
+        source,
+        "[operating_point] rpm",
+        f"{op.rpm} outside [limits] rpm_min..rpm_max ({L.rpm_min}..{L.rpm_max})",
+    )
+    _require(
+        L.z_min_mm <= op.z_mm <= L.z_max_mm,
+        source,
+        "[operating_point] z_mm",
+        f"{op.z_mm} outside [limits] z_min_mm..z_max_mm ({L.z_min_mm}..{L.z_max_mm})",
+    )
     ctrl_tables = data.get("controller", {})
     if not isinstance(ctrl_tables, dict):
         raise ConfigError(source, "[controller]", "expected tables such as [controller.integral]")
     for name in ctrl_tables:
         if name not in CONTROLLER_PARAMS:
-            raise ConfigError(source, f"[controller.{name}]", f"unknown controller; allowed: {', '.join(CONTROLLER_PARAMS)}")
+            allowed = ", ".join(CONTROLLER_PARAMS)
+            raise ConfigError(source, f"[controller.{name}]", f"unknown controller; allowed: {allowed}")
     controllers = {
         name: build(cls, ctrl_tables.get(name, {}), source, f"controller.{name}")
         for name, cls in CONTROLLER_PARAMS.items()
     }
     integral = controllers["integral"]
-    if abs(integral.Khat_W * integral.Khat_Z) >= 1.0:
-        raise ConfigError(source, "[controller.integral] Khat_Z", "|Khat_W * Khat_Z| must be < 1 for the decoupling to be invertible")
+    _require(
+        abs(integral.Khat_W * integral.Khat_Z) < 1.0,
+        source,
+        "[controller.integral] Khat_Z",
+        "|Khat_W * Khat_Z| must be < 1 for the decoupling to be invertible",
+    )
     plant_table = data.get("plant", {})
     if not isinstance(plant_table, dict):
         raise ConfigError(source, "[plant]", "expected a table of [model] keys")
@@ -227,10 +241,14 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
             raise ConfigError(source, f"[plant] {key}", f"unknown key; [plant] takes [model] keys: {', '.join(fields)}")
     plant = build(ModelParams, {**data["model"], **plant_table}, source, "plant")
     cell = build(CellParams, data.get("cell", {}), source, "cell")
-    if not cell.soften_onset_degC < cell.solidus_degC:
-        raise ConfigError(source, "[cell] soften_onset_degC", "must be below solidus_degC")
-    if cell.robot_rate_hz > cell.control_rate_hz:
-        raise ConfigError(source, "[cell] robot_rate_hz", "the robot cannot apply commands faster than they are sent (control_rate_hz)")
+    soft_ok = cell.soften_onset_degC < cell.solidus_degC
+    _require(soft_ok, source, "[cell] soften_onset_degC", "must be below solidus_degC")
+    _require(
+        cell.robot_rate_hz <= cell.control_rate_hz,
+        source,
+        "[cell] robot_rate_hz",
+        "the robot cannot apply commands faster than they are sent (control_rate_hz)",
+    )
     weld = build(WeldParams, data.get("weld", {}), source, "weld")
     _check_schedule(weld.T_ref_degC, source, "[weld] T_ref_degC")
     _check_schedule(weld.F_ref_N, source, "[weld] F_ref_N")

@@ -13,6 +13,14 @@ the filter's half revolution (:func:`delay_budget`). The process blocks are
 advanced in chunks no longer than their delay, so their inputs are already in
 the history and each chunk is a vectorised recursion.
 
+Softening near the solidus lowers the axial force a given plunge produces
+(the corner case of the paper's Fig. 3). The heat input keeps following the
+unsoftened force of eq. (8): Kp_W was identified below the softening range,
+and most of Td_T is measurement delay, so routing the softened force back
+into the heat input would put a fast physical self-regulation behind a delay
+it does not have. A force loop that plunges deeper to restore softened force
+therefore adds heat, which is the runaway of Fig. 3.
+
 The same object backs the offline simulator (virtual time) and the virtual
 weld cell of the drivers (wall-clock time): :meth:`SimulatedCell.command`,
 :meth:`SimulatedCell.advance_to`, :meth:`SimulatedCell.measure` and the raw
@@ -26,11 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fswmpc.measurement import Measurement
 from fswmpc.models.discrete import DelayedBlock
 from fswmpc.models.process import force_state_space, temperature_state_space
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
-from fswmpc.measurement import Measurement
 from fswmpc.signals import revolution_average
 
 
@@ -123,7 +131,7 @@ class SimulatedCell:
         self.advance_to(0.0)
 
     # ------------------------------------------------------------------ set-up
-    _ARRAYS = ("uT", "uF", "T_dev", "F_dev", "rpm_app", "z_app", "theta", "d_w", "d_z")
+    _ARRAYS = ("uT", "uF", "T_dev", "F_dev", "F_lin", "rpm_app", "z_app", "theta", "d_w", "d_z")
 
     def _alloc(self, n: int) -> None:
         # uT, uF: coupled inputs of the temperature [rpm] and force [mm] blocks;
@@ -149,7 +157,7 @@ class SimulatedCell:
         self.blockT.steady_state(uT)
         self.blockF.steady_state(uF)
         sl = slice(0, self.pad)
-        self.uT[sl], self.uF[sl], self.T_dev[sl], self.F_dev[sl] = uT, uF, T, Fl
+        self.uT[sl], self.uF[sl], self.T_dev[sl], self.F_dev[sl], self.F_lin[sl] = uT, uF, T, Fl, Fl
         self.rpm_app[sl], self.z_app[sl] = self.op.rpm, self.op.z_mm
 
     def _grow(self, need: int) -> None:
@@ -217,11 +225,14 @@ class SimulatedCell:
         cell, op = self.recipe.cell, self.op
         sl = slice(k0, k0 + n)
         T = self.blockT.advance(self.uT, k0, n)
-        F_abs = op.F_N + self.blockF.advance(self.uF, k0, n)
+        F_lin = self.blockF.advance(self.uF, k0, n)
         self.T_dev[sl] = T
+        self.F_lin[sl] = F_lin
         if op.T_degC + T.max() > cell.soften_onset_degC:
-            F_abs = F_abs * softening_factor(op.T_degC + T, cell.soften_onset_degC, cell.solidus_degC, cell.soften_depth)
-        self.F_dev[sl] = F_abs - op.F_N
+            soft = softening_factor(op.T_degC + T, cell.soften_onset_degC, cell.solidus_degC, cell.soften_depth)
+            self.F_dev[sl] = soft * (op.F_N + F_lin) - op.F_N
+        else:
+            self.F_dev[sl] = F_lin
         self.k_out = k0 + n
 
     def _inputs(self, k0: int, n: int) -> None:
@@ -230,7 +241,7 @@ class SimulatedCell:
         sl = slice(k0, k0 + n)
         rpm = self.rpm_app[sl]
         self.uF[sl] = self.z_app[sl] + (self.d_z[sl] + (p.Kp_Z * self.T_dev[sl] - op.z_mm))
-        self.uT[sl] = rpm + (self.d_w[sl] + (p.Kp_W * self.F_dev[sl] - op.rpm))
+        self.uT[sl] = rpm + (self.d_w[sl] + (p.Kp_W * self.F_lin[sl] - op.rpm))
         self.theta[sl] = self.theta[k0 - 1] + np.cumsum(rpm) * (2 * np.pi / 60.0 * self.dt)
 
     # ------------------------------------------------------------------ sensors

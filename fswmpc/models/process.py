@@ -63,9 +63,7 @@ class Factors:
 
     def with_integrator(self, gain: float) -> Factors:
         """This response behind an integral controller gain/s."""
-        return Factors(
-            self.gain * gain, self.integrators + 1, self.lags, self.leads, self.resonances, self.delay
-        )
+        return Factors(self.gain * gain, self.integrators + 1, self.lags, self.leads, self.resonances, self.delay)
 
     def tf(self) -> control.TransferFunction:
         """The delay-free rational part as a python-control transfer function."""
