@@ -3,8 +3,10 @@
 One function draws one or several simulated runs of the same scenario into a
 four-panel figure (probe temperature, axial force, spindle speed command,
 z* command), so a single run and a controller comparison look alike. Raw
-sensor signals (with the ripple at spindle frequency) are drawn faintly behind
-the revolution-averaged signal for a single run, as the paper shows them.
+thermocouple samples (with the ripple at spindle frequency) are drawn faintly
+behind the revolution-averaged temperature for a single run, as the paper
+shows them; the force panel shows the revolution average only, since its
++-750 N ripple would hide the signal at any readable scale.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
 
 COLORS = {"integral": "#1f77b4", "smith": "#2ca02c", "mpc": "#d62728", "none": "#7f7f7f"}
 
@@ -40,11 +43,8 @@ def plot_runs(results: Sequence, path: str, title: str | None = None, raw: bool 
         c = _color(res.controller, i)
         label = res.controller
         if raw:
-            tt, probe, _, _ = res.cell.thermocouple_samples(-1.0, t[-1])
-            tf, F = res.cell.force_samples(-1.0, t[-1])
-            axT.plot(tt, probe, color=c, lw=0.3, alpha=0.35)
-            step = max(1, len(tf) // 20000)
-            axF.plot(tf[::step], F[::step] / 1e3, color=c, lw=0.3, alpha=0.25)
+            tt, probe, _, _ = res.cell.thermocouple_samples(0.0, t[-1])
+            axT.plot(tt, probe, color=c, lw=0.25, alpha=0.18, label="raw 333 Hz (ripple at spindle frequency)")
         axT.plot(t, tr["T_degC"], color=c, lw=1.4, label=f"{label} (measured)")
         axF.plot(t, tr["F_N"] / 1e3, color=c, lw=1.4, label=f"{label} (measured)")
         axW.step(t, tr["rpm_cmd"], where="post", color=c, lw=1.2, label=label)
@@ -67,6 +67,7 @@ def plot_runs(results: Sequence, path: str, title: str | None = None, raw: bool 
     axW.set_ylabel("Spindle speed\ncommand [rpm]")
     axZ.set_ylabel("Vertical tool position\ncommand z* [mm]")
     axZ.set_xlabel("Time [s]")
+    axZ.set_xlim(t[0], t[-1])
     _zoom(axT, [r.trace["T_degC"] for r in results] + [tr0["T_ref_degC"]])
     _zoom(axF, [r.trace["F_N"] / 1e3 for r in results] + [tr0["F_ref_N"] / 1e3])
     axT.legend(loc="best", fontsize=8, ncol=2)
@@ -90,9 +91,10 @@ def plot_crossover_map(m, recipe, path: str) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 5.0), constrained_layout=True)
     D, Fn = np.meshgrid(m.delays_s, m.fn_hz, indexing="ij")
     z = np.where(np.isfinite(m.crossover_hz), m.crossover_hz, np.nan)
-    cs = ax.contourf(Fn, D, z, levels=20, cmap="viridis")
-    ax.contour(Fn, D, z, levels=10, colors="k", linewidths=0.4)
-    fig.colorbar(cs, ax=ax, label="Maximum crossover frequency [Hz]")
+    levels = np.geomspace(0.1, 10.0, 21)
+    cs = ax.contourf(Fn, D, np.clip(z, levels[0], levels[-1]), levels=levels, cmap="viridis", norm=LogNorm())
+    ax.contour(Fn, D, z, levels=[0.2, 0.3, 0.5, 1.0, 2.0, 5.0], colors="k", linewidths=0.5)
+    fig.colorbar(cs, ax=ax, label="Maximum crossover frequency [Hz]", ticks=[0.1, 0.2, 0.5, 1, 2, 5, 10], format="%g")
     ax.set_xscale("log")
     ax.set_xlabel("Natural frequency [Hz]")
     ax.set_ylabel("Time delay [s]")
@@ -106,5 +108,28 @@ def plot_crossover_map(m, recipe, path: str) -> None:
         ax.plot([fn_cnc], [m.delays_s[0]], "ws", mec="k")
         ax.annotate("CNC mill", (fn_cnc, m.delays_s[0]), textcoords="offset points", xytext=(-30, 8), color="w")
     ax.set_title("Largest stable crossover of an integral force loop (exact delay)", fontsize=10)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def plot_force_bode(models: Sequence, labels: Sequence[str], path: str, title: str) -> None:
+    """Fig. 31: Bode plot of the force model F/z* (exact delay) for several model variants."""
+    from fswmpc.models.process import force_factors
+
+    f = np.logspace(-2, 2, 2000)
+    w = 2 * np.pi * f
+    fig, (axm, axp) = plt.subplots(2, 1, figsize=(6.5, 6.0), sharex=True, constrained_layout=True)
+    for i, (m, label) in enumerate(zip(models, labels, strict=True)):
+        fac = force_factors(m)
+        axm.loglog(f, fac.magnitude(w), color=_color("", i), label=label)
+        axp.semilogx(f, np.degrees(fac.phase(w)), color=_color("", i), label=label)
+    axm.set_ylabel("Magnitude [N/mm]")
+    axp.set_ylabel("Phase [deg]")
+    axp.set_xlabel("Frequency [Hz]")
+    axp.set_ylim(-360, 90)
+    for ax in (axm, axp):
+        ax.grid(True, which="both", lw=0.4, alpha=0.5)
+    axm.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
     fig.savefig(path, dpi=130)
     plt.close(fig)

@@ -12,7 +12,7 @@ def register(sub) -> None:
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", metavar="PNG", help="write the map as a contour plot")
-    p.add_argument("--delays", default="0:0.25:26", help="delay grid start:stop:count in s (default 0:0.25:26)")
+    p.add_argument("--delays", default="0:0.35:36", help="delay grid start:stop:count in s (default 0:0.35:36)")
     p.add_argument("--fn", default="0.5:5:24", help="natural frequency grid start:stop:count in Hz, log-spaced")
     p.set_defaults(func=run)
 
