@@ -105,3 +105,38 @@ def test_recipe_file_round_trip(tmp_path):
     path = tmp_path / "r.toml"
     path.write_text(recipe_text().replace("Kp_T = 0.04", "Kp_T = 0.05"))
     assert load_recipe(path).model.Kp_T == 0.05
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_ANY = st.one_of(
+    st.none().map(lambda _: "text"),
+    st.booleans(),
+    st.integers(-10**6, 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=5),
+    st.lists(st.floats(-1e3, 1e3), max_size=3),
+)
+_FIELDS = [
+    ("model", k) for k in ("Kp_T", "tau_T", "Td_T", "Kp_W", "Kp_Z", "K_F", "tau_z", "zeta", "fn_hz", "Td_F")
+] + [("limits", k) for k in ("rpm_min", "rpm_max", "z_min_mm", "z_max_mm", "rpm_rate", "z_rate")] + [
+    ("cell", "robot_rate_hz"),
+    ("cell", "seed"),
+    ("weld", "T_ref_degC"),
+    ("weld", "loops"),
+    ("plant", "Td_T"),
+]
+
+
+@settings(max_examples=150, deadline=None)
+@given(field=st.sampled_from(_FIELDS), value=_ANY)
+def test_any_value_is_accepted_or_named(recipe_data, field, value):
+    """Whatever a user writes into a recipe, the result is a recipe or a ConfigError naming the key."""
+    section, key = field
+    data = copy.deepcopy(recipe_data)
+    data.setdefault(section, {})[key] = value
+    try:
+        recipe_from_dict(data, "fuzz.toml")
+    except ConfigError as exc:
+        assert str(exc).startswith("fuzz.toml: [")

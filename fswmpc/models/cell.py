@@ -39,7 +39,6 @@ from fswmpc.models.discrete import DelayedBlock
 from fswmpc.models.process import force_state_space, temperature_state_space
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
-from fswmpc.signals import revolution_average
 
 
 @dataclass(frozen=True)
@@ -260,12 +259,12 @@ class SimulatedCell:
         return arr
 
     def _interp(self, j: np.ndarray, rate: float, *arrays: np.ndarray) -> list[np.ndarray]:
-        """Plant-rate arrays linearly interpolated at the sample instants tau = j / rate."""
+        """Plant-rate arrays linearly interpolated at the sample instants tau = j / rate (j contiguous)."""
         pos = j * (1.0 / (rate * self.dt)) + self.pad
-        i = pos.astype(np.int64)
-        f = pos - i
-        i1 = i + 1
-        return [x[i] + f * (x[i1] - x[i]) for x in arrays]
+        i0 = int(pos[0])
+        i1 = int(pos[-1]) + 2
+        grid = np.arange(i0, i1, dtype=float)
+        return [np.interp(pos, grid, x[i0:i1]) for x in arrays]
 
     def _indices(self, rate: float, t0: float, t1: float) -> np.ndarray:
         """Sample indices j (sample at tau = j/rate) with t in (t0, t1], within computed plant time."""
@@ -274,19 +273,32 @@ class SimulatedCell:
         j1 = int(math.floor(tau1 * rate + 1e-9))
         return np.arange(j0, max(j0, j1 + 1))
 
-    def thermocouple_samples(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Raw 333 Hz samples with t in (t0, t1]: (t, probe degC, shoulder degC, rotation angle rad)."""
+    def _tc(self, j: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Probe and shoulder samples [degC] and rotation angle [rad] at thermocouple samples j."""
         cell = self.recipe.cell
-        j = self._indices(self.tc_rate, t0, t1)
-        if len(j) == 0:
-            e = np.empty(0)
-            return e, e, e, e
         noise = self._noise("tc", int(j[-1]) + 1)
         T, th = self._interp(j, self.tc_rate, self.T_dev, self.theta)
         T = T + self.op.T_degC
         th = th + self.tc_phase
-        probe = T + cell.T_ripple_probe_degC * np.sin(th) + noise[0, j]
-        shoulder = T + (cell.shoulder_offset_degC + cell.T_ripple_shoulder_degC * np.sin(th + 0.6)) + noise[1, j]
+        sl = slice(int(j[0]), int(j[-1]) + 1)  # j is contiguous
+        probe = T + cell.T_ripple_probe_degC * np.sin(th) + noise[0, sl]
+        shoulder = T + (cell.shoulder_offset_degC + cell.T_ripple_shoulder_degC * np.sin(th + 0.6)) + noise[1, sl]
+        return probe, shoulder, th
+
+    def _force(self, j: np.ndarray) -> np.ndarray:
+        """Axial force samples [N] at dynamometer samples j."""
+        noise = self._noise("f", int(j[-1]) + 1)
+        F, th = self._interp(j, self.f_rate, self.F_dev, self.theta)
+        sl = slice(int(j[0]), int(j[-1]) + 1)
+        return (F + self.op.F_N) + self.recipe.cell.F_ripple_N * np.sin(th + self.f_phase) + noise[sl]
+
+    def thermocouple_samples(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Raw 333 Hz samples with t in (t0, t1]: (t, probe degC, shoulder degC, rotation angle rad)."""
+        j = self._indices(self.tc_rate, t0, t1)
+        if len(j) == 0:
+            e = np.empty(0)
+            return e, e, e, e
+        probe, shoulder, th = self._tc(j)
         return j / self.tc_rate - self.W, probe, shoulder, np.mod(th, 2 * np.pi)
 
     def force_samples(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
@@ -295,26 +307,30 @@ class SimulatedCell:
         if len(j) == 0:
             e = np.empty(0)
             return e, e
-        noise = self._noise("f", int(j[-1]) + 1)
-        F, th = self._interp(j, self.f_rate, self.F_dev, self.theta)
-        F = F + self.op.F_N
-        th = th + self.f_phase
-        return j / self.f_rate - self.W, F + self.recipe.cell.F_ripple_N * np.sin(th) + noise[j]
+        return j / self.f_rate - self.W, self._force(j)
+
+    def _revolution(self, rate: float, t_now: float, period_s: float) -> np.ndarray:
+        """Sample indices of the revolution window (t_now - period, t_now] of
+        :func:`fswmpc.signals.revolution_average`, selected by index; the latest sample if empty."""
+        j = self._indices(rate, t_now - period_s, t_now)
+        return j if len(j) else self._indices(rate, t_now - 2.0 / rate, t_now)[-1:]
 
     def measure(self, t_s: float | None = None) -> Measurement:
         """Revolution averages of the sensors at ``t_s`` (default: now)."""
         t_now = self.t_s if t_s is None else t_s
-        rpm = self.applied[0]
-        window = 60.0 / rpm + 2.0 / self.tc_rate
-        tt, probe, shoulder, _ = self.thermocouple_samples(t_now - window, t_now)
-        tf, F = self.force_samples(t_now - window, t_now)
+        rpm, z = self.applied
+        period = 60.0 / rpm
+        j = self._revolution(self.tc_rate, t_now, period)
+        probe, shoulder, _ = self._tc(j)
+        jf = self._revolution(self.f_rate, t_now, period)
+        n, nf = len(j), len(jf)
         return Measurement(
             t_s=t_now,
-            T_probe_degC=revolution_average(tt, probe, t_now, rpm),
-            T_shoulder_degC=revolution_average(tt, shoulder, t_now, rpm),
-            F_N=revolution_average(tf, F, t_now, rpm),
+            T_probe_degC=float(np.add.reduce(probe)) / n,
+            T_shoulder_degC=float(np.add.reduce(shoulder)) / n,
+            F_N=float(np.add.reduce(self._force(jf))) / nf,
             rpm_applied=rpm,
-            z_applied_mm=self.applied[1],
+            z_applied_mm=z,
         )
 
     # ------------------------------------------------------------------ truth
