@@ -140,6 +140,16 @@ class WeldParams:
     F_ref_N: list[list[float]] = spec([[0.0, 4000.0]], unit="N", doc="axial force set-point steps")
 
 
+@dataclass(frozen=True)
+class SupervisorParams:
+    """Safety limits of the live weld (:mod:`fswmpc.runtime.supervisor`)."""
+
+    T_max_degC: float = spec(575.0, unit="degC", doc="abort above this probe temperature (below the solidus)")
+    F_max_N: float = spec(9000.0, unit="N", doc="abort above this axial force", gt=0)
+    hold_timeout_s: float = spec(0.5, unit="s", doc="abort when sensors stay unusable this long", gt=0)
+    frozen_s: float = spec(0.5, unit="s", doc="bit-identical sensor averages this long mean a frozen sensor", gt=0)
+
+
 CONTROLLER_PARAMS: dict[str, type] = {"integral": IntegralParams}
 
 
@@ -154,6 +164,7 @@ class Recipe:
     plant: ModelParams
     cell: CellParams
     weld: WeldParams
+    supervisor: SupervisorParams
     source: str
     raw: dict[str, Any] = dataclasses.field(repr=False, compare=False)
 
@@ -188,7 +199,7 @@ def _check_schedule(points: list[list[float]], source: str, where: str) -> None:
 
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     """Validate a parsed recipe table (see module docstring)."""
-    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld"}
+    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"}
     for key in data:
         if key not in known:
             raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
@@ -254,7 +265,14 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     _check_schedule(weld.F_ref_N, source, "[weld] F_ref_N")
     if weld.settle_s >= weld.duration_s:
         raise ConfigError(source, "[weld] settle_s", "must be shorter than duration_s")
-    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, source, data)
+    supervisor = build(SupervisorParams, data.get("supervisor", {}), source, "supervisor")
+    _require(
+        supervisor.T_max_degC < cell.solidus_degC,
+        source,
+        "[supervisor] T_max_degC",
+        f"must be below the solidus ([cell] solidus_degC = {cell.solidus_degC:g})",
+    )
+    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data)
     # Imported here: the delay budget lives with the simulated cell, one place.
     from fswmpc.models.cell import delay_budget
 

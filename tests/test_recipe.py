@@ -54,6 +54,8 @@ BAD = [
     ("cell", "robot_rate_hz", 40.0, "robot_rate_hz"),
     ("cell", "seed", 1.5, "expected an integer"),
     ("weld", "loops", "all", "one of"),
+    ("supervisor", "T_max_degC", 600.0, "below the solidus"),
+    ("supervisor", "hold_timeout_s", 0.0, "> 0"),
     ("weld", "T_ref_degC", [[5.0, 550.0], [1.0, 560.0]], "must not decrease"),
 ]
 
