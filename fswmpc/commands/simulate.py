@@ -9,8 +9,10 @@ def register(sub) -> None:
     from fswmpc.controllers import controller_names
     from fswmpc.scenarios import LOOPS, scenario_names
 
-    p = sub.add_parser("simulate", help="run a scenario in the simulated cell")
-    p.add_argument("--scenario", required=True, help=f"one of: {', '.join(scenario_names())}")
+    p = sub.add_parser("simulate", help="run a scenario or step-test program in the simulated cell")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--scenario", help=f"one of: {', '.join(scenario_names())}")
+    what.add_argument("--program", metavar="TOML", help="step-test program (plan-steps)")
     p.add_argument("--controller", default="integral", help=f"one of: {', '.join(controller_names())}")
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--loops", choices=LOOPS, help="override which loops are closed")
@@ -24,7 +26,14 @@ def register(sub) -> None:
 
 
 def prepared_scenario(args, recipe):
-    sc = resolve_scenario(args.scenario, recipe)
+    if getattr(args, "program", None):
+        from fswmpc.steptest import load_program, program_scenario
+
+        if args.loops:
+            raise CLIError("--loops does not apply to --program: a step test runs with open loops")
+        sc = program_scenario(load_program(args.program, recipe), recipe)
+    else:
+        sc = resolve_scenario(args.scenario, recipe)
     if args.loops:
         sc = sc.with_loops(args.loops)
     if args.duration is not None:

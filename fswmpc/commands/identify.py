@@ -1,0 +1,122 @@
+"""``fswmpc identify``: fit the recipe's [model] (eq. 7-8) to step-test logs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fswmpc.commands import CLIError, load_recipe_arg, print_json
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "identify",
+        help="fit the process model (eq. 7-8) to step-test logs; write a recipe with the fit",
+        description="Time-domain least squares of the recipe's [model] on weld logs (columns t_s, "
+        "rpm_cmd, z_cmd_mm, T_probe_degC, F_N; T_shoulder_degC optional), with 95%% confidence "
+        "intervals and the NRMSE per output. Plan the logs with fswmpc plan-steps.",
+    )
+    p.add_argument(
+        "logs", nargs="+", metavar="LOG", help="weld log CSV (fswmpc simulate --log, or the cell's)"
+    )
+    p.add_argument(
+        "--recipe",
+        help="base recipe: the cell's [cell] timing, [limits], prior [model] "
+        "(default: the paper's)",
+    )
+    p.add_argument(
+        "--segment",
+        action="append",
+        default=[],
+        metavar="T0:T1",
+        help="use only this window [s] of every log "
+        "(repeatable; default: segments around each step)",
+    )
+    p.add_argument(
+        "--temperature",
+        choices=("probe", "shoulder"),
+        default="probe",
+        help="thermocouple that the model's T is (default: probe)",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print JSON: {model: {Kp_T: {value, ci95}, ...}, fit: {...}}",
+    )
+    p.add_argument("--plot", metavar="PNG", help="plot measured vs model")
+    p.add_argument(
+        "--out", metavar="RECIPE", help="write the base recipe with [model] replaced by the fit"
+    )
+    p.set_defaults(func=run)
+
+
+def parse_segments(texts: list[str]) -> list[tuple[float, float]]:
+    out = []
+    for text in texts:
+        try:
+            a, b = (float(x) for x in text.split(":"))
+        except ValueError:
+            raise CLIError(f"--segment {text!r}: expected T0:T1 in seconds, e.g. 2:30") from None
+        if not b > a:
+            raise CLIError(f"--segment {text!r}: the end must be after the start")
+        out.append((a, b))
+    return out
+
+
+def run(args) -> int:
+    from fswmpc.logformat import LogFormatError, read_log
+    from fswmpc.models.identification import IdentificationError, fitted_recipe_table, identify
+
+    base = load_recipe_arg(args.recipe)
+    windows = parse_segments(args.segment)
+    try:
+        logs = [read_log(path) for path in args.logs]
+        result = identify(
+            logs, base, [windows] * len(logs) if windows else None, channel=args.temperature
+        )
+    except (LogFormatError, IdentificationError) as exc:
+        raise CLIError(str(exc)) from None
+    table = fitted_recipe_table(result, base)
+    if args.out:
+        import tomli_w
+
+        header = [
+            f"# fswmpc recipe: {base.source} with [model] identified by fswmpc identify from",
+            *[f"#   {log.source}" for log in result.logs],
+            "# NRMSE: " + ", ".join(f"{k} {v.nrmse:.3f}" for k, v in result.outputs.items()),
+            "",
+        ]
+        Path(args.out).write_text("\n".join(header) + tomli_w.dumps(table))
+    if args.plot:
+        from fswmpc.plots import plot_identification
+
+        plot_identification(result, args.plot)
+    if args.json:
+        print_json(result.to_json())
+        return 0
+    print(
+        f"identified from {len(result.logs)} log(s), {len(result.segments)} segment(s), base "
+        f"{base.source}"
+    )
+    print(f"{'param':<7} {'value':>11} {'95% interval':>25} {'base':>10}  unit")
+    for name, e in result.estimates.items():
+        print(
+            f"{name:<7} {e.value:11.5g} [{e.ci95[0]:11.5g}, {e.ci95[1]:11.5g}] {e.prior:10.4g}  "
+            f"{e.unit}"
+        )
+    for col, o in result.outputs.items():
+        print(
+            f"{col}: NRMSE {o.nrmse:.3f} (fit {100 * (1 - o.nrmse):.1f}%), residual RMS "
+            f"{o.residual_rms:.3g}"
+        )
+    m = result.model
+    decoupling = base.controller("integral").Khat_W
+    print(
+        f"static decoupling Kp_W*K_F = {m.Kp_W * m.K_F:.4g} rpm/mm ([controller.integral] Khat_W "
+        f"= {decoupling:g})"
+    )
+    for w in result.warnings:
+        print(f"warning: {w}")
+    for name, path in (("plot", args.plot), ("recipe", args.out)):
+        if path:
+            print(f"{name}: {path}")
+    return 0
