@@ -25,11 +25,22 @@ How the model meets the log
   Td_T + Td_F by those latencies (``io_delay_s``); the fit models that. The
   coupled response is solved by fixed-point iteration over the whole log
   (exact: the loop holds a delay, so each pass fixes a longer prefix).
-* **Ripple and noise.** The logged signals are revolution averages; what is
-  left of the ripple at spindle frequency is zero-mean and fast, so it enters
-  the criterion as noise and does not bias the output-error estimate.
-  Outputs are weighted by their residual RMS (two passes), per-segment output
-  offsets are projected out (so slow drift between steps costs nothing).
+* **The revolution average.** The logged signals are means over the last
+  spindle revolution; the model output is the same mean (exact, by an
+  integrator appended to each block), which also makes the sampled response,
+  and so the criterion, smooth in the delays.
+* **Ripple and noise.** What is left of the ripple at spindle frequency after
+  the revolution average is zero-mean and fast, so it enters the criterion as
+  noise and does not bias the output-error estimate. Outputs are weighted by
+  their residual RMS (iterated), per-segment output offsets are projected out
+  (so slow drift between steps costs nothing).
+
+Limits of 20 Hz logs (measured on the simulated cell, see the tests): gains,
+fn, zeta and the delays come out within a few percent / milliseconds; Table
+1's tau_T = 0.04 s, shorter than the 50 ms log period, scatters by about
++-15 % between noise seeds (its interval says so), as does the double-zero
+tau_z by up to about 10 %; neither moves the margins of the paper's
+controller by more than 0.2 dB / 0.5 deg.
 
 Segments
 --------
@@ -633,9 +644,9 @@ def _initial_guess(
     h = 0.5 * min(d.timing.period_s for d in datas)
     td_max = min(TD_MAX_S, max(2.0, 3.0 * max(prior.Td_T, prior.Td_F)))
     td_grid = np.arange(math.ceil(lo[2] / h), math.floor(td_max / h) + 1) * h
-    tau_grid = np.geomspace(0.01, 2.0, 12)
-    fn_grid = np.geomspace(0.15, min(5.0, 0.9 * hi[7]), 16)
-    zeta_grid = (0.05, 0.1, 0.15, 0.2, 0.3, 0.45, 0.7, 1.0)
+    tau_grid = np.geomspace(0.01, 2.0, 10)
+    fn_grid = np.geomspace(0.15, min(5.0, 0.9 * hi[7]), 11)
+    zeta_grid = (0.06, 0.12, 0.2, 0.35, 0.6, 1.0)
     shapes_T = [prior.replace(tau_T=float(tau)) for tau in tau_grid]
     shapes_F = [prior.replace(fn_hz=float(fn), zeta=float(z)) for fn in fn_grid for z in zeta_grid]
     rss_T = np.array(
