@@ -3,10 +3,10 @@
 * :class:`Profile` -- a time function built from steps, linear segments and a
   sinusoid: set-point schedules, open-loop command programs and disturbances.
 * :func:`revolution_average` -- the one decimation from sensor rate (333 Hz
-  thermocouples, 2500 Hz force) to the control rate: the mean over the last
-  spindle revolution. It nulls the ripple at the rotation frequency and its
-  harmonics (exactly when a revolution holds a whole number of samples) at the
-  cost of half a revolution of delay, which the cell's delay budget accounts for.
+  thermocouples, 2500 Hz force) to the control rate: the mean over exactly the
+  last spindle revolution of the linearly joined samples. It cancels the
+  ripple at the rotation frequency and its harmonics at the cost of half a
+  revolution of delay, which the cell's delay budget accounts for.
 * :func:`fit_sinusoid` -- amplitude and phase at a known frequency by least
   squares (with offset and drift), for phase-lag / magnitude-ratio metrics.
 """
@@ -103,18 +103,32 @@ class Profile:
 
 
 def revolution_average(t: np.ndarray, x: np.ndarray, t_now: float, rpm: float) -> float:
-    """Mean of the samples ``x`` taken in (t_now - one revolution, t_now].
+    """Mean over exactly one spindle revolution (60/rpm s) ending at the newest sample at or before ``t_now``.
 
-    With fewer than one sample in the window (very high speed) the latest sample is used.
+    The samples are joined linearly, so the window is one revolution long even
+    when a revolution holds a fractional number of samples (333 Hz gives 7-12
+    samples per revolution): the ripple at spindle frequency cancels to well
+    below a thousandth of its amplitude instead of leaving up to one sample's
+    share of it. The average lags by half a revolution plus the newest sample's
+    age. Without a sample before the window the plain mean of the window's
+    samples is used; with a single sample, that sample.
     """
     period = 60.0 / max(abs(rpm), 1e-6)
     hi = int(t.searchsorted(t_now, side="right"))
-    lo = int(t.searchsorted(t_now - period, side="right"))
     if hi == 0:
         raise ValueError("no samples at or before t_now")
-    if hi <= lo:
+    t_end = float(t[hi - 1])
+    t_lo = t_end - period
+    lo = int(t.searchsorted(t_lo, side="right"))  # first sample inside the window
+    if lo >= hi - 1:
         return float(x[hi - 1])
-    return float(np.add.reduce(x[lo:hi])) / (hi - lo)
+    if lo == 0:
+        return float(np.add.reduce(x[lo:hi])) / (hi - lo)
+    ts, xs = t[lo - 1 : hi], x[lo - 1 : hi]
+    t0, t1, x0, x1 = float(ts[0]), float(ts[1]), float(xs[0]), float(xs[1])
+    x_lo = x0 + (x1 - x0) * (t_lo - t0) / (t1 - t0)
+    area = 0.5 * (x_lo + x1) * (t1 - t_lo) + float(np.trapezoid(xs[1:], ts[1:]))
+    return area / period
 
 
 def revolution_window_samples(rate_hz: float, rpm: float) -> int:

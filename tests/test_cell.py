@@ -72,7 +72,7 @@ def test_delay_budget_parts(recipe):
     assert b.total_s == 0.4
     assert b.link_s + b.robot_wait_s + b.filter_s + b.transport_s == pytest.approx(0.4)
     assert b.robot_wait_s == pytest.approx(0.05)
-    assert b.filter_s == pytest.approx(0.015)
+    assert b.filter_s == pytest.approx(0.015 + 0.5 / 333.0)  # half a revolution + half a sample
 
 
 def test_sensor_rates_and_ripple(recipe):

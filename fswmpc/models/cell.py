@@ -39,6 +39,7 @@ from fswmpc.models.discrete import DelayedBlock
 from fswmpc.models.process import force_state_space, temperature_state_space
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
+from fswmpc.signals import revolution_average
 
 
 @dataclass(frozen=True)
@@ -60,15 +61,17 @@ def delay_budget(recipe: Recipe, loop: str, which: str = "plant", rpm: float | N
     """Split Td_T (loop ``"T"``) or Td_F (``"F"``) of the plant (or ``"model"``).
 
     The robot waits on average half its period for the next tick; the
-    revolution average delays by half a revolution at ``rpm`` (default: the
-    operating point).
+    revolution average lags by half a revolution at ``rpm`` (default: the
+    operating point) plus, on average, half a sample period of its sensor.
     """
     params = recipe.plant if which == "plant" else recipe.model
     total = params.Td_T if loop == "T" else params.Td_F
     rpm = recipe.operating_point.rpm if rpm is None else rpm
-    link = recipe.cell.link_latency_s
-    robot = 0.5 / recipe.cell.robot_rate_hz
-    filt = 0.5 * 60.0 / rpm
+    cell = recipe.cell
+    link = cell.link_latency_s
+    robot = 0.5 / cell.robot_rate_hz
+    sensor_rate = cell.tc_rate_hz if loop == "T" else cell.force_rate_hz
+    filt = 0.5 * 60.0 / rpm + 0.5 / sensor_rate
     return DelayBudget(total, link, robot, filt, total - link - robot - filt)
 
 
@@ -309,26 +312,21 @@ class SimulatedCell:
             return e, e
         return j / self.f_rate - self.W, self._force(j)
 
-    def _revolution(self, rate: float, t_now: float, period_s: float) -> np.ndarray:
-        """Sample indices of the revolution window (t_now - period, t_now] of
-        :func:`fswmpc.signals.revolution_average`, selected by index; the latest sample if empty."""
-        j = self._indices(rate, t_now - period_s, t_now)
-        return j if len(j) else self._indices(rate, t_now - 2.0 / rate, t_now)[-1:]
-
     def measure(self, t_s: float | None = None) -> Measurement:
-        """Revolution averages of the sensors at ``t_s`` (default: now)."""
+        """Revolution averages (:func:`fswmpc.signals.revolution_average`) of the sensors at ``t_s``."""
         t_now = self.t_s if t_s is None else t_s
         rpm, z = self.applied
-        period = 60.0 / rpm
-        j = self._revolution(self.tc_rate, t_now, period)
+        t_from = t_now - 60.0 / rpm
+        j = self._indices(self.tc_rate, t_from - 2.0 / self.tc_rate, t_now)
         probe, shoulder, _ = self._tc(j)
-        jf = self._revolution(self.f_rate, t_now, period)
-        n, nf = len(j), len(jf)
+        tt = j / self.tc_rate - self.W
+        jf = self._indices(self.f_rate, t_from - 2.0 / self.f_rate, t_now)
+        tf = jf / self.f_rate - self.W
         return Measurement(
             t_s=t_now,
-            T_probe_degC=float(np.add.reduce(probe)) / n,
-            T_shoulder_degC=float(np.add.reduce(shoulder)) / n,
-            F_N=float(np.add.reduce(self._force(jf))) / nf,
+            T_probe_degC=revolution_average(tt, probe, t_now, rpm),
+            T_shoulder_degC=revolution_average(tt, shoulder, t_now, rpm),
+            F_N=revolution_average(tf, self._force(jf), t_now, rpm),
             rpm_applied=rpm,
             z_applied_mm=z,
         )
