@@ -1,0 +1,261 @@
+"""Driver of the robot command link over a serial line (docs/protocols/robot.md).
+
+:meth:`SerialRobotLink.send` writes one ``CMD`` frame with the next sequence
+number (1..65535, wrapping; 0 means "no command yet" in ``applied_seq``) and
+never resends: a command whose acknowledgement does not come within
+``ack_timeout_s`` is counted lost and :meth:`wait_ack` raises
+:class:`DeviceTimeout`. A reader thread decodes the robot's ACK, NAK and
+heartbeat frames (resynchronising after garbage), and the host heartbeat goes
+out whenever nothing was sent for ``heartbeat_s``, so the robot's watchdog
+sees the host even between welds. No frame from the robot for
+``link_timeout_s`` (its heartbeat is 5 Hz) is :class:`LinkLost` on every call
+until frames come back; each episode is counted.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import serial
+
+from fswmpc.drivers.config import RobotConfig
+from fswmpc.drivers.interfaces import CommandRefused, DeviceTimeout, LinkLost, RobotAck, RobotLink
+from fswmpc.drivers.robot_protocol import (
+    SEQ_MOD,
+    LineDecoder,
+    RobotNak,
+    RobotState,
+    encode_command,
+    encode_host_heartbeat,
+    parse_robot_frame,
+)
+from fswmpc.drivers.stream import open_serial
+
+_KEEP = 512  # acknowledgements / send times remembered
+
+
+@dataclass
+class RobotLinkStats:
+    """Counters of the robot link; latencies are command sent -> ACK received [s]."""
+
+    sent: int = 0
+    acked: int = 0
+    refused: int = 0
+    lost: int = 0  # acknowledgement not received within ack_timeout_s
+    heartbeats_sent: int = 0
+    heartbeats_received: int = 0
+    frames: int = 0
+    bad_frames: int = 0
+    garbage_bytes: int = 0
+    link_losses: int = 0
+    latencies_s: collections.deque = field(
+        default_factory=lambda: collections.deque(maxlen=100_000)
+    )
+
+
+class SerialRobotLink(RobotLink):
+    """The robot link on a pyserial port (see module docstring)."""
+
+    def __init__(self, config: RobotConfig):
+        self.config = config
+        self.stats = RobotLinkStats()
+        self._port: serial.Serial | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._cond = threading.Condition()
+        self._tx_lock = threading.Lock()
+        self._seq = 0
+        self._sent_at: collections.OrderedDict[int, float] = collections.OrderedDict()
+        self._acks: collections.OrderedDict[int, RobotAck | RobotNak] = collections.OrderedDict()
+        self._latest: RobotAck | None = None
+        self._failure: LinkLost | None = None
+        self._last_rx = 0.0
+        self._last_tx = 0.0
+        self._silent = False
+        self._decoder = LineDecoder(parse_robot_frame)
+
+    # ------------------------------------------------------------------ life cycle
+    def open(self) -> None:
+        if self.is_open:
+            return
+        self._port = open_serial(self.config)
+        self._failure = None
+        self._silent = False
+        self._decoder.buf.clear()
+        self._last_rx = self._last_tx = time.monotonic()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="robot-link", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._port is not None:
+            try:
+                self._port.cancel_read()
+            except Exception:
+                pass
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._port is not None:
+            try:
+                self._port.close()
+            except Exception:
+                pass
+        self._port = None
+        self._thread = None
+        with self._cond:
+            self._cond.notify_all()
+
+    @property
+    def is_open(self) -> bool:
+        return self._port is not None and self._thread is not None and self._thread.is_alive()
+
+    # ------------------------------------------------------------------ link state
+    def check_link(self) -> None:
+        """Raise :class:`LinkLost` if the port failed or the robot has been silent too long."""
+        if self._failure is not None:
+            raise self._failure
+        if self._port is None:
+            raise LinkLost("robot: link not open")
+        silent = time.monotonic() - self._last_rx
+        if silent > self.config.link_timeout_s:
+            raise LinkLost(
+                f"robot: no frame for {silent:.3f} s (link timeout {self.config.link_timeout_s} s)"
+            )
+
+    # ------------------------------------------------------------------ commands
+    def _write(self, frame: bytes) -> None:
+        try:
+            with self._tx_lock:
+                self._port.write(frame)
+                self._last_tx = time.monotonic()
+        except (serial.SerialException, OSError) as exc:
+            self._failure = LinkLost(f"robot: write to {self.config.port!r} failed: {exc}")
+            raise self._failure from exc
+
+    def send(self, rpm: float, z_mm: float) -> int:
+        """Send one command (w* rpm, z* mm); returns its sequence number."""
+        self.check_link()
+        if not (math.isfinite(rpm) and math.isfinite(z_mm)):
+            raise ValueError(f"robot command must be finite, got rpm={rpm}, z_mm={z_mm}")
+        with self._cond:
+            self._seq = self._seq % (SEQ_MOD - 1) + 1
+            seq = self._seq
+            frame = encode_command(seq, rpm, z_mm)
+            self._sent_at[seq] = time.monotonic()
+            self._acks.pop(seq, None)
+            while len(self._sent_at) > _KEEP:
+                self._sent_at.popitem(last=False)
+        self._write(frame)
+        self.stats.sent += 1
+        return seq
+
+    def wait_ack(self, seq: int, timeout_s: float | None = None) -> RobotAck:
+        """The acknowledgement of ``seq``: DeviceTimeout, CommandRefused or LinkLost otherwise."""
+        timeout = self.config.ack_timeout_s if timeout_s is None else timeout_s
+        deadline = self._sent_at.get(seq, time.monotonic()) + timeout
+        with self._cond:
+            while True:
+                reply = self._acks.get(seq)
+                if isinstance(reply, RobotNak):
+                    raise CommandRefused(seq, reply.code)
+                if reply is not None:
+                    return reply
+                self.check_link()
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.stats.lost += 1
+                    raise DeviceTimeout(
+                        f"robot: no acknowledgement of command {seq} within {timeout} s"
+                    )
+                self._cond.wait(min(left, 0.05))
+
+    def state(self) -> RobotAck:
+        """The latest acknowledgement or heartbeat (robot phase, position, applied command)."""
+        self.check_link()
+        if self._latest is None:
+            raise DeviceTimeout("robot: no acknowledgement or heartbeat received yet")
+        return self._latest
+
+    @property
+    def latencies_s(self) -> list[float]:
+        return list(self.stats.latencies_s)
+
+    # ------------------------------------------------------------------ reader thread
+    def _run(self) -> None:
+        port = self._port
+        while not self._stop.is_set():
+            try:
+                data = port.read(max(1, port.in_waiting))
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                if not self._stop.is_set():
+                    self._failure = LinkLost(
+                        f"robot: serial port {self.config.port!r} failed: {exc}"
+                    )
+                with self._cond:
+                    self._cond.notify_all()
+                return
+            t = time.monotonic()
+            if data:
+                frames = self._decoder.feed(data)
+                d = self._decoder
+                self.stats.frames, self.stats.bad_frames, self.stats.garbage_bytes = (
+                    d.frames,
+                    d.bad_frames,
+                    d.garbage_bytes,
+                )
+                if frames:
+                    self._last_rx = t
+                    self._silent = False
+                    self._on_frames(frames, t)
+            if not self._silent and t - self._last_rx > self.config.link_timeout_s:
+                self._silent = True
+                self.stats.link_losses += 1
+            if t - self._last_tx >= self.config.heartbeat_s:
+                with self._cond:
+                    self._seq = self._seq % (SEQ_MOD - 1) + 1
+                    seq = self._seq
+                try:
+                    self._write(encode_host_heartbeat(seq))
+                except LinkLost:
+                    with self._cond:
+                        self._cond.notify_all()
+                    return
+                self.stats.heartbeats_sent += 1
+
+    def _on_frames(self, frames: list, t: float) -> None:
+        with self._cond:
+            for fr in frames:
+                if isinstance(fr, RobotNak):
+                    self._acks[fr.seq] = fr
+                    self.stats.refused += 1
+                    continue
+                assert isinstance(fr, RobotState)
+                is_ack = fr.kind == "ACK"
+                sent = self._sent_at.get(fr.seq) if is_ack else None
+                ack = RobotAck(
+                    t_s=t,
+                    seq=fr.seq if is_ack else None,
+                    applied_seq=fr.applied_seq,
+                    rpm_applied=fr.rpm,
+                    z_applied_mm=fr.z_mm,
+                    phase=fr.phase,
+                    position_mm=fr.position_mm,
+                    host_link_ok=fr.link,
+                    latency_s=(t - sent) if sent is not None else math.nan,
+                )
+                self._latest = ack
+                if is_ack:
+                    if sent is not None and fr.seq not in self._acks:
+                        self.stats.acked += 1
+                        self.stats.latencies_s.append(t - sent)
+                    self._acks[fr.seq] = ack
+                else:
+                    self.stats.heartbeats_received += 1
+            while len(self._acks) > _KEEP:
+                self._acks.popitem(last=False)
+            self._cond.notify_all()

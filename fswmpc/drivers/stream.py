@@ -1,0 +1,267 @@
+"""Machinery shared by the streaming sensor drivers (thermocouples, force).
+
+* :func:`open_serial` -- a pyserial port from the cell file's serial settings.
+* :class:`SampleBuffer` -- the last ``buffer_s`` of samples, time-ordered, for
+  windowed reads (the revolution average) from the control thread.
+* :class:`FrameClock` -- host timestamps from the device's frame counter: the
+  sample of counter n is stamped ``anchor + n / rate``, with ``anchor`` the
+  earliest arrival seen (a lower envelope, allowed to creep up by 100 ppm for
+  clock drift). Bursty USB/serial delivery does not smear the timestamps,
+  gaps are counted from the counter, and a frame later than ``late_after_s``
+  behind its slot is counted late.
+* :class:`StreamDriver` -- a reader thread that drains the port continuously
+  (a 2500 Hz stream cannot wait for the control loop), decodes, stamps and
+  buffers the frames, and supervises the link: no valid frame for
+  ``link_timeout_s`` raises :class:`LinkLost` on every read until frames come
+  back (each episode counted); a failed port raises it until reopened.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import serial
+
+from fswmpc.drivers.config import SerialSettings, StreamConfig
+from fswmpc.drivers.interfaces import LinkLost, LinkStats
+
+DRIFT_PPM = 100.0
+
+
+def open_serial(settings: SerialSettings, timeout_s: float = 0.02) -> serial.Serial:
+    """Open the configured port; a missing or busy port is :class:`LinkLost`."""
+    try:
+        port = serial.Serial(
+            settings.port,
+            baudrate=settings.baudrate,
+            bytesize=settings.bytesize,
+            parity=settings.parity,
+            stopbits=settings.stopbits,
+            timeout=timeout_s,
+            write_timeout=0.5,
+        )
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise LinkLost(f"cannot open serial port {settings.port!r}: {exc}") from exc
+    port.reset_input_buffer()
+    return port
+
+
+class SampleBuffer:
+    """Time-ordered samples (t, columns) of the last ``capacity`` samples; thread-safe."""
+
+    def __init__(self, capacity: int, n_columns: int):
+        self.capacity = capacity
+        self.t = np.zeros(2 * capacity)
+        self.x = np.zeros((2 * capacity, n_columns))
+        self.lo = 0
+        self.hi = 0
+        self.lock = threading.Lock()
+
+    def extend(self, t: np.ndarray, x: np.ndarray) -> None:
+        n = len(t)
+        if n == 0:
+            return
+        with self.lock:
+            if n >= self.capacity:
+                t, x, n = t[-self.capacity :], x[-self.capacity :], self.capacity
+            if self.hi + n > len(self.t):
+                keep = min(self.hi - self.lo, self.capacity - n)
+                self.t[:keep] = self.t[self.hi - keep : self.hi]
+                self.x[:keep] = self.x[self.hi - keep : self.hi]
+                self.lo, self.hi = 0, keep
+            self.t[self.hi : self.hi + n] = t
+            self.x[self.hi : self.hi + n] = x
+            self.hi += n
+            if self.hi - self.lo > self.capacity:
+                self.lo = self.hi - self.capacity
+
+    def window(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the samples with t in (t0, t1]."""
+        with self.lock:
+            t = self.t[self.lo : self.hi]
+            j0 = int(np.searchsorted(t, t0, side="right"))
+            j1 = int(np.searchsorted(t, t1, side="right"))
+            return t[j0:j1].copy(), self.x[self.lo + j0 : self.lo + j1].copy()
+
+    def latest_t(self) -> float:
+        with self.lock:
+            return float(self.t[self.hi - 1]) if self.hi > self.lo else -math.inf
+
+    def __len__(self) -> int:
+        return self.hi - self.lo
+
+
+class FrameClock:
+    """Counter unwrapping, gap counting and host timestamps of one stream (see module doc)."""
+
+    def __init__(self, rate_hz: float, late_after_s: float, stats: LinkStats):
+        self.period = 1.0 / rate_hz
+        self.late_after_s = late_after_s
+        self.stats = stats
+        self.out_of_order = 0  # repeated or reordered counters (dropped)
+        self.t_last = -math.inf  # timestamps never go backwards, even across a reset
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (the next frame starts a new count and a new anchor)."""
+        self.n = -1  # unwrapped counter of the last frame
+        self.last_counter = -1
+        self.anchor = math.inf
+        self.t_anchor = 0.0
+        self._rejected_in_row = 0
+
+    def stamp(self, counter: int, t_recv: float) -> float | None:
+        """Host time of frame ``counter`` received at ``t_recv``; None if repeated/out of order."""
+        st = self.stats
+        if self.last_counter < 0:
+            self.n = 0
+        else:
+            d = (counter - self.last_counter) % 65536
+            if d == 0 or d > 32768:
+                self.out_of_order += 1
+                self._rejected_in_row += 1
+                if self._rejected_in_row > 8:  # the device restarted its counter
+                    self.reset()
+                return None
+            if d > 1:
+                st.counter_gaps += 1
+                st.missed_frames += d - 1
+            self.n += d
+        self._rejected_in_row = 0
+        self.last_counter = counter
+        offset = t_recv - self.n * self.period
+        if offset < self.anchor:
+            self.anchor = offset
+        else:
+            self.anchor = min(
+                offset, self.anchor + DRIFT_PPM * 1e-6 * max(t_recv - self.t_anchor, 0.0)
+            )
+        self.t_anchor = t_recv
+        late = offset - self.anchor
+        if late > self.late_after_s:
+            st.late_frames += 1
+        st.max_lateness_s = max(st.max_lateness_s, late)
+        t = max(self.anchor + self.n * self.period, self.t_last + 1e-9)
+        self.t_last = t
+        return t
+
+
+class StreamDriver:
+    """Reader thread + supervision of one streaming device (subclasses decode and buffer)."""
+
+    name = "stream"
+
+    def __init__(self, config: StreamConfig, n_columns: int):
+        self.config = config
+        self._stats = LinkStats()
+        self.clock = FrameClock(config.rate_hz, config.late_after_s, self._stats)
+        capacity = max(16, int(math.ceil(config.buffer_s * config.rate_hz)))
+        self.buffer = SampleBuffer(capacity, n_columns)
+        self._port: serial.Serial | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._failure: LinkLost | None = None
+        self._last_rx = 0.0
+        self._opened_at = 0.0
+        self._silent = False
+        self._decoder = self._make_decoder()
+
+    # ------------------------------------------------------------------ subclass hooks
+    def _make_decoder(self):
+        raise NotImplementedError
+
+    def _ingest(self, frames: list, t_recv: float) -> None:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ life cycle
+    def open(self) -> None:
+        if self.is_open:
+            return
+        self._decoder.buf.clear()
+        self.clock.reset()
+        self._failure = None
+        self._silent = False
+        self._port = open_serial(self.config)
+        self._opened_at = self._last_rx = time.monotonic()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._port is not None:
+            try:
+                self._port.cancel_read()
+            except Exception:
+                pass
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._port is not None:
+            try:
+                self._port.close()
+            except Exception:
+                pass
+        self._port = None
+        self._thread = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._port is not None and self._thread is not None and self._thread.is_alive()
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def stats(self) -> LinkStats:
+        """Counters since construction (frames, bad frames, garbage, gaps, late, link losses)."""
+        c, st = self._decoder.counts, self._stats
+        st.frames, st.garbage_bytes = c.frames, c.garbage_bytes
+        st.bad_frames = c.bad_frames + self.clock.out_of_order
+        return st
+
+    # ------------------------------------------------------------------ reader thread
+    def _run(self) -> None:
+        port = self._port
+        timeout = self.config.link_timeout_s
+        while not self._stop.is_set():
+            try:
+                data = port.read(max(1, port.in_waiting))
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                if not self._stop.is_set():
+                    self._failure = LinkLost(
+                        f"{self.name}: serial port {self.config.port!r} failed: {exc}"
+                    )
+                return
+            t = time.monotonic()
+            if data:
+                frames = self._decoder.feed(data)
+                if frames:
+                    # after a silent link the counter still tells what was missed
+                    # and keeps the device's time base; a restarted device resets it
+                    self._silent = False
+                    self._ingest(frames, t)
+                    self._last_rx = t
+            if not self._silent and t - self._last_rx > timeout:
+                self._silent = True
+                self._stats.link_losses += 1
+
+    def check_link(self, now: float | None = None) -> None:
+        """Raise :class:`LinkLost` if the port failed or the stream is silent."""
+        if self._failure is not None:
+            raise self._failure
+        if self._port is None:
+            raise LinkLost(f"{self.name}: not open")
+        now = time.monotonic() if now is None else now
+        silent_s = now - self._last_rx
+        if silent_s > self.config.link_timeout_s:
+            raise LinkLost(
+                f"{self.name}: no valid frame for {silent_s:.3f} s "
+                f"(link timeout {self.config.link_timeout_s} s)"
+            )
