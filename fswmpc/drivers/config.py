@@ -165,6 +165,9 @@ class ForceConfig(StreamConfig):
     frozen_after_s: float = spec(
         0.1, unit="s", doc="bit-identical axial samples for this long = frozen", gt=0
     )
+    late_after_s: float = spec(
+        0.02, unit="s", doc="a frame arriving later than this after its slot is late", gt=0
+    )
 
     full_scale_V: float = spec(10.0, unit="V", doc="ADC input range is +-full_scale_V", gt=0)
     N_per_V: tuple[float, float, float] = spec(

@@ -11,9 +11,10 @@ revolution. The axial force carries a +-750 N ripple at the spindle frequency
 nulls it and its harmonics, where a low-pass filter of the same delay would
 only attenuate it, and it costs half a revolution of delay (15 ms at 2000
 rpm), which the recipe's delay budget already holds. Before averaging,
-axial samples farther than ``spike_N`` from the window's median are rejected
-as spikes (counted on the reading); a saturated ADC channel or an amplifier
-overload flags the reading.
+axial samples farther than ``spike_N`` from the window's median are taken as
+spikes (counted on the reading) and bridged by linear interpolation between
+their good neighbours, so the average still spans one whole revolution; a
+saturated ADC channel or an amplifier overload flags the reading.
 """
 
 from __future__ import annotations
@@ -96,13 +97,14 @@ class Dynamometer(StreamDriver, ForceSensor):
         now = time.monotonic() if t_s is None else t_s
         self.check_link()
         period = 60.0 / max(abs(rpm), 1e-6)
-        t, x = self.buffer.window(now - period - 2.0 * self.clock.period, now)
+        t, x = self.buffer.window(now - 2.0 * period - self.config.stale_after_s, now)
         latest = float(t[-1]) if len(t) else self.buffer.latest_t()
         if not len(t):
             state = ChannelState("stale" if math.isfinite(latest) else "no_data")
             return ForceReading(now, math.nan, (math.nan,) * 3, 0, 0, False, state)
         # average the last whole revolution that has arrived (not a partial one ending at now)
-        t_ref = min(now, latest)
+        # (half a sample past the newest one, so float rounding never adds a sample to the window)
+        t_ref = min(now, latest) + 0.5 * self.clock.period
         F = self.forces_N(x[:, :3])
         axial = F[:, self.axial]
         in_rev = t > t_ref - period
@@ -110,8 +112,9 @@ class Dynamometer(StreamDriver, ForceSensor):
         good = np.abs(axial - med) <= self.config.spike_N
         n_spikes = int((~good & in_rev).sum())
         if good.any():
-            tg, Fg = t[good], F[good]
-            vals = [revolution_average(tg, Fg[:, a], t_ref, rpm) for a in range(3)]
+            if not good.all():  # bridge spikes linearly: the revolution stays whole, ripple-free
+                F = np.column_stack([np.interp(t, t[good], F[good, a]) for a in range(3)])
+            vals = [revolution_average(t, F[:, a], t_ref, rpm) for a in range(3)]
         else:
             vals = [math.nan] * 3
         if now - latest > self.config.stale_after_s:
@@ -127,7 +130,13 @@ class Dynamometer(StreamDriver, ForceSensor):
         saturated = bool(x[in_rev, _SAT].any()) if in_rev.any() else bool(x[-1, _SAT])
         n = int(in_rev.sum())
         return ForceReading(
-            t_ref, vals[self.axial], (vals[0], vals[1], vals[2]), n, n_spikes, saturated, state
+            t_ref - 0.5 * self.clock.period,
+            vals[self.axial],
+            (vals[0], vals[1], vals[2]),
+            n,
+            n_spikes,
+            saturated,
+            state,
         )
 
     def samples(self, t0: float, t1: float) -> dict[str, np.ndarray]:

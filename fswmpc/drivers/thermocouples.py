@@ -77,11 +77,12 @@ class ThermocoupleReceiver(StreamDriver, TemperatureReceiver):
         now = time.monotonic() if t_s is None else t_s
         self.check_link()
         period = 60.0 / max(abs(rpm), 1e-6)
-        t, x = self.buffer.window(now - period - 2.0 * self.clock.period, now)
+        t, x = self.buffer.window(now - 2.0 * period - self.config.stale_after_s, now)
         latest = float(t[-1]) if len(t) else self.buffer.latest_t()
         stale = now - latest > self.config.stale_after_s
         # average the last whole revolution that has arrived (not a partial one ending at now)
-        t_ref = min(now, latest) if math.isfinite(latest) else now
+        # (half a sample past the newest one, so float rounding never adds a sample to the window)
+        t_ref = min(now, latest) + 0.5 * self.clock.period if math.isfinite(latest) else now
         out = {}
         for name, col, raw_col, flag in (
             ("probe", _PROBE, _PROBE_RAW, 2),
@@ -107,7 +108,12 @@ class ThermocoupleReceiver(StreamDriver, TemperatureReceiver):
                 state = ChannelState("frozen", run.since) if frozen else ChannelState("ok")
             out[name] = (value, state)
         return TemperatureReading(
-            t_ref, out["probe"][0], out["shoulder"][0], out["probe"][1], out["shoulder"][1], len(t)
+            t_ref - 0.5 * self.clock.period,
+            out["probe"][0],
+            out["shoulder"][0],
+            out["probe"][1],
+            out["shoulder"][1],
+            int(np.count_nonzero(t > t_ref - period)),
         )
 
     def samples(self, t0: float, t1: float) -> dict[str, np.ndarray]:

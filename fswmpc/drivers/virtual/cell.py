@@ -118,6 +118,9 @@ class VirtualCell:
         self.started = True
         try:
             self.spindle.start()
+            self.streams.step(
+                self.now_s()
+            )  # the drive's registers hold plant values from the start
             for name, target in (
                 ("vcell-streams", self.streams.run),
                 ("vcell-robot", self.robot.run),

@@ -51,6 +51,8 @@ FAULT_KINDS: dict[str, tuple[tuple[str, ...], str]] = {
         "`value` N (default 20000) added to the axial force for `duration` (default 4 ms)",
     ),
 }
+#: Modbus exception codes a server may answer with (application protocol v1.1b3).
+MODBUS_EXCEPTION_CODES = (1, 2, 3, 4, 5, 6, 7, 8, 10, 11)
 _KEYS = {"n": "count", "value": "value", "code": "code", "delay": "delay_s"}
 
 
@@ -89,6 +91,11 @@ class Fault:
             raise ValueError(f"fault {self.kind}:{self.target}: delay must be > 0")
         if not 1 <= self.code <= 255:
             raise ValueError(f"fault {self.kind}:{self.target}: code must be 1..255")
+        if self.kind == "modbus_exception" and self.code not in MODBUS_EXCEPTION_CODES:
+            raise ValueError(
+                f"fault modbus_exception: code {self.code} is not a Modbus exception code; "
+                f"allowed: {', '.join(map(str, MODBUS_EXCEPTION_CODES))}"
+            )
 
     @property
     def stop_s(self) -> float:

@@ -34,7 +34,6 @@ from fswmpc.drivers.virtual.cell import VirtualCell
 from fswmpc.drivers.virtual.pty import PtyPort
 
 _TABLE_OF_FC = {3: "holding", 4: "input"}
-MODBUS_EXCEPTION_CODES = tuple(int(c) for c in ExcCodes)
 
 
 def encode_register(spec: RegisterSpec, value: float) -> list[int]:

@@ -1,0 +1,59 @@
+"""Fixtures for the driver tests: a virtual cell per test, always stopped."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+
+from fswmpc.drivers.virtual import VirtualCell, VirtualOptions
+from fswmpc.recipe import load_recipe
+from fswmpc.scenarios import get_scenario
+
+
+@pytest.fixture(scope="session")
+def recipe():
+    return load_recipe()
+
+
+@pytest.fixture
+def make_cell(recipe) -> Iterator[Callable[..., VirtualCell]]:
+    """Start virtual cells (fig20: steady traverse at the operating point); stops them after."""
+    cells: list[VirtualCell] = []
+
+    def make(approach_s: float = 0.0, scenario: str = "fig20", **kw) -> VirtualCell:
+        opts = kw.pop("options", None) or VirtualOptions(approach_s=approach_s)
+        cell = VirtualCell(recipe, get_scenario(scenario, recipe), options=opts, **kw).start()
+        cells.append(cell)
+        return cell
+
+    threads_before = set(threading.enumerate())
+    yield make
+    for cell in cells:
+        cell.check()
+        cell.stop()
+    # every thread the test started (devices, drivers) must be gone
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        left = [t for t in threading.enumerate() if t not in threads_before and t.is_alive()]
+        if not left:
+            break
+        time.sleep(0.05)
+    assert not left, f"threads left running: {[t.name for t in left]}"
+
+
+def _wait_until(cond: Callable[[], bool], timeout_s: float = 2.0, step_s: float = 0.01) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(step_s)
+    return cond()
+
+
+@pytest.fixture
+def wait_until():
+    """``wait_until(cond, timeout_s)``: poll ``cond`` until true or timeout; the last result."""
+    return _wait_until
