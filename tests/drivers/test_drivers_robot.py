@@ -18,7 +18,8 @@ def test_commands_are_acknowledged_with_what_the_robot_applies(make_cell):
     with SerialRobotLink(cell.cell_config().robot) as robot:
         first = robot.command(2100.0, 10.6)
         assert first.seq == 1 and first.phase == "TRAVERSE" and first.host_link_ok
-        assert first.applied_seq == 0 and first.rpm_applied == 2000.0  # not applied yet: next tick
+        # applied at the robot's next 10 Hz tick: the ACK shows it only if a tick came first
+        assert (first.applied_seq, first.rpm_applied) in ((0, 2000.0), (1, 2100.0))
         assert 0.005 < first.latency_s < 0.1  # includes the robot's 10 ms serial latency
         time.sleep(0.2)  # two robot ticks later the command is applied
         ack = robot.command(2100.0, 10.6)

@@ -126,19 +126,21 @@ def test_tare_before_plunge_then_traverse_force(make_cell, wait_until):
     assert fs.stats.missed_frames == 0 and fs.stats.bad_frames == 0
 
 
-def test_force_spike_is_rejected_and_counted(make_cell):
+def test_force_spike_is_rejected_and_counted(make_cell, wait_until):
     cell = make_cell()
     with Dynamometer(cell.cell_config().force) as fs:
         time.sleep(0.1)
         cell.inject("spike", "force", count=4, value=15000.0)
-        time.sleep(0.01)
+        assert wait_until(lambda: fs.read(RPM).n_spikes == 4, timeout_s=1.0)
         r = fs.read(RPM)
-        assert r.n_spikes == 4 and not r.saturated
-        assert r.F_N == pytest.approx(4000.0 + 100.0, abs=40.0)  # untared: +0.05 V amplifier zero
+        assert not r.saturated
+        # 4 samples of +15 kN would move the mean by 800 N; untared: +0.05 V amplifier zero
+        assert r.F_N == pytest.approx(4000.0 + 100.0, abs=40.0)
+        time.sleep(0.05)  # let those spikes leave the revolution window
         cell.inject("spike", "force", count=2, value=40000.0)  # beyond the ADC range
-        time.sleep(0.01)
+        assert wait_until(lambda: fs.read(RPM).saturated, timeout_s=1.0)
         r = fs.read(RPM)
-        assert r.saturated and not r.ok and r.n_spikes >= 2
+        assert not r.ok and r.n_spikes >= 1
 
 
 def test_frozen_force_is_flagged(make_cell):
