@@ -54,16 +54,18 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from fswmpc.drivers.virtual.faults import parse_faults
+
+    try:  # first: a typo in the fault SPEC is reported before anything heavy loads
+        faults = parse_faults(args.faults)
+    except ValueError as exc:
+        raise CLIError(f"--faults: {exc}") from None
     from fswmpc.drivers.config import load_cell_config
-    from fswmpc.drivers.virtual import VirtualCell, VirtualOptions, parse_faults
+    from fswmpc.drivers.virtual.cell import VirtualCell, VirtualOptions
 
     recipe = load_recipe_arg(args.recipe)
     scenario = resolve_scenario(args.scenario, recipe)
     config = load_cell_config(args.config)
-    try:
-        faults = parse_faults(args.faults)
-    except ValueError as exc:
-        raise CLIError(f"--faults: {exc}") from None
     try:
         options = VirtualOptions(approach_s=args.approach, traverse_s=args.traverse)
     except ValueError as exc:
