@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -30,10 +32,14 @@ def make_cell(recipe) -> Iterator[Callable[..., VirtualCell]]:
         return cell
 
     threads_before = set(threading.enumerate())
+    fds_before = len(os.listdir("/proc/self/fd"))
     yield make
     for cell in cells:
         cell.check()
         cell.stop()
+    for cell in cells:  # the Modbus server is gone with its cell
+        with socket.socket() as s:
+            assert s.connect_ex(("127.0.0.1", cell.spindle.port)) != 0
     # every thread the test started (devices, drivers) must be gone
     deadline = time.monotonic() + 3.0
     while time.monotonic() < deadline:
@@ -42,6 +48,8 @@ def make_cell(recipe) -> Iterator[Callable[..., VirtualCell]]:
             break
         time.sleep(0.05)
     assert not left, f"threads left running: {[t.name for t in left]}"
+    # and every pseudo-terminal, port and socket is closed
+    assert len(os.listdir("/proc/self/fd")) <= fds_before
 
 
 def _wait_until(cond: Callable[[], bool], timeout_s: float = 2.0, step_s: float = 0.01) -> bool:

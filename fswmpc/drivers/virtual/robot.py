@@ -84,7 +84,7 @@ class VirtualRobot:
     def _send_due(self, tau: float) -> None:
         while self._out and self._out[0][0] <= tau:
             _, _, build = heapq.heappop(self._out)
-            frame = build()
+            frame = build(tau)  # the state as it is when the frame goes out
             if self.cell.faults.find("corrupt", "robot", tau):
                 rng = self.cell.rng
                 b = bytearray(frame)
@@ -108,14 +108,14 @@ class VirtualRobot:
             code = ""
         if code:
             self.naks += 1
-            self._schedule(arrive, lambda: encode_nak(cmd.seq, code))
+            self._schedule(arrive, lambda _t: encode_nak(cmd.seq, code))
             return
         t_sim = cell.sim_time(tau)
         with cell.lock:
             cell.advance(tau)
             cell.sim.command(t_sim, cmd.rpm, cmd.z_mm)  # arrives after the link latency
         self._arrivals.append((t_sim + self.latency_s, cmd.seq))
-        self._schedule(arrive, lambda: encode_state(self.state("ACK", cmd.seq, arrive)))
+        self._schedule(arrive, lambda t: encode_state(self.state("ACK", cmd.seq, t)))
 
     def run(self, stop: threading.Event) -> None:
         cell = self.cell
@@ -138,7 +138,7 @@ class VirtualRobot:
             if tau >= next_hb:
                 self.robot_seq = (self.robot_seq + 1) % 65536
                 seq = self.robot_seq
-                self._schedule(tau, lambda seq=seq, at=tau: encode_state(self.state("HB", seq, at)))
+                self._schedule(tau, lambda t, seq=seq: encode_state(self.state("HB", seq, t)))
                 next_hb += hb_period
                 if next_hb < tau:
                     next_hb = tau + hb_period
