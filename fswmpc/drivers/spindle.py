@@ -9,7 +9,9 @@ no reply within ``timeout_s`` is :class:`DeviceTimeout`, a refused or broken
 connection is :class:`LinkLost`, a Modbus exception response is
 :class:`ModbusExceptionReply` (with the exception code). A tripped drive is
 not an error of the link: it is reported on the reading (``tripped``,
-``trip_code``).
+``trip_code``). After a :class:`LinkLost` the next :meth:`read` connects again
+(one attempt, as part of that read): the loss has been raised and counted in
+``link_losses``, nothing is retried behind the caller's back.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ class ModbusSpindleDrive(SpindleDrive):
         self.requests = 0
         self.timeouts = 0
         self.exceptions = 0
+        self.link_losses = 0
         self._blocks = self._plan_blocks()
         logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # failures are raised, not logged
 
@@ -125,6 +128,7 @@ class ModbusSpindleDrive(SpindleDrive):
         try:
             reply = read(address, count=count, device_id=self.config.device_id)
         except ConnectionException as exc:
+            self.link_losses += 1
             raise LinkLost(f"spindle: connection to {self.where} lost: {exc}") from exc
         except ModbusIOException as exc:
             self.timeouts += 1
@@ -132,6 +136,7 @@ class ModbusSpindleDrive(SpindleDrive):
                 f"spindle: no reply from {self.where} within {self.config.timeout_s} s"
             ) from exc
         except (ModbusException, OSError) as exc:
+            self.link_losses += 1
             raise LinkLost(f"spindle: Modbus failure at {self.where}: {exc}") from exc
         if reply.isError():
             self.exceptions += 1

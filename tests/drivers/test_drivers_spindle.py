@@ -88,6 +88,9 @@ def test_server_gone_is_link_lost(make_cell):
         cell.stop()
         with pytest.raises(LinkLost):
             drive.read()
+        with pytest.raises(LinkLost):  # the next read tries once to connect, and says so
+            drive.read()
+        assert drive.link_losses == 2
     finally:
         drive.close()
     with socket.socket() as s:  # a port nobody listens on

@@ -103,7 +103,9 @@ class Fault:
 
 
 @dataclass
-class _Active:
+class ActiveFault:
+    """A fault in force: how many frames it may still act on, what a freeze captured."""
+
     fault: Fault
     remaining: int | None
     captured: float | None = None  # freeze: the value captured when it first applied
@@ -114,12 +116,12 @@ class _Active:
 class FaultSet:
     """The faults of one virtual cell; thread-safe, queried by every emulated device."""
 
-    _items: list[_Active] = field(default_factory=list)
+    _items: list[ActiveFault] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def add(self, fault: Fault) -> Fault:
         with self._lock:
-            self._items.append(_Active(fault, fault.count))
+            self._items.append(ActiveFault(fault, fault.count))
         return fault
 
     def clear(self, fault: Fault | None = None) -> None:
@@ -130,7 +132,7 @@ class FaultSet:
     def __bool__(self) -> bool:
         return bool(self._items)
 
-    def find(self, kind: str, target: str, t_s: float, consume: bool = True) -> _Active | None:
+    def find(self, kind: str, target: str, t_s: float, consume: bool = True) -> ActiveFault | None:
         """The active fault of ``kind`` on ``target`` at ``t_s``; uses up one of its count."""
         if not self._items:
             return None

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import threading
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
 from fswmpc.drivers.force_protocol import encode_force_frame, volts_to_counts
 from fswmpc.drivers.thermocouple_protocol import encode_tc_frame
 from fswmpc.drivers.virtual.cell import VirtualCell, stream_grid
+from fswmpc.drivers.virtual.faults import ActiveFault
 from fswmpc.drivers.virtual.pty import PtyPort
 
 
@@ -115,7 +117,14 @@ class VirtualStreams:
         self.tc_out.flush(tau)
         self.f_out.flush(tau)
 
-    def _segments(self, t_now, t_last, rate, from_sim, out_of_contact):
+    def _segments(
+        self,
+        t_now: float,
+        t_last: float,
+        rate: float,
+        from_sim: Callable[[float, float], tuple[np.ndarray, ...]],
+        out_of_contact: Callable[[np.ndarray], tuple[np.ndarray, ...]],
+    ) -> tuple[np.ndarray, ...]:
         """Samples in (t_last, t_now]: simulated on the traverse, out of contact before/after."""
         T = self.cell.traverse_s
         parts = []
@@ -135,7 +144,7 @@ class VirtualStreams:
             return parts[0]
         return tuple(np.concatenate(cols) for cols in zip(*parts, strict=True))
 
-    def _tc_out_of_contact(self, t):
+    def _tc_out_of_contact(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
         cell = self.cell
         noise = cell.recipe.cell.T_noise_degC
         amb = cell.options.ambient_degC
@@ -144,12 +153,12 @@ class VirtualStreams:
         angle = np.mod(2 * np.pi * cell.sim.op.rpm / 60.0 * t, 2 * np.pi)
         return t, probe, shoulder, angle
 
-    def _force_out_of_contact(self, t):
+    def _force_out_of_contact(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
         cell = self.cell
         return t, cell.recipe.cell.F_noise_N * cell.rng.standard_normal(len(t))
 
     # ------------------------------------------------------------------ encode
-    def _emit_tc(self, tau, t, probe, shoulder, angle) -> None:
+    def _emit_tc(self, tau: float, t, probe, shoulder, angle) -> None:
         faults = self.cell.faults
         for i in range(len(t)):
             p, s = float(probe[i]), float(shoulder[i])
@@ -165,7 +174,7 @@ class VirtualStreams:
             self.tc_counter = (self.tc_counter + 1) & 0xFFFF
             self.tc_out.push(tau, frame)
 
-    def _emit_force(self, tau, t, F) -> None:
+    def _emit_force(self, tau: float, t, F) -> None:
         faults = self.cell.faults
         rx, ry = self.cell.options.force_ratio_xy
         off = self.cell.options.amplifier_offset_V
@@ -186,7 +195,7 @@ class VirtualStreams:
             self.f_out.push(tau, frame)
 
 
-def _frozen(active, value: float) -> float:
+def _frozen(active: ActiveFault | None, value: float) -> float:
     """A frozen channel repeats its captured value (given, or the first value it froze at)."""
     if active is None:
         return value
