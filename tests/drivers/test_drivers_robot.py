@@ -150,3 +150,13 @@ def _raises(fn, exc) -> bool:
     except exc:
         return True
     return False
+
+
+def test_host_heartbeat_keeps_the_robot_watchdog_fed(make_cell):
+    cell = make_cell()
+    with SerialRobotLink(cell.cell_config().robot) as robot:
+        time.sleep(cell.options.robot_watchdog_s + 0.3)  # no command at all
+        state = robot.state()
+        assert state.seq is None and state.host_link_ok  # a robot heartbeat, host heard
+        assert robot.stats.heartbeats_sent >= 5 and robot.stats.heartbeats_received >= 5
+        assert robot.stats.sent == 0
