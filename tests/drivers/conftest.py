@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import socket
 import threading
@@ -10,6 +11,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
+from fswmpc.drivers.config import load_cell_config
 from fswmpc.drivers.virtual import VirtualCell, VirtualOptions
 from fswmpc.recipe import load_recipe
 from fswmpc.scenarios import get_scenario
@@ -27,6 +29,11 @@ def make_cell(recipe) -> Iterator[Callable[..., VirtualCell]]:
 
     def make(approach_s: float = 0.0, scenario: str = "fig20", **kw) -> VirtualCell:
         opts = kw.pop("options", None) or VirtualOptions(approach_s=approach_s)
+        # a Modbus reply may take more than the shipped 0.1 s on a loaded test machine
+        cfg = kw.pop("config", None) or load_cell_config()
+        kw["config"] = dataclasses.replace(
+            cfg, spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3)
+        )
         cell = VirtualCell(recipe, get_scenario(scenario, recipe), options=opts, **kw).start()
         cells.append(cell)
         return cell

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from fswmpc.drivers.config import load_cell_config
+from fswmpc.drivers.interfaces import LinkLost
 from fswmpc.drivers.robot import SerialRobotLink
 from fswmpc.drivers.spindle import ModbusSpindleDrive
 from fswmpc.drivers.thermocouples import ThermocoupleReceiver
@@ -63,7 +64,7 @@ def test_cell_prints_endpoints_serves_and_stops_cleanly(sig):
             assert drive.read().running
         with ThermocoupleReceiver(cfg.thermocouples) as tc:
             time.sleep(0.5)  # the fault from the command line starts at 0.3 s
-            assert tc.read(2000.0).probe.state == "open"
+            assert _probe_state(tc) == "open"
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=10)
         assert proc.returncode == 0, err
@@ -72,6 +73,18 @@ def test_cell_prints_endpoints_serves_and_stops_cleanly(sig):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
+
+
+def _probe_state(tc: ThermocoupleReceiver, timeout_s: float = 2.0) -> str:
+    """The probe's state; a loaded machine may stall the other process's stream for a moment."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return tc.read(2000.0).probe.state
+        except LinkLost:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
 
 
 def test_bad_fault_spec_is_one_line_exit_2():

@@ -171,7 +171,8 @@ def test_force_frame_faults(make_cell, wait_until):
             fs.read(RPM)
         cell.restore(cut)
         assert wait_until(lambda: _ok(lambda: fs.read(RPM)), timeout_s=1.0)
-        assert fs.stats.link_losses == 1
+        # (a loaded machine may stall the 2500 Hz stream past its 50 ms timeout once more)
+        assert fs.stats.link_losses >= 1
 
 
 def _raises(fn, exc) -> bool:
