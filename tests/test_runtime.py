@@ -93,3 +93,24 @@ def test_log_rows_survive_without_close(tmp_path):
         log.write({"t_s": k * 0.05, "rpm_cmd": 2000.0})
     assert len(_rows(path)) == 5  # flushed row by row, before any close
     log.close()
+
+
+def test_weld_command_against_the_virtual_cell(tmp_path):
+    """`fswmpc weld` (the main job): drivers, supervisor and log against a virtual cell, a fault held through."""
+    import json
+    import subprocess
+    import sys
+
+    log = tmp_path / "w.csv"
+    cmd = [sys.executable, "-m", "fswmpc", "weld", "--duration", "6", "--log", str(log), "--json"]
+    proc = subprocess.run([*cmd, "--faults", "tc_open:probe@3+0.25"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["status"] == "completed" and out["cell"] == "virtual cell"
+    assert 3 <= out["hold_ticks"] <= 8
+    assert out["metrics"]["limit_violations"] == 0
+    rows = _rows(log)
+    assert len(rows) == out["ticks"] == 120
+    assert all(r["ack_ms"] for r in rows)  # every command acknowledged by the (virtual) robot
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2 and "never overwritten" in again.stderr

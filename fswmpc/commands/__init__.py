@@ -45,6 +45,6 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-from fswmpc.commands import analyze, cell, identify, map_cmd, plan_steps, recipe_cmd, simulate  # noqa: E402
+from fswmpc.commands import analyze, cell, identify, map_cmd, plan_steps, recipe_cmd, simulate, weld  # noqa: E402
 
-COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, plan_steps, identify, cell]
+COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, plan_steps, identify, cell, weld]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from fswmpc.logformat import EXTRA_COLUMNS, PUBLIC_COLUMNS
 
-LOG_COLUMNS = (*PUBLIC_COLUMNS, *EXTRA_COLUMNS, "status", "action", "event")
+LOG_COLUMNS = (*PUBLIC_COLUMNS, *EXTRA_COLUMNS, "ack_ms", "torque_Nm", "status", "action", "event")
 
 
 class LogExists(FileExistsError):
@@ -30,9 +30,7 @@ class WeldLog:
         try:
             self._fh = self.path.open("x", newline="", buffering=1)
         except FileExistsError:
-            raise LogExists(
-                None, f"{self.path} exists; weld logs are never overwritten, choose a new path", str(self.path)
-            ) from None
+            raise LogExists(None, "exists; weld logs are never overwritten, choose a new path", str(self.path)) from None
         self._csv = csv.writer(self._fh)
         self._csv.writerow(LOG_COLUMNS)
         self.sync_every = sync_every
