@@ -30,7 +30,9 @@ class WeldLog:
         try:
             self._fh = self.path.open("x", newline="", buffering=1)
         except FileExistsError:
-            raise LogExists(None, "exists; weld logs are never overwritten, choose a new path", str(self.path)) from None
+            raise LogExists(
+                None, "exists; weld logs are never overwritten, choose a new path", str(self.path)
+            ) from None
         self._csv = csv.writer(self._fh)
         self._csv.writerow(LOG_COLUMNS)
         self.sync_every = sync_every

@@ -22,7 +22,9 @@ def test_integral_controller_closes_both_loops_through_the_drivers(make_cell, re
     with DriverCell(cell.cell_config()) as drivers:
         drivers.force.tare(0.2)  # in the plunge, tool out of contact
         drivers.wait_for_phase("TRAVERSE", timeout_s=10.0)
-        res = run_weld(recipe, make_controller("integral", recipe), drivers, plan_for(sc, recipe), 2.5, log=WeldLog(path))
+        res = run_weld(
+            recipe, make_controller("integral", recipe), drivers, plan_for(sc, recipe), 2.5, log=WeldLog(path)
+        )
         assert drivers.errors == []
     assert res.status == "completed" and res.hold_ticks == 0
     tr = res.trace()
