@@ -4,9 +4,15 @@ from __future__ import annotations
 
 from fswmpc.controllers.base import Controller, Plan, StepResult
 from fswmpc.controllers.integral import IntegralController
+from fswmpc.controllers.mpc import MPCController
+from fswmpc.controllers.smith import SmithPredictor
 from fswmpc.recipe import Recipe
 
-CONTROLLERS: dict[str, type[Controller]] = {IntegralController.name: IntegralController}
+CONTROLLERS: dict[str, type[Controller]] = {
+    IntegralController.name: IntegralController,
+    SmithPredictor.name: SmithPredictor,
+    MPCController.name: MPCController,
+}
 
 
 def controller_names() -> list[str]:

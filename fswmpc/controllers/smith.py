@@ -1,0 +1,111 @@
+"""Smith predictor around the paper's decoupled integral law (the paper's p. 22 outlook).
+
+The recipe's model runs inside the controller twice, driven by the commands
+actually sent (after bounds and rate limits):
+
+* ``y_delayed`` -- the whole model, Table 1 delays included: what the
+  measurement should show if the model were exact;
+* ``y_fast`` -- the same coupled model with each delay cut to one control
+  period (the least any sampled loop has): what the process will do.
+
+The integral law (:class:`fswmpc.controllers.integral.DecoupledIntegral`)
+then acts on the corrected error
+
+    e = r - (y_meas - y_delayed + y_fast),
+
+so a nominal loop sees the delay-free process and its gains can rise above
+the paper's; whatever the model misses (disturbances, mismatch) still enters
+through ``y_meas - y_delayed`` and is integrated out.
+
+Anti-windup: both models see the applied, limited command, and the
+integrators are re-aligned to it after limiting (``DecoupledIntegral.track``),
+so saturation neither winds up the law nor makes the prediction drift away
+from what the process receives. Bumpless start: models at rest, integrators
+at the actuators' current values, deviations taken from the values at start.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fswmpc.controllers.base import Controller, StepResult
+from fswmpc.controllers.integral import DecoupledIntegral
+from fswmpc.measurement import Measurement
+from fswmpc.models.discrete import DiscreteModel, discretize
+from fswmpc.recipe import ModelParams, Recipe, SmithParams
+
+
+def delay_free_model(model: ModelParams, Ts: float) -> DiscreteModel:
+    """The coupled model with both delays cut to one sample (the causal minimum)."""
+    return discretize(model.replace(Td_T=Ts, Td_F=Ts), Ts)
+
+
+class _ModelRun:
+    """A discrete model advanced by the applied commands (deviations)."""
+
+    def __init__(self, m: DiscreteModel):
+        self.A = np.ascontiguousarray(m.A)
+        self.B = np.ascontiguousarray(m.B)
+        self.C = np.ascontiguousarray(m.C)
+        self.x = np.zeros(m.nx)
+
+    def reset(self) -> None:
+        self.x[:] = 0.0
+
+    def output(self) -> np.ndarray:
+        return self.C @ self.x
+
+    def advance(self, u: np.ndarray) -> None:
+        self.x = self.A @ self.x + self.B @ u
+
+
+class SmithPredictor(Controller):
+    """Decoupled integral control on Smith-corrected errors, ``[controller.smith]``."""
+
+    name = "smith"
+
+    def __init__(self, recipe: Recipe, gains: SmithParams | None = None):
+        super().__init__(recipe)
+        self.gains = gains or recipe.controller("smith")
+        self.law = DecoupledIntegral(self.gains, self.Ts)
+        self.delayed = _ModelRun(discretize(recipe.model, self.Ts))
+        self.fast = _ModelRun(delay_free_model(recipe.model, self.Ts))
+        self.u0 = np.zeros(2)  # (rpm, mm) at start: the model's origin
+        self.y0 = np.zeros(2)  # (degC, N) at start
+        self._u = np.zeros(2)
+
+    def _start(self, t_s: float, meas: Measurement) -> None:
+        self.law.start(self.rpm_last, self.z_last)
+        self.delayed.reset()
+        self.fast.reset()
+        self.u0[:] = (self.rpm_last, self.z_last)
+        self.y0[:] = (self.plan.temperature(meas), meas.F_N)
+
+    def step(self, t_s: float, meas: Measurement) -> StepResult:
+        plan = self.plan
+        y_d = self.delayed.output()
+        y_f = self.fast.output()
+        T_c = plan.temperature(meas) - self.y0[0] - y_d[0] + y_f[0]
+        F_c = meas.F_N - self.y0[1] - y_d[1] + y_f[1]
+        e_T = plan.T_ref.value(t_s) - self.y0[0] - T_c
+        e_F = plan.F_ref.value(t_s) - self.y0[1] - F_c
+        law = self.law
+        law.integrate(e_T if plan.temperature_loop else None, e_F if plan.force_loop else None)
+        rpm, z = law.command(
+            None if plan.temperature_loop else plan.rpm_program.value(t_s),
+            None if plan.force_loop else plan.z_program.value(t_s),
+        )
+        rpm, z, flags = self._limit(rpm, z)
+        law.track(rpm, z, plan.temperature_loop, plan.force_loop)
+        self._u[0] = rpm - self.u0[0]
+        self._u[1] = z - self.u0[1]
+        self.delayed.advance(self._u)
+        self.fast.advance(self._u)
+        terms = {
+            "e_T_degC": e_T,
+            "e_F_N": e_F,
+            "T_model_err_degC": plan.temperature(meas) - self.y0[0] - y_d[0],
+            "F_model_err_N": meas.F_N - self.y0[1] - y_d[1],
+            **law.terms(),
+        }
+        return StepResult(rpm, z, "limited" if flags.any else "ok", flags, terms)
