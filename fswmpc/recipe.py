@@ -218,7 +218,10 @@ class MPCParams:
         le=5,
     )
     T_ceiling_degC: float = spec(
-        575.0, unit="degC", doc="soft ceiling of the probe temperature, below the solidus", gt=0
+        570.0,
+        unit="degC",
+        doc="soft probe temperature ceiling: where 6061 starts to soften, 12 degC below the solidus",
+        gt=0,
     )
     F_ceiling_N: float = spec(6500.0, unit="N", doc="soft ceiling of the axial force", gt=0)
     weight_slack: float = spec(

@@ -45,6 +45,6 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-from fswmpc.commands import analyze, map_cmd, recipe_cmd, simulate  # noqa: E402
+from fswmpc.commands import analyze, compare, map_cmd, recipe_cmd, simulate  # noqa: E402
 
-COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate]
+COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, compare]

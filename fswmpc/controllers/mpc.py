@@ -159,6 +159,7 @@ class QPData:
     layout: ParamLayout
     scale: np.ndarray  # (rpm, mm) per unit move (= the rate limit over one period)
     formulation: str
+    kinds: tuple[str, ...]  # what each constraint row is: rate0/1, bound0/1, ceil<o>:<j>, slack, eq
 
     @property
     def n(self) -> int:
@@ -386,6 +387,7 @@ def build_qp(
         layout=lay,
         scale=scale,
         formulation=params.formulation,
+        kinds=tuple(k for k, kept in zip(kinds, keep, strict=True) if kept),
     )
 
 
@@ -409,12 +411,21 @@ class _Preview:
 
     CHUNK = 400
 
-    def __init__(self, profile: Profile, t0: float, Ts: float, length: int, offset: float = 0.0):
+    def __init__(
+        self,
+        profile: Profile,
+        t0: float,
+        Ts: float,
+        length: int,
+        offset: float = 0.0,
+        ceiling: float = np.inf,
+    ):
         self.profile = profile
         self.t0 = t0
         self.Ts = Ts
         self.length = length
         self.offset = offset
+        self.ceiling = ceiling
         self.base = 0
         self.values = np.empty(0)
         self._fill(0)
@@ -422,7 +433,7 @@ class _Preview:
     def _fill(self, k: int) -> None:
         self.base = k
         t = self.t0 + self.Ts * np.arange(k, k + self.CHUNK + self.length)
-        self.values = self.profile(t) - self.offset
+        self.values = np.minimum(self.profile(t), self.ceiling) - self.offset
 
     def window(self, k: int) -> np.ndarray:
         """Values at grid indices k .. k+length-1."""
@@ -474,10 +485,11 @@ class MPCController(Controller):
         self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
         self.hi_dev = np.array([L.rpm_max, L.z_max_mm]) - self.u0
         self.step_max = np.array([L.rpm_rate, L.z_rate]) * Ts
-        # set-points for the outputs y(k+1 .. k+Ny); programs for the commands u(k ..)
+        # set-points for the outputs y(k+1 .. k+Ny), never above the ceilings (the
+        # optimiser should not aim where the slack must pay); programs for u(k ..)
         self.ref = (
-            _Preview(plan.T_ref, t_s + Ts, Ts, Ny, self.y0[0]),
-            _Preview(plan.F_ref, t_s + Ts, Ts, Ny, self.y0[1]),
+            _Preview(plan.T_ref, t_s + Ts, Ts, Ny, self.y0[0], prm.T_ceiling_degC),
+            _Preview(plan.F_ref, t_s + Ts, Ts, Ny, self.y0[1], prm.F_ceiling_N),
         )
         if not any(self.closed):
             self.qp, self.solver = None, None

@@ -1,0 +1,196 @@
+"""``fswmpc compare``: several controllers on the same scenario, plant, noise and disturbances.
+
+Each controller runs the scenario in its own simulated cell built from the
+same recipe and seed, so the plant, the sensor noise and the disturbances are
+identical; only the controller differs. Output: one table (controller x
+metric) per scenario, or JSON (a list of the ``simulate`` objects, each with
+the solver time percentiles ``solve_ms_p50`` / ``solve_ms_p99``, null for a
+controller that solves nothing), and optionally one overlay figure per scenario.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from fswmpc.commands import CLIError, load_recipe_arg, print_json
+
+#: Table columns: (metric key, header, format).
+COLUMNS = (
+    ("iae_T", "IAE T", "{:.1f}"),
+    ("max_abs_err_T", "max|eT|", "{:.2f}"),
+    ("time_outside_T_s", "T out s", "{:.2f}"),
+    ("phase_lag_T_deg", "lag T", "{:.1f}"),
+    ("magnitude_ratio_T", "mag T", "{:.3f}"),
+    ("iae_F", "IAE F", "{:.0f}"),
+    ("max_abs_err_F", "max|eF|", "{:.0f}"),
+    ("time_outside_F_s", "F out s", "{:.2f}"),
+    ("mean_abs_err_F_end", "F end", "{:.1f}"),
+    ("phase_lag_F_deg", "lag F", "{:.1f}"),
+    ("magnitude_ratio_F", "mag F", "{:.3f}"),
+    ("time_constant_F_s", "tau F", "{:.2f}"),
+    ("limit_hits", "hits", "{:d}"),
+    ("limit_violations", "viol", "{:d}"),
+    ("fallback_steps", "fallb", "{:d}"),
+    ("solve_ms_p50", "solve p50", "{:.3f}"),
+    ("solve_ms_p99", "solve p99", "{:.3f}"),
+)
+
+
+def register(sub) -> None:
+    from fswmpc.controllers import controller_names
+    from fswmpc.scenarios import scenario_names
+
+    p = sub.add_parser(
+        "compare",
+        help="run several controllers on the same scenario and compare their metrics",
+        description="Run each controller on the same scenario (same plant, noise and disturbances) "
+        "and print one table of metrics per scenario.",
+    )
+    p.add_argument(
+        "--scenario",
+        required=True,
+        help=f"one of: {', '.join(scenario_names())}, or 'all' for every paper scenario",
+    )
+    p.add_argument(
+        "--controllers",
+        default=",".join(controller_names()),
+        help=f"comma-separated list (default: {','.join(controller_names())})",
+    )
+    p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
+    p.add_argument("--seed", type=int, help="sensor noise seed (default: the recipe's [cell] seed)")
+    p.add_argument(
+        "--feedback",
+        choices=("probe", "shoulder"),
+        default="probe",
+        help="thermocouple to regulate",
+    )
+    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
+    p.add_argument("--json", action="store_true", help="print JSON (a list of simulate objects)")
+    p.add_argument(
+        "--plot",
+        metavar="PNG",
+        help="overlay the controllers in one figure; with --scenario all one file per "
+        "scenario, named <stem>_<scenario>.png next to PNG",
+    )
+    p.set_defaults(func=run)
+
+
+def parse_controllers(text: str) -> list[str]:
+    from fswmpc.controllers import controller_names
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise CLIError("--controllers: give at least one controller, e.g. integral,smith,mpc")
+    known = controller_names()
+    for n in names:
+        if n not in known:
+            raise CLIError(
+                f"--controllers: unknown controller {n!r}; choose from: {', '.join(known)}"
+            )
+    if len(set(names)) != len(names):
+        raise CLIError(f"--controllers: {text!r} names a controller twice")
+    return names
+
+
+def scenarios_for(name: str, recipe, duration: float | None) -> list:
+    from fswmpc.commands import resolve_scenario
+    from fswmpc.scenarios import SCENARIOS
+
+    scs = list(SCENARIOS.values()) if name == "all" else [resolve_scenario(name, recipe)]
+    if duration is not None:
+        for sc in scs:
+            if duration <= sc.settle_s:
+                raise CLIError(
+                    f"--duration {duration}: must exceed the settling window of {sc.name} "
+                    f"({sc.settle_s} s)"
+                )
+        scs = [sc.with_duration(duration) for sc in scs]
+    return scs
+
+
+def plot_path(plot: str, scenario: str, many: bool) -> str:
+    """The figure file for one scenario: PNG itself, or <stem>_<scenario><suffix> for many."""
+    if not many:
+        return plot
+    p = Path(plot)
+    return str(p.with_name(f"{p.stem}_{scenario}{p.suffix or '.png'}"))
+
+
+def solve_percentiles(result) -> tuple[float | None, float | None]:
+    """(p50, p99) of the controller's per-step solve time [ms]; None if it solves nothing."""
+    s = result.trace["solve_ms"]
+    s = s[np.isfinite(s)]
+    if len(s) == 0:
+        return None, None
+    return float(np.percentile(s, 50)), float(np.percentile(s, 99))
+
+
+def result_json(result) -> dict:
+    obj = result.to_json()
+    obj["solve_ms_p50"], obj["solve_ms_p99"] = solve_percentiles(result)
+    return obj
+
+
+def format_table(results) -> str:
+    """One row per controller; columns with no value for any controller are left out."""
+    rows = [result_json(r) for r in results]
+    vals = [
+        {**row["metrics"], "solve_ms_p50": row["solve_ms_p50"], "solve_ms_p99": row["solve_ms_p99"]}
+        for row in rows
+    ]
+    cols = [c for c in COLUMNS if any(v.get(c[0]) is not None for v in vals)]
+    width = max(10, *(len(r.controller) for r in results))
+    cells = [[c[1] for c in cols]]
+    for v in vals:
+        line = []
+        for key, _, fmt in cols:
+            x = v.get(key)
+            if x is None or (isinstance(x, float) and not math.isfinite(x)):
+                line.append("-")
+            else:
+                line.append(fmt.format(int(x)) if fmt == "{:d}" else fmt.format(x))
+        cells.append(line)
+    colw = [max(len(cells[i][j]) for i in range(len(cells))) for j in range(len(cols))]
+    names = ["controller"] + [r.controller for r in results]
+    out = []
+    for name, line in zip(names, cells, strict=True):
+        out.append(
+            f"{name:<{width}} " + " ".join(f"{c:>{w}}" for c, w in zip(line, colw, strict=True))
+        )
+    return "\n".join(out)
+
+
+def run(args) -> int:
+    from fswmpc.loop import simulate
+
+    recipe = load_recipe_arg(args.recipe)
+    controllers = parse_controllers(args.controllers)
+    scenarios = scenarios_for(args.scenario, recipe, args.duration)
+    many = len(scenarios) > 1
+    objects = []
+    for sc in scenarios:
+        results = [
+            simulate(recipe, sc, c, seed=args.seed, feedback=args.feedback) for c in controllers
+        ]
+        path = None
+        if args.plot:
+            from fswmpc.plots import plot_runs
+
+            path = plot_path(args.plot, sc.name, many)
+            plot_runs(results, path)
+        if args.json:
+            objects += [result_json(r) for r in results]
+            continue
+        wall = sum(r.wall_s for r in results)
+        print(f"{sc.title}  [{sc.duration_s:g} s each, {len(results)} controllers in {wall:.1f} s]")
+        print(format_table(results))
+        if path:
+            print(f"plot: {path}")
+        if many:
+            print()
+    if args.json:
+        print_json(objects)
+    return 0

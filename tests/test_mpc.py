@@ -1,0 +1,267 @@
+"""Delay-aware MPC: the QP CasADi derives, the observer, the safe fallback, the acceptance."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import osqp
+import pytest
+
+from fswmpc.controllers import make_controller
+from fswmpc.controllers.mpc import MPCController, build_qp, move_block_lengths
+from fswmpc.controllers.observer import (
+    DisturbanceObserver,
+    augment_input_disturbances,
+    kalman_gain,
+)
+from fswmpc.loop import simulate
+from fswmpc.measurement import Measurement
+from fswmpc.models.discrete import discretize
+from fswmpc.recipe import MPCParams
+from fswmpc.scenarios import SCENARIOS
+from fswmpc.schema import ConfigError
+from fswmpc.signals import Profile
+from tests.closed_loop_runs import paper_recipe, recipe_with, run
+
+
+def qp_vectors(qp, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    v = qp.M @ p + qp.c
+    n, m = qp.n, qp.m
+    q, lo, hi = v[:n], v[n : n + m].copy(), v[n + m :].copy()
+    lo[qp.l_inf] = -np.inf
+    hi[qp.u_inf] = np.inf
+    return q, lo, hi
+
+
+def random_parameters(qp, rng) -> np.ndarray:
+    lay = qp.layout
+    p = np.zeros(lay.size)
+    p[lay.xa] = 0.2 * rng.standard_normal(lay.nxa)
+    p[lay.u_prev] = [40.0, 0.2]
+    p[lay.r_T] = 8.0 + rng.standard_normal(lay.Ny)
+    p[lay.r_F] = 300.0 + 20 * rng.standard_normal(lay.Ny)
+    p[lay.program(0)] = 30.0
+    p[lay.program(1)] = 0.1
+    p[lay.u_lo] = [-300.0, -3.5]
+    p[lay.u_hi] = [900.0, 7.5]
+    p[lay.y_hi] = [20.0, 2500.0]
+    return p
+
+
+@pytest.mark.parametrize("steps,moves", [(32, 0), (32, 10), (32, 8), (20, 19), (40, 40), (12, 1)])
+def test_move_blocks_cover_the_horizon_short_first(steps, moves):
+    b = move_block_lengths(steps, moves)
+    assert sum(b) == steps and min(b) >= 1
+    assert b[0] == 1 or moves == 1
+    assert len(b) == (steps if moves in (0, steps) or moves > steps else moves)
+
+
+@pytest.mark.parametrize("loops", [(True, True), (True, False), (False, True)])
+def test_prediction_in_the_qp_matches_the_model(loops):
+    """CasADi's constant part of the ceiling rows is the model's free response, exactly."""
+    r = paper_recipe()
+    prm, Ts = r.controller("mpc"), r.control_period_s
+    qp = build_qp(r.model, prm, r.limits, Ts, *loops)
+    p = random_parameters(qp, np.random.default_rng(3))
+    _, _, hi = qp_vectors(qp, p)
+    lay = qp.layout
+    aug = augment_input_disturbances(discretize(r.model, Ts))
+    # zero moves: closed loops hold u_prev over the move horizon, then drift with the slope
+    x = p[lay.xa].copy()
+    ff = -Ts * x[aug.slope]
+    y_pred = []
+    for j in range(lay.Ny):
+        u = np.empty(2)
+        for ch in (0, 1):
+            if loops[ch]:
+                u[ch] = p[lay.u_prev][ch] + max(0, j - lay.Nu + 1) * ff[ch]
+            else:
+                u[ch] = p[lay.program(ch)][min(j, lay.Nu - 1)]
+        x = aug.A @ x + aug.B @ u
+        y_pred.append(aug.C @ x)
+    y_pred = np.array(y_pred)
+    checked = 0
+    for i, kind in enumerate(qp.kinds):
+        if kind.startswith("ceil"):
+            o, j = (int(t) for t in kind[4:].split(":"))
+            assert p[lay.y_hi][o] - hi[i] == pytest.approx(y_pred[j, o], rel=1e-9, abs=1e-9)
+            checked += 1
+    assert checked > 20
+    # no ceiling row inside the delay (nothing can change it) survives; with the
+    # temperature loop open, T is reached only through z* -> F -> T (both delays)
+    first_T = min(int(k.split(":")[1]) for k in qp.kinds if k.startswith("ceil0"))
+    dT, dF = round(r.model.Td_T / Ts), round(r.model.Td_F / Ts)
+    assert first_T == (dT if loops[0] else dF + dT)
+
+
+@pytest.mark.parametrize("loops", [(True, True), (False, True)])
+def test_condensed_and_sparse_forms_give_the_same_move(loops):
+    r = paper_recipe()
+    Ts = r.control_period_s
+    first = {}
+    p = None
+    for form in ("condensed", "sparse"):
+        prm = dataclasses.replace(r.controller("mpc"), formulation=form)
+        qp = build_qp(r.model, prm, r.limits, Ts, *loops)
+        p = random_parameters(qp, np.random.default_rng(5)) if p is None else p
+        q, lo, hi = qp_vectors(qp, p)
+        s = osqp.OSQP()
+        s.setup(qp.P, q, qp.A, lo, hi, verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=50000)
+        s.update_settings(polishing=True, polish_refine_iter=10)
+        res = s.solve(raise_error=False)
+        assert res.info.status == "solved" and res.info.status_polish == 1
+        first[form] = [res.x[i] for i in qp.first if i is not None]
+    np.testing.assert_allclose(first["condensed"], first["sparse"], atol=1e-5)
+
+
+def test_observer_removes_step_and_ramp_disturbances():
+    r = paper_recipe()
+    Ts = r.control_period_s
+    m = discretize(r.model, Ts)
+    aug = augment_input_disturbances(m)
+    obs = DisturbanceObserver(aug, kalman_gain(aug, [0.3, 20.0], [2.0, 0.002], [50.0, 0.02]))
+    x = np.zeros(m.nx)
+    u = np.array([25.0, -0.1])
+    for k in range(1200):  # 60 s: heat step of -150 rpm at 2 s, surface ramp of 0.1 mm/s from 5 s
+        d = np.array([-150.0 if k >= 40 else 0.0, 0.1 * Ts * max(0, k - 100)])
+        xh = obs.correct(m.C @ x)
+        obs.predict(u)
+        x = m.A @ x + m.B @ u + m.E @ d
+    assert xh[aug.level][0] == pytest.approx(-150.0, abs=1.0)
+    assert xh[aug.slope][1] == pytest.approx(0.1, abs=2e-3)
+    # the estimate predicts the measurement: no lasting innovation under a ramp
+    assert abs(obs.innovation[1]) < 1.0
+
+
+def test_undetectable_disturbance_model_is_refused():
+    r = paper_recipe()
+    aug = augment_input_disturbances(discretize(r.model, r.control_period_s))
+    blind = dataclasses.replace(aug, C=np.zeros_like(aug.C))
+    with pytest.raises(ValueError, match="not detectable"):
+        kalman_gain(blind, [0.3, 20.0], [1.0, 1.0], [1.0, 1.0])
+
+
+def test_default_recipe_section_matches_documented_defaults():
+    assert paper_recipe().controller("mpc") == MPCParams()
+
+
+@pytest.mark.parametrize(
+    "table,where",
+    [
+        ({"horizon_s": 0.5}, r"\[controller.mpc\] horizon_s"),
+        ({"T_ceiling_degC": 540.0}, r"\[controller.mpc\] T_ceiling_degC"),
+        ({"F_ceiling_N": 3000.0}, r"\[controller.mpc\] F_ceiling_N"),
+        ({"formulation": "dense"}, r"\[controller.mpc\] formulation.*condensed"),
+        ({"move_blocks": 99}, r"\[controller.mpc\] move_blocks"),
+        ({"weight_move_z": -1.0}, r"\[controller.mpc\] weight_move_z"),
+    ],
+)
+def test_bad_mpc_section_is_a_config_error(table, where):
+    with pytest.raises(ConfigError, match=where):
+        recipe_with(controller={"mpc": table})
+
+
+def test_step_reports_solver_statistics():
+    res = run("fig25", "mpc")
+    ctrl = make_controller("mpc", paper_recipe())
+    assert isinstance(ctrl, MPCController)
+    assert np.all(np.isfinite(res.trace["solve_ms"]))
+    assert res.metrics.fallback_steps == 0
+    # one step by hand: status, iterations and time of the solve come back
+    cell_res = simulate(paper_recipe(), SCENARIOS["fig25"].with_duration(4.0), ctrl)
+    assert cell_res.statuses[-1] in ("ok", "limited")
+    last = ctrl.step(4.0, _meas(ctrl, 4.0))
+    assert last.solver_status == "solved" and last.iterations >= 1 and last.solve_ms > 0
+
+
+def _meas(ctrl: MPCController, t: float, **changes) -> Measurement:
+    m = Measurement(t, 550.0, 525.0, 4500.0, ctrl.rpm_last, ctrl.z_last)
+    return dataclasses.replace(m, **changes)
+
+
+def test_solver_failure_falls_back_to_the_paper_law_bumplessly():
+    """A QP that cannot be solved in time is answered by the integral law, exactly."""
+    r = recipe_with(controller={"mpc": {"time_budget_ms": 1e-6}})
+    sc = SCENARIOS["fig25"].with_duration(12.0)
+    mpc = simulate(r, sc, MPCController(r))
+    paper = simulate(r, sc, "integral")
+    assert mpc.metrics.fallback_steps == len(mpc.statuses)
+    np.testing.assert_allclose(mpc.trace["rpm_cmd"], paper.trace["rpm_cmd"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(mpc.trace["z_cmd_mm"], paper.trace["z_cmd_mm"], rtol=0, atol=1e-12)
+
+
+def test_iteration_limit_is_reported_and_limits_still_hold():
+    r = recipe_with(controller={"mpc": {"max_iter": 10, "eps_abs": 1e-9, "eps_rel": 1e-9}})
+    ctrl = MPCController(r)
+    statuses = []
+    orig = ctrl.step
+
+    def step(t, meas):
+        res = orig(t, meas)
+        statuses.append((res.status, res.solver_status))
+        return res
+
+    ctrl.step = step
+    res = simulate(r, SCENARIOS["fig29"].with_duration(25.0), ctrl)
+    assert ("fallback", "maximum iterations reached") in statuses
+    assert res.metrics.limit_violations == 0 and res.metrics.guard_interventions == 0
+    assert res.metrics.max_abs_err_T < 30.0  # the fallback still controls
+
+
+def test_thermocouple_fault_is_ignored_by_the_observer():
+    r = paper_recipe()
+    res = simulate(r, SCENARIOS["fig29"].with_duration(5.0), ctrl := MPCController(r))
+    before = (ctrl.rpm_last, ctrl.z_last)
+    for k in range(10):  # a broken thermocouple reads 20 degC, flagged as not ok
+        t = 5.0 + k * r.control_period_s
+        out = ctrl.step(t, _meas(ctrl, t, T_probe_degC=20.0, F_N=res.trace["F_N"][-1], tc_ok=False))
+    assert abs(out.rpm_cmd - before[0]) < 50.0  # a believed 530 degC drop would ramp rpm hard
+
+
+def test_soft_temperature_ceiling_holds_where_the_paper_law_overheats():
+    # asked for 590 degC, above the ceiling (570 degC) where 6061 softens and the
+    # simulated process becomes unstable: the MPC stays at its ceiling
+    sc = dataclasses.replace(
+        SCENARIOS["fig25"],
+        name="hot",
+        T_ref=Profile.steps((0.0, 550.0), (5.0, 590.0)),
+        F_ref=Profile.constant(4500.0),
+        duration_s=15.0,
+    )
+    r = paper_recipe()
+    mpc, paper = simulate(r, sc, "mpc"), simulate(r, sc, "integral")
+    ceiling = r.controller("mpc").T_ceiling_degC
+    assert mpc.trace["T_true_degC"].max() < ceiling + 2.0
+    assert paper.trace["T_true_degC"].max() > ceiling + 20.0
+    assert mpc.metrics.limit_violations == 0
+
+
+def test_open_loops_follow_their_programs():
+    tr = run("fig22", "mpc").trace  # force only: the spindle keeps 2300 rpm
+    assert np.all(tr["rpm_cmd"] == 2300.0)
+    tr = run("fig21", "mpc").trace  # temperature only: z* stays at 10.5 mm
+    assert np.all(tr["z_cmd_mm"] == 10.5)
+    both_open = run("fig20", "mpc").trace["z_cmd_mm"], run("fig20", "integral").trace["z_cmd_mm"]
+    np.testing.assert_array_equal(*both_open)
+
+
+# ---------------------------------------------------------------- acceptance
+def test_fig21_tracks_the_sinusoid_without_lag():
+    m = run("fig21", "mpc").metrics
+    assert abs(m.phase_lag_T_deg) <= 15.0
+    assert 0.9 <= m.magnitude_ratio_T <= 1.1
+
+
+def test_fig29_halves_the_temperature_dip_and_holds_the_force():
+    mpc, paper = run("fig29", "mpc").metrics, run("fig29", "integral").metrics
+    assert mpc.max_abs_err_T <= 0.5 * paper.max_abs_err_T
+    assert mpc.time_outside_T_s <= paper.time_outside_T_s / 3.0
+    # force held: never outside the +-250 N band, no worse than the paper's controller
+    assert mpc.time_outside_F_s == 0.0
+    assert mpc.max_abs_err_F <= paper.max_abs_err_F
+    assert mpc.iae_F <= paper.iae_F
+
+
+def test_fig23b_ramp_leaves_no_lasting_force_error():
+    assert run("fig23b", "mpc").metrics.mean_abs_err_F_end < 30.0
