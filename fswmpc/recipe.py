@@ -246,13 +246,13 @@ class MPCParams:
         gt=0,
     )
     obs_surface_level_mm: float = spec(
-        0.002,
+        0.001,
         unit="mm/sqrt(s)",
         doc="observer: random walk of the surface (plunge) disturbance level",
         gt=0,
     )
     obs_surface_slope_mm: float = spec(
-        0.02,
+        0.01,
         unit="mm/s/sqrt(s)",
         doc="observer: random walk of the surface disturbance slope",
         gt=0,

@@ -9,28 +9,40 @@ optimiser knows that a command only shows up 0.3-0.4 s later, and because
 the set-point schedules are known ahead (``Plan.T_ref``/``F_ref``), it moves
 early enough for the measurement to meet the future set-point on time.
 
-The problem solved every period, in moves du = S v of the two commands
-(S = rate limit x Ts, so the hard rate limits are the box |v| <= 1):
+The problem solved every period. Outputs are predicted ``horizon_s`` ahead
+(Ny = 40 samples); the commands are free over the samples a command can
+still show in (Ny minus the longer delay), as per-period moves du = S v,
+constant within blocks of growing length (``move_blocks``), with S = rate
+limit x Ts so that the hard rate limits are the unit box |v| <= 1:
 
     min  sum_j wT ((T_j - T*_j)/T_sc)^2 + wF ((F_j - F*_j)/F_sc)^2
-         + sum_j w_rpm (dw_j - fw)^2/(rpm_rate Ts)^2 + w_z (dz_j - fz)^2/(z_rate Ts)^2
+         + sum_j w_rpm ((dw_j - dw_ref_j)/(rpm_rate Ts))^2 + w_z ((dz_j - dz_ref_j)/(z_rate Ts))^2
          + w_slack (s_T^2 + s_F^2)
-    s.t. |v_j| <= 1                                   (hard rate limits)
-         u_min <= u_prev + sum_i<=j du_i <= u_max      (hard bounds)
-         T_j <= T_ceiling + T_sc s_T,  F_j <= F_ceiling + F_sc s_F,  s >= 0   (soft ceilings)
+    s.t. |v_j| <= 1                                      (hard rate limits)
+         u_min <= u_prev + sum_i<=j du_i <= u_max         (hard bounds, at block ends)
+         T_j <= T_ceil + T_sc s_T,  F_j <= F_ceil + F_sc s_F,  s >= 0   (soft ceilings)
 
-where (fw, fz) = -Ts x the estimated disturbance slopes (following a ramp
-costs nothing, so ramps leave no offset). An open loop (``Plan``) has its
-moves fixed to its rate-limited program and its output weight set to zero.
+The reference moves du_ref are what a static inverse of the model would do
+to follow the previewed set-points (spread over ``ref_smoothing_s``), plus
+-Ts x the estimated disturbance slopes. Following the preview and ramps is
+therefore almost free (no lag on fig21, no lasting error after a ramp), and
+the move weights damp only feedback corrections: that is what keeps the loop
+stable for plants +-30 % in gain, +-25 % in delay, +-30 % in natural
+frequency (``benchmarks/mismatch_sweep.py``). The previewed set-points are
+clamped to the ceilings, so the optimiser never aims where the slack must
+pay; ceiling rows nothing can change any more (inside the delay) are left
+out. An open loop's command is a parameter of the problem (its program,
+bounded and rate limited); its output has neither weight nor ceiling.
 
 CasADi writes the problem once, symbolically, and yields the constant
 Hessian and constraint matrix and the affine maps from the parameters
-(estimate, last command, reference preview, bounds) to the vectors q, l, u.
+(estimate, last command, preview, programs, bounds) to the vectors q, l, u.
 OSQP is set up once per weld; each step only evaluates those maps (numpy)
 and calls ``update(q=, l=, u=)`` and a warm-started ``solve``. Condensed
 (moves only) and sparse (moves, commands and states) forms are both
-available; the condensed one is the default because it is faster here
-(``benchmarks/mpc_step_time.py`` measures both).
+available and solve the same problem; the condensed one is the default: on
+this problem it needs ~20 OSQP iterations of a few microseconds, the sparse
+one thousands of ten times dearer ones (``benchmarks/mpc_step_time.py``).
 
 Safe answer: if OSQP does not return "solved" (iteration or time limit,
 numerical trouble) or the step overruns ``time_budget_ms``, the step falls
@@ -320,8 +332,8 @@ def build_qp(
         y = ca.mtimes(C, x)
         for o in (0, 1):
             J += w_out[o] * ((y[o] - refs[o][j]) / y_sc[o]) ** 2
-            # ceilings hold whichever loop is closed; rows no free command reaches go below
-            rows.append((y[o] - y_sc[o] * s[o] - y_hi[o], None, ca.SX(0.0), f"ceil{o}:{j}"))
+            if closed[o]:  # rows no free command can change are dropped below
+                rows.append((y[o] - y_sc[o] * s[o] - y_hi[o], None, ca.SX(0.0), f"ceil{o}:{j}"))
     J += params.weight_slack * ca.sumsqr(s)
     rows.append((s, ca.SX.zeros(2), None, "slack"))
 
@@ -357,9 +369,11 @@ def build_qp(
     Mmat = _to_scipy(M_v).toarray()
     cvec = np.asarray(c_v, float).ravel()
 
-    # Ceiling rows that no free command can change (inside the delay, or an
-    # output only an open loop drives) are dropped: they would only inflate the
-    # slack with violations nobody can prevent.
+    # Ceiling rows that no free command can change (inside the delay) are
+    # dropped: they would only inflate the slack with violations nobody can
+    # prevent. A ceiling acts only through its own loop: a temperature ceiling
+    # enforced with z* alone (force-only weld) fights the force loop and, on a
+    # plant off the model, drives it into oscillation (benchmarks/mismatch_sweep.py).
     keep = np.ones(len(kinds), bool)
     for i, kind in enumerate(kinds):
         if kind.startswith("ceil"):
@@ -456,6 +470,10 @@ class MPCController(Controller):
         self.obs = DisturbanceObserver(self.aug, K)
         self.Ny = int(round(self.params.horizon_s / self.Ts))
         self.fallback_law = DecoupledIntegral(recipe.controller("integral"), self.Ts)
+        # Derive the QPs of every loop configuration now (cached per process), so
+        # that start() -- when the weld is already running -- only sets OSQP up.
+        for loops in ((True, True), (True, False), (False, True)):
+            build_qp(recipe.model, self.params, recipe.limits, self.Ts, *loops)
         self.qp: QPData | None = None
         self.solver: osqp.OSQP | None = None
         self.closed = (True, True)

@@ -1,0 +1,138 @@
+"""Per-step time of the MPC in a closed loop: measurement in, command out, observer included.
+
+Runs the MPC for ``--duration`` seconds (default 60) on a scenario in the
+simulated cell and prints the median, 99th percentile and maximum of
+
+* ``step``  -- the whole ``Controller.step`` as timed by the control loop
+  (observer correction, parameter maps, OSQP update + solve, limiter,
+  observer prediction): the figure the real-time budget is about;
+* ``solve`` -- the OSQP part alone (vector update + warm-started solve);
+
+plus OSQP iterations, fallback steps and how far the solver's first move
+exceeded a rate limit before it was clipped (relative to the limit), which
+shows that the tolerance keeps the rate limits exact.
+
+Variants (``--formulation``, ``--move-blocks``) measure the alternatives the
+defaults were chosen from. Other processes on the machine distort timings:
+the 1-minute load average is printed, and ``--repeat`` runs each variant
+several times (the best run is the least disturbed one).
+
+    python benchmarks/mpc_step_time.py
+    python benchmarks/mpc_step_time.py --formulation condensed,sparse --duration 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fswmpc.controllers.mpc import MPCController  # noqa: E402
+from fswmpc.loop import simulate  # noqa: E402
+from fswmpc.recipe import load_recipe  # noqa: E402
+from fswmpc.scenarios import get_scenario  # noqa: E402
+
+
+def measure(recipe, scenario, params) -> dict:
+    ctrl = MPCController(recipe, params)
+    iters: list[int] = []
+    excess: list[float] = []
+    step = ctrl.step
+
+    def timed_step(t, meas):
+        res = step(t, meas)
+        if res.iterations is not None:
+            iters.append(res.iterations)
+            if res.status != "fallback":
+                x = ctrl.solver._solver.solution.x
+                raw = [abs(x[i]) for i in ctrl.qp.first if i is not None]
+                excess.append(max(raw) - 1.0)
+        return res
+
+    ctrl.step = timed_step
+    res = simulate(recipe, scenario, ctrl)
+    tr = res.trace
+    solve = tr["solve_ms"][np.isfinite(tr["solve_ms"])]
+    return {
+        "step": tr["step_ms"],
+        "solve": solve,
+        "iters": np.array(iters),
+        "excess": max(0.0, max(excess, default=0.0)),
+        "fallback": res.metrics.fallback_steps,
+        "violations": res.metrics.limit_violations,
+        "wall_s": res.wall_s,
+    }
+
+
+def fmt(a: np.ndarray) -> str:
+    if len(a) == 0:
+        return "      -       -       -"
+    return f"{np.median(a):7.3f} {np.percentile(a, 99):7.3f} {a.max():7.2f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--scenario", default="fig26", help="scenario (default fig26: both loops always busy)"
+    )
+    ap.add_argument("--duration", type=float, default=60.0, help="closed-loop seconds (default 60)")
+    ap.add_argument("--formulation", default="condensed", help="comma list: condensed,sparse")
+    ap.add_argument(
+        "--move-blocks", default=None, help="comma list of move_blocks values (default: recipe)"
+    )
+    ap.add_argument("--repeat", type=int, default=3, help="runs per variant (default 3)")
+    ap.add_argument("--recipe", help="recipe TOML (default: the paper's)")
+    args = ap.parse_args(argv)
+
+    recipe = load_recipe(args.recipe)
+    sc = get_scenario(args.scenario, recipe)
+    if args.duration <= sc.settle_s:  # timing only: metrics' settling window does not matter
+        sc = dataclasses.replace(sc, settle_s=0.0)
+    sc = sc.with_duration(args.duration)
+    base = recipe.controller("mpc")
+    blocks = (
+        [base.move_blocks]
+        if args.move_blocks is None
+        else [int(b) for b in args.move_blocks.split(",")]
+    )
+    steps = int(round(sc.duration_s / recipe.control_period_s))
+    load = os.getloadavg()[0]
+    print(
+        f"MPC per-step time, {sc.name} for {sc.duration_s:g} s ({steps} steps), "
+        f"horizon {base.horizon_s:g} s, eps {base.eps_abs:g}/{base.eps_rel:g}; "
+        f"load average {load:.2f} on {os.cpu_count()} cores"
+    )
+    head = "step ms p50     p99     max  solve ms p50     p99     max  iter p50 p99 max"
+    print(f"{'variant':<24} {'run':>3}  {head} fallb viol rate excess")
+    for form in args.formulation.split(","):
+        for mb in blocks:
+            prm = dataclasses.replace(base, formulation=form, move_blocks=mb)
+            if form == "sparse":  # far slower: give it room instead of measuring fallbacks
+                prm = dataclasses.replace(
+                    prm, max_iter=max(prm.max_iter, 4000), time_budget_ms=1000.0
+                )
+            for i in range(args.repeat):
+                m = measure(recipe, sc, prm)
+                it = m["iters"]
+                its = (
+                    f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}"
+                    if len(it)
+                    else "-"
+                )
+                name = f"{form} blocks={mb}"
+                print(
+                    f"{name:<24} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
+                    f" {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
+                )
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
