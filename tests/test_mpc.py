@@ -239,6 +239,20 @@ def test_soft_temperature_ceiling_holds_where_the_paper_law_overheats():
     assert mpc.metrics.limit_violations == 0
 
 
+def test_ceiling_is_a_probe_temperature_also_with_shoulder_feedback():
+    # the shoulder runs about 25 degC below the probe: 565 degC there means ~590 at the probe
+    sc = dataclasses.replace(
+        SCENARIOS["fig25"],
+        name="hot-shoulder",
+        T_ref=Profile.steps((0.0, 525.0), (5.0, 565.0)),
+        F_ref=Profile.constant(4500.0),
+        duration_s=12.0,
+    )
+    r = paper_recipe()
+    res = simulate(r, sc, "mpc", feedback="shoulder")
+    assert res.trace["T_true_degC"].max() < r.controller("mpc").T_ceiling_degC + 2.0
+
+
 def test_open_loops_follow_their_programs():
     tr = run("fig22", "mpc").trace  # force only: the spindle keeps 2300 rpm
     assert np.all(tr["rpm_cmd"] == 2300.0)

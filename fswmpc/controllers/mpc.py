@@ -487,6 +487,7 @@ class MPCController(Controller):
         self._traj = (np.zeros(0), np.zeros(0))
         self._k = 0
         self.t0 = 0.0
+        self.ceilings = np.zeros(2)  # (degC in the regulated channel, N)
 
     # ------------------------------------------------------------------ start
     def _start(self, t_s: float, meas: Measurement) -> None:
@@ -503,10 +504,14 @@ class MPCController(Controller):
         self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
         self.hi_dev = np.array([L.rpm_max, L.z_max_mm]) - self.u0
         self.step_max = np.array([L.rpm_rate, L.z_rate]) * Ts
+        # The ceiling is a probe temperature; the loop may regulate the shoulder
+        # (Plan.feedback), which moves with the probe at its own offset.
+        T_ceiling = prm.T_ceiling_degC + self.y0[0] - meas.T_probe_degC
+        self.ceilings = np.array([T_ceiling, prm.F_ceiling_N])
         # set-points for the outputs y(k+1 .. k+Ny), never above the ceilings (the
         # optimiser should not aim where the slack must pay); programs for u(k ..)
         self.ref = (
-            _Preview(plan.T_ref, t_s + Ts, Ts, Ny, self.y0[0], prm.T_ceiling_degC),
+            _Preview(plan.T_ref, t_s + Ts, Ts, Ny, self.y0[0], T_ceiling),
             _Preview(plan.F_ref, t_s + Ts, Ts, Ny, self.y0[1], prm.F_ceiling_N),
         )
         if not any(self.closed):
@@ -527,7 +532,7 @@ class MPCController(Controller):
         self._p = np.zeros(lay.size)
         self._p[lay.u_lo] = self.lo_dev
         self._p[lay.u_hi] = self.hi_dev
-        self._p[lay.y_hi] = np.array([prm.T_ceiling_degC, prm.F_ceiling_N]) - self.y0
+        self._p[lay.y_hi] = self.ceilings - self.y0
         self._vec = np.zeros(len(qp.c))
         self._n, self._m = qp.n, qp.m
         self._fill_vectors(np.zeros(2))
