@@ -124,10 +124,13 @@ def revolution_average(t: np.ndarray, x: np.ndarray, t_now: float, rpm: float) -
         return float(x[hi - 1])
     if lo == 0:
         return float(np.add.reduce(x[lo:hi])) / (hi - lo)
-    ts, xs = t[lo - 1 : hi], x[lo - 1 : hi]
-    t0, t1, x0, x1 = float(ts[0]), float(ts[1]), float(xs[0]), float(xs[1])
+    t0, t1 = t[lo - 1].item(), t[lo].item()
+    x0, x1 = x[lo - 1].item(), x[lo].item()
     x_lo = x0 + (x1 - x0) * (t_lo - t0) / (t1 - t0)
-    area = 0.5 * (x_lo + x1) * (t1 - t_lo) + float(np.trapezoid(xs[1:], ts[1:]))
+    area = 0.5 * (x_lo + x1) * (t1 - t_lo)
+    if hi - lo > 1:  # trapezoids between the samples inside the window
+        ts, xs = t[lo:hi], x[lo:hi]
+        area += 0.5 * float(np.dot(ts[1:] - ts[:-1], xs[1:] + xs[:-1]))
     return area / period
 
 
