@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from fswmpc.schema import ConfigError, build, load_toml, spec
 
@@ -89,10 +89,20 @@ class Limits:
 class IntegralParams:
     """The paper's decoupled integral controller (section 3.4)."""
 
+    section: ClassVar[str] = "integral"
+
     Kc_T: float = spec(20.0, unit="rpm/(degC s)", doc="temperature integral gain", ge=0)
     Kc_F: float = spec(0.001, unit="mm/(N s)", doc="force integral gain", ge=0)
     Khat_W: float = spec(250.0, unit="rpm/mm", doc="static decoupling z* -> w* (Kp_W K_F)")
     Khat_Z: float = spec(0.0, unit="mm/rpm", doc="static decoupling w* -> z*")
+
+    def check(self, recipe: Recipe, source: str) -> None:
+        _require(
+            abs(self.Khat_W * self.Khat_Z) < 1.0,
+            source,
+            f"[controller.{self.section}] Khat_Z",
+            "|Khat_W * Khat_Z| must be < 1 for the decoupling to be invertible",
+        )
 
 
 @dataclass(frozen=True)
@@ -151,7 +161,7 @@ class SupervisorParams:
 
 
 @dataclass(frozen=True)
-class SmithParams:
+class SmithParams(IntegralParams):
     """Smith predictor around the paper's decoupled integral law.
 
     The law acts on the error corrected by the recipe's model,
@@ -162,20 +172,10 @@ class SmithParams:
     plant at +-30 % gains, +-25 % delays and +-30 % natural frequency.
     """
 
-    Kc_T: float = spec(
-        75.0, unit="rpm/(degC s)", doc="temperature integral gain (delay-free loop)", ge=0
-    )
-    Kc_F: float = spec(0.0016, unit="mm/(N s)", doc="force integral gain (delay-free loop)", ge=0)
-    Khat_W: float = spec(250.0, unit="rpm/mm", doc="static decoupling z* -> w* (Kp_W K_F)")
-    Khat_Z: float = spec(0.0, unit="mm/rpm", doc="static decoupling w* -> z*")
+    section: ClassVar[str] = "smith"
 
-    def check(self, recipe: Recipe, source: str) -> None:
-        if abs(self.Khat_W * self.Khat_Z) >= 1.0:
-            raise ConfigError(
-                source,
-                "[controller.smith] Khat_Z",
-                "|Khat_W * Khat_Z| must be < 1 for the decoupling to be invertible",
-            )
+    Kc_T: float = spec(75.0, unit="rpm/(degC s)", doc="temperature integral gain (delay-free loop)", ge=0)
+    Kc_F: float = spec(0.0016, unit="mm/(N s)", doc="force integral gain (delay-free loop)", ge=0)
 
 
 @dataclass(frozen=True)
@@ -402,13 +402,6 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         name: build(cls, ctrl_tables.get(name, {}), source, f"controller.{name}")
         for name, cls in CONTROLLER_PARAMS.items()
     }
-    integral = controllers["integral"]
-    _require(
-        abs(integral.Khat_W * integral.Khat_Z) < 1.0,
-        source,
-        "[controller.integral] Khat_Z",
-        "|Khat_W * Khat_Z| must be < 1 for the decoupling to be invertible",
-    )
     plant_table = data.get("plant", {})
     if not isinstance(plant_table, dict):
         raise ConfigError(source, "[plant]", "expected a table of [model] keys")

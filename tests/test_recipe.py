@@ -49,6 +49,8 @@ BAD = [
     ("operating_point", "rpm", 1500.0, "outside [limits]"),
     ("controller.integral", "Kc_T", -1.0, "[controller.integral] Kc_T"),
     ("controller.integral", "Kc_X", 1.0, "unknown key"),
+    ("controller.integral", "Khat_Z", 0.01, "[controller.integral] Khat_Z"),
+    ("controller.smith", "Khat_Z", -0.01, "[controller.smith] Khat_Z"),
     ("plant", "Td_F", 0.01, "fixed latencies"),
     ("plant", "wn", 3.0, "[plant] takes [model] keys"),
     ("cell", "robot_rate_hz", 40.0, "robot_rate_hz"),

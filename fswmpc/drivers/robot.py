@@ -33,7 +33,7 @@ from fswmpc.drivers.robot_protocol import (
     encode_host_heartbeat,
     parse_robot_frame,
 )
-from fswmpc.drivers.stream import open_serial
+from fswmpc.drivers.stream import open_serial, stop_reader
 
 _KEEP = 512  # acknowledgements / send times remembered
 
@@ -92,19 +92,7 @@ class SerialRobotLink(RobotLink):
         self._thread.start()
 
     def close(self) -> None:
-        self._stop.set()
-        if self._port is not None:
-            try:
-                self._port.cancel_read()
-            except Exception:
-                pass
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        if self._port is not None:
-            try:
-                self._port.close()
-            except Exception:
-                pass
+        stop_reader(self._stop, self._port, self._thread)
         self._port = None
         self._thread = None
         with self._cond:

@@ -49,6 +49,23 @@ def open_serial(settings: SerialSettings, timeout_s: float = 0.02) -> serial.Ser
     return port
 
 
+def stop_reader(stop: threading.Event, port: serial.Serial | None, thread: threading.Thread | None) -> None:
+    """Stop a port's reader thread and close the port; errors of an already broken port are moot."""
+    stop.set()
+    if port is not None:
+        try:
+            port.cancel_read()
+        except Exception:
+            pass
+    if thread is not None:
+        thread.join(timeout=2.0)
+    if port is not None:
+        try:
+            port.close()
+        except Exception:
+            pass
+
+
 class SampleBuffer:
     """Time-ordered samples (t, columns) of the last ``capacity`` samples; thread-safe."""
 
@@ -191,19 +208,7 @@ class StreamDriver:
         self._thread.start()
 
     def close(self) -> None:
-        self._stop.set()
-        if self._port is not None:
-            try:
-                self._port.cancel_read()
-            except Exception:
-                pass
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        if self._port is not None:
-            try:
-                self._port.close()
-            except Exception:
-                pass
+        stop_reader(self._stop, self._port, self._thread)
         self._port = None
         self._thread = None
 
