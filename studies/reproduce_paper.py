@@ -252,6 +252,51 @@ def limits_section(recipe, fig_dir: Path, rel: str) -> list[str]:
     ]
 
 
+def upgrade_section(recipe, fig_dir: Path, rel: str) -> list[str]:
+    """The paper's next step, made real: Smith predictor and MPC on the same plant and disturbances."""
+    names = ("fig21", "fig26", "fig23b", "fig29", "corner")
+    lines = [
+        "## Beyond the paper: Smith predictor and delay-aware MPC",
+        "",
+        "Same simulated cell, same disturbances, same metrics (`fswmpc compare`). The paper names a "
+        "Smith predictor as the way past its delay-limited integral loops; the MPC also previews the "
+        "set-point schedules and estimates drifting disturbances.",
+        "",
+        _row(
+            "scenario",
+            "controller",
+            "max abs T err [degC]",
+            "T outside +-10 [s]",
+            "max abs F err [N]",
+            "F err last 10 s [N]",
+            "T lag [deg] / ratio",
+            "violations",
+        ),
+        _row(*["---"] * 8),
+    ]
+    for name in names:
+        sc = SCENARIOS[name]
+        runs = [simulate(recipe, sc, c) for c in ("integral", "smith", "mpc")]
+        plot_runs(runs, str(fig_dir / f"compare_{name}.png"), title=f"{sc.title}: three controllers")
+        for r in runs:
+            m = r.metrics
+            lag = f"{_f(m.phase_lag_T_deg)} / {_f(m.magnitude_ratio_T, 2)}" if m.phase_lag_T_deg is not None else "-"
+            lines.append(
+                _row(
+                    name,
+                    r.controller,
+                    _f(m.max_abs_err_T),
+                    _f(m.time_outside_T_s, 2),
+                    _f(m.max_abs_err_F, 0),
+                    _f(m.mean_abs_err_F_end, 0),
+                    lag,
+                    m.limit_violations,
+                )
+            )
+    lines += [""] + [f"![{n}: three controllers]({rel}/compare_{n}.png)" for n in names] + [""]
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs", help="output folder (default docs)")
@@ -272,6 +317,7 @@ def main() -> None:
     lines += delay_section(recipe)
     lines += time_domain_section(recipe, fig_dir, "figures")
     lines += limits_section(recipe, fig_dir, "figures")
+    lines += upgrade_section(recipe, fig_dir, "figures")
     (out / "reproduction.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'reproduction.md'} and {len(list(fig_dir.glob('*.png')))} figures in {fig_dir}")
 
