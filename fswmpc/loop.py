@@ -18,6 +18,7 @@ import numpy as np
 from fswmpc.controllers import Controller, Plan, StepResult, make_controller
 from fswmpc.limits import CommandLimiter
 from fswmpc.measurement import Measurement
+from fswmpc.metrics import Metrics, compute_metrics
 from fswmpc.models.cell import SimulatedCell
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
@@ -106,7 +107,7 @@ class SimResult:
     cell: SimulatedCell
     statuses: list[str]
     terms: list[dict[str, float]] = field(repr=False, default_factory=list)
-    metrics: object = None
+    metrics: Metrics | None = None
     wall_s: float = 0.0
 
     def to_json(self) -> dict:
@@ -122,8 +123,6 @@ def simulate(
     feedback: str = "probe",
 ) -> SimResult:
     """Run ``controller`` on ``scenario`` in the simulated cell and compute the metrics."""
-    from fswmpc.metrics import compute_metrics
-
     wall0 = time.perf_counter()
     ctrl = make_controller(controller, recipe) if isinstance(controller, str) else controller
     cell = SimulatedCell(recipe, scenario, seed=seed)

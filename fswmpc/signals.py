@@ -134,11 +134,6 @@ def revolution_average(t: np.ndarray, x: np.ndarray, t_now: float, rpm: float) -
     return area / period
 
 
-def revolution_window_samples(rate_hz: float, rpm: float) -> int:
-    """Whole samples in one revolution at ``rate_hz`` (at least one)."""
-    return max(1, int(round(rate_hz * 60.0 / rpm)))
-
-
 @dataclass(frozen=True)
 class SineFit:
     amplitude: float
