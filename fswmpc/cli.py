@@ -31,6 +31,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # the reader of our output went away (e.g. `| head`): nothing to report
+        sys.stderr.close()
+        return 0
     except (ConfigError, CLIError) as exc:
         print(f"fswmpc: error: {exc}", file=sys.stderr)
         return 2
