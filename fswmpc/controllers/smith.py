@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fswmpc.controllers.base import Controller, StepResult
-from fswmpc.controllers.integral import DecoupledIntegral
+from fswmpc.controllers.base import StepResult
+from fswmpc.controllers.integral import IntegralController
 from fswmpc.measurement import Measurement
 from fswmpc.models.discrete import DiscreteModel, discretize
 from fswmpc.recipe import ModelParams, Recipe, SmithParams
@@ -59,15 +59,13 @@ class _ModelRun:
         self.x = self.A @ self.x + self.B @ u
 
 
-class SmithPredictor(Controller):
+class SmithPredictor(IntegralController):
     """Decoupled integral control on Smith-corrected errors, ``[controller.smith]``."""
 
     name = "smith"
 
     def __init__(self, recipe: Recipe, gains: SmithParams | None = None):
-        super().__init__(recipe)
-        self.gains = gains or recipe.controller("smith")
-        self.law = DecoupledIntegral(self.gains, self.Ts)
+        super().__init__(recipe, gains or recipe.controller("smith"))
         self.delayed = _ModelRun(discretize(recipe.model, self.Ts))
         self.fast = _ModelRun(delay_free_model(recipe.model, self.Ts))
         self.u0 = np.zeros(2)  # (rpm, mm) at start: the model's origin
@@ -75,7 +73,7 @@ class SmithPredictor(Controller):
         self._u = np.zeros(2)
 
     def _start(self, t_s: float, meas: Measurement) -> None:
-        self.law.start(self.rpm_last, self.z_last)
+        super()._start(t_s, meas)
         self.delayed.reset()
         self.fast.reset()
         self.u0[:] = (self.rpm_last, self.z_last)
@@ -85,27 +83,14 @@ class SmithPredictor(Controller):
         plan = self.plan
         y_d = self.delayed.output()
         y_f = self.fast.output()
-        T_c = plan.temperature(meas) - self.y0[0] - y_d[0] + y_f[0]
-        F_c = meas.F_N - self.y0[1] - y_d[1] + y_f[1]
-        e_T = plan.T_ref.value(t_s) - self.y0[0] - T_c
-        e_F = plan.F_ref.value(t_s) - self.y0[1] - F_c
-        law = self.law
-        law.integrate(e_T if plan.temperature_loop else None, e_F if plan.force_loop else None)
-        rpm, z = law.command(
-            None if plan.temperature_loop else plan.rpm_program.value(t_s),
-            None if plan.force_loop else plan.z_program.value(t_s),
-        )
-        rpm, z, flags = self._limit(rpm, z)
-        law.track(rpm, z, plan.temperature_loop, plan.force_loop)
-        self._u[0] = rpm - self.u0[0]
-        self._u[1] = z - self.u0[1]
+        T_model_err = plan.temperature(meas) - self.y0[0] - y_d[0]  # what the model misses
+        F_model_err = meas.F_N - self.y0[1] - y_d[1]
+        e_T = plan.T_ref.value(t_s) - self.y0[0] - (T_model_err + y_f[0])
+        e_F = plan.F_ref.value(t_s) - self.y0[1] - (F_model_err + y_f[1])
+        res = self.step_with_errors(t_s, e_T, e_F)
+        self._u[0] = res.rpm_cmd - self.u0[0]
+        self._u[1] = res.z_cmd_mm - self.u0[1]
         self.delayed.advance(self._u)
         self.fast.advance(self._u)
-        terms = {
-            "e_T_degC": e_T,
-            "e_F_N": e_F,
-            "T_model_err_degC": plan.temperature(meas) - self.y0[0] - y_d[0],
-            "F_model_err_N": meas.F_N - self.y0[1] - y_d[1],
-            **law.terms(),
-        }
-        return StepResult(rpm, z, "limited" if flags.any else "ok", flags, terms)
+        res.terms.update(T_model_err_degC=float(T_model_err), F_model_err_N=float(F_model_err))
+        return res
