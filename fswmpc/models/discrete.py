@@ -122,21 +122,22 @@ class DelayedBlock:
         O = np.einsum("i,jik->jk", C, powers[:n])  # rows C Phi^j
         h0 = O @ G0  # h0[j] = C Phi^j G0
         h1 = O @ G1
+        # y(k0+j) collects inputs i < j: G0 u0_i (column i+1) and G1 u1_i (column i), lag j-1-i
+        lag = np.subtract.outer(np.arange(n), np.arange(n)) - 1
+        causal = lag >= 0
+        lag = np.where(causal, lag, 0)
         M = np.zeros((n, n + 1))  # columns: u[k0-m-1], u[k0-m], ..., u[k0-m+n-1]
-        for j in range(1, n):
-            # x(k0+j) collects inputs i < j: G0 u0_i (column i+1) and G1 u1_i (column i)
-            M[j, 1 : j + 1] += h0[j - 1 :: -1]
-            M[j, 0:j] += h1[j - 1 :: -1]
+        M[:, 1:] += np.where(causal, h0[lag], 0.0)
+        M[:, :-1] += np.where(causal, h1[lag], 0.0)
         d = float(z.D.ravel()[0])
         if z.m_out == z.m:
             M[np.arange(n), np.arange(1, n + 1)] += d
         else:
             M[np.arange(n), np.arange(n)] += d
         P = powers[n]
-        R = np.zeros((self.n, n + 1))
-        for i in range(n):
-            R[:, i + 1] += powers[n - 1 - i] @ G0
-            R[:, i] += powers[n - 1 - i] @ G1
+        R = np.zeros((self.n, n + 1))  # x(k0+n) = P x0 + R u_seg
+        R[:, 1:] += (powers[n - 1 :: -1] @ G0).T
+        R[:, :-1] += (powers[n - 1 :: -1] @ G1).T
         mats = (O, M, P, R)
         if len(self._mats) >= self._CACHE_SIZES:
             self._mats.pop(next(iter(self._mats)))
