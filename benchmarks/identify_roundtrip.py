@@ -16,6 +16,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from test_identification import PLANTS as ROUND_TRIP_PLANTS  # noqa: E402  (the acceptance sets)
 
 from fswmpc.analysis import analyze_paper_controller  # noqa: E402
 from fswmpc.logformat import WeldLog  # noqa: E402
@@ -24,20 +27,7 @@ from fswmpc.models.identification import PARAM_NAMES, fitted_recipe_table, ident
 from fswmpc.recipe import load_recipe, recipe_from_dict  # noqa: E402
 from fswmpc.steptest import plan_steps, program_scenario  # noqa: E402
 
-PLANTS = {
-    "stiffer_robot": {"K_F": 1000.0, "fn_hz": 1.2, "zeta": 0.25, "tau_z": 0.05, "tau_T": 0.08},
-    "longer_delays": {"Td_T": 0.55, "Td_F": 0.45, "Kp_Z": -0.004, "tau_T": 0.1},
-    "thermal": {"Kp_T": 0.055, "tau_T": 0.15, "Kp_W": 0.3, "zeta": 0.35, "fn_hz": 0.9},
-    "low_damping": {
-        "zeta": 0.12,
-        "fn_hz": 0.55,
-        "K_F": 400.0,
-        "tau_z": 0.1,
-        "Kp_Z": 0.003,
-        "tau_T": 0.08,
-    },
-    "table1": {},
-}
+PLANTS = {**ROUND_TRIP_PLANTS, "table1": {}}
 
 
 def main(seeds: int) -> None:
