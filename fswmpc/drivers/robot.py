@@ -33,7 +33,7 @@ from fswmpc.drivers.robot_protocol import (
     encode_host_heartbeat,
     parse_robot_frame,
 )
-from fswmpc.drivers.stream import open_serial, stop_reader
+from fswmpc.drivers.stream import open_serial, read_chunk, stop_reader
 
 _KEEP = 512  # acknowledgements / send times remembered
 
@@ -178,12 +178,10 @@ class SerialRobotLink(RobotLink):
         port = self._port
         while not self._stop.is_set():
             try:
-                data = port.read(max(1, port.in_waiting))
-            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                data = read_chunk(port, "robot", self.config.port)
+            except LinkLost as exc:
                 if not self._stop.is_set():
-                    self._failure = LinkLost(
-                        f"robot: serial port {self.config.port!r} failed: {exc}"
-                    )
+                    self._failure = exc
                 with self._cond:
                     self._cond.notify_all()
                 return

@@ -49,6 +49,17 @@ def open_serial(settings: SerialSettings, timeout_s: float = 0.02) -> serial.Ser
     return port
 
 
+def read_chunk(port: serial.Serial, what: str, port_name: str) -> bytes:
+    """What the port holds (at least one byte, or nothing after its read timeout).
+
+    A failing port is :class:`LinkLost` naming the device and the port.
+    """
+    try:
+        return port.read(max(1, port.in_waiting))
+    except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+        raise LinkLost(f"{what}: serial port {port_name!r} failed: {exc}") from exc
+
+
 def stop_reader(stop: threading.Event, port: serial.Serial | None, thread: threading.Thread | None) -> None:
     """Stop a port's reader thread and close the port; errors of an already broken port are moot."""
     stop.set()
@@ -237,12 +248,10 @@ class StreamDriver:
         timeout = self.config.link_timeout_s
         while not self._stop.is_set():
             try:
-                data = port.read(max(1, port.in_waiting))
-            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                data = read_chunk(port, self.name, self.config.port)
+            except LinkLost as exc:
                 if not self._stop.is_set():
-                    self._failure = LinkLost(
-                        f"{self.name}: serial port {self.config.port!r} failed: {exc}"
-                    )
+                    self._failure = exc
                 return
             t = time.monotonic()
             if data:
