@@ -160,17 +160,3 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(str(path), "file", "not found; give the path of an existing TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "TOML syntax", str(exc)) from None
-
-
-def describe(cls: type) -> list[tuple[str, str, str, str]]:
-    """(key, default, unit, doc) rows for documentation and ``recipe show``."""
-    rows = []
-    for f in dataclasses.fields(cls):
-        if f.default is not dataclasses.MISSING:
-            default = repr(f.default)
-        elif f.default_factory is not dataclasses.MISSING:
-            default = repr(f.default_factory())
-        else:
-            default = "(required)"
-        rows.append((f.name, default, f.metadata.get("unit", ""), f.metadata.get("doc", "")))
-    return rows
