@@ -91,3 +91,35 @@ def count_limit_hits(rpm: np.ndarray, z_mm: np.ndarray, limits: Limits, Ts: floa
         hit |= dr >= limits.rpm_rate * Ts * (1 - 1e-6)
         hit |= dz >= limits.z_rate * Ts * (1 - 1e-6)
     return int(np.count_nonzero(hit))
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """A value moving from ``start`` to ``target`` at ``rate`` per second from ``t0_s``.
+
+    The one description of the exit sequence's motions (retract, spindle
+    ramp-down), used by the robot program of the virtual cell and by the
+    simulated cell alike, so both move exactly as the protocol says.
+    """
+
+    t0_s: float
+    start: float
+    target: float
+    rate: float  # per second, > 0
+
+    def __post_init__(self) -> None:
+        if not self.rate > 0:
+            raise ValueError(f"ramp rate must be > 0, got {self.rate!r}")
+
+    @property
+    def duration_s(self) -> float:
+        return abs(self.target - self.start) / self.rate
+
+    def value(self, t_s: float) -> float:
+        step = self.rate * max(t_s - self.t0_s, 0.0)
+        if self.target >= self.start:
+            return min(self.start + step, self.target)
+        return max(self.start - step, self.target)
+
+    def done(self, t_s: float) -> bool:
+        return t_s >= self.t0_s + self.duration_s
