@@ -2,6 +2,11 @@
 
 Errors a user can fix (bad recipe, unknown scenario, missing file, bad
 argument) end with one line on stderr and exit status 2, never a traceback.
+They are raised where the input is read -- :class:`~fswmpc.schema.ConfigError`
+for TOML files (including binary, oversized or unreadable ones),
+:class:`~fswmpc.commands.CLIError` for arguments and logs, OSError for output
+files -- and only those are caught here: anything else is a bug and keeps
+its traceback.
 """
 
 from __future__ import annotations
@@ -10,12 +15,12 @@ import argparse
 import sys
 
 from fswmpc.commands import COMMAND_MODULES, CLIError
-from fswmpc.schema import ConfigError
+from fswmpc.schema import ConfigError, one_line
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,10 +40,11 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     except (ConfigError, CLIError) as exc:
-        print(f"fswmpc: error: {exc}", file=sys.stderr)
+        print(f"fswmpc: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        print(f"fswmpc: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+    except OSError as exc:  # e.g. an output file that cannot be written
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        print(f"fswmpc: error: {one_line(where + str(exc.strerror or exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -16,11 +16,15 @@ file, the line and the column of anything it cannot use.
 from __future__ import annotations
 
 import csv
+import io
 import math
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from fswmpc.schema import brief, one_line, read_user_file
 
 REQUIRED_COLUMNS = ("t_s", "rpm_cmd", "z_cmd_mm", "T_probe_degC", "F_N")
 OPTIONAL_COLUMNS = ("T_shoulder_degC",)
@@ -48,12 +52,14 @@ class LogFormatError(ValueError):
     """A log file cannot be used; the message names the file, where, and the fix."""
 
     def __init__(self, source: str, where: str, problem: str):
-        self.source = source
-        self.where = where
-        self.problem = problem
-        super().__init__(f"{source}: {where}: {problem}")
+        self.source = one_line(source)
+        self.where = one_line(where)
+        self.problem = one_line(problem)
+        super().__init__(f"{self.source}: {self.where}: {self.problem}")
 
 
+#: Largest log read [bytes]: an hour at 20 Hz is about 10 MB, 64 MiB several hours.
+MAX_LOG_BYTES = 64 * 2**20
 #: Fewest rows a log must have to be of any use.
 MIN_ROWS = 10
 #: Largest relative deviation of a sample interval from the log's period.
@@ -109,75 +115,81 @@ class WeldLog:
 
 
 def read_log(path: str | Path) -> WeldLog:
-    """Read and validate a weld / step-test log (see the module docstring)."""
+    """Read and validate a weld / step-test log (see the module docstring).
+
+    Binary, oversized (over ``MAX_LOG_BYTES``) or unreadable files, and fields
+    over the CSV field limit, are reported with the file (and line) like any
+    other problem of the log.
+    """
     path = Path(path)
     source = str(path)
+    reader = csv.reader(io.StringIO(read_user_file(path, "CSV", MAX_LOG_BYTES, error=LogFormatError), newline=""))
+    header_line, names = 0, []
+    wanted: list[str] = []
+    index: dict[str, int] = {}
+    lines = array("q")  # line number of each data row
+    data: dict[str, array] = {}
+    first_error: LogFormatError | None = None  # reported after the row count, like a short log
     try:
-        fh = path.open(newline="")
-    except FileNotFoundError:
-        raise LogFormatError(
-            source, "file", "not found; give the path of an existing CSV log"
-        ) from None
-    with fh:
-        lines = [(i + 1, row) for i, row in enumerate(csv.reader(fh))]
-    lines = [(n, row) for n, row in lines if row and not row[0].lstrip().startswith("#")]
-    if not lines:
+        for row in reader:
+            if not row or row[0].lstrip().startswith("#"):
+                continue
+            line = reader.line_num
+            if not header_line:
+                header_line, names = line, [h.strip() for h in row]
+                wanted, index = _check_header(source, header_line, names)
+                data = {c: array("d") for c in wanted}
+                continue
+            lines.append(line)
+            if first_error is not None:
+                continue
+            if len(row) != len(names):
+                first_error = LogFormatError(
+                    source,
+                    f"line {line}",
+                    f"{len(row)} fields but the header has {len(names)}; every row needs all columns",
+                )
+                continue
+            for c in wanted:
+                text = row[index[c]].strip()
+                optional = c in OPTIONAL_COLUMNS
+                try:
+                    value = float(text) if text or not optional else math.nan
+                except ValueError:
+                    value = None
+                if value is None or (not optional and not math.isfinite(value)):
+                    first_error = LogFormatError(
+                        source,
+                        f"line {line}, column {c}",
+                        f"{brief(text)} is not a finite number; every row needs a value here",
+                    )
+                    break
+                data[c].append(value)
+    except csv.Error as exc:
+        if "field larger" in str(exc):
+            limit_kb = csv.field_size_limit() // 1024
+            problem = f"a field is longer than {limit_kb} kB (the CSV field limit); not a weld log?"
+        else:
+            problem = f"not readable as CSV ({exc})"
+        raise LogFormatError(source, f"line {max(reader.line_num, 1)}", problem) from None
+    if not header_line:
         raise LogFormatError(
             source, "header", f"empty file; expected a CSV header with {', '.join(PUBLIC_COLUMNS)}"
         )
-    header_line, header = lines[0]
-    names = [h.strip() for h in header]
-    seen: set[str] = set()
-    for name in names:
-        if name in seen and name in PUBLIC_COLUMNS:
-            raise LogFormatError(
-                source, f"header (line {header_line})", f"column {name} appears twice"
-            )
-        seen.add(name)
-    missing = [c for c in REQUIRED_COLUMNS if c not in names]
-    if missing:
+    if len(lines) < MIN_ROWS:
         raise LogFormatError(
-            source,
-            f"header (line {header_line})",
-            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
-            f"required: {', '.join(REQUIRED_COLUMNS)} (found: {', '.join(names) or 'nothing'})",
+            source, "rows", f"only {len(lines)} data rows; a log needs at least {MIN_ROWS}"
         )
-    wanted = [c for c in PUBLIC_COLUMNS if c in names]
-    index = {c: names.index(c) for c in wanted}
-    rows = lines[1:]
-    if len(rows) < MIN_ROWS:
-        raise LogFormatError(
-            source, "rows", f"only {len(rows)} data rows; a log needs at least {MIN_ROWS}"
-        )
-    data = {c: np.empty(len(rows)) for c in wanted}
-    for j, (line, row) in enumerate(rows):
-        if len(row) != len(names):
-            raise LogFormatError(
-                source,
-                f"line {line}",
-                f"{len(row)} fields but the header has {len(names)}; every row needs all columns",
-            )
-        for c in wanted:
-            text = row[index[c]].strip()
-            optional = c in OPTIONAL_COLUMNS
-            try:
-                value = float(text) if text or not optional else math.nan
-            except ValueError:
-                value = None
-            if value is None or (not optional and not math.isfinite(value)):
-                raise LogFormatError(
-                    source,
-                    f"line {line}, column {c}",
-                    f"{text!r} is not a finite number; every row needs a value here",
-                )
-            data[c][j] = value
-    t = data["t_s"]
+    if first_error is not None:
+        raise first_error
+    cols = {c: np.frombuffer(data[c], dtype=float).copy() for c in wanted}
+    t = cols["t_s"]
     dt = np.diff(t)
     if np.any(dt <= 0):
         j = int(np.flatnonzero(dt <= 0)[0]) + 1
         raise LogFormatError(
             source,
-            f"line {rows[j][0]}, column t_s",
+            f"line {lines[j]}, column t_s",
             f"{t[j]:g} does not increase (previous {t[j - 1]:g}); sort the log by time",
         )
     period = float(np.median(dt))
@@ -186,19 +198,39 @@ def read_log(path: str | Path) -> WeldLog:
         j = int(off[0]) + 1
         raise LogFormatError(
             source,
-            f"line {rows[j][0]}, column t_s",
+            f"line {lines[j]}, column t_s",
             f"interval {dt[j - 1]:g} s from the previous row, but the period is {period:g} s; "
             "logs must be sampled at one rate without gaps (split the log at the gap)",
         )
     return WeldLog(
         source=source,
         t_s=t,
-        rpm_cmd=data["rpm_cmd"],
-        z_cmd_mm=data["z_cmd_mm"],
-        T_probe_degC=data["T_probe_degC"],
-        F_N=data["F_N"],
-        T_shoulder_degC=data.get("T_shoulder_degC"),
+        rpm_cmd=cols["rpm_cmd"],
+        z_cmd_mm=cols["z_cmd_mm"],
+        T_probe_degC=cols["T_probe_degC"],
+        F_N=cols["F_N"],
+        T_shoulder_degC=cols.get("T_shoulder_degC"),
     )
+
+
+def _check_header(source: str, line: int, names: list[str]) -> tuple[list[str], dict[str, int]]:
+    """The public columns present and their indices; LogFormatError for a duplicate or missing one."""
+    seen: set[str] = set()
+    for name in names:
+        if name in seen and name in PUBLIC_COLUMNS:
+            raise LogFormatError(source, f"header (line {line})", f"column {name} appears twice")
+        seen.add(name)
+    missing = [c for c in REQUIRED_COLUMNS if c not in names]
+    if missing:
+        found = ", ".join(brief(n, 30) if len(n) > 30 else n for n in names[:20]) or "nothing"
+        raise LogFormatError(
+            source,
+            f"header (line {line})",
+            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"required: {', '.join(REQUIRED_COLUMNS)} (found: {found}{', ...' if len(names) > 20 else ''})",
+        )
+    wanted = [c for c in PUBLIC_COLUMNS if c in names]
+    return wanted, {c: names.index(c) for c in wanted}
 
 
 def write_log(log: WeldLog, path: str | Path) -> None:

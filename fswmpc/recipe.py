@@ -8,6 +8,16 @@ it completely before anything runs; a bad value is reported with the file, the
 
 Signals in the model are deviations from ``[operating_point]``; limits are
 absolute values of the commands sent to the robot.
+
+Beyond each field's bounds (see the ``doc`` of every field), the sections are
+checked against each other: the operating point inside ``[limits]``; the
+``[supervisor]`` limits against the operating point and the ``[weld]``
+set-points (T below ``T_degrade_degC`` below ``T_max_degC`` below the
+solidus, forces strictly between ``F_min_N`` and ``F_max_N``), ``z_clear_mm``
+shallower than ``z_min_mm``, ``step_budget_s`` below the control period,
+``watchdog_s`` at least two periods, ``unusable_window_s`` longer than
+``hold_timeout_s``; the MPC horizon beyond the delays and at most
+``MAX_HORIZON_PERIODS`` periods; the delays longer than the cell's latencies.
 """
 
 from __future__ import annotations
@@ -19,9 +29,20 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
-from fswmpc.schema import ConfigError, build, load_toml, spec
+from fswmpc.schema import MAX_TOML_BYTES, ConfigError, build, load_toml, read_user_file, spec
 
 DEFAULT_RECIPE_NAME = "paper.toml"
+
+
+#: Bounds of the absolute commands: no FSW spindle turns faster, no robot reaches farther [rpm, mm].
+MAX_RPM = 30000.0
+MAX_Z_MM = 1000.0
+#: Longest weld (traverse) a recipe or a step-test program may describe [s]. Simulating it
+#: allocates about 10 plant-rate arrays over the whole duration (3600 s at 1000 Hz: ~300 MB).
+MAX_DURATION_S = 3600.0
+#: Longest MPC prediction horizon in control periods: building the QP grows steeply with it
+#: (200 periods with one move per period: ~15 s; 1000 periods: minutes).
+MAX_HORIZON_PERIODS = 200
 
 
 @dataclass(frozen=True)
@@ -63,8 +84,12 @@ class OperatingPoint:
 
     rpm: float = spec(unit="rpm", doc="spindle speed", gt=0)
     z_mm: float = spec(unit="mm", doc="commanded vertical tool position z* (larger = deeper)")
-    T_degC: float = spec(unit="degC", doc="probe interface temperature")
-    F_N: float = spec(unit="N", doc="axial force", gt=0)
+    T_degC: float = spec(
+        unit="degC",
+        doc="probe interface temperature; below [supervisor] T_degrade_degC and T_max_degC",
+        ge=-273.15,
+    )
+    F_N: float = spec(unit="N", doc="axial force; strictly between [supervisor] F_min_N and F_max_N", gt=0)
 
 
 @dataclass(frozen=True)
@@ -77,12 +102,12 @@ class Limits:
     (a 500 N force step is 1 mm of z*).
     """
 
-    rpm_min: float = spec(unit="rpm", doc="lowest spindle speed command", gt=0)
-    rpm_max: float = spec(unit="rpm", doc="highest spindle speed command", gt=0)
-    z_min_mm: float = spec(unit="mm", doc="shallowest z* command")
-    z_max_mm: float = spec(unit="mm", doc="deepest z* command")
-    rpm_rate: float = spec(1000.0, unit="rpm/s", doc="largest spindle speed slew", gt=0)
-    z_rate: float = spec(2.0, unit="mm/s", doc="largest z* slew", gt=0)
+    rpm_min: float = spec(unit="rpm", doc="lowest spindle speed command", gt=0, le=MAX_RPM)
+    rpm_max: float = spec(unit="rpm", doc="highest spindle speed command", gt=0, le=MAX_RPM)
+    z_min_mm: float = spec(unit="mm", doc="shallowest z* command", ge=-MAX_Z_MM, le=MAX_Z_MM)
+    z_max_mm: float = spec(unit="mm", doc="deepest z* command", ge=-MAX_Z_MM, le=MAX_Z_MM)
+    rpm_rate: float = spec(1000.0, unit="rpm/s", doc="largest spindle speed slew", gt=0, le=20000.0)
+    z_rate: float = spec(2.0, unit="mm/s", doc="largest z* slew (a robot arm under load: a few mm/s)", gt=0, le=50.0)
 
 
 @dataclass(frozen=True)
@@ -119,10 +144,16 @@ class CellParams:
 
     control_rate_hz: float = spec(20.0, unit="Hz", doc="controller rate (commands sent)", gt=0, le=1000)
     robot_rate_hz: float = spec(10.0, unit="Hz", doc="robot applies commands at this rate", gt=0, le=1000)
-    plant_rate_hz: float = spec(1000.0, unit="Hz", doc="plant integration rate in simulation", ge=500)
-    tc_rate_hz: float = spec(333.0, unit="Hz", doc="thermocouple sample rate", gt=0)
-    force_rate_hz: float = spec(2500.0, unit="Hz", doc="dynamometer sample rate", gt=0)
-    link_latency_s: float = spec(0.01, unit="s", doc="serial link latency laptop -> robot", ge=0)
+    plant_rate_hz: float = spec(
+        1000.0,
+        unit="Hz",
+        doc="plant integration rate in simulation (memory and time of a simulation grow with it)",
+        ge=500,
+        le=2000,
+    )
+    tc_rate_hz: float = spec(333.0, unit="Hz", doc="thermocouple sample rate", gt=0, le=2000)
+    force_rate_hz: float = spec(2500.0, unit="Hz", doc="dynamometer sample rate", gt=0, le=10000)
+    link_latency_s: float = spec(0.01, unit="s", doc="serial link latency laptop -> robot", ge=0, le=1.0)
     T_ripple_probe_degC: float = spec(6.0, unit="degC", doc="probe ripple amplitude at spindle frequency", ge=0)
     T_ripple_shoulder_degC: float = spec(3.0, unit="degC", doc="shoulder ripple amplitude", ge=0)
     F_ripple_N: float = spec(750.0, unit="N", doc="axial force ripple amplitude at spindle frequency", ge=0)
@@ -132,7 +163,7 @@ class CellParams:
     solidus_degC: float = spec(582.0, unit="degC", doc="6061 solidus", gt=0)
     soften_onset_degC: float = spec(570.0, unit="degC", doc="above this the flow stress (force) falls", gt=0)
     soften_depth: float = spec(0.6, doc="fraction of force lost at the solidus", ge=0, lt=1)
-    seed: int = spec(1, doc="random seed for sensor noise")
+    seed: int = spec(1, doc="random seed for sensor noise (an integer >= 0)", ge=0)
 
 
 @dataclass(frozen=True)
@@ -142,12 +173,20 @@ class WeldParams:
     Set-points are schedules of ``[t_s, value]`` steps in absolute units.
     """
 
-    duration_s: float = spec(40.0, unit="s", doc="traverse duration", gt=0)
-    settle_s: float = spec(5.0, unit="s", doc="metrics start after this", ge=0)
+    duration_s: float = spec(40.0, unit="s", doc="traverse duration", gt=0, le=MAX_DURATION_S)
+    settle_s: float = spec(5.0, unit="s", doc="metrics start after this (shorter than duration_s)", ge=0)
     loops: str = spec("both", doc="closed loops", choices=("none", "temperature", "force", "both"))
     travel_mm_min: float = spec(300.0, unit="mm/min", doc="travel speed", gt=0)
-    T_ref_degC: list[list[float]] = spec([[0.0, 550.0]], unit="degC", doc="probe temperature set-point steps")
-    F_ref_N: list[list[float]] = spec([[0.0, 4000.0]], unit="N", doc="axial force set-point steps")
+    T_ref_degC: list[list[float]] = spec(
+        [[0.0, 550.0]],
+        unit="degC",
+        doc="probe temperature set-point steps; every value below [supervisor] T_degrade_degC",
+    )
+    F_ref_N: list[list[float]] = spec(
+        [[0.0, 4000.0]],
+        unit="N",
+        doc="axial force set-point steps; every value strictly between [supervisor] F_min_N and F_max_N",
+    )
 
 
 @dataclass(frozen=True)
@@ -159,23 +198,44 @@ class SupervisorParams:
     """
 
     # process window
-    T_max_degC: float = spec(575.0, unit="degC", doc="abort above this probe temperature (below the solidus)")
-    T_degrade_degC: float = spec(
-        568.0, unit="degC", doc="above this probe temperature the spindle speed may not rise (degraded)"
+    T_max_degC: float = spec(
+        575.0,
+        unit="degC",
+        doc="abort above this probe temperature; below the solidus, above T_degrade_degC, the operating point"
+        " and every [weld] T_ref_degC set-point",
     )
-    F_max_N: float = spec(9000.0, unit="N", doc="abort above this axial force (saturated reading or not)", gt=0)
-    F_min_N: float = spec(1000.0, unit="N", doc="below this axial force the tool has lost contact: abort", ge=0)
+    T_degrade_degC: float = spec(
+        568.0,
+        unit="degC",
+        doc="above this probe temperature the spindle speed may not rise (degraded); strictly between"
+        " the highest temperature set-point (and the operating point) and T_max_degC",
+    )
+    F_max_N: float = spec(
+        9000.0,
+        unit="N",
+        doc="abort above this axial force (saturated reading or not); above every force set-point",
+        gt=0,
+        le=100000.0,
+    )
+    F_min_N: float = spec(
+        1000.0,
+        unit="N",
+        doc="below this axial force the tool has lost contact: abort; below every force set-point",
+        ge=0,
+    )
     torque_max_Nm: float = spec(40.0, unit="N m", doc="abort above this spindle torque", gt=0)
     # sensor plausibility
     F_jump_N: float = spec(1000.0, unit="N", doc="largest plausible force change between two periods", gt=0)
     T_jump_degC: float = spec(30.0, unit="degC", doc="largest plausible temperature change between two periods", gt=0)
     hold_timeout_s: float = spec(
-        0.5, unit="s", doc="abort when sensors stay unusable this long", gt=0, le=5.0
+        0.5, unit="s", doc="abort when sensors stay unusable this long (shorter than unusable_window_s)", gt=0, le=5.0
     )
     frozen_s: float = spec(
         0.5, unit="s", doc="bit-identical sensor averages this long mean a frozen sensor", gt=0, le=10.0
     )
-    unusable_window_s: float = spec(2.0, unit="s", doc="window in which unusable periods are counted", gt=0, le=60.0)
+    unusable_window_s: float = spec(
+        2.0, unit="s", doc="window in which unusable periods are counted; longer than hold_timeout_s", gt=0, le=60.0
+    )
     unusable_max: int = spec(12, doc="abort when more periods than this were unusable within the window", ge=1)
     # robot and spindle drive
     ack_abort_s: float = spec(
@@ -192,14 +252,28 @@ class SupervisorParams:
     )
     # control loop
     step_budget_s: float = spec(
-        0.03, unit="s", doc="a controller step longer than this is an overrun", gt=0
+        0.03,
+        unit="s",
+        doc="a controller step longer than this is an overrun; below the control period (1 / [cell] control_rate_hz)",
+        gt=0,
+        le=1.0,
     )
     overrun_max: int = spec(3, doc="consecutive controller overruns before degrading to the paper's controller", ge=1)
     watchdog_s: float = spec(
-        0.5, unit="s", doc="the exit sequence runs if the control loop has not beaten this long", gt=0, le=5.0
+        0.5,
+        unit="s",
+        doc="the exit sequence runs if the control loop has not beaten this long; at least 2 control periods",
+        gt=0,
+        le=5.0,
     )
     # exit sequence
-    z_clear_mm: float = spec(0.0, unit="mm", doc="clearance position the tool retracts to (shallower than z_min_mm)")
+    z_clear_mm: float = spec(
+        0.0,
+        unit="mm",
+        doc="clearance position the tool retracts to; shallower (smaller) than [limits] z_min_mm",
+        ge=-MAX_Z_MM,
+        le=MAX_Z_MM,
+    )
     retract_rate_mm_s: float = spec(5.0, unit="mm/s", doc="retract speed of the exit sequence", gt=0, le=50.0)
     spindle_stop_rate_rpm_s: float = spec(
         1000.0, unit="rpm/s", doc="spindle ramp-down rate when stopping", gt=0, le=20000.0
@@ -249,7 +323,11 @@ class MPCParams:
     """
 
     horizon_s: float = spec(
-        2.0, unit="s", doc="prediction horizon (must exceed the longer delay)", gt=0, le=10
+        2.0,
+        unit="s",
+        doc=f"prediction horizon (must exceed the longer delay; at most {MAX_HORIZON_PERIODS} control periods)",
+        gt=0,
+        le=10,
     )
     move_blocks: int = spec(
         10,
@@ -323,12 +401,13 @@ class MPCParams:
         1e-5, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2
     )
     eps_rel: float = spec(1e-5, doc="OSQP relative tolerance", gt=0, le=1e-2)
-    max_iter: int = spec(400, doc="OSQP iteration limit per step", ge=10)
+    max_iter: int = spec(400, doc="OSQP iteration limit per step", ge=10, le=100000)
     time_budget_ms: float = spec(
         20.0,
         unit="ms",
         doc="solve-time budget per step; beyond it the step falls back to the integral law",
         gt=0,
+        le=1000,
     )
 
     def check(self, recipe: Recipe, source: str) -> None:
@@ -342,6 +421,14 @@ class MPCParams:
                 f"give at least {longest + 10 * Ts:.2f} s",
             )
         steps = int(round(self.horizon_s / Ts))
+        if steps > MAX_HORIZON_PERIODS:
+            raise ConfigError(
+                source,
+                "[controller.mpc] horizon_s",
+                f"{self.horizon_s:g} s is {steps} control periods at [cell] control_rate_hz = "
+                f"{recipe.cell.control_rate_hz:g}; allowed: at most {MAX_HORIZON_PERIODS} periods "
+                f"({MAX_HORIZON_PERIODS * Ts:g} s)",
+            )
         if self.move_blocks > steps:
             raise ConfigError(
                 source, "[controller.mpc] move_blocks", f"at most the horizon's {steps} periods"
@@ -412,6 +499,87 @@ def _check_schedule(points: list[list[float]], source: str, where: str) -> None:
         last = p[0]
 
 
+def _check_supervisor(
+    sup: SupervisorParams, op: OperatingPoint, limits: Limits, cell: CellParams, weld: WeldParams, source: str
+) -> None:
+    """Cross-checks of [supervisor] against the operating point, the [weld] set-points and the cell."""
+    T_set = max(p[1] for p in weld.T_ref_degC)
+    F_lo = min(p[1] for p in weld.F_ref_N)
+    F_hi = max(p[1] for p in weld.F_ref_N)
+    # the highest temperature the weld asks for, and where it comes from
+    T_top, T_top_is = max(
+        (op.T_degC, f"the operating point ([operating_point] T_degC = {op.T_degC:g} degC)"),
+        (T_set, f"the highest temperature set-point ([weld] T_ref_degC: {T_set:g} degC)"),
+        key=lambda x: x[0],
+    )
+    where = "[supervisor] T_max_degC"
+    _require(
+        sup.T_max_degC > T_top,
+        source,
+        where,
+        f"{sup.T_max_degC:g} degC is not above {T_top_is}; allowed: {T_top:g} < T_max_degC < "
+        f"{cell.solidus_degC:g} degC (the solidus)",
+    )
+    _require(
+        T_top < sup.T_degrade_degC < sup.T_max_degC,
+        source,
+        "[supervisor] T_degrade_degC",
+        f"{sup.T_degrade_degC:g} degC is not between {T_top_is} and T_max_degC ({sup.T_max_degC:g} degC); "
+        f"allowed: {T_top:g} < T_degrade_degC < {sup.T_max_degC:g} degC",
+    )
+    _require(
+        sup.F_min_N < sup.F_max_N,
+        source,
+        "[supervisor] F_min_N",
+        f"{sup.F_min_N:g} N is not below F_max_N ({sup.F_max_N:g} N); allowed: F_min_N < F_max_N",
+    )
+    allowed = (
+        f"allowed: F_min_N < force set-points and operating point < F_max_N ({sup.F_min_N:g}..{sup.F_max_N:g} N)"
+    )
+    for value, what in ((op.F_N, "[operating_point] F_N"), (F_lo, "[weld] F_ref_N"), (F_hi, "[weld] F_ref_N")):
+        _require(
+            value < sup.F_max_N,
+            source,
+            "[supervisor] F_max_N",
+            f"{sup.F_max_N:g} N is not above {what} = {value:g} N; {allowed}",
+        )
+        _require(
+            value > sup.F_min_N,
+            source,
+            "[supervisor] F_min_N",
+            f"{sup.F_min_N:g} N is not below {what} = {value:g} N; {allowed}",
+        )
+    _require(
+        sup.z_clear_mm < limits.z_min_mm,
+        source,
+        "[supervisor] z_clear_mm",
+        f"{sup.z_clear_mm:g} mm is not shallower than [limits] z_min_mm ({limits.z_min_mm:g} mm); "
+        f"allowed: z_clear_mm < {limits.z_min_mm:g} mm",
+    )
+    Ts = 1.0 / cell.control_rate_hz
+    _require(
+        sup.step_budget_s < Ts,
+        source,
+        "[supervisor] step_budget_s",
+        f"{sup.step_budget_s:g} s is not below the control period ({Ts:g} s at [cell] control_rate_hz = "
+        f"{cell.control_rate_hz:g}); allowed: 0 < step_budget_s < {Ts:g} s",
+    )
+    _require(
+        sup.watchdog_s >= 2 * Ts,
+        source,
+        "[supervisor] watchdog_s",
+        f"{sup.watchdog_s:g} s is shorter than 2 control periods ({2 * Ts:g} s at [cell] control_rate_hz = "
+        f"{cell.control_rate_hz:g}); allowed: {2 * Ts:g} <= watchdog_s <= 5 s",
+    )
+    _require(
+        sup.unusable_window_s > sup.hold_timeout_s,
+        source,
+        "[supervisor] unusable_window_s",
+        f"{sup.unusable_window_s:g} s is not longer than hold_timeout_s ({sup.hold_timeout_s:g} s); "
+        f"allowed: {sup.hold_timeout_s:g} < unusable_window_s <= 60 s",
+    )
+
+
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     """Validate a parsed recipe table (see module docstring)."""
     known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"}
@@ -480,6 +648,7 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         "[supervisor] T_max_degC",
         f"must be below the solidus ([cell] solidus_degC = {cell.solidus_degC:g})",
     )
+    _check_supervisor(supervisor, op, limits, cell, weld, source)
     recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data)
     for params in controllers.values():  # cross-field checks of controller sections
         if hasattr(params, "check"):
@@ -511,4 +680,4 @@ def load_recipe(path: str | Path | None = None) -> Recipe:
 
 def recipe_text(path: str | Path | None = None) -> str:
     path = default_recipe_path() if path is None else Path(path)
-    return Path(path).read_text()
+    return read_user_file(path, "TOML", MAX_TOML_BYTES)

@@ -25,10 +25,24 @@ class ConfigError(ValueError):
     """
 
     def __init__(self, source: str, where: str, problem: str):
-        self.source = source
-        self.where = where
-        self.problem = problem
-        super().__init__(f"{source}: {where}: {problem}")
+        self.source = one_line(source)
+        self.where = one_line(where)
+        self.problem = one_line(problem)
+        super().__init__(f"{self.source}: {self.where}: {self.problem}")
+
+
+def one_line(text: str) -> str:
+    """``text`` with line breaks and other control characters escaped: an error stays one line."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def brief(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to about ``limit`` characters (a value quoted in an error message)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def spec(
@@ -66,6 +80,11 @@ def _allowed(meta: Mapping[str, Any]) -> str:
     return " and ".join(parts) + unit if parts else "any value" + unit
 
 
+def bounds_text(meta: Mapping[str, Any]) -> str:
+    """What a field declared with :func:`spec` allows, e.g. ``> 0 and <= 5 s``."""
+    return _allowed(meta)
+
+
 def _type_name(tp: Any) -> str:
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(
         tp, getattr(tp, "__name__", str(tp))
@@ -77,30 +96,34 @@ def _coerce(value: Any, tp: Any, source: str, where: str) -> Any:
     if origin is list:
         (inner,) = get_args(tp) or (Any,)
         if not isinstance(value, list):
-            raise ConfigError(source, where, f"expected a list, got {value!r}")
+            raise ConfigError(source, where, f"expected a list, got {brief(value)}")
         return [_coerce(v, inner, source, f"{where}[{i}]") for i, v in enumerate(value)]
     if origin is tuple:
         args = get_args(tp)
         if not isinstance(value, list | tuple) or len(value) != len(args):
-            raise ConfigError(source, where, f"expected a list of {len(args)} values, got {value!r}")
+            raise ConfigError(source, where, f"expected a list of {len(args)} values, got {brief(value)}")
         return tuple(_coerce(v, a, source, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(source, where, f"expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(source, where, f"expected a finite number, got {value!r}")
-        return float(value)
+            raise ConfigError(source, where, f"expected a number, got {brief(value)}")
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond any float
+            raise ConfigError(source, where, f"{brief(value)} is far out of range; expected a finite number") from None
+        if not math.isfinite(number):
+            raise ConfigError(source, where, f"expected a finite number, got {brief(value)}")
+        return number
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(source, where, f"expected an integer, got {value!r}")
+            raise ConfigError(source, where, f"expected an integer, got {brief(value)}")
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(source, where, f"expected true or false, got {value!r}")
+            raise ConfigError(source, where, f"expected true or false, got {brief(value)}")
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(source, where, f"expected a string, got {value!r}")
+            raise ConfigError(source, where, f"expected a string, got {brief(value)}")
         return value
     if tp is Any:
         return value
@@ -117,7 +140,7 @@ def build(cls: type[T], table: Mapping[str, Any], source: str, section: str) -> 
     if unknown:
         raise ConfigError(
             source,
-            f"[{section}] {unknown[0]}",
+            f"[{section}] {key_name(unknown[0])}",
             f"unknown key; allowed keys: {', '.join(fields)}",
         )
     values: dict[str, Any] = {}
@@ -147,16 +170,94 @@ def check_bounds(value: Any, meta: Mapping[str, Any], source: str, where: str) -
         if bad:
             raise ConfigError(source, where, f"{value!r} is out of range; allowed: {_allowed(meta)}")
     if meta.get("choices") and value not in meta["choices"]:
-        raise ConfigError(source, where, f"{value!r} is not allowed; allowed: {_allowed(meta)}")
+        raise ConfigError(source, where, f"{brief(value)} is not allowed; allowed: {_allowed(meta)}")
+
+
+def key_name(key: str) -> str:
+    """A TOML key as written in a message: bare if it is a plain name, else quoted and cut short."""
+    if key and len(key) <= 40 and all(c.isalnum() or c in "_-" for c in key) and key.isascii():
+        return key
+    return brief(key, 40)
+
+
+#: Largest TOML file read [bytes]: recipes and cell files are a few kB; 64 MiB is no such file.
+MAX_TOML_BYTES = 64 * 2**20
+
+
+def read_user_file(path: str | Path, kind: str, max_bytes: int, error: type[Exception] = ConfigError) -> str:
+    """The text of a user's file (UTF-8, a leading BOM dropped), or ``error`` naming the file.
+
+    ``kind`` says what was expected ("TOML", "CSV"); missing files, directories,
+    unreadable files, files over ``max_bytes`` and binary files (not UTF-8, or
+    with NUL bytes) each get a one-line message instead of an OSError or a
+    UnicodeDecodeError. ``error`` is called as ``error(source, "file", problem)``
+    (ConfigError, or e.g. LogFormatError for logs).
+    """
+    path = Path(path)
+    source = str(path)
+    expected = f"give the path of an existing {kind} file"
+    try:
+        with path.open("rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise error(source, "file", f"not found; {expected}") from None
+    except IsADirectoryError:
+        raise error(source, "file", f"is a directory; {expected}") from None
+    except PermissionError:
+        raise error(source, "file", "cannot be read: permission denied; allow reading it or copy it") from None
+    except OSError as exc:
+        raise error(source, "file", f"cannot be read: {exc.strerror or exc}; {expected}") from None
+    if len(data) > max_bytes:
+        raise error(
+            source, "file", f"larger than {max_bytes / 2**20:g} MiB; not a {kind} file fswmpc reads (wrong file?)"
+        )
+    if b"\0" in data:
+        raise error(
+            source, "file", f"not a text file (UTF-8 {kind} expected): NUL byte at offset {data.index(0)}"
+        )
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(
+            source,
+            "file",
+            f"not a text file (UTF-8 {kind} expected): byte 0x{data[exc.start]:02x} at offset {exc.start} is not UTF-8",
+        ) from None
+    return text[1:] if text.startswith("\ufeff") else text
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; syntax errors become ConfigError naming the file."""
+    """Read a TOML file; unreadable, binary or oversized files and syntax errors become ConfigError.
+
+    Numbers must be finite anywhere in the file: TOML's ``nan`` and ``inf``
+    are refused here, with the key that holds them.
+    """
     path = Path(path)
+    text = read_user_file(path, "TOML", MAX_TOML_BYTES)
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(str(path), "file", "not found; give the path of an existing TOML file") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "TOML syntax", str(exc)) from None
+    except RecursionError:
+        raise ConfigError(str(path), "TOML syntax", "arrays or tables nested too deeply") from None
+    _check_finite(data, str(path), [])
+    return data
+
+
+def _check_finite(value: Any, source: str, keys: list[str]) -> None:
+    """Raise ConfigError at the first nan or inf in a parsed TOML document."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(source, _toml_where(keys), f"{value!r} is not a finite number; give a finite value")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, source, [*keys, key_name(k)])
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_finite(v, source, [*keys[:-1], f"{keys[-1]}[{i}]"] if keys else [f"[{i}]"])
+
+
+def _toml_where(keys: list[str]) -> str:
+    """``[a.b] c[1]`` for the key path a, b, c[1]."""
+    if len(keys) == 1:
+        return keys[0]
+    return f"[{'.'.join(keys[:-1])}] {keys[-1]}"

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fswmpc.recipe import Recipe, _check_schedule
+from fswmpc.recipe import MAX_DURATION_S, Recipe, _check_schedule
 from fswmpc.scenarios import Scenario
 from fswmpc.schema import ConfigError, build, load_toml, spec
 from fswmpc.signals import Profile
@@ -44,7 +44,7 @@ LEAD_S = 2.0
 class StepProgram:
     """An open-loop step-test weld: command schedules for both inputs."""
 
-    duration_s: float = spec(unit="s", doc="weld (traverse) duration", gt=0)
+    duration_s: float = spec(unit="s", doc="weld (traverse) duration", gt=0, le=MAX_DURATION_S)
     rpm: list[list[float]] = spec(
         unit="rpm", doc="spindle speed command, [t_s, rpm] points joined linearly"
     )
@@ -286,6 +286,12 @@ def plan_steps(
         level = 0.0 if last else levels[i % 4]
         add(z_pts, op.z_mm + level * z_step_mm, lim.z_rate, last_z if last else hold_z)
     duration = round(k * Ts, 9)
+    if duration > MAX_DURATION_S:
+        raise ValueError(
+            f"the planned program would last {duration:g} s, more than the {MAX_DURATION_S:g} s a program "
+            "may take: plan fewer steps (--rpm-steps, --z-steps), or check the [model] time constants "
+            "and damping the holds follow"
+        )
     rpm_pts.append([duration, op.rpm])
     z_pts.append([duration, op.z_mm])
     program = StepProgram(

@@ -15,7 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from fswmpc.commands import CLIError, load_recipe_arg, print_json
+from fswmpc.commands import (
+    MAX_DURATION_S,
+    CLIError,
+    check_duration,
+    check_plot_path,
+    check_seed,
+    load_recipe_arg,
+    print_json,
+)
 
 #: Table columns: (metric key, header, format).
 COLUMNS = (
@@ -60,14 +68,14 @@ def register(sub) -> None:
         help=f"comma-separated list (default: {','.join(controller_names())})",
     )
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
-    p.add_argument("--seed", type=int, help="sensor noise seed (default: the recipe's [cell] seed)")
+    p.add_argument("--seed", type=int, help="sensor noise seed >= 0 (default: the recipe's [cell] seed)")
     p.add_argument(
         "--feedback",
         choices=("probe", "shoulder"),
         default="probe",
         help="thermocouple to regulate",
     )
-    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
+    p.add_argument("--duration", help=f"override the scenario duration [s], at most {MAX_DURATION_S:g}")
     p.add_argument("--json", action="store_true", help="print JSON (a list of simulate objects)")
     p.add_argument(
         "--plot",
@@ -101,11 +109,12 @@ def scenarios_for(name: str, recipe, duration: float | None) -> list:
 
     scs = list(SCENARIOS.values()) if name == "all" else [resolve_scenario(name, recipe)]
     if duration is not None:
+        duration = check_duration(duration)
         for sc in scs:
             if duration <= sc.settle_s:
                 raise CLIError(
-                    f"--duration {duration}: must exceed the settling window of {sc.name} "
-                    f"({sc.settle_s} s)"
+                    f"--duration {duration:g}: must exceed the settling window of {sc.name} "
+                    f"({sc.settle_s:g} s)"
                 )
         scs = [sc.with_duration(duration) for sc in scs]
     return scs
@@ -166,6 +175,8 @@ def format_table(results) -> str:
 def run(args) -> int:
     from fswmpc.loop import simulate
 
+    check_seed(args.seed)
+    check_plot_path(args.plot)
     recipe = load_recipe_arg(args.recipe)
     controllers = parse_controllers(args.controllers)
     scenarios = scenarios_for(args.scenario, recipe, args.duration)

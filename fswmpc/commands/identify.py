@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
-from fswmpc.commands import CLIError, load_recipe_arg, print_json
+from fswmpc.commands import CLIError, check_output_path, check_plot_path, load_recipe_arg, print_json
+from fswmpc.schema import brief
 
 
 def register(sub) -> None:
@@ -55,9 +57,11 @@ def parse_segments(texts: list[str]) -> list[tuple[float, float]]:
         try:
             a, b = (float(x) for x in text.split(":"))
         except ValueError:
-            raise CLIError(f"--segment {text!r}: expected T0:T1 in seconds, e.g. 2:30") from None
+            raise CLIError(f"--segment {brief(text)}: expected T0:T1 in seconds, e.g. 2:30") from None
+        if not (math.isfinite(a) and math.isfinite(b)) or a < 0:
+            raise CLIError(f"--segment {brief(text)}: T0 and T1 must be finite seconds, 0 <= T0 < T1")
         if not b > a:
-            raise CLIError(f"--segment {text!r}: the end must be after the start")
+            raise CLIError(f"--segment {brief(text)}: the end must be after the start")
         out.append((a, b))
     return out
 
@@ -66,8 +70,10 @@ def run(args) -> int:
     from fswmpc.logformat import LogFormatError, read_log
     from fswmpc.models.identification import IdentificationError, fitted_recipe_table, identify
 
-    base = load_recipe_arg(args.recipe)
     windows = parse_segments(args.segment)
+    check_plot_path(args.plot)
+    check_output_path(args.out, "--out")
+    base = load_recipe_arg(args.recipe)
     try:
         logs = [read_log(path) for path in args.logs]
         result = identify(

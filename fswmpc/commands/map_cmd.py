@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from fswmpc.commands import CLIError, load_recipe_arg, print_json
+from fswmpc.commands import CLIError, check_plot_path, load_recipe_arg, print_json
+from fswmpc.schema import brief
 
 
 def register(sub) -> None:
@@ -12,9 +15,24 @@ def register(sub) -> None:
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", metavar="PNG", help="write the map as a contour plot")
-    p.add_argument("--delays", default="0:0.35:36", help="delay grid start:stop:count in s (default 0:0.35:36)")
-    p.add_argument("--fn", default="0.5:5:24", help="natural frequency grid start:stop:count in Hz, log-spaced")
+    p.add_argument(
+        "--delays", default="0:0.35:36", help="delay grid start:stop:count in s (default 0:0.35:36; stop <= 5 s)"
+    )
+    p.add_argument(
+        "--fn",
+        default="0.5:5:24",
+        help="natural frequency grid start:stop:count in Hz, log-spaced (stop <= 50 Hz; count <= 100 "
+        "per axis, 2500 points in all)",
+    )
     p.set_defaults(func=run)
+
+
+#: Grid limits: each point is one stability search (the default 36 x 24 grid takes a few
+#: seconds, longer delays and higher fn take up to ten times longer per point), so the count
+#: per axis, the points in all and the stop value of each axis are bounded.
+MAX_GRID_POINTS = 100
+MAX_GRID_CELLS = 2500
+GRID_STOP = {"delays": (5.0, "s"), "fn": (50.0, "Hz")}
 
 
 def _grid(text: str, name: str, log: bool) -> np.ndarray:
@@ -22,18 +40,29 @@ def _grid(text: str, name: str, log: bool) -> np.ndarray:
         a, b, n = text.split(":")
         a, b, n = float(a), float(b), int(n)
     except ValueError:
-        raise CLIError(f"--{name} {text!r}: expected start:stop:count, e.g. 0:0.25:26") from None
-    if n < 2 or b <= a or (log and a <= 0) or a < 0:
-        raise CLIError(f"--{name} {text!r}: need 0 <= start < stop (start > 0 for fn) and count >= 2")
+        raise CLIError(f"--{name} {brief(text)}: expected start:stop:count, e.g. 0:0.25:26") from None
+    top, unit = GRID_STOP[name]
+    if not (math.isfinite(a) and math.isfinite(b)) or b > top:
+        raise CLIError(f"--{name} {brief(text)}: start and stop must be finite, stop <= {top:g} {unit}")
+    if not 2 <= n <= MAX_GRID_POINTS:
+        raise CLIError(f"--{name} {brief(text)}: count must be 2..{MAX_GRID_POINTS}")
+    if b <= a or (log and a <= 0) or a < 0:
+        raise CLIError(f"--{name} {brief(text)}: need 0 <= start < stop (start > 0 for fn) and count >= 2")
     return np.logspace(np.log10(a), np.log10(b), n) if log else np.linspace(a, b, n)
 
 
 def run(args) -> int:
     from fswmpc.analysis import crossover_map
 
-    recipe = load_recipe_arg(args.recipe)
     delays = _grid(args.delays, "delays", log=False)
     fns = _grid(args.fn, "fn", log=True)
+    if len(delays) * len(fns) > MAX_GRID_CELLS:
+        raise CLIError(
+            f"--delays {args.delays} --fn {args.fn}: {len(delays)} x {len(fns)} = {len(delays) * len(fns)} "
+            f"grid points; allowed: at most {MAX_GRID_CELLS}"
+        )
+    check_plot_path(args.plot)
+    recipe = load_recipe_arg(args.recipe)
     m = crossover_map(recipe.model, delays, fns)
     if args.plot:
         from fswmpc.plots import plot_crossover_map

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
-from fswmpc.commands import CLIError, load_recipe_arg
+from fswmpc.commands import CLIError, check_output_path, load_recipe_arg
+
+#: Most steps per input a plan may have (the defaults: 16 and 20).
+MAX_STEPS = 1000
 
 
 def register(sub) -> None:
@@ -23,15 +27,22 @@ def register(sub) -> None:
     )
     p.add_argument("--z-step", type=float, help="z* step size [mm] (default: from the model)")
     p.add_argument(
-        "--rpm-steps", type=int, default=16, help="number of spindle speed steps (default 16)"
+        "--rpm-steps", type=int, default=16, help=f"number of spindle speed steps, 2..{MAX_STEPS} (default 16)"
     )
-    p.add_argument("--z-steps", type=int, default=20, help="number of z* steps (default 20)")
+    p.add_argument("--z-steps", type=int, default=20, help=f"number of z* steps, 2..{MAX_STEPS} (default 20)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from fswmpc.steptest import plan_steps
 
+    for option, value in (("--rpm-step", args.rpm_step), ("--z-step", args.z_step)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise CLIError(f"{option} {value:g}: must be a finite step size > 0")
+    for option, value in (("--rpm-steps", args.rpm_steps), ("--z-steps", args.z_steps)):
+        if not 2 <= value <= MAX_STEPS:
+            raise CLIError(f"{option} {value}: must be 2..{MAX_STEPS} (up and back at least once)")
+    check_output_path(args.out, "--out")
     recipe = load_recipe_arg(args.recipe)
     try:
         plan = plan_steps(

@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
-from fswmpc.commands import CLIError, load_recipe_arg, print_json, resolve_scenario
+from fswmpc.commands import (
+    MAX_DURATION_S,
+    CLIError,
+    check_duration,
+    check_output_path,
+    check_plot_path,
+    check_seed,
+    load_recipe_arg,
+    print_json,
+    resolve_scenario,
+)
 
 
 def register(sub) -> None:
@@ -17,8 +27,8 @@ def register(sub) -> None:
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--loops", choices=LOOPS, help="override which loops are closed")
     p.add_argument("--feedback", choices=("probe", "shoulder"), default="probe", help="thermocouple to regulate")
-    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
-    p.add_argument("--seed", type=int, help="sensor noise seed (default: the recipe's [cell] seed)")
+    p.add_argument("--duration", help=f"override the scenario duration [s], at most {MAX_DURATION_S:g}")
+    p.add_argument("--seed", type=int, help="sensor noise seed >= 0 (default: the recipe's [cell] seed)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", metavar="PNG", help="write a figure in the paper's style")
     p.add_argument("--log", metavar="CSV", help="write the control-rate log (weld log format)")
@@ -37,9 +47,10 @@ def prepared_scenario(args, recipe):
     if args.loops:
         sc = sc.with_loops(args.loops)
     if args.duration is not None:
-        if args.duration <= sc.settle_s:
-            raise CLIError(f"--duration {args.duration}: must exceed the scenario's settling window ({sc.settle_s} s)")
-        sc = sc.with_duration(args.duration)
+        duration = check_duration(args.duration)
+        if duration <= sc.settle_s:
+            raise CLIError(f"--duration {duration:g}: must exceed the scenario's settling window ({sc.settle_s:g} s)")
+        sc = sc.with_duration(duration)
     return sc
 
 
@@ -53,6 +64,9 @@ def check_controller(name: str) -> None:
 def run(args) -> int:
     from fswmpc.loop import simulate
 
+    check_seed(args.seed)
+    check_plot_path(args.plot)
+    check_output_path(args.log, "--log")
     recipe = load_recipe_arg(args.recipe)
     sc = prepared_scenario(args, recipe)
     check_controller(args.controller)

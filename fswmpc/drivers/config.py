@@ -6,6 +6,13 @@ Read from a TOML file with the same validation as recipes
 gives the documented default ``fswmpc/data/cell.toml``; the Modbus register
 map there is a placeholder layout that MUST be checked against the manual of
 the spindle drive actually installed (docs/hardware.md).
+
+Cross-checks beyond the field bounds: ``[robot] ack_timeout_s`` below
+``link_timeout_s``; every register of the map given in the file (nothing is
+filled in from the placeholder), none sharing a word with another of its
+table; the status word unscaled, its bits distinct and inside it; for each
+stream, ``stale_after_s`` below ``link_timeout_s`` and a buffer of at least
+twice ``frozen_after_s``.
 """
 
 from __future__ import annotations
@@ -16,10 +23,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from fswmpc.schema import ConfigError, build, load_toml, spec
+from fswmpc.schema import ConfigError, bounds_text, brief, build, key_name, load_toml, spec
 
 DEFAULT_CELL_NAME = "cell.toml"
 PARITIES = ("N", "E", "O")
+#: Fastest serial line [baud] (USB-serial adapters reach 12 Mbaud).
+MAX_BAUD = 12_000_000
 
 
 @dataclass(frozen=True)
@@ -27,7 +36,7 @@ class SerialSettings:
     """Common serial-port fields (pyserial names)."""
 
     port: str = spec("/dev/ttyS0", doc="serial device (Linux /dev/tty*, Windows COMn)")
-    baudrate: int = spec(115200, unit="baud", doc="line speed", gt=0)
+    baudrate: int = spec(115200, unit="baud", doc="line speed", gt=0, le=MAX_BAUD)
     bytesize: int = spec(8, unit="bits", doc="data bits", ge=5, le=8)
     parity: str = spec("N", doc="parity: none, even, odd", choices=PARITIES)
     stopbits: int = spec(1, unit="bits", doc="stop bits", ge=1, le=2)
@@ -38,13 +47,17 @@ class RobotConfig(SerialSettings):
     """Serial command link to the robot controller (docs/protocols/robot.md)."""
 
     ack_timeout_s: float = spec(
-        0.15, unit="s", doc="a command not acknowledged within this is lost", gt=0, le=10
+        0.15,
+        unit="s",
+        doc="a command not acknowledged within this is lost; shorter than link_timeout_s",
+        gt=0,
+        le=2,
     )
     heartbeat_s: float = spec(
-        0.2, unit="s", doc="host heartbeat period while no command is sent", gt=0, le=10
+        0.2, unit="s", doc="host heartbeat period while no command is sent", gt=0, le=5
     )
     link_timeout_s: float = spec(
-        1.0, unit="s", doc="no robot frame for this long = link lost", gt=0, le=60
+        1.0, unit="s", doc="no robot frame for this long = link lost", gt=0, le=10
     )
 
 
@@ -61,7 +74,9 @@ class RegisterSpec:
         doc="input registers (function 4) or holding registers (function 3)",
         choices=REGISTER_TABLES,
     )
-    address: int = spec(0, doc="register address (0-based, as on the wire)", ge=0, le=65535)
+    address: int = spec(
+        0, doc="register address (0-based, as on the wire); 32-bit types also use the next one", ge=0, le=65535
+    )
     type: str = spec(
         "int16", doc="data type; 32-bit types use two registers", choices=REGISTER_TYPES
     )
@@ -88,7 +103,7 @@ DEFAULT_REGISTERS: dict[str, dict[str, Any]] = {
 class StatusBits:
     """Bit numbers of the drive's status word."""
 
-    ready: int = spec(0, doc="drive ready", ge=0, le=31)
+    ready: int = spec(0, doc="drive ready (each bit its own, inside the status register)", ge=0, le=31)
     running: int = spec(1, doc="spindle running", ge=0, le=31)
     tripped: int = spec(3, doc="drive tripped (fault)", ge=0, le=31)
 
@@ -101,12 +116,16 @@ class SpindleConfig:
     host: str = spec("127.0.0.1", doc="TCP: the drive's IP address")
     tcp_port: int = spec(502, doc="TCP: port", ge=0, le=65535)
     serial_port: str = spec("/dev/ttyUSB0", doc="RTU: serial device")
-    baudrate: int = spec(19200, unit="baud", doc="RTU: line speed", gt=0)
+    baudrate: int = spec(19200, unit="baud", doc="RTU: line speed", gt=0, le=MAX_BAUD)
     parity: str = spec("E", doc="RTU: parity", choices=PARITIES)
     stopbits: int = spec(1, unit="bits", doc="RTU: stop bits", ge=1, le=2)
     device_id: int = spec(1, doc="Modbus unit / slave id", ge=0, le=247)
     timeout_s: float = spec(
-        0.1, unit="s", doc="a request not answered within this times out", gt=0, le=10
+        0.1,
+        unit="s",
+        doc="a request not answered within this times out (at most 5 s: a poll must not stall the loop longer)",
+        gt=0,
+        le=5,
     )
     poll_rate_hz: float = spec(
         5.0, unit="Hz", doc="how often the runtime polls the drive", gt=0, le=100
@@ -121,25 +140,33 @@ def _default_registers() -> dict[str, RegisterSpec]:
     return {name: RegisterSpec(**table) for name, table in DEFAULT_REGISTERS.items()}
 
 
+#: Fastest frame rate of a streaming sensor [Hz] (the dynamometer's ADC: 2500 Hz).
+MAX_STREAM_HZ = 20000.0
+
+
 @dataclass(frozen=True)
 class StreamConfig(SerialSettings):
     """A streaming sensor on a serial line, and how its frames are supervised."""
 
-    rate_hz: float = spec(333.0, unit="Hz", doc="nominal frame rate of the device", gt=0)
+    rate_hz: float = spec(333.0, unit="Hz", doc="nominal frame rate of the device", gt=0, le=MAX_STREAM_HZ)
     link_timeout_s: float = spec(
-        0.1, unit="s", doc="no valid frame for this long = link lost", gt=0, le=60
+        0.1, unit="s", doc="no valid frame for this long = link lost", gt=0, le=10
     )
     stale_after_s: float = spec(
-        0.05, unit="s", doc="newest sample older than this = stale reading", gt=0
+        0.05, unit="s", doc="newest sample older than this = stale reading (below link_timeout_s)", gt=0, le=10
     )
     frozen_after_s: float = spec(
-        0.2, unit="s", doc="bit-identical samples for this long = frozen channel", gt=0
+        0.2, unit="s", doc="bit-identical samples for this long = frozen channel", gt=0, le=10
     )
     late_after_s: float = spec(
-        0.05, unit="s", doc="a frame arriving later than this after its slot is late", gt=0
+        0.05, unit="s", doc="a frame arriving later than this after its slot is late", gt=0, le=10
     )
     buffer_s: float = spec(
-        2.0, unit="s", doc="samples kept for averaging and inspection", gt=0, le=600
+        2.0,
+        unit="s",
+        doc="samples kept for averaging and inspection (rate_hz * buffer_s samples are allocated)",
+        gt=0,
+        le=60,
     )
 
 
@@ -153,20 +180,20 @@ class ForceConfig(StreamConfig):
     """Dynamometer amplifier + streaming ADC, 3 axes (docs/protocols/sensors.md)."""
 
     baudrate: int = spec(
-        921600, unit="baud", doc="line speed (13-byte frames at 2500 Hz need >= 460800)", gt=0
+        921600, unit="baud", doc="line speed (13-byte frames at 2500 Hz need >= 460800)", gt=0, le=MAX_BAUD
     )
-    rate_hz: float = spec(2500.0, unit="Hz", doc="nominal frame rate of the ADC", gt=0)
+    rate_hz: float = spec(2500.0, unit="Hz", doc="nominal frame rate of the ADC", gt=0, le=MAX_STREAM_HZ)
     link_timeout_s: float = spec(
-        0.05, unit="s", doc="no valid frame for this long = link lost", gt=0, le=60
+        0.05, unit="s", doc="no valid frame for this long = link lost", gt=0, le=10
     )
     stale_after_s: float = spec(
-        0.02, unit="s", doc="newest sample older than this = stale reading", gt=0
+        0.02, unit="s", doc="newest sample older than this = stale reading (below link_timeout_s)", gt=0, le=10
     )
     frozen_after_s: float = spec(
-        0.1, unit="s", doc="bit-identical axial samples for this long = frozen", gt=0
+        0.1, unit="s", doc="bit-identical axial samples for this long = frozen", gt=0, le=10
     )
     late_after_s: float = spec(
-        0.02, unit="s", doc="a frame arriving later than this after its slot is late", gt=0
+        0.02, unit="s", doc="a frame arriving later than this after its slot is late", gt=0, le=10
     )
 
     full_scale_V: float = spec(10.0, unit="V", doc="ADC input range is +-full_scale_V", gt=0)
@@ -249,38 +276,24 @@ def cell_config_from_dict(data: dict[str, Any], source: str = "<cell>") -> CellC
                 source, f"[{key}]", f"unknown section; allowed: {', '.join(SECTIONS)}"
             )
     robot = build(RobotConfig, data.get("robot", {}), source, "robot")
-    spindle_table = dict(data.get("spindle", {}))
+    if robot.ack_timeout_s >= robot.link_timeout_s:
+        raise ConfigError(
+            source,
+            "[robot] ack_timeout_s",
+            f"{robot.ack_timeout_s:g} s is not shorter than link_timeout_s ({robot.link_timeout_s:g} s): "
+            f"a lost ACK must show before a lost link; allowed: ack_timeout_s < {robot.link_timeout_s:g} s",
+        )
+    spindle_table = data.get("spindle", {})
+    if not isinstance(spindle_table, dict):
+        raise ConfigError(source, "[spindle]", f"expected a table, got {brief(spindle_table)}")
+    spindle_table = dict(spindle_table)
     regs_table = spindle_table.pop("registers", {})
     bits_table = spindle_table.pop("status_bits", {})
-    if not isinstance(regs_table, dict):
-        raise ConfigError(
-            source, "[spindle.registers]", "expected tables such as [spindle.registers.torque]"
-        )
-    for name in regs_table:
-        if name not in DEFAULT_REGISTERS:
-            raise ConfigError(
-                source,
-                f"[spindle.registers.{name}]",
-                f"unknown register; allowed: {', '.join(DEFAULT_REGISTERS)}",
-            )
-    registers = {}
-    for name, default in DEFAULT_REGISTERS.items():
-        table = regs_table.get(name, {})
-        if not isinstance(table, dict):
-            raise ConfigError(
-                source, f"[spindle.registers.{name}]", f"expected a table, got {table!r}"
-            )
-        registers[name] = build(
-            RegisterSpec, {**default, **table}, source, f"spindle.registers.{name}"
-        )
-        if registers[name].scale == 0:
-            raise ConfigError(source, f"[spindle.registers.{name}] scale", "must not be zero")
+    spindle = build(SpindleConfig, spindle_table, source, "spindle")
+    registers = _registers(regs_table, source)
     bits = build(StatusBits, bits_table, source, "spindle.status_bits")
-    spindle = dataclasses.replace(
-        build(SpindleConfig, spindle_table, source, "spindle"),
-        registers=registers,
-        status_bits=bits,
-    )
+    _check_status_bits(bits, registers["status"], source)
+    spindle = dataclasses.replace(spindle, registers=registers, status_bits=bits)
     tc = build(ThermocoupleConfig, data.get("thermocouples", {}), source, "thermocouples")
     force = build(ForceConfig, data.get("force", {}), source, "force")
     _check_stream(tc, source, "thermocouples")
@@ -293,6 +306,113 @@ def cell_config_from_dict(data: dict[str, Any], source: str = "<cell>") -> CellC
                 source, "[force] offset_V", f"the {axis} offset must lie within +-full_scale_V"
             )
     return CellConfig(robot, spindle, tc, force, source)
+
+
+#: Keys every register table must give: the drive's map is never guessed (see docs/hardware.md).
+REQUIRED_REGISTER_KEYS: dict[str, tuple[str, ...]] = {
+    "speed": ("address", "type", "scale"),
+    "torque": ("address", "type", "scale"),
+    "status": ("address", "type"),
+    "trip_code": ("address", "type"),
+}
+
+
+def _registers(regs_table: Any, source: str) -> dict[str, RegisterSpec]:
+    """The register map: every register of DEFAULT_REGISTERS given, none overlapping another."""
+    if not isinstance(regs_table, dict):
+        raise ConfigError(
+            source, "[spindle.registers]", "expected tables such as [spindle.registers.torque]"
+        )
+    for name in regs_table:
+        if name not in DEFAULT_REGISTERS:
+            raise ConfigError(
+                source,
+                f"[spindle.registers.{key_name(name)}]",
+                f"unknown register; allowed: {', '.join(DEFAULT_REGISTERS)}",
+            )
+    registers: dict[str, RegisterSpec] = {}
+    for name, table in regs_table.items():
+        where = f"spindle.registers.{name}"
+        if not isinstance(table, dict):
+            raise ConfigError(source, f"[{where}]", f"expected a table, got {brief(table)}")
+        reg = build(RegisterSpec, table, source, where)
+        if reg.scale == 0:
+            raise ConfigError(source, f"[{where}] scale", "must not be zero")
+        for key in REQUIRED_REGISTER_KEYS[name]:
+            if key not in table:
+                f = next(f for f in dataclasses.fields(RegisterSpec) if f.name == key)
+                raise ConfigError(
+                    source,
+                    f"[{where}] {key}",
+                    f"missing required key ({f.metadata['doc']}; allowed: {bounds_text(f.metadata)}); "
+                    "take it from the drive's manual",
+                )
+        if name == "status" and reg.scale != 1:
+            raise ConfigError(source, f"[{where}] scale", f"{reg.scale:g}: a bit field is not scaled; allowed: 1")
+        last = reg.address + reg.n_registers - 1
+        if last > 65535:
+            raise ConfigError(
+                source,
+                f"[{where}] address",
+                f"{reg.address}: a {reg.type} takes two registers, {reg.address}..{last} is past 65535; "
+                "allowed: <= 65534 for 32-bit types",
+            )
+        registers[name] = reg
+    missing = [name for name in DEFAULT_REGISTERS if name not in registers]
+    if missing:
+        raise ConfigError(
+            source,
+            f"[spindle.registers.{missing[0]}]",
+            f"missing required register table; give {', '.join(REQUIRED_REGISTER_KEYS[missing[0]])} "
+            f"from the drive's manual (required registers: {', '.join(DEFAULT_REGISTERS)})",
+        )
+    names = list(DEFAULT_REGISTERS)
+    for i, a in enumerate(names):
+        ra = registers[a]
+        for b in names[i + 1 :]:
+            rb = registers[b]
+            if _overlap(ra, rb):
+                raise ConfigError(
+                    source,
+                    f"[spindle.registers.{b}] address",
+                    f"{rb.address} ({rb.type}, {_span(rb)}) overlaps [spindle.registers.{a}] ({ra.type}, "
+                    f"{_span(ra)}) in the {ra.table} registers; 32-bit types take two registers: "
+                    "give each quantity its own registers",
+                )
+    return registers
+
+
+def _overlap(a: RegisterSpec, b: RegisterSpec) -> bool:
+    """Whether two registers share a word of the same table."""
+    return a.table == b.table and a.address < b.address + b.n_registers and b.address < a.address + a.n_registers
+
+
+def _span(reg: RegisterSpec) -> str:
+    last = reg.address + reg.n_registers - 1
+    return f"register {reg.address}" if last == reg.address else f"registers {reg.address}..{last}"
+
+
+def _check_status_bits(bits: StatusBits, status: RegisterSpec, source: str) -> None:
+    """Each status bit on its own bit, inside the status register's width."""
+    width = 16 * status.n_registers
+    seen: dict[int, str] = {}
+    for f in dataclasses.fields(StatusBits):
+        bit = getattr(bits, f.name)
+        if bit >= width:
+            raise ConfigError(
+                source,
+                f"[spindle.status_bits] {f.name}",
+                f"bit {bit} is outside the {width}-bit status register ([spindle.registers.status] type = "
+                f"{status.type!r}); allowed: 0..{width - 1}",
+            )
+        if bit in seen:
+            raise ConfigError(
+                source,
+                f"[spindle.status_bits] {f.name}",
+                f"bit {bit} is already the {seen[bit]!r} bit; allowed: a bit of its own (not "
+                f"{', '.join(str(b) for b in sorted(seen))})",
+            )
+        seen[bit] = f.name
 
 
 def default_cell_path() -> Path:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import pytest
@@ -71,10 +72,87 @@ def test_shipped_cell_file_is_complete_and_valid():
 )
 def test_bad_cell_values_name_the_field(data, where, words):
     with pytest.raises(ConfigError) as info:
-        cell_config_from_dict(data, "cell.toml")
+        cell_config_from_dict(_shipped_with(data), "cell.toml")
     assert info.value.source == "cell.toml"
     assert info.value.where == where
     assert words in info.value.problem
+
+
+def _shipped_with(changes: dict, base: dict | None = None) -> dict:
+    """The shipped cell file with ``changes`` merged in table by table; a value None deletes the key."""
+    out = copy.deepcopy(load_toml(default_cell_path()) if base is None else base)
+    for key, value in changes.items():
+        if value is None:
+            out.pop(key, None)
+        elif isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _shipped_with(value, out[key])
+        else:
+            out[key] = value
+    return out
+
+
+def _regs(**changes) -> dict:
+    return {"spindle": {"registers": changes}}
+
+
+@pytest.mark.parametrize(
+    "changes,where,words",
+    [
+        # an ACK timeout must be shorter than the link timeout
+        ({"robot": {"ack_timeout_s": 1.0}}, "[robot] ack_timeout_s", "not shorter than link_timeout_s"),
+        ({"robot": {"ack_timeout_s": 1.5, "link_timeout_s": 1.2}}, "[robot] ack_timeout_s", "< 1.2 s"),
+        # upper bounds of timeouts and rates
+        ({"spindle": {"timeout_s": 5.5}}, "[spindle] timeout_s", "<= 5"),
+        ({"robot": {"link_timeout_s": 60.0}}, "[robot] link_timeout_s", "<= 10"),
+        ({"robot": {"baudrate": 10**12}}, "[robot] baudrate", "<= 1.2e+07"),
+        ({"force": {"rate_hz": 1e9}}, "[force] rate_hz", "<= 20000"),
+        ({"thermocouples": {"buffer_s": 600.0}}, "[thermocouples] buffer_s", "<= 60"),
+        # every register spelled out, nothing filled in from the placeholder map
+        (_regs(status=None), "[spindle.registers.status]", "missing required register"),
+        (_regs(trip_code=None), "[spindle.registers.trip_code]", "missing required register"),
+        ({"spindle": {"registers": None}}, "[spindle.registers.speed]", "missing required register"),
+        ({"spindle": None}, "[spindle.registers.speed]", "missing required register"),
+        (_regs(speed={"address": None}), "[spindle.registers.speed] address", "missing required key"),
+        (_regs(torque={"scale": None}), "[spindle.registers.torque] scale", "missing required key"),
+        (_regs(status={"type": None}), "[spindle.registers.status] type", "missing required key"),
+        (_regs(status={"scale": 0.1}), "[spindle.registers.status] scale", "not scaled"),
+        # overlapping registers in one table (32-bit registers take two words)
+        (_regs(torque={"address": 0}), "[spindle.registers.torque] address", "overlaps [spindle.registers.speed]"),
+        (_regs(speed={"type": "int32"}), "[spindle.registers.torque] address", "two registers"),
+        (
+            _regs(trip_code={"address": 1, "table": "holding"}, torque={"type": "uint32", "address": 2}),
+            "[spindle.registers.status] address",
+            "overlaps [spindle.registers.torque]",
+        ),
+        (_regs(speed={"type": "uint32", "address": 65535}), "[spindle.registers.speed] address", "past 65535"),
+        # status bits: each its own, inside the status word
+        ({"spindle": {"status_bits": {"tripped": 0}}}, "[spindle.status_bits] tripped", "already the 'ready' bit"),
+        ({"spindle": {"status_bits": {"running": 0}}}, "[spindle.status_bits] running", "already the 'ready' bit"),
+        ({"spindle": {"status_bits": {"tripped": 20}}}, "[spindle.status_bits] tripped", "16-bit status register"),
+        ({"spindle": 5}, "[spindle]", "expected a table"),
+    ],
+)
+def test_cell_cross_checks(changes, where, words):
+    with pytest.raises(ConfigError) as info:
+        cell_config_from_dict(_shipped_with(changes), "cell.toml")
+    assert info.value.where == where, str(info.value)
+    assert words in info.value.problem, str(info.value)
+
+
+def test_cell_registers_that_do_not_overlap_are_accepted():
+    # another table may reuse an address; a 32-bit register whose next word is free is fine
+    regs = _regs(speed={"type": "int32", "address": 10, "table": "holding"}, torque={"address": 0})
+    cfg = cell_config_from_dict(_shipped_with(regs), "cell.toml")
+    assert cfg.spindle.registers["speed"].n_registers == 2
+    # a 32-bit status word has bits up to 31
+    bits32 = {"spindle": {"registers": {"status": {"type": "uint32", "address": 4}}, "status_bits": {"tripped": 31}}}
+    assert cell_config_from_dict(_shipped_with(bits32), "cell.toml").spindle.status_bits.tripped == 31
+
+
+def test_shipped_cell_file_keeps_within_the_new_bounds():
+    cfg = load_cell_config()
+    assert cfg.robot.ack_timeout_s < cfg.robot.link_timeout_s
+    assert cfg.spindle.timeout_s <= 5.0
 
 
 def test_missing_cell_file(tmp_path):
