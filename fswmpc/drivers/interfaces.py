@@ -52,8 +52,7 @@ class ModbusExceptionReply(DeviceFault):
         self.exception_code = exception_code
         name = MODBUS_EXCEPTION_NAMES.get(exception_code, "unknown exception")
         super().__init__(
-            f"{what + ': ' if what else ''}Modbus exception {exception_code} ({name}) "
-            f"to function {function_code:#04x}"
+            f"{what + ': ' if what else ''}Modbus exception {exception_code} ({name}) to function {function_code:#04x}"
         )
 
 
@@ -104,6 +103,28 @@ class RobotAck:
     position_mm: float  # along the weld
     host_link_ok: bool  # the robot hears the host's frames/heartbeat
     latency_s: float = math.nan  # command sent -> acknowledgement received
+
+
+#: Kinds of :class:`AckOutcome`.
+ACK_OUTCOME_KINDS = ("ok", "refused", "lost", "late")
+
+
+@dataclass(frozen=True)
+class AckOutcome:
+    """The fate of one robot command (``CMD``, ``RET`` or ``SPN``), known at host time ``t_s``.
+
+    ``kind``: ``ok`` (acknowledged within the link's ``ack_timeout_s``;
+    ``latency_s`` is sent -> ACK), ``refused`` (NAK; ``code`` is its code),
+    ``lost`` (no acknowledgement by ``sent + ack_timeout_s``, which is ``t_s``)
+    and ``late`` (informational: an ACK, or a NAK with its ``code``, that came
+    for a command already reported lost). Heartbeats have no outcome.
+    """
+
+    seq: int
+    kind: str
+    t_s: float  # host monotonic time the fate was known [s]
+    latency_s: float = math.nan  # sent -> reply received (ok, refused, late)
+    code: str = ""  # NAK code (refused, or a late NAK)
 
 
 @dataclass(frozen=True)
@@ -212,7 +233,11 @@ class Device(abc.ABC):
 
 
 class RobotLink(Device):
-    """The command link to the robot controller (spindle speed w* and vertical position z*)."""
+    """The command link to the robot controller (spindle speed w* and vertical position z*).
+
+    :meth:`retract` and :meth:`spindle` are the safe stop: the robot program
+    leaves host control, and :meth:`send` is refused from then on.
+    """
 
     @abc.abstractmethod
     def send(self, rpm: float, z_mm: float) -> int:
@@ -225,6 +250,14 @@ class RobotLink(Device):
     def command(self, rpm: float, z_mm: float) -> RobotAck:
         """Send and wait for the acknowledgement."""
         return self.wait_ack(self.send(rpm, z_mm))
+
+    @abc.abstractmethod
+    def retract(self, z_mm: float, rate_mm_s: float) -> int:
+        """Leave host control: retract z* to ``z_mm`` at ``rate_mm_s``; returns the seq (no wait)."""
+
+    @abc.abstractmethod
+    def spindle(self, rpm: float, rate_rpm_s: float) -> int:
+        """Leave host control: ramp the spindle to ``rpm`` (0 stops it); returns the seq (no wait)."""
 
     @abc.abstractmethod
     def state(self) -> RobotAck:

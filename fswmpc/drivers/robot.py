@@ -4,7 +4,11 @@
 number (1..65535, wrapping; 0 means "no command yet" in ``applied_seq``) and
 never resends: a command whose acknowledgement does not come within
 ``ack_timeout_s`` is counted lost and :meth:`wait_ack` raises
-:class:`DeviceTimeout`. A reader thread decodes the robot's ACK, NAK and
+:class:`DeviceTimeout`. :meth:`SerialRobotLink.retract` (``RET``) and
+:meth:`SerialRobotLink.spindle` (``SPN``) send the safe stop's frames the same
+way (the robot program leaves host control). :meth:`SerialRobotLink.ack_outcomes`
+reports, without blocking, the fate of every command since the last call
+(ok, refused, lost, late). A reader thread decodes the robot's ACK, NAK and
 heartbeat frames (resynchronising after garbage), and the host heartbeat goes
 out whenever nothing was sent for ``heartbeat_s``, so the robot's watchdog
 sees the host even between welds. No frame from the robot for
@@ -23,7 +27,14 @@ from dataclasses import dataclass, field
 import serial
 
 from fswmpc.drivers.config import RobotConfig
-from fswmpc.drivers.interfaces import CommandRefused, DeviceTimeout, LinkLost, RobotAck, RobotLink
+from fswmpc.drivers.interfaces import (
+    AckOutcome,
+    CommandRefused,
+    DeviceTimeout,
+    LinkLost,
+    RobotAck,
+    RobotLink,
+)
 from fswmpc.drivers.robot_protocol import (
     SEQ_MOD,
     LineDecoder,
@@ -31,30 +42,32 @@ from fswmpc.drivers.robot_protocol import (
     RobotState,
     encode_command,
     encode_host_heartbeat,
+    encode_retract,
+    encode_spindle,
     parse_robot_frame,
 )
 from fswmpc.drivers.stream import open_serial, read_chunk, stop_reader
 
-_KEEP = 512  # acknowledgements / send times remembered
+_KEEP = 512  # acknowledgements / send times / lost commands remembered
+_KEEP_OUTCOMES = 4096  # outcomes not yet collected by ack_outcomes() (the oldest are dropped)
 
 
 @dataclass
 class RobotLinkStats:
     """Counters of the robot link; latencies are command sent -> ACK received [s]."""
 
-    sent: int = 0
+    sent: int = 0  # commands: CMD, RET and SPN (heartbeats apart)
     acked: int = 0
     refused: int = 0
-    lost: int = 0  # acknowledgement not received within ack_timeout_s
+    lost: int = 0  # acknowledgement not received within ack_timeout_s (once per command)
+    late: int = 0  # acknowledgements that came for a command already counted lost
     heartbeats_sent: int = 0
     heartbeats_received: int = 0
     frames: int = 0
     bad_frames: int = 0
     garbage_bytes: int = 0
     link_losses: int = 0
-    latencies_s: collections.deque = field(
-        default_factory=lambda: collections.deque(maxlen=100_000)
-    )
+    latencies_s: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
 
 
 class SerialRobotLink(RobotLink):
@@ -71,6 +84,10 @@ class SerialRobotLink(RobotLink):
         self._seq = 0
         self._sent_at: collections.OrderedDict[int, float] = collections.OrderedDict()
         self._acks: collections.OrderedDict[int, RobotAck | RobotNak] = collections.OrderedDict()
+        # fate of the commands (ack_outcomes): sent, fate unknown / reported lost, no reply yet
+        self._pending: collections.OrderedDict[int, float] = collections.OrderedDict()
+        self._lost: collections.OrderedDict[int, float] = collections.OrderedDict()
+        self._outcomes: collections.deque[AckOutcome] = collections.deque(maxlen=_KEEP_OUTCOMES)
         self._latest: RobotAck | None = None
         self._failure: LinkLost | None = None
         self._last_rx = 0.0
@@ -111,9 +128,7 @@ class SerialRobotLink(RobotLink):
             raise LinkLost("robot: link not open")
         silent = time.monotonic() - self._last_rx
         if silent > self.config.link_timeout_s:
-            raise LinkLost(
-                f"robot: no frame for {silent:.3f} s (link timeout {self.config.link_timeout_s} s)"
-            )
+            raise LinkLost(f"robot: no frame for {silent:.3f} s (link timeout {self.config.link_timeout_s} s)")
 
     # ------------------------------------------------------------------ commands
     def _write(self, frame: bytes) -> None:
@@ -125,25 +140,59 @@ class SerialRobotLink(RobotLink):
             self._failure = LinkLost(f"robot: write to {self.config.port!r} failed: {exc}")
             raise self._failure from exc
 
-    def send(self, rpm: float, z_mm: float) -> int:
-        """Send one command (w* rpm, z* mm); returns its sequence number."""
+    def _send_frame(self, encode) -> int:
+        """Write ``encode(seq)`` with the next sequence number; returns it (no wait, no resend)."""
         self.check_link()
-        if not (math.isfinite(rpm) and math.isfinite(z_mm)):
-            raise ValueError(f"robot command must be finite, got rpm={rpm}, z_mm={z_mm}")
         with self._cond:
-            self._seq = self._seq % (SEQ_MOD - 1) + 1
-            seq = self._seq
-            frame = encode_command(seq, rpm, z_mm)
-            self._sent_at[seq] = time.monotonic()
-            self._acks.pop(seq, None)
+            seq = self._seq % (SEQ_MOD - 1) + 1
+            frame = encode(seq)  # ValueError for an unsendable value: nothing consumed
+            self._seq = seq
+            now = time.monotonic()
+            self._acks.pop(seq, None)  # a number reused after wrap-around
+            self._lost.pop(seq, None)
+            stale = self._pending.pop(seq, None)
+            if stale is not None:  # (cannot be: at most _KEEP are pending)
+                self._mark_lost(seq, stale)
+            self._sent_at[seq] = now
+            self._pending[seq] = now
             while len(self._sent_at) > _KEEP:
                 self._sent_at.popitem(last=False)
-        self._write(frame)
+            while len(self._pending) > _KEEP:  # cannot happen at the control rate; bounded anyway
+                old, sent = self._pending.popitem(last=False)
+                self._mark_lost(old, sent)
+        try:
+            self._write(frame)
+        except LinkLost:
+            with self._cond:
+                self._pending.pop(seq, None)  # never went out: no fate to report
+            raise
         self.stats.sent += 1
         return seq
 
+    def send(self, rpm: float, z_mm: float) -> int:
+        """Send one command (w* rpm, z* mm); returns its sequence number."""
+        if not (math.isfinite(rpm) and math.isfinite(z_mm)):
+            raise ValueError(f"robot command must be finite, got rpm={rpm}, z_mm={z_mm}")
+        return self._send_frame(lambda seq: encode_command(seq, rpm, z_mm))
+
+    def retract(self, z_mm: float, rate_mm_s: float) -> int:
+        """Send ``RET``: leave host control, z* to ``z_mm`` at ``rate_mm_s``; returns its seq."""
+        if not (math.isfinite(z_mm) and math.isfinite(rate_mm_s)):
+            raise ValueError(f"robot retract must be finite, got z_mm={z_mm}, rate_mm_s={rate_mm_s}")
+        return self._send_frame(lambda seq: encode_retract(seq, z_mm, rate_mm_s))
+
+    def spindle(self, rpm: float, rate_rpm_s: float) -> int:
+        """Send ``SPN``: leave host control, spindle to ``rpm`` at ``rate_rpm_s``; returns its seq."""
+        if not (math.isfinite(rpm) and math.isfinite(rate_rpm_s)):
+            raise ValueError(f"robot spindle ramp must be finite, got rpm={rpm}, rate_rpm_s={rate_rpm_s}")
+        return self._send_frame(lambda seq: encode_spindle(seq, rpm, rate_rpm_s))
+
     def wait_ack(self, seq: int, timeout_s: float | None = None) -> RobotAck:
-        """The acknowledgement of ``seq``: DeviceTimeout, CommandRefused or LinkLost otherwise."""
+        """The acknowledgement of ``seq``: DeviceTimeout, CommandRefused or LinkLost otherwise.
+
+        ``timeout_s`` (default ``ack_timeout_s``) only bounds the wait: the command
+        counts lost (once) when ``ack_timeout_s`` has passed without an acknowledgement.
+        """
         timeout = self.config.ack_timeout_s if timeout_s is None else timeout_s
         deadline = self._sent_at.get(seq, time.monotonic()) + timeout
         with self._cond:
@@ -154,13 +203,59 @@ class SerialRobotLink(RobotLink):
                 if reply is not None:
                     return reply
                 self.check_link()
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                left = deadline - now
                 if left <= 0:
-                    self.stats.lost += 1
-                    raise DeviceTimeout(
-                        f"robot: no acknowledgement of command {seq} within {timeout} s"
-                    )
+                    self._sweep(now)
+                    raise DeviceTimeout(f"robot: no acknowledgement of command {seq} within {timeout} s")
                 self._cond.wait(min(left, 0.05))
+
+    def ack_outcomes(self) -> list[AckOutcome]:
+        """The fates that became known since the previous call, in time order; never blocks.
+
+        One :class:`AckOutcome` per command (``CMD``, ``RET``, ``SPN``): ``ok``,
+        ``refused``, ``lost`` (deadline ``sent + ack_timeout_s`` passed; counted in
+        ``stats.lost`` once, whether found here, by the reader or by :meth:`wait_ack`)
+        and ``late`` for a reply to a command already reported lost. The newest
+        4096 uncollected outcomes are kept.
+        """
+        with self._cond:
+            self._sweep(time.monotonic())
+            out = list(self._outcomes)
+            self._outcomes.clear()
+        return sorted(out, key=lambda o: o.t_s)
+
+    # fate bookkeeping; hold self._cond
+    def _mark_lost(self, seq: int, sent: float) -> None:
+        self.stats.lost += 1
+        self._lost[seq] = sent
+        while len(self._lost) > _KEEP:
+            self._lost.popitem(last=False)
+        self._outcomes.append(AckOutcome(seq, "lost", sent + self.config.ack_timeout_s))
+
+    def _sweep(self, now: float) -> None:
+        """Declare lost every pending command whose acknowledgement deadline has passed."""
+        timeout = self.config.ack_timeout_s
+        while self._pending:
+            seq, sent = next(iter(self._pending.items()))
+            if sent + timeout > now:
+                break  # sent in order, so deadlines are in order
+            del self._pending[seq]
+            self._mark_lost(seq, sent)
+
+    def _reply(self, seq: int, t: float, code: str = "") -> None:
+        """An ACK (``code`` empty) or NAK for ``seq`` arrived at ``t``: record its fate."""
+        sent = self._pending.pop(seq, None)
+        if sent is not None:
+            if t - sent <= self.config.ack_timeout_s:
+                kind = "refused" if code else "ok"
+                self._outcomes.append(AckOutcome(seq, kind, t, t - sent, code))
+                return
+            self._mark_lost(seq, sent)  # past its deadline before anyone swept it
+        sent = self._lost.pop(seq, None)
+        if sent is not None:
+            self.stats.late += 1
+            self._outcomes.append(AckOutcome(seq, "late", t, t - sent, code))
 
     def state(self) -> RobotAck:
         """The latest acknowledgement or heartbeat (robot phase, position, applied command)."""
@@ -198,6 +293,9 @@ class SerialRobotLink(RobotLink):
                     self._last_rx = t
                     self._silent = False
                     self._on_frames(frames, t)
+            if self._pending:
+                with self._cond:
+                    self._sweep(t)
             if not self._silent and t - self._last_rx > self.config.link_timeout_s:
                 self._silent = True
                 self.stats.link_losses += 1
@@ -217,6 +315,7 @@ class SerialRobotLink(RobotLink):
         with self._cond:
             for fr in frames:
                 if isinstance(fr, RobotNak):
+                    self._reply(fr.seq, t, fr.code)  # a repeated reply finds no command left
                     self._acks[fr.seq] = fr
                     self.stats.refused += 1
                     continue
@@ -239,6 +338,7 @@ class SerialRobotLink(RobotLink):
                     if sent is not None and fr.seq not in self._acks:
                         self.stats.acked += 1
                         self.stats.latencies_s.append(t - sent)
+                    self._reply(fr.seq, t)
                     self._acks[fr.seq] = ack
                 else:
                     self.stats.heartbeats_received += 1

@@ -5,7 +5,11 @@ ASCII lines, one frame each (docs/protocols/robot.md)::
     $<TYPE>,<field>,...*<CRC>\\r\\n
 
 ``CRC`` is four upper-case hex digits of CRC-16/CCITT-FALSE over the bytes
-between ``$`` and ``*``. Host to robot: ``CMD,seq,rpm,z_mm`` and ``HB,seq``.
+between ``$`` and ``*``. Host to robot: ``CMD,seq,rpm,z_mm`` (w*, z* at the
+next update tick), ``HB,seq``, and the safe stop: ``RET,seq,z_mm,rate`` (leave
+host control, retract z* to the clearance ``z_mm`` at ``rate`` mm/s) and
+``SPN,seq,rpm,rate`` (leave host control, ramp the spindle to ``rpm`` at
+``rate`` rpm/s; 0 stops it). All four share one ``seq`` counter.
 Robot to host: ``ACK,seq,applied_seq,rpm,z_mm,phase,pos_mm,link``,
 ``HB,robot_seq,applied_seq,rpm,z_mm,phase,pos_mm,link`` and ``NAK,seq,code``.
 A ``$`` always starts a new frame and a line feed ends it (the terminator is
@@ -34,6 +38,8 @@ _LINE = re.compile(rb"\$([A-Z]{2,3}(?:,[-.0-9A-Z]+)*)\*([0-9A-F]{4})\r\n")
 _GRAMMAR_HOST = {
     "CMD": re.compile(rf"CMD,{_SEQ},{_NUM},{_NUM}"),
     "HB": re.compile(rf"HB,{_SEQ}"),
+    "RET": re.compile(rf"RET,{_SEQ},{_NUM},{_NUM}"),
+    "SPN": re.compile(rf"SPN,{_SEQ},{_NUM},{_NUM}"),
 }
 _STATE = rf"{_SEQ},{_SEQ},{_NUM},{_NUM},{_PHASE},{_NUM},([01])"
 _GRAMMAR_ROBOT = {
@@ -63,6 +69,28 @@ class HostHeartbeat:
 
 
 @dataclass(frozen=True)
+class HostRetract:
+    """``RET``: leave host control and move z* to the clearance ``z_mm`` at ``rate_mm_s``.
+
+    The spindle keeps its speed; the robot never plunges on a retract (``z_mm``
+    deeper than the applied z* is ``NAK RANGE``).
+    """
+
+    seq: int
+    z_mm: float
+    rate_mm_s: float
+
+
+@dataclass(frozen=True)
+class HostSpindle:
+    """``SPN``: leave host control and ramp the spindle to ``rpm`` at ``rate_rpm_s`` (0 stops it)."""
+
+    seq: int
+    rpm: float
+    rate_rpm_s: float
+
+
+@dataclass(frozen=True)
 class RobotState:
     """``ACK`` (``kind="ACK"``, ``seq`` = the acknowledged command) or robot ``HB``.
 
@@ -88,7 +116,7 @@ class RobotNak:
     code: str
 
 
-HostFrame = HostCommand | HostHeartbeat
+HostFrame = HostCommand | HostHeartbeat | HostRetract | HostSpindle
 RobotFrame = RobotState | RobotNak
 
 
@@ -121,6 +149,16 @@ def encode_host_heartbeat(seq: int) -> bytes:
     return _frame(f"HB,{_seq(seq)}")
 
 
+def encode_retract(seq: int, z_mm: float, rate_mm_s: float) -> bytes:
+    """``RET,seq,z_mm,rate``: z_mm with 3 decimals, rate [mm/s] with 2."""
+    return _frame(f"RET,{_seq(seq)},{_num(z_mm, 3, 'z_mm')},{_num(rate_mm_s, 2, 'rate_mm_s')}")
+
+
+def encode_spindle(seq: int, rpm: float, rate_rpm_s: float) -> bytes:
+    """``SPN,seq,rpm,rate``: rpm and rate [rpm/s] with 1 decimal each."""
+    return _frame(f"SPN,{_seq(seq)},{_num(rpm, 1, 'rpm')},{_num(rate_rpm_s, 1, 'rate_rpm_s')}")
+
+
 def encode_state(state: RobotState) -> bytes:
     if state.kind not in ("ACK", "HB"):
         raise ValueError(f"robot state frame kind must be ACK or HB, got {state.kind!r}")
@@ -149,14 +187,10 @@ def _checked_body(line: bytes) -> str:
         raise MalformedFrame(f"robot frame: {len(line)} bytes, longer than {MAX_LINE}")
     m = _LINE.fullmatch(bytes(line))
     if m is None:
-        raise MalformedFrame(
-            f"robot frame: not of the form $BODY*CRC16\\r\\n: {bytes(line)[:40]!r}"
-        )
+        raise MalformedFrame(f"robot frame: not of the form $BODY*CRC16\\r\\n: {bytes(line)[:40]!r}")
     body, crc = m.group(1), int(m.group(2), 16)
     if crc16(body) != crc:
-        raise MalformedFrame(
-            f"robot frame: CRC mismatch (frame {crc:04X}, computed {crc16(body):04X})"
-        )
+        raise MalformedFrame(f"robot frame: CRC mismatch (frame {crc:04X}, computed {crc16(body):04X})")
     return body.decode("ascii")
 
 
@@ -175,11 +209,16 @@ def parse_host_frame(line: bytes) -> HostFrame:
     m = gram.fullmatch(body) if gram else None
     if m is None:
         raise MalformedFrame(
-            f"robot frame: {body!r} is not a host frame (CMD,seq,rpm,z_mm or HB,seq)"
+            f"robot frame: {body!r} is not a host frame (CMD,seq,rpm,z_mm; HB,seq; RET,seq,z_mm,rate; SPN,seq,rpm,rate)"
         )
+    if kind == "HB":
+        return HostHeartbeat(_int_seq(m.group(1)))
+    seq, a, b = _int_seq(m.group(1)), float(m.group(2)), float(m.group(3))
     if kind == "CMD":
-        return HostCommand(_int_seq(m.group(1)), float(m.group(2)), float(m.group(3)))
-    return HostHeartbeat(_int_seq(m.group(1)))
+        return HostCommand(seq, a, b)
+    if kind == "RET":
+        return HostRetract(seq, a, b)
+    return HostSpindle(seq, a, b)
 
 
 def parse_robot_frame(line: bytes) -> RobotFrame:
@@ -193,9 +232,7 @@ def parse_robot_frame(line: bytes) -> RobotFrame:
     if kind == "NAK":
         return RobotNak(_int_seq(m.group(1)), m.group(2))
     seq, applied, rpm, z, phase, pos, link = m.groups()
-    return RobotState(
-        kind, _int_seq(seq), _int_seq(applied), float(rpm), float(z), phase, float(pos), link == "1"
-    )
+    return RobotState(kind, _int_seq(seq), _int_seq(applied), float(rpm), float(z), phase, float(pos), link == "1")
 
 
 class LineDecoder:

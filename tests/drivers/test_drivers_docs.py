@@ -6,7 +6,14 @@ import re
 from pathlib import Path
 
 from fswmpc.drivers.force_protocol import decode_force_frame
-from fswmpc.drivers.robot_protocol import parse_host_frame, parse_robot_frame
+from fswmpc.drivers.robot_protocol import (
+    HostRetract,
+    HostSpindle,
+    RobotNak,
+    RobotState,
+    parse_host_frame,
+    parse_robot_frame,
+)
 from fswmpc.drivers.thermocouple_protocol import decode_tc_frame
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "protocols"
@@ -16,9 +23,20 @@ def test_robot_protocol_examples_parse():
     text = (DOCS / "robot.md").read_text()
     examples = re.findall(r"(host  ->|robot <-) (\$\S+)\\r\\n", text)
     assert len(examples) >= 6
+    parsed = []
     for direction, frame in examples:
         parse = parse_host_frame if direction.startswith("host") else parse_robot_frame
-        parse((frame + "\r\n").encode())
+        parsed.append(parse((frame + "\r\n").encode()))
+    # every frame type has an example with a correct CRC, the safe stop's included
+    kinds = {type(f).__name__ for f in parsed}
+    assert kinds >= {"HostCommand", "HostHeartbeat", "HostRetract", "HostSpindle", "RobotState", "RobotNak"}
+    assert {f.code for f in parsed if isinstance(f, RobotNak)} >= {"RANGE", "PHASE"}
+    assert {f.phase for f in parsed if isinstance(f, RobotState)} >= {"TRAVERSE", "RETRACT", "IDLE"}
+    # the safe stop example: retract to the clearance, then spindle to 0, then IDLE
+    ret = next(f for f in parsed if isinstance(f, HostRetract))
+    spn = next(f for f in parsed if isinstance(f, HostSpindle))
+    assert ret.seq < spn.seq and spn.rpm == 0.0
+    assert parsed[-1] == RobotNak(parsed[-2].seq, "RANGE") and parsed[-2].z_mm > ret.z_mm
 
 
 def test_sensor_frame_examples_parse():

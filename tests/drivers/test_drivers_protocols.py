@@ -21,12 +21,16 @@ from fswmpc.drivers.robot_protocol import (
     NAK_CODES,
     HostCommand,
     HostHeartbeat,
+    HostRetract,
+    HostSpindle,
     LineDecoder,
     RobotNak,
     RobotState,
     encode_command,
     encode_host_heartbeat,
     encode_nak,
+    encode_retract,
+    encode_spindle,
     encode_state,
     parse_host_frame,
     parse_robot_frame,
@@ -41,6 +45,8 @@ from fswmpc.drivers.thermocouple_protocol import (
 seqs = st.integers(0, 65535)
 rpms = st.floats(0, 99999, allow_nan=False).map(lambda v: round(v, 1))
 zs = st.floats(-999, 999, allow_nan=False).map(lambda v: round(v, 3))
+retract_rates = st.floats(-999, 999, allow_nan=False).map(lambda v: round(v, 2))
+spindle_rates = st.floats(-99999, 99999, allow_nan=False).map(lambda v: round(v, 1))
 states = st.builds(
     RobotState,
     kind=st.sampled_from(["ACK", "HB"]),
@@ -53,11 +59,12 @@ states = st.builds(
     link=st.booleans(),
 )
 host_frames = st.one_of(
-    st.builds(encode_command, seqs, rpms, zs), st.builds(encode_host_heartbeat, seqs)
+    st.builds(encode_command, seqs, rpms, zs),
+    st.builds(encode_host_heartbeat, seqs),
+    st.builds(encode_retract, seqs, zs, retract_rates),
+    st.builds(encode_spindle, seqs, rpms, spindle_rates),
 )
-robot_frames = st.one_of(
-    states.map(encode_state), st.builds(encode_nak, seqs, st.sampled_from(NAK_CODES))
-)
+robot_frames = st.one_of(states.map(encode_state), st.builds(encode_nak, seqs, st.sampled_from(NAK_CODES)))
 tc_frames = st.builds(
     encode_tc_frame,
     st.integers(0, 65535),
@@ -91,6 +98,23 @@ def test_crc16_check_value():
 @given(seqs, rpms, zs)
 def test_command_round_trip(seq, rpm, z):
     assert parse_host_frame(encode_command(seq, rpm, z)) == HostCommand(seq, rpm, z)
+
+
+@given(seqs, zs, retract_rates)
+def test_retract_round_trip(seq, z, rate):
+    assert parse_host_frame(encode_retract(seq, z, rate)) == HostRetract(seq, z, rate)
+
+
+@given(seqs, rpms, spindle_rates)
+def test_spindle_round_trip(seq, rpm, rate):
+    assert parse_host_frame(encode_spindle(seq, rpm, rate)) == HostSpindle(seq, rpm, rate)
+
+
+def test_safe_stop_frames_on_the_wire():
+    assert encode_retract(57, 0.0, 5.0) == b"$RET,57,0.000,5.00*D726\r\n"
+    assert encode_spindle(71, 0.0, 1000.0) == b"$SPN,71,0.0,1000.0*024C\r\n"
+    assert encode_retract(3, 2.3456, 12.345) == encode_retract(3, 2.346, 12.35)  # 3 and 2 decimals
+    assert encode_spindle(3, -0.01, 0.04) == encode_spindle(3, 0.0, 0.0)  # no "-0.0"
 
 
 @given(states)
@@ -193,6 +217,8 @@ def test_stream_decoder_never_raises(kind, data, chunks):
 # ----------------------------------------------------------------------------- table-driven
 
 GOOD_CMD = encode_command(12, 2000.0, 10.5)
+GOOD_RET = encode_retract(13, 0.0, 5.0)
+GOOD_SPN = encode_spindle(14, 0.0, 1000.0)
 GOOD_ACK = encode_state(RobotState("ACK", 12, 11, 2000.0, 10.5, "TRAVERSE", 12.5, True))
 GOOD_TC = encode_tc_frame(3, 525.0, 550.0, 1.0)
 GOOD_FORCE = encode_force_frame(3, (100, -200, 4000), 0)
@@ -201,6 +227,11 @@ GOOD_FORCE = encode_force_frame(3, (100, -200, 4000), 0)
 def _swap_crc(frame: bytes) -> bytes:
     star = frame.index(b"*")
     return frame[: star + 1] + b"0000\r\n"
+
+
+def _sealed(body: bytes) -> bytes:
+    """A frame with a correct CRC around any body (so only the grammar can reject it)."""
+    return b"$" + body + b"*" + f"{crc16(body):04X}".encode() + b"\r\n"
 
 
 CORRUPT_ROBOT = [
@@ -223,13 +254,27 @@ CORRUPT_ROBOT = [
     ),
     (
         "unknown phase",
-        b"$ACK,1,1,1.0,1.000,WELD,1.0,1*"
-        + f"{crc16(b'ACK,1,1,1.0,1.000,WELD,1.0,1'):04X}".encode()
-        + b"\r\n",
+        b"$ACK,1,1,1.0,1.000,WELD,1.0,1*" + f"{crc16(b'ACK,1,1,1.0,1.000,WELD,1.0,1'):04X}".encode() + b"\r\n",
         parse_robot_frame,
     ),
     ("too long", b"$HB," + b"1" * MAX_LINE + b"*0000\r\n", parse_host_frame),
     ("not bytes", "CMD,1,1,1", parse_host_frame),
+    ("RET wrong CRC", _swap_crc(GOOD_RET), parse_host_frame),
+    ("SPN wrong CRC", _swap_crc(GOOD_SPN), parse_host_frame),
+    ("RET no terminator", GOOD_RET[:-2], parse_host_frame),
+    ("RET lower-case CRC", GOOD_RET.replace(GOOD_RET[-6:-2], GOOD_RET[-6:-2].lower()), parse_host_frame),
+    ("RET missing rate", _sealed(b"RET,13,0.000"), parse_host_frame),
+    ("RET extra field", _sealed(b"RET,13,0.000,5.00,1"), parse_host_frame),
+    ("SPN missing rate", _sealed(b"SPN,14,0.0"), parse_host_frame),
+    ("SPN word for a number", _sealed(b"SPN,14,STOP,1000.0"), parse_host_frame),
+    ("RET five decimals", _sealed(b"RET,13,0.00000,5.00"), parse_host_frame),
+    ("RET empty field", _sealed(b"RET,13,,5.00"), parse_host_frame),
+    ("SPN seq out of range", _sealed(b"SPN,65536,0.0,1000.0"), parse_host_frame),
+    ("SPN seq leading zero", _sealed(b"SPN,014,0.0,1000.0"), parse_host_frame),
+    ("lower-case type", _sealed(b"ret,13,0.000,5.00"), parse_host_frame),
+    ("RET with a space", _sealed(b"RET,13, 0.000,5.00"), parse_host_frame),
+    ("RET sent to host", GOOD_RET, parse_robot_frame),
+    ("SPN sent to host", GOOD_SPN, parse_robot_frame),
 ]
 
 
@@ -272,20 +317,17 @@ def test_decoders_count_what_they_skip():
     bad = bytearray(GOOD_TC)
     bad[5] ^= 0x10
     assert d.feed(b"junk" + bytes(bad) + GOOD_TC) == [decode_tc_frame(GOOD_TC)]
-    assert (
-        d.counts.frames == 1
-        and d.counts.bad_frames >= 1
-        and d.counts.garbage_bytes >= 4 + TC_FRAME_LEN
-    )
+    assert d.counts.frames == 1 and d.counts.bad_frames >= 1 and d.counts.garbage_bytes >= 4 + TC_FRAME_LEN
     f = force_stream_decoder()
-    assert f.feed(GOOD_FORCE[:5]) == [] and f.feed(GOOD_FORCE[5:]) == [
-        decode_force_frame(GOOD_FORCE)
-    ]
+    assert f.feed(GOOD_FORCE[:5]) == [] and f.feed(GOOD_FORCE[5:]) == [decode_force_frame(GOOD_FORCE)]
     assert len(GOOD_FORCE) == FORCE_FRAME_LEN
     line = LineDecoder(parse_host_frame)
     out = line.feed(b"garbage$CMD,1,2" + GOOD_CMD + b"$HB,1*00" + encode_host_heartbeat(4))
     assert out == [HostCommand(12, 2000.0, 10.5), HostHeartbeat(4)]
     assert line.bad_frames == 2 and line.frames == 2
+    out = line.feed(b"$RET,13,0.0" + GOOD_RET + GOOD_SPN[:9] + b"\x00\r\n" + GOOD_SPN)
+    assert out == [HostRetract(13, 0.0, 5.0), HostSpindle(14, 0.0, 1000.0)]
+    assert line.bad_frames == 4 and line.frames == 4
 
 
 def test_encoders_refuse_unsendable_values():
@@ -296,3 +338,11 @@ def test_encoders_refuse_unsendable_values():
     with pytest.raises(ValueError, match="phase"):
         encode_state(RobotState("ACK", 1, 1, 1.0, 1.0, "WELDING", 0.0, True))
     assert encode_command(1, 2000.0, -0.0001) == encode_command(1, 2000.0, 0.0)  # no "-0.000"
+    with pytest.raises(ValueError, match="rate_mm_s"):
+        encode_retract(1, 0.0, math.inf)
+    with pytest.raises(ValueError, match="z_mm"):
+        encode_retract(1, math.nan, 5.0)
+    with pytest.raises(ValueError, match="rate_rpm_s"):
+        encode_spindle(1, 0.0, 1e7)  # more than 6 integer digits
+    with pytest.raises(ValueError, match="sequence"):
+        encode_spindle(-1, 0.0, 1000.0)

@@ -11,6 +11,7 @@ import serial
 from fswmpc.drivers.interfaces import CommandRefused, DeviceTimeout, LinkLost
 from fswmpc.drivers.robot import SerialRobotLink
 from fswmpc.drivers.robot_protocol import LineDecoder, RobotState, parse_robot_frame
+from fswmpc.drivers.virtual import VirtualOptions
 
 
 def test_commands_are_acknowledged_with_what_the_robot_applies(make_cell):
@@ -90,7 +91,9 @@ def test_delayed_acks(make_cell):
 
 
 def test_link_cut_is_link_lost_until_restored(make_cell, wait_until):
-    cell = make_cell()
+    # the robot's watchdog would run its safe stop after 1 s of silence in the traverse (and then
+    # refuse CMD with PHASE, tests/drivers/test_drivers_exit.py); here it is the host side that counts
+    cell = make_cell(options=VirtualOptions(approach_s=0.0, robot_watchdog_s=30.0))
     with SerialRobotLink(cell.cell_config().robot) as robot:
         robot.command(2000.0, 10.5)
         cut = cell.inject("cut", "robot")
@@ -112,9 +115,7 @@ def test_port_hangup_is_link_lost(make_cell, wait_until):
     try:
         robot.command(2000.0, 10.5)
         cell.stop()
-        assert wait_until(
-            lambda: _raises(lambda: robot.send(2000.0, 10.5), LinkLost), timeout_s=2.0
-        )
+        assert wait_until(lambda: _raises(lambda: robot.send(2000.0, 10.5), LinkLost), timeout_s=2.0)
     finally:
         robot.close()
 

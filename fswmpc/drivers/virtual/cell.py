@@ -12,9 +12,20 @@ Timeline (virtual-cell time, seconds since start): ``PLUNGE`` for
 ``approach_s`` with the tool out of contact (force ~0, thermocouples at
 ambient: the moment to tare the dynamometer), then ``TRAVERSE`` for the
 scenario's duration (the simulated weld, time 0 of the scenario at
-``approach_s``), then ``RETRACT`` out of contact until stopped. The plunge
-and dwell transients themselves are not emulated (the simulator starts on the
-traverse at its operating point).
+``approach_s``), then the exit: ``RETRACT`` while the robot program retracts
+the tool and stops the spindle, ``IDLE`` once both are done. The exit starts
+with the host's first ``RET`` or ``SPN`` (docs/protocols/robot.md), or, if the
+host never sends one, with the robot program's own safe stop at the end of the
+traverse or when its watchdog fires. The plunge and dwell transients
+themselves are not emulated (the simulator starts on the traverse at its
+operating point).
+
+Contact: the tool is in the plate from scenario time 0 until
+:attr:`VirtualCell.contact_end_s`: the end of the traverse, or the robot tick
+at which the applied z* crosses the plate surface (``surface_z_mm``: by
+default where the linear force model reaches 0 N), whichever comes first.
+Until then the plant receives what the robot applies (host commands, then the
+exit ramps); after it the sensors stream out-of-contact values.
 """
 
 from __future__ import annotations
@@ -52,14 +63,32 @@ class VirtualOptions:
     force_ratio_xy: tuple[float, float] = (0.15, 0.03)
     amplifier_offset_V: tuple[float, float, float] = (0.01, -0.02, 0.05)  # what a tare removes
     robot_heartbeat_s: float = 0.2
-    robot_watchdog_s: float = 1.0  # robot flags the host link lost after this silence
+    robot_watchdog_s: float = 1.0  # robot flags the host link lost (and stops safely) after this
     step_s: float = 0.004  # pacing step of the plant and the sensor streams
+    # The robot program's exit (docs/protocols/robot.md): largest rates it accepts in RET / SPN,
+    # and its own safe stop (end of the traverse without a host exit, watchdog).
+    robot_max_retract_rate_mm_s: float = 100.0
+    robot_max_spindle_rate_rpm_s: float = 20000.0
+    clear_z_mm: float = 0.0  # clearance of the program's own safe stop
+    retract_rate_mm_s: float = 5.0
+    spindle_stop_rate_rpm_s: float = 1000.0
+    # Plate surface [mm]: the tool leaves the plate once the applied z* <= surface_z_mm (shallower).
+    # None: where the linear force model reaches 0 N (operating z - F / K_F; 2.5 mm shipped).
+    surface_z_mm: float | None = None
 
     def __post_init__(self) -> None:
         if self.approach_s < 0 or (self.traverse_s is not None and self.traverse_s <= 0):
             raise ValueError("approach_s must be >= 0 and traverse_s > 0")
         if not 0.0005 <= self.step_s <= 0.02:
             raise ValueError("step_s must lie in 0.5..20 ms")
+        rates = (
+            self.robot_max_retract_rate_mm_s,
+            self.robot_max_spindle_rate_rpm_s,
+            self.retract_rate_mm_s,
+            self.spindle_stop_rate_rpm_s,
+        )
+        if not all(r > 0 and math.isfinite(r) for r in rates):
+            raise ValueError("robot exit rates must be finite and > 0")
 
 
 class VirtualCell:
@@ -67,6 +96,10 @@ class VirtualCell:
 
     Use as a context manager (or ``start()`` / ``stop()``); ``endpoints`` and
     :meth:`config` tell drivers where to connect; :meth:`inject` scripts faults.
+    :meth:`applied` is what the robot applies, :attr:`contact_end_s` when the
+    tool leaves the plate; ``robot`` (the :class:`~fswmpc.drivers.virtual.robot.VirtualRobot`)
+    records what reached it and its exit (``received``, ``exit_log``, ``retracted_at``,
+    ``spindle_stopped_at``, ``program_stop``).
     """
 
     def __init__(
@@ -90,7 +123,14 @@ class VirtualCell:
         for f in faults:
             self.faults.add(f)
         self.sim = SimulatedCell(recipe, scenario, seed=seed, horizon_s=self.traverse_s)
-        self.lock = threading.RLock()  # guards self.sim
+        self.lock = threading.RLock()  # guards self.sim, contact_end_s and the robot program
+        #: scenario time the tool leaves the plate (moved earlier by a retract; hold ``lock``)
+        self.contact_end_s = self.traverse_s
+        op = self.sim.op
+        self.surface_z_mm = (
+            op.z_mm - op.F_N / recipe.plant.K_F if options.surface_z_mm is None else options.surface_z_mm
+        )
+        self.robot = None  # the VirtualRobot, from start()
         self.rng = np.random.default_rng(recipe.cell.seed + 7 if seed is None else seed + 7)
         self._spindle_port_req = spindle_port
         self._spindle_rtu = spindle_rtu
@@ -118,9 +158,7 @@ class VirtualCell:
         self.started = True
         try:
             self.spindle.start()
-            self.streams.step(
-                self.now_s()
-            )  # the drive's registers hold plant values from the start
+            self.streams.step(self.now_s())  # the drive's registers hold plant values from the start
             for name, target in (
                 ("vcell-streams", self.streams.run),
                 ("vcell-robot", self.robot.run),
@@ -210,26 +248,51 @@ class VirtualCell:
         return tau - self.options.approach_s
 
     def phase(self, tau: float) -> str:
+        """The weld phase the robot program reports at ``tau``."""
         t = self.sim_time(tau)
+        if self.robot is not None:
+            with self.lock:
+                return self.robot.phase_at(t)
         if t < 0:
             return "PLUNGE"
-        if t <= self.traverse_s:
-            return "TRAVERSE"
-        return "RETRACT"
+        return "TRAVERSE" if t <= self.traverse_s else "RETRACT"
 
     def in_contact(self, t_sim: float) -> bool:
-        return 0.0 <= t_sim <= self.traverse_s
+        return 0.0 <= t_sim <= self.contact_end_s
 
     def position_mm(self, tau: float) -> float:
-        t = min(max(self.sim_time(tau), 0.0), self.traverse_s)
+        """Position along the weld path; it stops where the robot program left host control."""
+        end = self.traverse_s
+        exit_ = self.robot.exit if self.robot is not None else None
+        if exit_ is not None:
+            end = min(end, max(exit_.t0, 0.0))
+        t = min(max(self.sim_time(tau), 0.0), end)
         return self.scenario.position_mm(t)
 
-    def advance(self, tau: float) -> float:
-        """Advance the plant to ``tau`` (not past the traverse); returns scenario time.
+    def applied(self, tau: float | None = None) -> tuple[float, float]:
+        """What the robot applies at ``tau`` (default now): (rpm, z* mm).
 
-        Hold ``lock``.
+        The one source of the applied values: the robot's ACK and HB frames and
+        the spindle drive's speed register both report these.
         """
-        t = min(self.sim_time(tau), self.traverse_s)
+        tau = self.now_s() if tau is None else tau
+        with self.lock:
+            self.advance(tau)
+            if self.robot is None:
+                return self.sim.applied
+            return self.robot.applied_at(self.sim_time(tau))
+
+    def advance(self, tau: float) -> float:
+        """Run the robot program's ticks to ``tau`` and the plant to ``tau``, not past the contact.
+
+        Returns the scenario time the plant is at. Hold ``lock``.
+        """
+        t = self.sim_time(tau)
+        if self.robot is not None:
+            # ticks first (an exit ramp reaches the plant before the plant passes its tick);
+            # one plant sample ahead, as the plant rounds to whole samples
+            self.robot.run_ticks(t + self.sim.dt)
+        t = min(t, self.contact_end_s)
         if t > self.sim.t_s:
             self.sim.advance_to(t)
         return t

@@ -10,7 +10,8 @@ same faults as a SPEC string (:func:`parse_faults`)::
     FAULT = KIND ":" TARGET [ "@" START_S ] [ "+" DURATION_S ] *( "," KEY "=" VALUE )
     KEY   = "n" (count) | "value" | "code" | "delay"
 
-for example ``drop:force@2+0.5;tc_open:probe@3+1;modbus_exception:spindle@1,n=3,code=6``.
+for example ``drop:force@2+0.5;tc_open:probe@3+1;modbus_exception:spindle@1,n=3,code=6``
+or ``stall:robot@2+1;slip:spindle@3,value=250``.
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ FAULT_KINDS: dict[str, tuple[tuple[str, ...], str]] = {
         ("robot", "spindle", "thermocouples", "force"),
         "the link is cut (nothing in or out); restored at the end",
     ),
+    "deaf": (("robot",), "the robot hears nothing from the host (its own frames still go out)"),
+    "stall": (
+        ("robot",),
+        "the robot acknowledges commands but applies none (applied values freeze); RET/SPN still work",
+    ),
+    "slip": (("spindle",), "the drive's speed reads `value` rpm (default 300) below the applied speed"),
     "modbus_exception": (
         ("spindle",),
         "the drive answers with Modbus exception `code` (default 4)",
@@ -73,18 +80,12 @@ class Fault:
         if self.kind == "spike" and self.duration_s == math.inf and self.count is None:
             object.__setattr__(self, "duration_s", 0.004)  # a spike is short unless told otherwise
         if self.kind not in FAULT_KINDS:
-            raise ValueError(
-                f"unknown fault kind {self.kind!r}; choose one of: {', '.join(FAULT_KINDS)}"
-            )
+            raise ValueError(f"unknown fault kind {self.kind!r}; choose one of: {', '.join(FAULT_KINDS)}")
         targets = FAULT_KINDS[self.kind][0]
         if self.target not in targets:
-            raise ValueError(
-                f"fault {self.kind!r} applies to {', '.join(targets)}, not {self.target!r}"
-            )
+            raise ValueError(f"fault {self.kind!r} applies to {', '.join(targets)}, not {self.target!r}")
         if not (self.start_s >= 0 and self.duration_s > 0):
-            raise ValueError(
-                f"fault {self.kind}:{self.target}: start must be >= 0 and duration > 0"
-            )
+            raise ValueError(f"fault {self.kind}:{self.target}: start must be >= 0 and duration > 0")
         if self.count is not None and self.count < 1:
             raise ValueError(f"fault {self.kind}:{self.target}: n must be >= 1")
         if self.delay_s <= 0:
@@ -139,12 +140,7 @@ class FaultSet:
         with self._lock:
             for a in self._items:
                 f = a.fault
-                if (
-                    f.kind == kind
-                    and f.target == target
-                    and f.start_s <= t_s < f.stop_s
-                    and a.remaining != 0
-                ):
+                if f.kind == kind and f.target == target and f.start_s <= t_s < f.stop_s and a.remaining != 0:
                     if consume:
                         a.used += 1
                         if a.remaining is not None:

@@ -14,9 +14,13 @@ RTU (optional) runs over a pair of pseudo-terminals joined by a relay thread
 (a null-modem cable); pseudo-terminals refuse parity settings, so that line
 is 8N1 whatever the cell file says (:meth:`VirtualCell.cell_config` sets it).
 
+The speed register reads what the robot applies (:meth:`VirtualCell.applied`:
+the host's commands, then the exit ramps); the running bit is clear at 0 rpm.
+
 Faults: ``modbus_exception`` answers with the exception code, ``modbus_timeout``
 and ``cut`` send no reply, ``trip`` sets the trip bit and code, ``freeze:torque``
-sticks the torque register.
+sticks the torque register, ``slip:spindle`` reads the speed ``value`` rpm
+(default 300) below the applied speed (not below 0).
 """
 
 from __future__ import annotations
@@ -40,11 +44,7 @@ def encode_register(spec: RegisterSpec, value: float) -> list[int]:
     """Engineering value -> register words as the drive would hold them (saturating)."""
     raw = int(round(value / spec.scale))
     bits = 32 if spec.type.endswith("32") else 16
-    lo, hi = (
-        (-(1 << (bits - 1)), (1 << (bits - 1)) - 1)
-        if spec.type.startswith("int")
-        else (0, (1 << bits) - 1)
-    )
+    lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if spec.type.startswith("int") else (0, (1 << bits) - 1)
     raw = max(lo, min(hi, raw)) & ((1 << bits) - 1)
     if bits == 16:
         return [raw]
@@ -86,8 +86,9 @@ class VirtualSpindleDrive:
     def update(self, tau: float, rpm: float, F_N: float) -> None:
         o = self.cell.options
         torque = (
-            o.idle_torque_Nm
-            + 2.0 / 3.0 * o.friction_coeff * max(F_N, 0.0) * o.shoulder_radius_mm * 1e-3
+            o.idle_torque_Nm + 2.0 / 3.0 * o.friction_coeff * max(F_N, 0.0) * o.shoulder_radius_mm * 1e-3
+            if rpm > 0.0
+            else 0.0  # a stopped spindle
         )
         with self._state_lock:
             self._state = {"speed": rpm, "torque": torque, "tau": tau}
@@ -100,13 +101,14 @@ class VirtualSpindleDrive:
         frozen = faults.find("freeze", "torque", tau)
         if frozen is not None:
             if frozen.captured is None:
-                frozen.captured = (
-                    st["torque"] if frozen.fault.value is None else float(frozen.fault.value)
-                )
+                frozen.captured = st["torque"] if frozen.fault.value is None else float(frozen.fault.value)
             st["torque"] = frozen.captured
         bits = self.cfg.status_bits
         trip = faults.find("trip", "spindle", tau)
         status = (1 << bits.ready) | ((1 << bits.running) if st["speed"] > 0 else 0)
+        slip = faults.find("slip", "spindle", tau)
+        if slip is not None:
+            st["speed"] = max(st["speed"] - (300.0 if slip.fault.value is None else slip.fault.value), 0.0)
         if trip is not None:
             status = (status & ~(1 << bits.ready)) | (1 << bits.tripped)
         values = {
@@ -170,13 +172,9 @@ class VirtualSpindleDrive:
         if not self._ready.wait(5.0):
             raise RuntimeError("virtual spindle drive did not start")
         if self._error is not None:
-            raise RuntimeError(
-                f"virtual spindle drive failed to start: {self._error}"
-            ) from self._error
+            raise RuntimeError(f"virtual spindle drive failed to start: {self._error}") from self._error
         if self.rtu:
-            self._relay = threading.Thread(
-                target=self._null_modem, name="vcell-rtu-relay", daemon=True
-            )
+            self._relay = threading.Thread(target=self._null_modem, name="vcell-rtu-relay", daemon=True)
             self._relay.start()
 
     def _serve(self) -> None:

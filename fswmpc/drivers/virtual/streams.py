@@ -3,8 +3,10 @@
 Each pacing step takes the sensor samples the simulator produced since the
 last step (its own sample grid, so no sample is invented or skipped), adds
 what the fault set asks for, encodes them in the documented frames and
-writes them to the two pseudo-terminals. Out of contact (plunge, retract)
-the same grid carries ambient temperatures and zero force plus sensor noise.
+writes them to the two pseudo-terminals. Out of contact (plunge, and from
+:attr:`VirtualCell.contact_end_s` on: the tool has left the plate) the same
+grid carries ambient temperatures and zero force plus sensor noise. Each step
+also hands the spindle drive what the robot applies (:meth:`VirtualCell.applied`).
 """
 
 from __future__ import annotations
@@ -102,10 +104,8 @@ class VirtualStreams:
                 cell.sim.thermocouple_samples,
                 self._tc_out_of_contact,
             )
-            fs = self._segments(
-                t_now, self.f_last, self.f_rate, cell.sim.force_samples, self._force_out_of_contact
-            )
-            rpm = cell.sim.applied[0]
+            fs = self._segments(t_now, self.f_last, self.f_rate, cell.sim.force_samples, self._force_out_of_contact)
+            rpm = cell.applied(tau)[0]
             F_true = cell.true_force_N()
         cell.spindle.update(tau, rpm, F_true)
         if len(tc[0]):
@@ -125,8 +125,8 @@ class VirtualStreams:
         from_sim: Callable[[float, float], tuple[np.ndarray, ...]],
         out_of_contact: Callable[[np.ndarray], tuple[np.ndarray, ...]],
     ) -> tuple[np.ndarray, ...]:
-        """Samples in (t_last, t_now]: simulated on the traverse, out of contact before/after."""
-        T = self.cell.traverse_s
+        """Samples in (t_last, t_now]: simulated in contact, out of contact before and after."""
+        T = self.cell.contact_end_s
         parts = []
         if t_last < min(t_now, 0.0):
             parts.append(out_of_contact(stream_grid(t_last, min(t_now, 0.0), rate)))
@@ -168,9 +168,7 @@ class VirtualStreams:
                 s_open = faults.find("tc_open", "shoulder", tau) is not None
                 p = _frozen(faults.find("freeze", "probe", tau), p)
                 s = _frozen(faults.find("freeze", "shoulder", tau), s)
-            frame = encode_tc_frame(
-                self.tc_counter, s, p, float(angle[i]), shoulder_open=s_open, probe_open=p_open
-            )
+            frame = encode_tc_frame(self.tc_counter, s, p, float(angle[i]), shoulder_open=s_open, probe_open=p_open)
             self.tc_counter = (self.tc_counter + 1) & 0xFFFF
             self.tc_out.push(tau, frame)
 
