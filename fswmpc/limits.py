@@ -16,6 +16,9 @@ from fswmpc.recipe import Limits
 #: Relative and absolute slack for float round-off when checking a trace.
 RATE_RTOL = 1e-9
 ABS_TOL = 1e-9
+#: Resolution of a trace read back from a weld log: times [s] and command values.
+LOG_TIME_TOL_S = 2e-6
+LOG_VALUE_TOL = 1e-4
 
 
 @dataclass(frozen=True)
@@ -41,10 +44,19 @@ class CommandLimiter:
         self.d_rpm = limits.rpm_rate * Ts
         self.d_z = limits.z_rate * Ts
 
-    def clamp(self, rpm: float, z_mm: float, prev_rpm: float, prev_z_mm: float) -> tuple[float, float, LimitFlags]:
+    def clamp(
+        self, rpm: float, z_mm: float, prev_rpm: float, prev_z_mm: float, dt_s: float | None = None
+    ) -> tuple[float, float, LimitFlags]:
+        """Bounds, and rates over ``min(Ts, dt_s)``: ``dt_s`` is the wall time since the previous
+        command, so commands sent closer together than a period move proportionally less and the
+        rate holds per wall second (never a burst)."""
         L = self.limits
-        r_rate = min(max(rpm, prev_rpm - self.d_rpm), prev_rpm + self.d_rpm)
-        z_rate = min(max(z_mm, prev_z_mm - self.d_z), prev_z_mm + self.d_z)
+        d_rpm, d_z = self.d_rpm, self.d_z
+        if dt_s is not None and dt_s < self.Ts:
+            frac = max(dt_s, 0.0) / self.Ts
+            d_rpm, d_z = d_rpm * frac, d_z * frac
+        r_rate = min(max(rpm, prev_rpm - d_rpm), prev_rpm + d_rpm)
+        z_rate = min(max(z_mm, prev_z_mm - d_z), prev_z_mm + d_z)
         r = min(max(r_rate, L.rpm_min), L.rpm_max)
         z = min(max(z_rate, L.z_min_mm), L.z_max_mm)
         flags = LimitFlags(
@@ -61,8 +73,14 @@ class CommandLimiter:
         return min(max(rpm, L.rpm_min), L.rpm_max), min(max(z_mm, L.z_min_mm), L.z_max_mm)
 
 
-def count_violations(rpm: np.ndarray, z_mm: np.ndarray, limits: Limits, Ts: float) -> int:
-    """Commands outside the bounds, or steps faster than the rates, in a recorded trace."""
+def count_violations(
+    rpm: np.ndarray, z_mm: np.ndarray, limits: Limits, Ts: float, t_s: np.ndarray | None = None
+) -> int:
+    """Commands outside the bounds, or steps faster than the rates, in a recorded trace.
+
+    With ``t_s`` (the times the commands were sent, e.g. a live weld's wall times) a step
+    may not exceed the rate times the real time between the two commands, nor a period's worth.
+    """
     rpm = np.asarray(rpm, float)
     z = np.asarray(z_mm, float)
     bad = (rpm < limits.rpm_min - ABS_TOL) | (rpm > limits.rpm_max + ABS_TOL)
@@ -71,8 +89,12 @@ def count_violations(rpm: np.ndarray, z_mm: np.ndarray, limits: Limits, Ts: floa
     if len(rpm) > 1:
         dr = np.abs(np.diff(rpm))
         dz = np.abs(np.diff(z))
-        fast = dr > limits.rpm_rate * Ts * (1 + RATE_RTOL) + ABS_TOL
-        fast |= dz > limits.z_rate * Ts * (1 + RATE_RTOL) + ABS_TOL
+        if t_s is None:
+            dt, tol = np.full(len(dr), Ts), ABS_TOL
+        else:  # a logged trace: times to 1 us, commands to 1e-4 rpm / 1e-6 mm (fswmpc.runtime.log)
+            dt, tol = np.minimum(np.diff(np.asarray(t_s, float)) + LOG_TIME_TOL_S, Ts), LOG_VALUE_TOL
+        fast = dr > limits.rpm_rate * dt * (1 + RATE_RTOL) + tol
+        fast |= dz > limits.z_rate * dt * (1 + RATE_RTOL) + tol
         n += int(np.count_nonzero(fast))
     return n
 

@@ -9,6 +9,7 @@ if a controller is wrong; each time the guard had to act is recorded.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -33,32 +34,95 @@ class Tick:
     result: StepResult
     guard_acted: bool
     step_ms: float
+    degraded: str = ""  # why the paper's controller took over (this period or earlier); "" if not
+
+
+class ControllerFailed(RuntimeError):
+    """The paper's integral controller, the last resort, failed too."""
 
 
 class ControlLoop:
-    """Drives one controller; the same code runs against the simulator and the cell."""
+    """Drives one controller; the same code runs against the simulator and the cell.
 
-    def __init__(self, controller: Controller, recipe: Recipe):
+    If the controller raises or returns a non-finite command (or, with a
+    ``step_budget_s``, overruns it ``overrun_max`` times in a row), the paper's
+    integral controller takes over in the same period, started bumplessly from
+    the last command sent (safety rules C01, C02); if that fails as well,
+    :class:`ControllerFailed` is raised and the caller stops the weld.
+    """
+
+    def __init__(
+        self,
+        controller: Controller,
+        recipe: Recipe,
+        *,
+        step_budget_s: float | None = None,
+        overrun_max: int = 3,
+    ):
         self.controller = controller
+        self.recipe = recipe
         self.guard = CommandLimiter(recipe.limits, recipe.control_period_s)
         self.rpm_sent = recipe.operating_point.rpm
         self.z_sent = recipe.operating_point.z_mm
+        self.step_budget_s = step_budget_s
+        self.overrun_max = overrun_max
+        self.degraded = ""
+        self._overruns = 0
+        self._plan: Plan | None = None
 
     def start(self, t_s: float, meas: Measurement, plan: Plan) -> None:
         self.rpm_sent, self.z_sent = self.guard.clamp_position(meas.rpm_applied, meas.z_applied_mm)
+        self._plan = plan
         self.controller.start(t_s, meas, plan)
 
-    def tick(self, t_s: float, meas: Measurement) -> Tick:
+    def resume(self, t_s: float, meas: Measurement) -> None:
+        """Restart the controller after a hold, bumplessly from the last command sent."""
+        bumpless = dataclasses.replace(meas, rpm_applied=self.rpm_sent, z_applied_mm=self.z_sent)
+        self.controller.start(t_s, bumpless, self._plan)
+
+    def _step(self, t_s: float, meas: Measurement) -> tuple[StepResult | None, str, float]:
         t0 = time.perf_counter()
-        result = self.controller.step(t_s, meas)
+        try:
+            result = self.controller.step(t_s, meas)
+        except Exception as exc:  # any failure of the law; the loop itself goes on
+            return None, f"raised {type(exc).__name__}: {exc}", (time.perf_counter() - t0) * 1e3
         step_ms = (time.perf_counter() - t0) * 1e3
+        if not (math.isfinite(result.rpm_cmd) and math.isfinite(result.z_cmd_mm)):
+            return None, f"returned a non-finite command ({result.rpm_cmd}, {result.z_cmd_mm})", step_ms
+        return result, "", step_ms
+
+    def _take_over(self, t_s: float, meas: Measurement, why: str) -> None:
+        from fswmpc.controllers.integral import IntegralController
+
+        if isinstance(self.controller, IntegralController):
+            raise ControllerFailed(f"the paper's integral controller {why}")
+        name = self.controller.name
+        self.controller = IntegralController(self.recipe)
+        bumpless = dataclasses.replace(meas, rpm_applied=self.rpm_sent, z_applied_mm=self.z_sent)
+        self.controller.start(t_s, bumpless, self._plan)
+        code = "C02" if "overran" in why else "C01"
+        self.degraded = f"{code} controller {name!r} {why}: the paper's integral controller took over"
+        self._overruns = 0
+
+    def tick(self, t_s: float, meas: Measurement, dt_s: float | None = None, rpm_cap: float | None = None) -> Tick:
+        """One period: step (with take-over), cap, guard. ``dt_s``: wall time since the last command."""
+        result, failure, step_ms = self._step(t_s, meas)
+        if not failure and self.step_budget_s is not None:
+            self._overruns = self._overruns + 1 if step_ms > self.step_budget_s * 1e3 else 0
+            if self._overruns >= self.overrun_max:
+                failure = f"overran {self.step_budget_s * 1e3:g} ms {self.overrun_max} times in a row"
+        if failure:
+            self._take_over(t_s, meas, failure)
+            result, failure2, step_ms = self._step(t_s, meas)
+            if failure2:
+                raise ControllerFailed(f"the paper's integral controller {failure2}")
         rpm, z = result.rpm_cmd, result.z_cmd_mm
-        if not (math.isfinite(rpm) and math.isfinite(z)):
-            rpm, z = self.rpm_sent, self.z_sent
-        rpm_s, z_s, _ = self.guard.clamp(rpm, z, self.rpm_sent, self.z_sent)
+        if rpm_cap is not None:
+            rpm = min(rpm, rpm_cap)
+        rpm_s, z_s, _ = self.guard.clamp(rpm, z, self.rpm_sent, self.z_sent, dt_s)
         acted = rpm_s != result.rpm_cmd or z_s != result.z_cmd_mm
         self.rpm_sent, self.z_sent = rpm_s, z_s
-        return Tick(rpm_s, z_s, result, acted, step_ms)
+        return Tick(rpm_s, z_s, result, acted, step_ms, self.degraded)
 
 
 def plan_for(scenario: Scenario, recipe: Recipe, feedback: str = "probe") -> Plan:

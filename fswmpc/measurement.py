@@ -6,6 +6,7 @@ revolution average (:func:`fswmpc.signals.revolution_average`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -21,3 +22,33 @@ class Measurement:
     z_applied_mm: float
     tc_ok: bool = True
     force_ok: bool = True
+
+
+@dataclass(frozen=True)
+class CellStatus:
+    """What the supervisor sees of the robot and the spindle drive at one control period.
+
+    Gathered without blocking (the drive is polled by its own thread, the
+    robot's frames by the link's reader): ``ack_problems`` lists the commands
+    whose acknowledgement was lost, late or refused since the previous status,
+    ``drive_age_s`` how old the newest drive reading is (inf: none yet).
+    """
+
+    robot_link_ok: bool = True
+    robot_error: str = ""
+    phase: str = "TRAVERSE"
+    host_link_ok: bool = True
+    rpm_applied: float = math.nan
+    z_applied_mm: float = math.nan
+    position_mm: float = math.nan
+    acks_ok: int = 0
+    ack_ms: float = math.nan
+    ack_problems: tuple[str, ...] = ()
+    drive_age_s: float = math.inf
+    drive_ready: bool = False
+    drive_tripped: bool = False
+    drive_running: bool = False
+    drive_speed_rpm: float = math.nan
+    torque_Nm: float = math.nan
+    trip_code: int = 0
+    drive_error: str = ""

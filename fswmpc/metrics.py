@@ -101,7 +101,7 @@ def compute_metrics(result) -> Metrics:
         time_outside_F_s=float(np.count_nonzero(np.abs(e_F[win]) > F_BAND_N) * Ts),
         mean_abs_err_F_end=float(np.mean(np.abs(e_F[end]))),
         limit_hits=count_limit_hits(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts),
-        limit_violations=count_violations(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts),
+        limit_violations=count_violations(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts, tr.get("t_cmd_s")),
         guard_interventions=int(np.sum(tr["guard_acted"])),
         fallback_steps=int(np.sum(tr["fallback"])),
         z_cmd_max_mm=float(np.max(tr["z_cmd_mm"])),

@@ -1,35 +1,93 @@
-"""The live weld loop in virtual time on the simulated cell: supervisor decisions and the log."""
+"""The live weld loop in virtual time on the simulated cell: supervisor, exit sequence, timing, log."""
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import math
+import os
+import subprocess
+import sys
+import time
 
+import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from fswmpc.controllers import make_controller
+from fswmpc.controllers.base import Controller, StepResult
+from fswmpc.limits import count_violations
 from fswmpc.loop import plan_for
+from fswmpc.measurement import CellStatus
 from fswmpc.models.cell import SimulatedCell
-from fswmpc.runtime.log import LogExists, WeldLog
-from fswmpc.runtime.loop import SimulatedIO, VirtualClock, run_weld
+from fswmpc.runtime.cellio import SimulatedIO, StopRequest, VirtualClock
+from fswmpc.runtime.log import LogExists, WeldLogWriter
+from fswmpc.runtime.loop import run_weld
+from fswmpc.runtime.supervisor import Supervisor, SupervisorStateError
 from fswmpc.scenarios import SCENARIOS
+
+EXIT_ORDER = ["stop_loops", "hold_speed", "retract", "stop_spindle"]
 
 
 class FaultyIO(SimulatedIO):
-    """Simulated cell whose thermocouple reads open during [t0, t1)."""
+    """The simulated cell with scheduled faults: ``faults`` = [(kind, t0, t1, value), ...]."""
 
-    def __init__(self, cell, t0, t1):
-        super().__init__(cell)
-        self.t0, self.t1 = t0, t1
+    def __init__(self, cell, clock, faults=()):
+        super().__init__(cell, clock)
+        self.faults = list(faults)
+        self.fail_send_at: float | None = None
+
+    def _on(self, kind, t):
+        for k, t0, t1, v in self.faults:
+            if k == kind and t0 <= t < t1:
+                return v
+        return None
 
     def measure(self, t_s):
         m = super().measure(t_s)
-        return dataclasses.replace(m, tc_ok=not (self.t0 <= t_s < self.t1))
+        if self._on("tc_open", t_s) is not None:
+            m = dataclasses.replace(m, tc_ok=False, T_probe_degC=math.nan)
+        if self._on("force_bad", t_s) is not None:
+            m = dataclasses.replace(m, force_ok=False)
+        for kind, field in (("force_offset", "F_N"), ("T_offset", "T_probe_degC")):
+            v = self._on(kind, t_s)
+            if v is not None:
+                m = dataclasses.replace(m, **{field: getattr(m, field) + v})
+        return m
+
+    def status(self):
+        s = super().status()
+        t = self.clock.now()
+        if self.in_exit:
+            return s
+        changes = {}
+        if self._on("ack_lost", t) is not None:
+            changes.update(acks_ok=0, ack_problems=("command 7 not acknowledged within 0.15 s",))
+        if self._on("phase", t) is not None:
+            changes["phase"] = "RETRACT"
+        if self._on("trip", t) is not None:
+            changes.update(drive_tripped=True, drive_ready=False, trip_code=4)
+        if self._on("drive_stale", t) is not None:
+            changes.update(drive_age_s=t - self._on("drive_stale", t), drive_error="DeviceTimeout: no reply")
+        if self._on("stall", t) is not None:
+            changes["z_applied_mm"] = s.z_applied_mm - self._on("stall", t)
+        return dataclasses.replace(s, **changes)
+
+    def send(self, t_s, rpm, z_mm):
+        if self.fail_send_at is not None and t_s >= self.fail_send_at:
+            raise OSError("serial port vanished")
+        super().send(t_s, rpm, z_mm)
 
 
-def _weld(recipe, io, sc, duration, log=None):
-    ctrl = make_controller("integral", recipe)
-    return run_weld(recipe, ctrl, io, plan_for(sc, recipe), duration, clock=VirtualClock(), log=log)
+def _weld(recipe, sc, duration, faults=(), log=None, controller="integral", stop=None, io_hook=None):
+    clock = VirtualClock()
+    io = FaultyIO(SimulatedCell(recipe, sc), clock, faults)
+    if io_hook:
+        io_hook(io)
+    ctrl = make_controller(controller, recipe) if isinstance(controller, str) else controller
+    res = run_weld(recipe, ctrl, io, plan_for(sc, recipe), duration, clock=clock, log=log, stop=stop)
+    return res, io
 
 
 def _rows(path):
@@ -37,80 +95,309 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
-def test_clean_weld_completes_and_logs_every_period(recipe, tmp_path):
+def _assert_safe_end(res, io, recipe, ramp_down=False):
+    names = [s.name for s in res.exit_steps]
+    assert names == (["stop_loops", "ramp_down", "retract", "stop_spindle"] if ramp_down else EXIT_ORDER)
+    assert res.exit_ok, res.exit_steps
+    kinds = [k for _, k, _, _ in io.exit_log]
+    assert kinds[-2:] == ["RET", "SPN"] and io.exit_log[-1][2] == 0.0  # retract, then stop the spindle
+    L = recipe.limits
+    if io.sent:
+        t, rpm, z = (np.array(c) for c in zip(*io.sent, strict=True))
+        assert count_violations(rpm, z, L, recipe.control_period_s, t) == 0
+
+
+def test_clean_weld_completes_logs_every_period_and_ends_safely(recipe, tmp_path):
     sc = SCENARIOS["fig25"]
     path = tmp_path / "weld.csv"
-    res = _weld(recipe, SimulatedIO(SimulatedCell(recipe, sc)), sc, 10.0, WeldLog(path))
-    assert res.status == "completed" and res.hold_ticks == 0
+    res, io = _weld(recipe, sc, 10.0, log=WeldLogWriter(path))
+    assert res.status == "completed" and res.hold_ticks == 0 and res.reason.startswith("S03")
+    _assert_safe_end(res, io, recipe)
     rows = _rows(path)
-    assert len(rows) == 200
-    assert rows[0]["event"] == "start"
-    assert float(rows[-1]["t_s"]) == pytest.approx(9.95)
-    assert {r["action"] for r in rows} == {"continue"}
+    periods = [r for r in rows if r["action"] not in ("exit", "end")]
+    assert len(periods) == 200 == res.ticks
+    assert periods[0]["event"] == "start" and periods[0]["state"] == "welding"
+    assert [r["event"].split(":")[0] for r in rows if r["action"] == "exit"] == EXIT_ORDER
+    assert rows[-1]["action"] == "end" and rows[-1]["event"].startswith("completed")
+    assert rows[-1]["state"] == "disarmed" and rows[-1]["status"] == "exit ok"
+    assert res.metrics(sc, recipe).limit_violations == 0
 
 
-def test_short_sensor_fault_holds_then_resumes(recipe, tmp_path):
+def test_short_sensor_fault_holds_then_resumes_bumplessly(recipe):
     sc = SCENARIOS["fig25"]
-    path = tmp_path / "weld.csv"
-    res = _weld(recipe, FaultyIO(SimulatedCell(recipe, sc), 3.0, 3.3), sc, 6.0, WeldLog(path))
+    res, io = _weld(recipe, sc, 6.0, [("tc_open", 3.0, 3.3, 1)])
+    assert res.status == "completed" and res.hold_ticks == 6
+    held = [r for r in res.rows if r["action"] == "hold"]
+    assert "P06" in held[0]["event"] and len({(r["rpm_cmd"], r["z_cmd_mm"]) for r in held}) == 1
+    assert any(r["event"] == "resume" for r in res.rows)
+    _assert_safe_end(res, io, recipe)
+
+
+def test_lasting_sensor_fault_aborts_after_the_hold_timeout_and_latches(recipe):
+    sc = SCENARIOS["fig25"]
+    sup = Supervisor(recipe)
+    clock = VirtualClock()
+    io = FaultyIO(SimulatedCell(recipe, sc), clock, [("tc_open", 2.0, 99.0, 1)])
+    res = run_weld(
+        recipe, make_controller("integral", recipe), io, plan_for(sc, recipe), 6.0, clock=clock, supervisor=sup
+    )
+    assert res.status == "aborted" and "P06" in res.reason
+    assert res.rows[-1]["action"] == "abort" and res.rows[-1]["t_s"] == pytest.approx(2.5)
+    _assert_safe_end(res, io, recipe)
+    assert sup.state == "faulted"  # latched: a weld cannot start again without a reset
+    with pytest.raises(SupervisorStateError, match="reset"):
+        sup.arm(0.0, io.measure(0.0), io.status())
+    sup.reset()
+    assert sup.state == "disarmed"
+
+
+def test_flapping_force_signal_aborts_on_the_count_in_the_window(recipe):
+    sc = SCENARIOS["fig25"]
+    flaps = [("force_bad", 1.0 + 0.6 * i, 1.4 + 0.6 * i, 1) for i in range(14)]  # 0.4 s bad, 0.2 s good
+    res, io = _weld(recipe, sc, 10.0, flaps)
+    assert res.status == "aborted" and "P07" in res.reason
+    assert res.rows[-1]["t_s"] < 2.5  # the second drop within 2 s exceeds 12 periods
+    _assert_safe_end(res, io, recipe)
+
+
+def test_over_temperature_ramps_the_spindle_down_before_retracting(recipe):
+    sc = SCENARIOS["fig25"]
+    res, io = _weld(recipe, sc, 6.0, [("T_offset", 2.0, 99.0, 30.0)])
+    assert res.status == "aborted" and "P03" in res.reason
+    _assert_safe_end(res, io, recipe, ramp_down=True)
+    assert io.exit_log[0][1:3] == ("SPN", recipe.limits.rpm_min)
+
+
+def test_force_jump_is_held_not_followed(recipe):
+    sc = SCENARIOS["fig25"]
+    res, io = _weld(recipe, sc, 6.0, [("force_offset", 3.0, 3.2, 2000.0)])
     assert res.status == "completed"
-    assert res.hold_ticks == 6
-    rows = _rows(path)
-    held = [r for r in rows if r["action"] == "hold"]
-    assert len(held) == 6 and "thermocouple" in held[0]["event"]
-    assert len({(r["rpm_cmd"], r["z_cmd_mm"]) for r in held}) == 1  # commands frozen while holding
-    assert any(r["event"] == "resume" for r in rows)
+    held = [r for r in res.rows if r["action"] == "hold"]
+    assert held and "P05" in held[0]["event"]
+    before = [r for r in res.rows if r["t_s"] < 3.0][-1]
+    assert abs(held[-1]["z_cmd_mm"] - before["z_cmd_mm"]) < 1e-9  # z* did not follow the jump
 
 
-def test_lasting_sensor_fault_aborts(recipe, tmp_path):
-    sc = SCENARIOS["fig25"]
-    path = tmp_path / "weld.csv"
-    res = _weld(recipe, FaultyIO(SimulatedCell(recipe, sc), 2.0, 99.0), sc, 6.0, WeldLog(path))
-    assert res.status == "aborted" and "unusable for 0.5 s" in res.reason
-    rows = _rows(path)
-    assert rows[-1]["action"] == "abort"
-    assert float(rows[-1]["t_s"]) == pytest.approx(2.5)
+@pytest.mark.parametrize(
+    ("fault", "code"),
+    [
+        (("phase", 2.0, 99.0, 1), "R03"),
+        (("trip", 2.0, 99.0, 1), "D01"),
+        (("stall", 2.0, 99.0, 1.5), "R05"),
+        (("drive_stale", 2.0, 99.0, 2.0), "D02"),
+        (("ack_lost", 2.0, 99.0, 1), "R04"),
+        (("force_offset", 2.0, 99.0, 6000.0), "P01"),
+        (("force_offset", 2.0, 99.0, -3500.0), "P02"),
+    ],
+)
+def test_each_fault_aborts_with_its_rule_and_ends_safely(recipe, fault, code):
+    res, io = _weld(recipe, SCENARIOS["fig25"], 5.0, [fault])
+    assert res.status == "aborted" and res.reason.startswith(code), res.reason
+    _assert_safe_end(res, io, recipe)
 
 
-def test_overheating_aborts(make_recipe):
-    r = make_recipe(supervisor={"T_max_degC": 555.0})
-    sc = SCENARIOS["fig25"]  # T* steps to 560 degC at 25 s
-    res = _weld(r, SimulatedIO(SimulatedCell(r, sc)), sc, 40.0)
-    assert res.status == "aborted" and "above 555 degC" in res.reason
+def test_lost_acknowledgements_hold_first_then_abort_after_ack_abort_s(recipe):
+    res, _ = _weld(recipe, SCENARIOS["fig25"], 5.0, [("ack_lost", 2.0, 99.0, 1)])
+    held = [r for r in res.rows if r["action"] == "hold"]
+    assert held[0]["t_s"] == pytest.approx(2.0) and "R04" in held[0]["event"]
+    assert res.rows[-1]["t_s"] == pytest.approx(2.0 + recipe.supervisor.ack_abort_s)
+
+
+def test_hot_weld_degrades_with_a_speed_cap(make_recipe):
+    # the recipe's own [weld] must stay below the degrade threshold (a recipe cross-check); fig25 brings the heat
+    r = make_recipe(supervisor={"T_degrade_degC": 552.0, "T_max_degC": 575.0}, weld={"T_ref_degC": [[0.0, 550.0]]})
+    sc = SCENARIOS["fig25"]  # T* steps 550 -> 560 degC at 25 s
+    res, io = _weld(r, sc, 30.0)
+    degraded = [row for row in res.rows if row["action"] == "degrade"]
+    assert degraded and "P04" in degraded[0]["event"]
+    cap = degraded[0]["rpm_cmd"]
+    assert max(row["rpm_cmd"] for row in degraded) <= cap + 1e-9  # the speed never rose while degraded
+    assert res.status == "completed"
+
+
+class _Scripted(Controller):
+    name = "scripted"
+
+    def __init__(self, recipe, fail_at=None, how="raise", sleep_s=0.0):
+        super().__init__(recipe)
+        self.fail_at, self.how, self.sleep_s = fail_at, how, sleep_s
+
+    def _start(self, t_s, meas):
+        pass
+
+    def step(self, t_s, meas):
+        if self.fail_at is not None and t_s >= self.fail_at:
+            if self.how == "raise":
+                raise ZeroDivisionError("scripted failure")
+            if self.how == "nan":
+                return StepResult(math.nan, self.z_last)
+            time.sleep(self.sleep_s)
+        rpm, z, flags = self._limit(self.rpm_last + 10.0, self.z_last)
+        return StepResult(rpm, z, limit=flags)
+
+
+@pytest.mark.parametrize("how", ["raise", "nan", "slow"])
+def test_failing_controller_degrades_to_the_paper_controller_bumplessly(recipe, how):
+    ctrl = _Scripted(recipe, fail_at=1.0, how=how, sleep_s=recipe.supervisor.step_budget_s * 1.3)
+    res, io = _weld(recipe, SCENARIOS["fig25"], 3.0, controller=ctrl)
+    assert res.status == "completed"
+    taken = [r for r in res.rows if r["fallback"] == 1.0]
+    assert taken, "the paper's controller never took over"
+    assert ("C02" if how == "slow" else "C01") in taken[0]["event"] + next(
+        r["event"] for r in res.rows if r["event"].startswith(("C01", "C02")) or "C0" in r["event"]
+    )
+    _assert_safe_end(res, io, recipe)
+
+
+def test_late_period_is_skipped_not_burst(recipe):
+    class Stalling(_Scripted):
+        def step(self, t_s, meas):
+            out = super().step(t_s, meas)
+            if abs(t_s - 1.0) < 1e-6:
+                clock.advance(0.33)  # this period's work took 0.33 s of (virtual) wall time
+            return out
+
+    clock = VirtualClock()
+    io = FaultyIO(SimulatedCell(recipe, SCENARIOS["fig25"]), clock)
+    res = run_weld(recipe, Stalling(recipe), io, plan_for(SCENARIOS["fig25"], recipe), 3.0, clock=clock)
+    assert res.overruns == 1 and res.skipped == 6
+    t = np.array([r["t_cmd_s"] for r in res.rows])
+    assert np.min(np.diff(t)) >= recipe.control_period_s - 1e-9  # no catch-up burst
+    rpm = np.array([r["rpm_cmd"] for r in res.rows])
+    z = np.array([r["z_cmd_mm"] for r in res.rows])
+    assert count_violations(rpm, z, recipe.limits, recipe.control_period_s, t) == 0
+
+
+def test_operator_stop_runs_the_exit_sequence(recipe):
+    stop = StopRequest()
+
+    class Stopper(_Scripted):
+        def step(self, t_s, meas):
+            if t_s >= 1.0:
+                stop.request("operator stop (SIGTERM)")
+            return super().step(t_s, meas)
+
+    res, io = _weld(recipe, SCENARIOS["fig25"], 5.0, controller=Stopper(recipe), stop=stop)
+    assert res.status == "interrupted" and res.exit_code == 130 and "S02" in res.reason
+    _assert_safe_end(res, io, recipe)
+
+
+def test_exception_in_a_driver_aborts_with_the_exit_sequence(recipe):
+    def hook(io):
+        io.fail_send_at = 1.0
+
+    res, io = _weld(recipe, SCENARIOS["fig25"], 5.0, io_hook=hook)
+    assert res.status == "aborted" and res.reason.startswith("S04") and "serial port vanished" in res.reason
+    assert "Traceback" in res.error
+    _assert_safe_end(res, io, recipe)
+
+
+def test_startup_check_failure_never_closes_the_loops(recipe):
+    res, io = _weld(recipe, SCENARIOS["fig25"], 5.0, [("trip", 0.0, 99.0, 1)])
+    assert res.status == "aborted" and res.reason.startswith("S01") and "tripped" in res.reason
+    assert res.ticks == 0 and io.sent == []
+    _assert_safe_end(res, io, recipe)
+
+
+def test_supervisor_starts_disarmed_and_refuses_to_check_before_arming(recipe):
+    sup = Supervisor(recipe)
+    assert sup.state == "disarmed"
+    cell = SimulatedCell(recipe, SCENARIOS["fig25"])
+    v = sup.check(0.0, cell.measure(0.0), CellStatus(), 2000.0, 10.5)
+    assert v.action == "abort" and "not armed" in v.text
+    v = sup.arm(0.0, cell.measure(0.0), CellStatus())  # no drive reading: the default status
+    assert v.action == "abort" and "drive" in v.text and sup.state == "disarmed"
 
 
 def test_log_is_never_overwritten(tmp_path):
     path = tmp_path / "weld.csv"
-    WeldLog(path).close()
+    WeldLogWriter(path).close()
     with pytest.raises(LogExists, match="never overwritten"):
-        WeldLog(path)
+        WeldLogWriter(path)
 
 
 def test_log_rows_survive_without_close(tmp_path):
     path = tmp_path / "weld.csv"
-    log = WeldLog(path)
+    log = WeldLogWriter(path)
     for k in range(5):
         log.write({"t_s": k * 0.05, "rpm_cmd": 2000.0})
     assert len(_rows(path)) == 5  # flushed row by row, before any close
     log.close()
 
 
-def test_weld_command_against_the_virtual_cell(tmp_path):
-    """`fswmpc weld` (the main job): drivers, supervisor and log against a virtual cell, a fault held through."""
-    import json
-    import subprocess
-    import sys
+def test_a_failed_log_write_leaves_no_cut_row_and_stops_the_weld(tmp_path):
+    """A real short write: the file-size limit cuts the file; the writer rolls back to the last whole row."""
+    path = tmp_path / "weld.csv"
+    script = f"""
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (3000, 3000))
+from fswmpc.runtime.log import WeldLogWriter
+log = WeldLogWriter({str(path)!r})
+try:
+    for k in range(1000):
+        log.write({{"t_s": k * 0.05, "rpm_cmd": 2000.0 + k, "event": "x" * 7}})
+except OSError as exc:
+    print("failed", log.rows, exc.errno)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert out.stdout.startswith("failed"), out.stderr
+    text = path.read_text()
+    assert text.endswith("\n")
+    rows = _rows(path)
+    assert len(rows) == int(out.stdout.split()[1]) and all(r["event"] == "x" * 7 for r in rows)
 
-    log = tmp_path / "w.csv"
-    cmd = [sys.executable, "-m", "fswmpc", "weld", "--duration", "6", "--log", str(log), "--json"]
-    proc = subprocess.run([*cmd, "--faults", "tc_open:probe@3+0.25"], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)
-    assert out["status"] == "completed" and out["cell"] == "virtual cell"
-    assert 3 <= out["hold_ticks"] <= 8
-    assert out["metrics"]["limit_violations"] == 0
-    rows = _rows(log)
-    assert len(rows) == out["ticks"] == 120
-    assert all(r["ack_ms"] for r in rows)  # every command acknowledged by the (virtual) robot
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert again.returncode == 2 and "never overwritten" in again.stderr
+
+def test_log_failure_mid_weld_aborts_with_the_exit_sequence(recipe, tmp_path):
+    log = WeldLogWriter(tmp_path / "w.csv")
+
+    class Breaker(_Scripted):
+        def step(self, t_s, meas):
+            if t_s >= 1.0 and not log.closed:
+                os.close(log._fd)  # the disk went away: every later write fails
+                log._fd = os.open(os.devnull, os.O_RDONLY)
+            return super().step(t_s, meas)
+
+    res, io = _weld(recipe, SCENARIOS["fig25"], 5.0, controller=Breaker(recipe), log=log)
+    assert res.status == "aborted" and res.reason.startswith("S04")
+    _assert_safe_end(res, io, recipe)
+
+
+FAULT_KINDS = ("tc_open", "force_bad", "force_offset", "T_offset", "ack_lost", "phase", "trip", "drive_stale", "stall")
+_VALUES = {
+    "force_offset": (-4000.0, 6000.0),
+    "T_offset": (-20.0, 40.0),
+    "stall": (-3.0, 3.0),
+    "drive_stale": (0.0, 1.0),
+}
+
+
+@st.composite
+def fault_schedules(draw):
+    n = draw(st.integers(0, 4))
+    out = []
+    for _ in range(n):
+        kind = draw(st.sampled_from(FAULT_KINDS))
+        t0 = draw(st.floats(0.0, 3.5))
+        dt = draw(st.floats(0.05, 2.0))
+        lo, hi = _VALUES.get(kind, (1.0, 1.0))
+        v = draw(st.floats(lo, hi))
+        if kind == "drive_stale":
+            v = t0 - v
+        out.append((kind, t0, t0 + dt, v))
+    return out
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    scenario=st.sampled_from(["fig20", "fig21", "fig22", "fig25", "fig29", "corner"]),
+    faults=fault_schedules(),
+    controller=st.sampled_from(["integral", "smith"]),
+)
+def test_random_faults_never_send_outside_the_limits_and_always_end_safely(recipe, scenario, faults, controller):
+    res, io = _weld(recipe, SCENARIOS[scenario], 4.0, faults, controller=controller)
+    assert res.status in ("completed", "aborted")
+    _assert_safe_end(res, io, recipe, ramp_down=bool(res.exit_steps) and res.exit_steps[1].name == "ramp_down")
+    L = recipe.limits
+    for _, rpm, z in io.sent:
+        assert L.rpm_min <= rpm <= L.rpm_max and L.z_min_mm <= z <= L.z_max_mm

@@ -11,9 +11,16 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
+import time
 
-from fswmpc.commands import CLIError, load_recipe_arg, resolve_scenario
+from fswmpc.commands import (
+    MAX_DURATION_S,
+    CLIError,
+    check_duration,
+    check_seed,
+    load_recipe_arg,
+    resolve_scenario,
+)
 
 
 def register(sub) -> None:
@@ -40,16 +47,10 @@ def register(sub) -> None:
     p.add_argument("--faults", metavar="SPEC", help="faults to inject (grammar below)")
     p.add_argument("--config", metavar="CELL.toml", help="cell configuration (default: shipped)")
     p.add_argument("--seed", type=int, help="sensor noise seed (default: the recipe's)")
-    p.add_argument(
-        "--approach", type=float, default=1.0, help="plunge phase before the traverse [s]"
-    )
+    p.add_argument("--approach", type=float, default=1.0, help="plunge phase before the traverse [s]")
     p.add_argument("--traverse", type=float, help="traverse duration [s] (default: the scenario's)")
-    p.add_argument(
-        "--spindle-port", type=int, default=0, help="Modbus TCP port (default: a free one)"
-    )
-    p.add_argument(
-        "--rtu", action="store_true", help="also serve the spindle drive as RTU on a pty"
-    )
+    p.add_argument("--spindle-port", type=int, default=0, help="Modbus TCP port (default: a free one)")
+    p.add_argument("--rtu", action="store_true", help="also serve the spindle drive as RTU on a pty")
     p.set_defaults(func=run)
 
 
@@ -66,16 +67,21 @@ def run(args) -> int:
     recipe = load_recipe_arg(args.recipe)
     scenario = resolve_scenario(args.scenario, recipe)
     config = load_cell_config(args.config)
+    check_seed(args.seed)
+    approach = 0.0 if args.approach == 0 else check_duration(args.approach, "--approach", 600.0)
+    traverse = None if args.traverse is None else check_duration(args.traverse, "--traverse", MAX_DURATION_S)
     try:
-        options = VirtualOptions(approach_s=args.approach, traverse_s=args.traverse)
+        options = VirtualOptions(approach_s=approach, traverse_s=traverse)
     except ValueError as exc:
         raise CLIError(f"--approach/--traverse: {exc}") from None
     if not 0 <= args.spindle_port <= 65535:
         raise CLIError(f"--spindle-port {args.spindle_port}: must be 0..65535 (0: a free port)")
-    stop = threading.Event()
+    from fswmpc.runtime.cellio import StopRequest
+
+    stop = StopRequest()  # a plain flag: a signal handler must not take a lock (threading.Event does)
 
     def on_signal(signum, frame) -> None:
-        stop.set()
+        stop.request(signal.Signals(signum).name)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -97,9 +103,8 @@ def run(args) -> int:
             for name, where in cell.endpoints.items():
                 print(f"{name}: {where}")
             sys.stdout.flush()
-            while not stop.wait(0.2):
-                if not cell.running:
-                    break
+            while not stop.requested and cell.running:
+                time.sleep(0.05)
         finally:
             cell.stop()
         if cell._errors:

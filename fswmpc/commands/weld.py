@@ -2,21 +2,21 @@
 
 Without ``--config`` the weld runs against a virtual cell started in this
 process (the drivers cannot tell it from the real one); with ``--config`` it
-runs against the real cell whose ports the file names. Either way: tare the
-dynamometer while the robot reports PLUNGE, wait for TRAVERSE (and two control
-periods, so the revolution averages hold traverse samples only), then run the
-controller at the recipe's control rate for the weld's duration, with the
-safety supervisor deciding every period, and every period logged.
-Exit status: 0 completed, 1 aborted by the supervisor, 130 interrupted.
+runs against the real cell whose ports the file names. The procedure, the
+supervisor and the exit sequence live in :mod:`fswmpc.runtime`; this module
+only parses the arguments and prints how the weld ended.
+Exit status: 0 completed, 1 aborted, 130 interrupted (SIGINT or SIGTERM), 2 bad input.
 """
 
 from __future__ import annotations
 
 import time
-from contextlib import ExitStack
 from pathlib import Path
 
-from fswmpc.commands import CLIError, load_recipe_arg, print_json, resolve_scenario
+from fswmpc.commands import CLIError, check_duration, load_recipe_arg, print_json, resolve_scenario
+
+#: Longest traverse `fswmpc weld` accepts [s].
+MAX_WELD_S = 3600.0
 
 
 def register(sub) -> None:
@@ -29,7 +29,7 @@ def register(sub) -> None:
     p.add_argument("--scenario", default="recipe", help=f"set-points and disturbances: {', '.join(scenario_names())}")
     p.add_argument("--config", metavar="CELL.toml", help="weld on the real cell this file describes")
     p.add_argument("--faults", metavar="SPEC", help="faults for the virtual cell (see `fswmpc cell --help`)")
-    p.add_argument("--duration", type=float, help="traverse time to weld [s] (default: the scenario's)")
+    p.add_argument("--duration", help=f"traverse time to weld [s], at most {MAX_WELD_S:g} (default: the scenario's)")
     p.add_argument("--feedback", choices=("probe", "shoulder"), default="probe", help="thermocouple to regulate")
     p.add_argument("--log", metavar="CSV", help="weld log (default: fswmpc-weld-<time>.csv; never overwritten)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -37,14 +37,19 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from fswmpc.runtime.cellio import StopRequest
+    from fswmpc.runtime.procedure import operator_signals
+
+    stop = StopRequest()
+    with operator_signals(stop):  # from the start: a signal during the set-up stops the weld cleanly too
+        return _run(args, stop)
+
+
+def _run(args, stop) -> int:
     from fswmpc.commands.simulate import check_controller
-    from fswmpc.controllers import make_controller
     from fswmpc.drivers.config import load_cell_config
-    from fswmpc.drivers.runner import DriverCell
     from fswmpc.drivers.virtual.faults import parse_faults
-    from fswmpc.loop import plan_for
-    from fswmpc.runtime.log import WeldLog
-    from fswmpc.runtime.loop import run_weld
+    from fswmpc.runtime.procedure import weld_on_cell
 
     recipe = load_recipe_arg(args.recipe)
     sc = resolve_scenario(args.scenario, recipe)
@@ -55,60 +60,67 @@ def run(args) -> int:
         faults = parse_faults(args.faults)
     except ValueError as exc:
         raise CLIError(f"--faults: {exc}") from None
-    duration = sc.duration_s if args.duration is None else args.duration
+    duration = sc.duration_s if args.duration is None else check_duration(args.duration, "--duration", MAX_WELD_S)
     if duration <= sc.settle_s:
-        raise CLIError(f"--duration {duration:g}: must exceed the scenario's settling window ({sc.settle_s:g} s)")
-    sc = sc.with_duration(duration)
+        print(f"note: --duration {duration:g} s ends within the settling window ({sc.settle_s:g} s): no metrics")
+    config = load_cell_config(args.config) if args.config else None
     log_path = Path(args.log or time.strftime("fswmpc-weld-%Y%m%d-%H%M%S.csv"))
-    controller = make_controller(args.controller, recipe)
-    with ExitStack() as stack:
-        if args.config:
-            config = load_cell_config(args.config)
-            where = args.config
-        else:
-            from fswmpc.drivers.virtual.cell import VirtualCell, VirtualOptions
-
-            virtual = stack.enter_context(
-                VirtualCell(
-                    recipe, sc, faults=faults, options=VirtualOptions(approach_s=1.0, traverse_s=duration + 1.0)
-                )
-            )
-            config = virtual.cell_config()
-            where = "virtual cell"
-        log = WeldLog(log_path)
-        stack.callback(log.close)
-        cell = stack.enter_context(DriverCell(config, feedback=args.feedback))
-        cell.wait_for_phase("PLUNGE", timeout_s=30.0)
-        cell.force.tare(0.3)  # tool out of contact
-        cell.wait_for_phase("TRAVERSE", timeout_s=60.0)
-        time.sleep(2 * recipe.control_period_s)  # let the revolution averages leave the plunge behind
-        res = run_weld(recipe, controller, cell, plan_for(sc, recipe, args.feedback), duration, log=log)
-        errors = list(cell.errors)
-    metrics = res.metrics(sc, recipe).as_dict() if res.rows else {}
-    out = {
+    out = weld_on_cell(
+        recipe,
+        args.controller,
+        sc,
+        duration,
+        log_path,
+        config=config,
+        config_name=args.config or "",
+        faults=faults,
+        feedback=args.feedback,
+        stop=stop,
+    )
+    res = out.result
+    metrics = res.metrics(out.scenario, recipe)
+    summary = {
         "status": res.status,
         "reason": res.reason,
-        "controller": controller.name,
-        "scenario": sc.name,
-        "cell": where,
-        "log": str(log_path),
+        "controller": out.controller,
+        "scenario": out.scenario.name,
+        "cell": out.cell,
+        "log": str(out.log_path),
         "ticks": res.ticks,
         "hold_ticks": res.hold_ticks,
+        "degraded_ticks": res.degraded_ticks,
         "overruns": res.overruns,
+        "skipped": res.skipped,
         "max_tick_ms": res.max_tick_ms,
-        "driver_errors": len(errors),
-        "metrics": metrics,
+        "exit_sequence": [{"step": s.name, "ok": s.ok, "detail": s.detail, "t_s": s.t_s} for s in res.exit_steps],
+        "exit_ok": res.exit_ok,
+        "driver_errors": out.driver_error_count,
+        "metrics": metrics.as_dict() if metrics is not None else None,
     }
     if args.json:
-        print_json(out)
+        print_json(summary)
     else:
-        print(f"weld {res.status} on the {where}: {res.ticks} periods, {res.hold_ticks} held, {res.overruns} late")
+        print(
+            f"weld {res.status} on the {out.cell}: {res.ticks} periods, {res.hold_ticks} held, "
+            f"{res.degraded_ticks} degraded, {res.overruns} late"
+        )
         if res.reason:
             print(f"  reason: {res.reason}")
-        for t, text in errors[:5]:
-            print(f"  driver error at {t:.2f} s: {text}")
-        for key in ("iae_T", "iae_F", "max_abs_err_T", "max_abs_err_F", "limit_violations"):
-            if key in metrics:
-                print(f"  {key:<18} {metrics[key]:.4g}")
-        print(f"log: {log_path}")
-    return {"completed": 0, "aborted": 1}.get(res.status, 130)
+        for s in res.exit_steps:
+            print(f"  exit {'ok    ' if s.ok else 'FAILED'} {s.name}: {s.detail}")
+        for _t, text in out.driver_errors[:5]:
+            print(f"  driver error: {text}")
+        if out.driver_error_count > 5:
+            print(f"  ... {out.driver_error_count - 5} more driver errors (see the log)")
+        if metrics is None:
+            print(f"  no metrics: the weld ended before the settling window ({out.scenario.settle_s:g} s) was over")
+        else:
+            m = metrics.as_dict()
+            for key in ("iae_T", "iae_F", "max_abs_err_T", "max_abs_err_F", "limit_violations"):
+                print(f"  {key:<18} {m[key]:.4g}")
+        print(f"log: {out.log_path}")
+    if res.error:
+        import sys
+
+        sys.stderr.write(f"the weld was stopped safely after an unexpected error:\n{res.error}")
+    return res.exit_code

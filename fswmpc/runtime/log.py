@@ -1,65 +1,123 @@
-"""The weld log: one CSV row per control period, flushed as it is written.
+"""The weld log: one CSV row per control period, every exit step and an end row, flushed as written.
 
 Nothing is lost: the file is opened for exclusive creation (an existing log is
-never overwritten), every row is flushed to the operating system when it is
-written and synced to disk every ``sync_every`` rows and on close, and the
-log is closed (and synced) however the weld ends. Columns are the weld log
-format of :mod:`fswmpc.logformat`, so a live weld's log can be identified or
-plotted like a simulated one.
+never overwritten), every row goes out in one write and is flushed to the
+operating system at once, synced to disk every ``sync_every`` rows and on
+close. A write that fails part-way is cut back to the last whole row, so the
+file never ends in half a row, and the failure is raised (the loop then stops
+the weld: rule S04). Rows of the control periods have ``action`` continue,
+hold, degrade or abort; the exit sequence's rows have ``action`` exit and the
+last row ``action`` end with how the weld ended in ``event``. Columns are the
+weld log format of :mod:`fswmpc.logformat` plus the runtime's own, so a live
+weld's log can be identified or plotted like a simulated one.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
+import threading
 from pathlib import Path
 
 from fswmpc.logformat import EXTRA_COLUMNS, PUBLIC_COLUMNS
 
-LOG_COLUMNS = (*PUBLIC_COLUMNS, *EXTRA_COLUMNS, "ack_ms", "torque_Nm", "status", "action", "event")
+RUNTIME_COLUMNS = (
+    "t_cmd_s",  # loop clock when the command was computed and sent [s since the weld's start]
+    "t_unix_s",  # wall-clock timestamp of the period (seconds since the epoch, UTC)
+    "ack_ms",
+    "torque_Nm",
+    "drive_rpm",
+    "phase",
+    "guard_acted",
+    "fallback",
+    "state",
+    "status",
+    "action",
+    "event",
+)
+LOG_COLUMNS = (*PUBLIC_COLUMNS, *EXTRA_COLUMNS, *RUNTIME_COLUMNS)
+#: Row kinds that are not control periods (readers of the trace skip them).
+NON_PERIOD_ACTIONS = ("exit", "end")
+#: Times to the microsecond and commands to well below their resolution, so that a trace read back from
+#: the log shows the rate limits as they were enforced (see fswmpc.limits.count_violations).
+_PRECISION = {"t_unix_s": ".6f", "t_s": ".6f", "t_cmd_s": ".6f", "rpm_cmd": ".4f", "z_cmd_mm": ".6f"}
 
 
 class LogExists(FileExistsError):
     """The log file already exists; fswmpc never overwrites a weld log."""
 
 
-class WeldLog:
+class WeldLogWriter:
+    """Writes a weld log (thread-safe: the watchdog's exit sequence may write too)."""
+
     def __init__(self, path: str | Path, sync_every: int = 20):
         self.path = Path(path)
         try:
-            self._fh = self.path.open("x", newline="", buffering=1)
+            self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         except FileExistsError:
             raise LogExists(
                 None, "exists; weld logs are never overwritten, choose a new path", str(self.path)
             ) from None
-        self._csv = csv.writer(self._fh)
-        self._csv.writerow(LOG_COLUMNS)
+        self._lock = threading.Lock()
+        self._size = 0  # bytes of whole rows in the file
         self.sync_every = sync_every
         self.rows = 0
+        self._write_line(LOG_COLUMNS)
+
+    @property
+    def closed(self) -> bool:
+        return self._fd is None
+
+    def _write_line(self, values) -> None:
+        if self._fd is None:
+            raise ValueError(f"weld log {self.path} is closed")
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(values)
+        data = buf.getvalue().encode("utf-8")
+        done = 0
+        try:
+            while done < len(data):  # unbuffered: each row reaches the OS in this call
+                done += os.write(self._fd, data[done:])
+        except BaseException:
+            try:  # never leave half a row behind
+                os.ftruncate(self._fd, self._size)
+                os.lseek(self._fd, self._size, os.SEEK_SET)
+            except OSError:
+                pass
+            raise
+        self._size += len(data)
 
     def write(self, row: dict[str, object]) -> None:
-        """Write one row (missing columns stay empty) and flush it."""
-        self._csv.writerow([_fmt(row.get(c, "")) for c in LOG_COLUMNS])
-        self._fh.flush()
-        self.rows += 1
-        if self.rows % self.sync_every == 0:
-            os.fsync(self._fh.fileno())
+        """Write one row (missing columns stay empty); it is in the OS when this returns."""
+        with self._lock:
+            self._write_line([_fmt(c, row.get(c, "")) for c in LOG_COLUMNS])
+            self.rows += 1
+            if self.rows % self.sync_every == 0:
+                os.fsync(self._fd)
 
     def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
-            self._fh.close()
+        with self._lock:
+            if self._fd is not None:
+                fd, self._fd = self._fd, None
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
 
-    def __enter__(self) -> WeldLog:
+    def __enter__(self) -> WeldLogWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
 
-def _fmt(v: object) -> str:
+def _fmt(column: str, v: object) -> str:
+    if isinstance(v, bool):
+        return str(int(v))
     if isinstance(v, float):
-        return "" if not math.isfinite(v) else f"{v:.6g}"
+        if not math.isfinite(v):
+            return ""
+        return f"{v:{_PRECISION.get(column, '.6g')}}"
     return str(v)

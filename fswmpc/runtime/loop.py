@@ -1,96 +1,86 @@
-"""The live weld loop: clock, cell I/O, supervisor, controller and log, once per control period.
+"""The live weld loop: prepare, arm, then once per control period measure, supervise, step, send, log.
 
 The cell I/O and the clock are injected, so the same loop welds on the real
 cell (drivers + wall clock), against the virtual cell, or in virtual time on
-the simulated cell in tests.
+the simulated cell in tests. Every way out -- the weld's end, an abort, the
+operator's stop, an exception anywhere, the watchdog -- goes through the one
+:class:`~fswmpc.runtime.exit.ExitSequence`, and the log's last row says how
+the weld ended.
+
+Timing (safety rule C03): periods are scheduled on the clock at ``t0 + k Ts``;
+after a period that ends late, the periods missed are skipped and the loop
+resumes at the next instant of the grid: never caught up in a burst, never
+two commands closer than a period. Times in the log and in the supervisor
+are the clock's (monotonic), and every command is rate-limited against the
+wall time since the previous command.
 """
 
 from __future__ import annotations
 
+import math
 import time
+import traceback
 from dataclasses import dataclass, field
-from types import SimpleNamespace
-from typing import Protocol
 
 import numpy as np
 
 from fswmpc.controllers import Controller, Plan
-from fswmpc.loop import ControlLoop
-from fswmpc.measurement import Measurement
-from fswmpc.models.cell import SimulatedCell
+from fswmpc.loop import ControllerFailed, ControlLoop
+from fswmpc.measurement import CellStatus, Measurement
 from fswmpc.recipe import Recipe
-from fswmpc.runtime.log import WeldLog
+from fswmpc.runtime.cellio import (
+    CellIO,
+    CellNotReady,
+    Clock,
+    SimulatedIO,
+    StopRequest,
+    VirtualClock,
+    WallClock,
+)
+from fswmpc.runtime.exit import ExitSequence, ExitStep
+from fswmpc.runtime.log import WeldLogWriter
+from fswmpc.runtime.safety import reason as rule_reason
 from fswmpc.runtime.supervisor import Supervisor
+from fswmpc.runtime.watchdog import LoopWatchdog
 from fswmpc.scenarios import Scenario
 
+__all__ = [
+    "CellIO",
+    "Clock",
+    "SimulatedIO",
+    "StopRequest",
+    "VirtualClock",
+    "WallClock",
+    "WeldResult",
+    "run_weld",
+]
 
-class CellIO(Protocol):
-    """What the weld loop needs from a cell."""
-
-    def measure(self, t_s: float) -> Measurement: ...
-
-    def send(self, t_s: float, rpm: float, z_mm: float) -> None: ...
-
-    def link_ok(self) -> bool: ...
-
-
-class Clock(Protocol):
-    def now(self) -> float: ...
-
-    def sleep_until(self, t: float) -> None: ...
-
-
-class WallClock:
-    """Monotonic wall clock; sleeps until each control instant."""
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep_until(self, t: float) -> None:
-        dt = t - time.monotonic()
-        if dt > 0:
-            time.sleep(dt)
-
-
-class VirtualClock:
-    """Time that jumps to each control instant (for tests and offline replays)."""
-
-    def __init__(self, t0: float = 0.0):
-        self.t = t0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep_until(self, t: float) -> None:
-        self.t = max(self.t, t)
-
-
-class SimulatedIO:
-    """The simulated cell behind the :class:`CellIO` interface."""
-
-    def __init__(self, cell: SimulatedCell):
-        self.cell = cell
-
-    def measure(self, t_s: float) -> Measurement:
-        self.cell.advance_to(t_s)
-        return self.cell.measure(t_s)
-
-    def send(self, t_s: float, rpm: float, z_mm: float) -> None:
-        self.cell.command(t_s, rpm, z_mm)
-
-    def link_ok(self) -> bool:
-        return True
+EXIT_STATUS = {"completed": 0, "aborted": 1, "interrupted": 130}
 
 
 @dataclass(frozen=True)
 class WeldResult:
     status: str  # completed | aborted | interrupted
     reason: str
-    ticks: int
+    ticks: int  # control periods run
     hold_ticks: int
-    overruns: int  # periods whose work ended after the next period began
+    degraded_ticks: int
+    overruns: int  # periods that started late
+    skipped: int  # periods skipped after a late one
     max_tick_ms: float
-    rows: list[dict] = field(repr=False, default_factory=list)  # what was logged, period by period
+    rows: list[dict] = field(repr=False, default_factory=list)  # the control periods, as logged
+    exit_steps: tuple[ExitStep, ...] = ()
+    events: tuple[tuple[float, str, str], ...] = ()  # supervisor state changes (t, state, why)
+    error: str = ""  # traceback of an unexpected exception (the weld was stopped safely)
+    clock_t0: float = math.nan  # the clock's reading at loop time 0 (the first period)
+
+    @property
+    def exit_ok(self) -> bool:
+        return bool(self.exit_steps) and all(s.ok for s in self.exit_steps)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_STATUS[self.status]
 
     def trace(self) -> dict[str, np.ndarray]:
         """The numeric columns of ``rows`` as arrays (the trace the metrics read)."""
@@ -98,10 +88,93 @@ class WeldResult:
         return {k: np.array([float(r[k]) for r in self.rows]) for k in keys}
 
     def metrics(self, scenario: Scenario, recipe: Recipe):
-        """The simulator's metrics (:mod:`fswmpc.metrics`) of this weld's trace."""
+        """The simulator's metrics (:mod:`fswmpc.metrics`) of this weld's trace; None if it ended
+        before the scenario's settling window was over (nothing to measure)."""
+        from types import SimpleNamespace
+
         from fswmpc.metrics import compute_metrics
 
-        return compute_metrics(SimpleNamespace(trace=self.trace(), scenario=scenario, recipe=recipe))
+        tr = self.trace()
+        if not tr or np.count_nonzero(tr["t_s"] >= scenario.settle_s) < 2:
+            return None
+        return compute_metrics(SimpleNamespace(trace=tr, scenario=scenario, recipe=recipe))
+
+
+class _Recorder:
+    """Rows for the log and the result; exit steps and the end row too."""
+
+    def __init__(self, log: WeldLogWriter | None, plan: Plan, extras):
+        self.log = log
+        self.plan = plan
+        self.extras = extras
+        self.rows: list[dict] = []
+        self.log_error: BaseException | None = None
+
+    def _write(self, row: dict) -> None:
+        if self.log is not None:
+            self.log.write(row)
+
+    def period(self, t, t_cmd, meas: Measurement, st: CellStatus, rpm, z, status, action, event, state, **kw) -> None:
+        row = {
+            "t_s": t,
+            "rpm_cmd": rpm,
+            "z_cmd_mm": z,
+            "T_probe_degC": meas.T_probe_degC,
+            "T_shoulder_degC": meas.T_shoulder_degC,
+            "F_N": meas.F_N,
+            "T_ref_degC": float(self.plan.T_ref.value(t)),
+            "F_ref_N": float(self.plan.F_ref.value(t)),
+            "rpm_applied": meas.rpm_applied,
+            "z_applied_mm": meas.z_applied_mm,
+            "T_degC": self.plan.temperature(meas),
+            "t_cmd_s": t_cmd,
+            "t_unix_s": time.time(),
+            "ack_ms": st.ack_ms,
+            "torque_Nm": st.torque_Nm,
+            "drive_rpm": st.drive_speed_rpm,
+            "phase": st.phase,
+            "state": state,
+            "status": status,
+            "action": action,
+            "event": event,
+            "step_ms": math.nan,
+            "solve_ms": math.nan,
+            "guard_acted": 0.0,
+            "fallback": 0.0,
+        }
+        row.update(kw)
+        if self.extras is not None:
+            for k, v in self.extras().items():
+                row.setdefault(k, v)
+        self.rows.append(row)
+        self._write(row)
+
+    def exit_step(self, step: ExitStep) -> None:
+        self._write(
+            {
+                "t_s": step.t_s,
+                "t_unix_s": time.time(),
+                "rpm_applied": step.rpm_applied,
+                "z_applied_mm": step.z_applied_mm,
+                "state": "exiting",
+                "status": "ok" if step.ok else "failed",
+                "action": "exit",
+                "event": f"{step.name}: {step.detail}",
+            }
+        )
+
+    def end(self, t: float, status: str, why: str, state: str, exit_ok: bool) -> None:
+        event = status + (f": {why}" if why else "")
+        self._write(
+            {
+                "t_s": t,
+                "t_unix_s": time.time(),
+                "state": state,
+                "status": "exit ok" if exit_ok else "exit failed",
+                "action": "end",
+                "event": event,
+            }
+        )
 
 
 def run_weld(
@@ -112,90 +185,163 @@ def run_weld(
     duration_s: float,
     *,
     clock: Clock | None = None,
-    log: WeldLog | None = None,
+    log: WeldLogWriter | None = None,
     supervisor: Supervisor | None = None,
+    stop: StopRequest | None = None,
+    watchdog: bool | None = None,
 ) -> WeldResult:
-    """Weld for ``duration_s`` (traverse time) or until the supervisor aborts."""
+    """Weld for ``duration_s`` of traverse, or until the supervisor, the operator or an error stops it.
+
+    ``watchdog`` (default: on with the wall clock) starts the loop watchdog thread.
+    """
     clock = clock or WallClock()
-    supervisor = supervisor or Supervisor(recipe)
-    loop = ControlLoop(controller, recipe)
+    if watchdog is None:
+        watchdog = bool(getattr(clock, "wall", False))
+    sup = supervisor or Supervisor(recipe)
+    stop = stop or StopRequest()
+    p = recipe.supervisor
     Ts = recipe.control_period_s
-    n = int(round(duration_s / Ts))
-    t0 = clock.now()
-    holds = overruns = 0
+    loop = ControlLoop(controller, recipe, step_budget_s=p.step_budget_s, overrun_max=p.overrun_max)
+    rec = _Recorder(log, plan, getattr(io, "extras", None))
+    t0 = clock.now()  # re-set once the cell is prepared: loop time 0 is the first period
+
+    def now() -> float:
+        return clock.now() - t0
+
+    exit_seq = ExitSequence(recipe, io, clock, t0, on_step=rec.exit_step)
+    status, why, ramp_down = "aborted", "", False
+    error = ""
+    holds = degraded = overruns = skipped = 0
     max_ms = 0.0
-    rows: list[dict] = []
-    extras = getattr(io, "extras", None)
-    status, reason = "completed", ""
-    started = holding = False
-    k = 0
+    wd: LoopWatchdog | None = None
+    watchdog_why: list[str] = []
+
+    def on_watchdog(silent: float) -> None:
+        text = rule_reason("S05", f"control loop stalled: no period completed for {silent:.2f} s")
+        watchdog_why.append(text)
+        sup.begin_exit(now(), text)
+        exit_seq.run(text)
+
     try:
-        for k in range(n):
-            t_tick = t0 + k * Ts
-            clock.sleep_until(t_tick)
-            t = k * Ts
-            w0 = time.perf_counter()
-            meas = io.measure(t)
-            verdict = supervisor.check(meas, io.link_ok())
-            event = ""
-            if verdict.action == "abort":
-                status, reason = "aborted", verdict.text
-                row = _row(t, meas, plan, loop.rpm_sent, loop.z_sent, "", "abort", reason)
-                row.update(guard_acted=0.0, fallback=0.0, **(extras() if extras else {}))
-                rows.append(row)
-                if log is not None:
-                    log.write(row)
+        io.prepare(stop, clock)
+        t0 = exit_seq.t0 = clock.now()
+        t = now()
+        meas, st = io.measure(t), io.status()
+        verdict = sup.arm(t, meas, st)
+        if verdict.action != "continue":
+            raise CellNotReady(verdict.text)
+        loop.start(t, meas, plan)
+        if watchdog:
+            wd = LoopWatchdog(p.watchdog_s, on_watchdog).start()
+        next_t = clock.now()
+        last_cmd: float | None = None
+        holding = False
+        first = True
+        while True:
+            clock.sleep_until(next_t)
+            if stop.requested:
+                status, why = "interrupted", rule_reason("S02", stop.reason)
                 break
-            if verdict.action == "continue" and (not started or holding):
-                loop.start(t, meas, plan)  # bumpless (re)start from what the actuators do now
-                event = "resume" if started else "start"
-                started, holding = True, False
-            guard = fallback = 0.0
-            if verdict.action == "continue":
-                tick = loop.tick(t, meas)
-                rpm, z, status_txt = tick.rpm_cmd, tick.z_cmd_mm, tick.result.status
-                solve = tick.result.solve_ms
-                guard, fallback = float(tick.guard_acted), float(status_txt == "fallback")
-            else:
+            if exit_seq.started:
+                status, why = "aborted", watchdog_why[0] if watchdog_why else exit_seq.why
+                break
+            t = now()
+            if t >= duration_s - 1e-9:
+                status, why = "completed", rule_reason("S03", f"weld of {duration_s:g} s completed")
+                break
+            w0 = time.perf_counter()
+            meas, st = io.measure(t), io.status()
+            verdict = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
+            event = "start" if first else ""
+            if verdict.action == "abort":
+                status, why, ramp_down = "aborted", verdict.text, verdict.ramp_down
+                rec.period(t, now(), meas, st, loop.rpm_sent, loop.z_sent, "abort", "abort", why, sup.state)
+                break
+            extra: dict[str, float] = {}
+            if verdict.action == "hold":
                 holds += 1
                 if not holding:
                     event = verdict.text
                 holding = True
-                rpm, z, status_txt, solve = loop.rpm_sent, loop.z_sent, "hold", None
-            io.send(t, rpm, z)
-            step_ms = (time.perf_counter() - w0) * 1e3
-            max_ms = max(max_ms, step_ms)
-            row = _row(t, meas, plan, rpm, z, status_txt, verdict.action, event, step_ms, solve)
-            row.update(guard_acted=guard, fallback=fallback, **(extras() if extras else {}))
-            rows.append(row)
-            if log is not None:
-                log.write(row)
-            if clock.now() - t_tick > Ts:
+                rpm, z, step_status = loop.rpm_sent, loop.z_sent, "hold"
+                t_cmd = now()
+            else:
+                if holding:  # bumpless from what was sent last
+                    loop.resume(t, meas)
+                    event = "resume"
+                    holding = False
+                if verdict.action == "degrade":
+                    degraded += 1
+                    event = event or verdict.text
+                t_cmd = now()
+                tick = loop.tick(t, meas, dt_s=None if last_cmd is None else t_cmd - last_cmd, rpm_cap=verdict.rpm_cap)
+                rpm, z, step_status = tick.rpm_cmd, tick.z_cmd_mm, tick.result.status
+                if tick.degraded and step_status != "fallback" and tick.degraded not in verdict.text:
+                    event = event or tick.degraded
+                extra = {
+                    "step_ms": tick.step_ms,
+                    "solve_ms": math.nan if tick.result.solve_ms is None else tick.result.solve_ms,
+                    "guard_acted": float(tick.guard_acted),
+                    "fallback": float(step_status == "fallback" or bool(tick.degraded)),
+                }
+            with exit_seq.lock:
+                if exit_seq.started:
+                    status, why = "aborted", watchdog_why[0] if watchdog_why else exit_seq.why
+                    break
+                io.send(t, rpm, z)
+            last_cmd = t_cmd
+            first = False
+            max_ms = max(max_ms, (time.perf_counter() - w0) * 1e3)
+            rec.period(t, t_cmd, meas, st, rpm, z, step_status, verdict.action, event, sup.state, **extra)
+            if wd is not None:
+                wd.beat()
+            next_t += Ts
+            late = clock.now() - next_t
+            if late > 0:  # C03: skip the periods missed, resume on the grid (never closer than Ts)
                 overruns += 1
+                missed = int(late // Ts) + 1
+                skipped += missed
+                next_t += missed * Ts
+    except CellNotReady as exc:
+        if stop.requested:
+            status, why = "interrupted", rule_reason("S02", f"{stop.reason} before the loops closed")
+        else:
+            status, why = "aborted", str(exc) if str(exc).startswith("S01") else rule_reason("S01", str(exc))
+    except ControllerFailed as exc:
+        status, why = "aborted", rule_reason("C01", str(exc))
     except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted by the operator"
+        status, why = "interrupted", rule_reason("S02", "interrupted (KeyboardInterrupt)")
+    except BaseException as exc:  # S04: whatever it is, the cell is stopped safely first
+        status, why = "aborted", rule_reason("S04", f"{type(exc).__name__}: {exc}")
+        error = traceback.format_exc()
     finally:
+        if wd is not None:
+            wd.stop()
+        if sup.state != "exiting":
+            sup.begin_exit(now(), why)
+        steps = exit_seq.run(why, ramp_down)
+        sup.end_exit(now(), fault=why if status == "aborted" else "")
+        try:
+            rec.end(now(), status, why, sup.state, exit_seq.ok)
+        except Exception as exc:
+            error = error or f"weld log: {type(exc).__name__}: {exc}"
         if log is not None:
-            log.close()
-    return WeldResult(status, reason, k + 1, holds, overruns, max_ms, rows)
-
-
-def _row(t, meas, plan, rpm, z, status, action, event, step_ms=float("nan"), solve_ms=None) -> dict:
-    return {
-        "t_s": t,
-        "rpm_cmd": rpm,
-        "z_cmd_mm": z,
-        "T_probe_degC": meas.T_probe_degC,
-        "T_shoulder_degC": meas.T_shoulder_degC,
-        "F_N": meas.F_N,
-        "T_ref_degC": plan.T_ref.value(t),
-        "F_ref_N": plan.F_ref.value(t),
-        "rpm_applied": meas.rpm_applied,
-        "z_applied_mm": meas.z_applied_mm,
-        "step_ms": step_ms,
-        "solve_ms": float("nan") if solve_ms is None else solve_ms,
-        "T_degC": plan.temperature(meas),
-        "status": status,
-        "action": action,
-        "event": event,
-    }
+            try:
+                log.close()
+            except Exception as exc:
+                error = error or f"weld log: {type(exc).__name__}: {exc}"
+    return WeldResult(
+        status,
+        why,
+        len(rec.rows),
+        holds,
+        degraded,
+        overruns,
+        skipped,
+        max_ms,
+        rec.rows,
+        tuple(steps),
+        tuple(sup.events),
+        error,
+        t0,
+    )

@@ -1,0 +1,194 @@
+"""What the weld loop needs from a cell, its clocks, the operator's stop request, the simulated cell.
+
+:class:`CellIO` is implemented by the drivers' :class:`fswmpc.drivers.runner.DriverCell`
+(the real or the virtual cell) and by :class:`SimulatedIO` (the simulator in
+virtual time), so the same loop, supervisor and exit sequence run on both.
+No method blocks a control period: measurements and the cell status come from
+the devices' reader threads; commands are sent without waiting for their
+acknowledgement (its fate shows in a later :meth:`CellIO.status`). Only the
+exit sequence's :meth:`CellIO.retract` and :meth:`CellIO.spindle` wait, for
+their acknowledgement, because the loops no longer run then.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Protocol
+
+from fswmpc.limits import Ramp
+from fswmpc.measurement import CellStatus, Measurement
+from fswmpc.models.cell import SimulatedCell
+
+
+class Clock(Protocol):
+    def now(self) -> float: ...
+
+    def sleep_until(self, t: float) -> None: ...
+
+
+class WallClock:
+    """The monotonic wall clock; sleeps until each control instant."""
+
+    wall = True
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, t: float) -> None:
+        dt = t - time.monotonic()
+        if dt > 0:
+            time.sleep(dt)
+
+
+class VirtualClock:
+    """Time that jumps to each instant asked for (tests and offline replays: no waiting)."""
+
+    wall = False
+
+    def __init__(self, t0: float = 0.0):
+        self.t = t0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t)
+
+    def advance(self, dt: float) -> None:
+        """Let time pass without the loop (e.g. a period whose work took ``dt``)."""
+        self.t += dt
+
+
+class StopRequest:
+    """The operator's stop: set from a signal handler, read by the loop once a period.
+
+    Setting it is a plain attribute assignment: safe in a signal handler (no
+    lock, unlike ``threading.Event.set``, which can deadlock when the handler
+    interrupts the thread that holds the event's lock).
+    """
+
+    def __init__(self) -> None:
+        self.reason = ""
+
+    def request(self, reason: str = "operator stop") -> None:
+        if not self.reason:
+            self.reason = reason
+
+    @property
+    def requested(self) -> bool:
+        return bool(self.reason)
+
+
+class CellNotReady(RuntimeError):
+    """The cell did not reach the state in which the loops may close (rule S01)."""
+
+
+class CellIO(Protocol):
+    """What the weld loop needs from a cell."""
+
+    def prepare(self, stop: StopRequest, clock: Clock) -> None:
+        """Bring the cell to where the loops can close (e.g. wait for the traverse, tare)."""
+
+    def measure(self, t_s: float) -> Measurement: ...
+
+    def status(self) -> CellStatus: ...
+
+    def send(self, t_s: float, rpm: float, z_mm: float) -> None: ...
+
+    def retract(self, z_mm: float, rate_mm_s: float, timeout_s: float) -> str:
+        """Ask the robot to retract to ``z_mm``; '' once acknowledged, else what failed."""
+
+    def spindle(self, rpm: float, rate_rpm_s: float, timeout_s: float) -> str:
+        """Ask the robot to ramp the spindle to ``rpm``; '' once acknowledged, else what failed."""
+
+
+class SimulatedIO:
+    """The simulated cell behind :class:`CellIO`, with the robot program's exit motions.
+
+    Times are the loop clock's (the simulator's own time: the clock starts at 0
+    on the traverse). The robot of this cell acknowledges everything at once,
+    hears the host, stays in TRAVERSE, and its drive reads what it applies.
+    """
+
+    def __init__(self, cell: SimulatedCell, clock: Clock):
+        self.cell = cell
+        self.clock = clock
+        self._z_ramp: Ramp | None = None
+        self._rpm_ramp: Ramp | None = None
+        self.exit_log: list[tuple[float, str, float, float]] = []  # (t, RET|SPN, target, rate)
+        self.sent: list[tuple[float, float, float]] = []  # (t, rpm, z) of every command
+        self._refused = 0
+
+    @property
+    def in_exit(self) -> bool:
+        return self._z_ramp is not None or self._rpm_ramp is not None
+
+    def prepare(self, stop: StopRequest, clock: Clock) -> None:
+        pass
+
+    def measure(self, t_s: float) -> Measurement:
+        self.cell.advance_to(t_s)
+        return self.cell.measure(t_s)
+
+    def applied(self, t_s: float | None = None) -> tuple[float, float]:
+        t = self.clock.now() if t_s is None else t_s
+        rpm, z = self.cell.applied
+        if self._rpm_ramp is not None:
+            rpm = self._rpm_ramp.value(t)
+        if self._z_ramp is not None:
+            z = self._z_ramp.value(t)
+        return rpm, z
+
+    def status(self) -> CellStatus:
+        t = self.clock.now()
+        rpm, z = self.applied(t)
+        phase = "TRAVERSE"
+        if self.in_exit:
+            done = all(r is None or r.done(t) for r in (self._z_ramp, self._rpm_ramp))
+            phase = "IDLE" if done and rpm == 0.0 else "RETRACT"
+        problems = ()
+        if self._refused:
+            problems = (f"{self._refused} command(s) refused: PHASE",)
+            self._refused = 0
+        return CellStatus(
+            phase=phase,
+            rpm_applied=rpm,
+            z_applied_mm=z,
+            position_mm=self.cell.scenario.position_mm(max(t, 0.0)),
+            acks_ok=1,
+            ack_ms=0.0,
+            ack_problems=problems,
+            drive_age_s=0.0,
+            drive_ready=True,
+            drive_running=rpm > 0.0,
+            drive_speed_rpm=rpm,
+        )
+
+    def send(self, t_s: float, rpm: float, z_mm: float) -> None:
+        if self.in_exit:  # the robot program has left host control
+            self._refused += 1
+            return
+        self.sent.append((t_s, rpm, z_mm))
+        self.cell.command(t_s, rpm, z_mm)
+
+    def retract(self, z_mm: float, rate_mm_s: float, timeout_s: float) -> str:
+        t = self.clock.now()
+        rpm, z = self.applied(t)
+        if self._rpm_ramp is None:
+            self._rpm_ramp = Ramp(t, rpm, rpm, 1.0)
+        self._z_ramp = Ramp(t, z, min(z_mm, z), rate_mm_s)
+        self.exit_log.append((t, "RET", z_mm, rate_mm_s))
+        return ""
+
+    def spindle(self, rpm: float, rate_rpm_s: float, timeout_s: float) -> str:
+        t = self.clock.now()
+        now_rpm, z = self.applied(t)
+        if self._z_ramp is None:
+            self._z_ramp = Ramp(t, z, z, 1.0)
+        self._rpm_ramp = Ramp(t, now_rpm, rpm, rate_rpm_s)
+        self.exit_log.append((t, "SPN", rpm, rate_rpm_s))
+        return ""
+
+    def extras(self) -> dict[str, float]:
+        return {"ack_ms": 0.0, "torque_Nm": math.nan}

@@ -1,0 +1,110 @@
+"""The weld procedure on a cell: open the drivers, run the supervised loop, always end safely.
+
+:func:`weld_on_cell` is what ``fswmpc weld`` runs: against a virtual cell
+started in this process (default) or against the real cell a cell file
+describes. The drivers cannot tell the two apart. The procedure is:
+prepare (plunge, tare, traverse), arm, weld, exit sequence, end row; the
+operator's SIGINT / SIGTERM become a stop request that the loop honours at
+its next period (:func:`operator_signals`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+from collections.abc import Iterator
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fswmpc.controllers import make_controller
+from fswmpc.drivers.config import CellConfig
+from fswmpc.loop import plan_for
+from fswmpc.recipe import Recipe
+from fswmpc.runtime.cellio import StopRequest
+from fswmpc.runtime.log import WeldLogWriter
+from fswmpc.runtime.loop import WeldResult, run_weld
+from fswmpc.scenarios import Scenario
+
+
+@contextlib.contextmanager
+def operator_signals(stop: StopRequest) -> Iterator[StopRequest]:
+    """SIGINT and SIGTERM request a stop (no exception is raised into the loop or the exit sequence).
+
+    A second signal while the exit sequence runs only says so: the safe stop is never cut short.
+    """
+
+    def handler(signum, frame) -> None:
+        name = signal.Signals(signum).name
+        if stop.requested:
+            sys.stderr.write(f"{name}: the exit sequence is running; the cell is being stopped safely\n")
+            return
+        stop.request(f"operator stop ({name})")
+
+    old = {}
+    try:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            old[s] = signal.signal(s, handler)
+    except ValueError:  # not the main thread: the caller handles signals
+        pass
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+@dataclass(frozen=True)
+class WeldOutcome:
+    result: WeldResult
+    controller: str
+    scenario: Scenario
+    cell: str  # "virtual cell" or the cell file
+    log_path: Path
+    driver_errors: list[tuple[float, str]] = field(default_factory=list)
+    driver_error_count: int = 0
+
+
+def weld_on_cell(
+    recipe: Recipe,
+    controller: str,
+    scenario: Scenario,
+    duration_s: float,
+    log_path: Path,
+    *,
+    config: CellConfig | None = None,
+    config_name: str = "",
+    faults=(),
+    feedback: str = "probe",
+    stop: StopRequest | None = None,
+    approach_s: float = 1.0,
+) -> WeldOutcome:
+    """One supervised weld; returns however it ended (the cell has been stopped safely)."""
+    from fswmpc.drivers.runner import DriverCell
+
+    stop = stop or StopRequest()
+    ctrl = make_controller(controller, recipe)
+    # a weld shorter than the settling window keeps the scenario's window: it has no metrics
+    sc = scenario.with_duration(duration_s) if duration_s > scenario.settle_s else scenario
+    with ExitStack() as stack:
+        if config is None:
+            from fswmpc.drivers.virtual.cell import VirtualCell, VirtualOptions
+
+            virtual = stack.enter_context(
+                VirtualCell(
+                    recipe,
+                    sc,
+                    faults=faults,
+                    options=VirtualOptions(approach_s=approach_s, traverse_s=duration_s + 1.0),
+                )
+            )
+            config = virtual.cell_config()
+            where = "virtual cell"
+        else:
+            where = config_name or "cell"
+        log = stack.enter_context(WeldLogWriter(log_path))
+        cell = stack.enter_context(DriverCell(config, feedback=feedback))
+        result = run_weld(recipe, ctrl, cell, plan_for(sc, recipe, feedback), duration_s, log=log, stop=stop)
+        errors, count = list(cell.errors), cell.error_count
+    return WeldOutcome(result, ctrl.name, sc, where, Path(log_path), errors, count)

@@ -1,0 +1,129 @@
+"""``fswmpc weld`` and ``fswmpc cell`` as programs: every way a weld ends prints a summary, never a traceback.
+
+The welds run as real subprocesses against their own virtual cells, started
+together (a module fixture) so the whole file takes about one weld's time.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _popen(*args: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen(
+        [sys.executable, "-m", "fswmpc", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("weld-cli")
+    specs = {
+        "main": ["weld", "--duration", "6", "--json", "--faults", "tc_open:probe@4+0.25"],
+        "faulted": ["weld", "--duration", "8", "--faults", "delay:robot@4,delay=0.2"],  # the README's example
+        "sigint": ["weld", "--duration", "20"],
+        "sigterm": ["weld", "--duration", "20", "--json"],
+        "short": ["weld", "--duration", "2"],
+    }
+    procs = {k: (_popen(*a, "--log", str(tmp / f"{k}.csv")), tmp / f"{k}.csv") for k, a in specs.items()}
+    # the signals go in during the traverse: once the log has its first periods
+    for key, sig in (("sigint", signal.SIGINT), ("sigterm", signal.SIGTERM)):
+        proc, log = procs[key]
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and (not log.exists() or log.read_text().count("\n") < 20):
+            time.sleep(0.05)
+        proc.send_signal(sig)
+    out = {}
+    for k, (p, log) in procs.items():
+        stdout, stderr = p.communicate(timeout=120)
+        out[k] = (p.returncode, stdout, stderr, log)
+    return out
+
+
+def test_main_job_completes_holds_a_short_fault_and_logs_every_period(runs):
+    code, stdout, stderr, log = runs["main"]
+    assert code == 0, stderr
+    res = json.loads(stdout)
+    assert res["status"] == "completed" and res["cell"] == "virtual cell" and res["exit_ok"]
+    assert 3 <= res["hold_ticks"] <= 8
+    assert res["metrics"]["limit_violations"] == 0
+    assert [s["step"] for s in res["exit_sequence"]] == ["stop_loops", "hold_speed", "retract", "stop_spindle"]
+    rows = _rows(log)
+    periods = [r for r in rows if r["action"] not in ("exit", "end")]
+    assert len(periods) == res["ticks"] == 120
+    assert all(r["ack_ms"] for r in periods[1:])  # every command acknowledged by the (virtual) robot
+    assert rows[-1]["action"] == "end" and rows[-1]["event"].startswith("completed")
+
+
+def test_a_weld_log_is_never_overwritten(runs):
+    _, _, _, log = runs["main"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "fswmpc", "weld", "--duration", "6", "--log", str(log)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert proc.returncode == 2 and "never overwritten" in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_readme_fault_example_ends_as_documented(runs):
+    code, stdout, stderr, log = runs["faulted"]
+    assert code == 1 and "Traceback" not in stderr, stderr
+    assert stdout.startswith("weld aborted on the virtual cell")
+    assert "reason: R04" in stdout and "exit ok     retract" in stdout and "exit ok     stop_spindle" in stdout
+    assert "no metrics" in stdout  # aborted before the settling window: said, not a crash
+    assert _rows(log)[-1]["event"].startswith("aborted: R04")
+
+
+@pytest.mark.parametrize("which", ["sigint", "sigterm"])
+def test_a_signal_stops_the_weld_through_the_exit_sequence(runs, which):
+    code, stdout, stderr, log = runs[which]
+    assert code == 130 and "Traceback" not in stderr, stderr
+    if which == "sigterm":
+        res = json.loads(stdout)
+        assert res["status"] == "interrupted" and "SIGTERM" in res["reason"] and res["exit_ok"]
+    else:
+        assert stdout.startswith("weld interrupted") and "SIGINT" in stdout
+    rows = _rows(log)
+    assert [r["event"].split(":")[0] for r in rows if r["action"] == "exit"][-2:] == ["retract", "stop_spindle"]
+    assert rows[-1]["event"].startswith("interrupted")
+
+
+def test_a_weld_shorter_than_the_settling_window_says_so(runs):
+    code, stdout, stderr, _ = runs["short"]
+    assert code == 0 and "Traceback" not in stderr, stderr
+    assert "no metrics" in stdout and "weld completed" in stdout
+
+
+def test_cell_survives_two_quick_signals_with_the_readme_faults():
+    """`fswmpc cell` with the README's fault example: SIGINT then SIGTERM at once, clean exit 0."""
+    proc = _popen("cell", "--scenario", "recipe", "--faults", "cut:robot@10+1;tc_open:probe@20")
+    try:
+        for _ in range(4):
+            assert proc.stdout.readline().count(": ") == 1
+        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=15)
+        assert proc.returncode == 0 and "Traceback" not in err, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
