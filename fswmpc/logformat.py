@@ -26,6 +26,8 @@ import numpy as np
 
 from fswmpc.schema import brief, one_line, read_user_file
 
+#: ``action`` values of the rows a live weld log adds after its control periods (fswmpc.runtime.log).
+NON_PERIOD_ROWS = ("exit", "end")
 REQUIRED_COLUMNS = ("t_s", "rpm_cmd", "z_cmd_mm", "T_probe_degC", "F_N")
 OPTIONAL_COLUMNS = ("T_shoulder_degC",)
 PUBLIC_COLUMNS = ("t_s", "rpm_cmd", "z_cmd_mm", "T_probe_degC", "T_shoulder_degC", "F_N")
@@ -125,6 +127,7 @@ def read_log(path: str | Path) -> WeldLog:
     source = str(path)
     reader = csv.reader(io.StringIO(read_user_file(path, "CSV", MAX_LOG_BYTES, error=LogFormatError), newline=""))
     header_line, names = 0, []
+    action_col: int | None = None
     wanted: list[str] = []
     index: dict[str, int] = {}
     lines = array("q")  # line number of each data row
@@ -139,7 +142,10 @@ def read_log(path: str | Path) -> WeldLog:
                 header_line, names = line, [h.strip() for h in row]
                 wanted, index = _check_header(source, header_line, names)
                 data = {c: array("d") for c in wanted}
+                action_col = names.index("action") if "action" in names else None
                 continue
+            if action_col is not None and action_col < len(row) and row[action_col].strip() in NON_PERIOD_ROWS:
+                continue  # a live weld's exit-sequence and end rows: not control periods
             lines.append(line)
             if first_error is not None:
                 continue

@@ -401,3 +401,23 @@ def test_random_faults_never_send_outside_the_limits_and_always_end_safely(recip
     L = recipe.limits
     for _, rpm, z in io.sent:
         assert L.rpm_min <= rpm <= L.rpm_max and L.z_min_mm <= z <= L.z_max_mm
+
+
+def test_safety_doc_table_is_the_code_table():
+    from pathlib import Path
+
+    from fswmpc.runtime.safety import markdown_table, supervisor_keys_markdown
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "safety.md").read_text()
+    assert markdown_table() in doc and supervisor_keys_markdown() in doc
+
+
+def test_a_live_weld_log_reads_back_as_a_weld_log(recipe, tmp_path):
+    """identify / plot read a live log: the exit-sequence and end rows are not control periods."""
+    from fswmpc.logformat import read_log
+
+    path = tmp_path / "weld.csv"
+    res, _ = _weld(recipe, SCENARIOS["fig25"], 3.0, log=WeldLogWriter(path))
+    log = read_log(path)
+    assert len(log.t_s) == res.ticks == 60
+    assert np.allclose(log.z_cmd_mm, [r["z_cmd_mm"] for r in res.rows])

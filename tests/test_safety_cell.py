@@ -430,6 +430,7 @@ def test_drive_link_cut_degrades_then_aborts(welds):
     _assert_aborted(w, "D02", (1.2 + stale - 0.25, 1.2 + stale + 0.3))
     _assert_exit(w)  # the spindle stop is confirmed by the robot; the drive is unreadable (said in the step)
     assert "drive not readable" in w.result.exit_steps[-1].detail
+    assert w.result.max_tick_ms < 150  # the 0.3 s Modbus timeouts never stalled a control period
 
 
 def test_drive_speed_mismatch_aborts(welds):
@@ -533,3 +534,63 @@ def test_late_period_is_skipped_not_burst(welds):
     assert len(t) <= round(w.duration_s / Ts) - w.result.skipped + 1
     _assert_commands_safe(w)
     _assert_exit(w)
+
+
+# ----------------------------------------------------------------------------- property: random faults
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_KINDS = (
+    "drop:robot",
+    "delay:robot",
+    "cut:robot",
+    "corrupt:robot",
+    "deaf:robot",
+    "stall:robot",
+    "cut:spindle",
+    "modbus_timeout:spindle",
+    "modbus_exception:spindle",
+    "trip:spindle",
+    "slip:spindle",
+    "tc_open:probe",
+    "freeze:force",
+    "drop:force",
+    "spike:force",
+)
+
+
+@st.composite
+def _fault_spec(draw) -> str:
+    parts = []
+    for _ in range(draw(st.integers(1, 3))):
+        kind = draw(st.sampled_from(_KINDS))
+        start = draw(st.floats(0.3, 2.5))
+        dur = draw(st.floats(0.05, 1.5))
+        extra = ""
+        if kind == "spike:force":
+            extra = f",value={draw(st.sampled_from([-3000.0, 2500.0, 12000.0]))}"
+        elif kind == "slip:spindle":
+            extra = ",value=500"
+        parts.append(f"{kind}@{start:.2f}+{dur:.2f}{extra}")
+    return ";".join(parts)
+
+
+@settings(max_examples=5, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+@given(
+    spec=_fault_spec(),
+    scenario=st.sampled_from(["fig20", "fig22", "fig25", "recipe"]),
+    controller=st.sampled_from(["integral", "smith"]),
+)
+def test_random_faults_through_the_virtual_cell_stay_in_limits_and_end_safely(
+    recipe_data, tmp_path_factory, spec, scenario, controller
+):
+    w = _run(
+        Weld(faults=spec, duration_s=3.0, scenario=scenario, controller=controller),
+        recipe_data,
+        str(tmp_path_factory.mktemp("prop")),
+    )
+    assert w.result.status in ("completed", "aborted"), (spec, w.result.reason)
+    _assert_commands_safe(w)
+    # the tool came out before the spindle stopped -- by the host's exit sequence or the robot's own stop
+    _assert_exit(w, host_confirms=False, ramp_down=w.result.exit_steps[1].name == "ramp_down")

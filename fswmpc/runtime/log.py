@@ -21,7 +21,7 @@ import os
 import threading
 from pathlib import Path
 
-from fswmpc.logformat import EXTRA_COLUMNS, PUBLIC_COLUMNS
+from fswmpc.logformat import EXTRA_COLUMNS, NON_PERIOD_ROWS, PUBLIC_COLUMNS
 
 RUNTIME_COLUMNS = (
     "t_cmd_s",  # loop clock when the command was computed and sent [s since the weld's start]
@@ -39,7 +39,7 @@ RUNTIME_COLUMNS = (
 )
 LOG_COLUMNS = (*PUBLIC_COLUMNS, *EXTRA_COLUMNS, *RUNTIME_COLUMNS)
 #: Row kinds that are not control periods (readers of the trace skip them).
-NON_PERIOD_ACTIONS = ("exit", "end")
+NON_PERIOD_ACTIONS = NON_PERIOD_ROWS
 #: Times to the microsecond and commands to well below their resolution, so that a trace read back from
 #: the log shows the rate limits as they were enforced (see fswmpc.limits.count_violations).
 _PRECISION = {"t_unix_s": ".6f", "t_s": ".6f", "t_cmd_s": ".6f", "rpm_cmd": ".4f", "z_cmd_mm": ".6f"}

@@ -223,3 +223,16 @@ def markdown_table() -> str:
     for r in RULES:
         lines.append(f"| {r.code} | {r.condition} | {r.response} | {r.timing} | `{r.test}` |")
     return "\n".join(lines)
+
+
+def supervisor_keys_markdown() -> str:
+    """The ``[supervisor]`` keys of the recipe with their defaults (the second table of docs/safety.md)."""
+    import dataclasses
+
+    from fswmpc.recipe import SupervisorParams
+
+    lines = ["| key | default | unit | meaning |", "| --- | --- | --- | --- |"]
+    for f in dataclasses.fields(SupervisorParams):
+        m = f.metadata
+        lines.append(f"| `{f.name}` | {f.default:g} | {m.get('unit', '')} | {m.get('doc', '')} |")
+    return "\n".join(lines)

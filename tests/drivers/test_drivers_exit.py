@@ -22,6 +22,7 @@ from fswmpc.drivers.robot_protocol import (
     RobotNak,
     RobotState,
     encode_command,
+    encode_spindle,
     parse_robot_frame,
 )
 from fswmpc.drivers.spindle import ModbusSpindleDrive
@@ -251,6 +252,22 @@ def test_watchdog_runs_the_programs_own_safe_stop(make_cell):
         assert RobotNak(2, "PHASE") in frames
         hb = [f for f in frames if isinstance(f, RobotState)]
         assert hb and all(f.link and f.phase == "IDLE" for f in hb)
+    finally:
+        port.close()
+
+
+def test_watchdog_finishes_a_stop_the_host_began(make_cell, wait_until):
+    """The host ramps the spindle down (SPN to 1700 rpm) and falls silent: the robot retracts and stops."""
+    opts = VirtualOptions(approach_s=0.0, traverse_s=20.0, robot_watchdog_s=0.3, **FAST)
+    cell = make_cell(options=opts)
+    port = serial.Serial(cell.endpoints["robot"], 115200, timeout=0.02)
+    try:
+        port.write(encode_spindle(1, 1700.0, 1000.0))  # heard once, then silent
+        assert wait_until(lambda: cell.robot.spindle_stopped_at is not None, 3.0)
+        rob = cell.robot
+        assert rob.program_stop is not None and rob.program_stop[1] == "watchdog"
+        assert rob.retracted_at is not None and rob.retracted_at <= rob.spindle_stopped_at
+        assert [k for _, k, _ in rob.exit_log] == ["SPN"]  # the host's only request
     finally:
         port.close()
 

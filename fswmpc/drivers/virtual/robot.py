@@ -125,15 +125,16 @@ class VirtualRobot:
             tk = self._tick_time(self._j)
             if tk > t + 1e-12:
                 return
+            silent = (
+                self.host_heard and cell.options.approach_s + tk - self.last_host_rx > cell.options.robot_watchdog_s
+            )
             if self.exit is None:
                 if tk > cell.traverse_s:
                     self._own_safe_stop(cell.traverse_s, "end of traverse")
-                elif (
-                    tk >= 0.0
-                    and self.host_heard
-                    and cell.options.approach_s + tk - self.last_host_rx > cell.options.robot_watchdog_s
-                ):
+                elif tk >= 0.0 and silent:
                     self._own_safe_stop(tk, "watchdog")
+            elif silent and self.program_stop is None and tk >= self.exit.t0:
+                self._finish_safe_stop(tk)  # the host began a stop, then fell silent: finish it
             if self.exit is not None:
                 self._exit_tick(tk)
             self._j += 1
@@ -177,6 +178,25 @@ class VirtualRobot:
         e.then_stop_rate = o.spindle_stop_rate_rpm_s
         e.changed_s = t0
         self.program_stop = (o.approach_s + t0, why)
+
+    def _finish_safe_stop(self, tk: float) -> None:
+        """Watchdog during a host-started exit: retract to the clearance (if not already there or on the
+        way), then stop the spindle; motions the host already asked for that lead there are kept."""
+        o, e = self.cell.options, self.exit
+        rpm, z = _at(e.rpm, tk), _at(e.z, tk)
+        if e.z.target > o.clear_z_mm:
+            e.z = Ramp(tk, z, min(o.clear_z_mm, z), o.retract_rate_mm_s)
+            e.z_cmd = (o.clear_z_mm, o.retract_rate_mm_s)
+            e.retract_pending = True
+        if e.rpm.target != 0.0:
+            if e.retract_pending:
+                e.rpm = _hold(tk, rpm)
+                e.then_stop_rate = o.spindle_stop_rate_rpm_s
+            else:
+                e.rpm = Ramp(tk, rpm, 0.0, o.spindle_stop_rate_rpm_s)
+                e.rpm_cmd = (0.0, o.spindle_stop_rate_rpm_s)
+        e.changed_s = tk
+        self.program_stop = (o.approach_s + tk, "watchdog")
 
     # ------------------------------------------------------------------ state
     def _host_applied_at(self, t: float) -> tuple[float, float]:
