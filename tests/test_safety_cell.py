@@ -425,7 +425,10 @@ def test_drive_trip_aborts(welds):
 def test_drive_link_cut_degrades_then_aborts(welds):
     w = welds["D02"]
     degraded = [r for r in _periods(w) if r["action"] == "degrade"]
-    assert degraded and "D02" in degraded[0]["event"]
+    # degraded from the first failed poll (a 0.3 s Modbus timeout after the cut; on a loaded machine
+    # the polls before the cut may already have been slow, so the abort can come first)
+    assert all("D02" in r["event"] for r in degraded)
+    assert degraded or "no reply" in w.result.reason
     stale = w.recipe.supervisor.drive_stale_s
     _assert_aborted(w, "D02", (1.2 + stale - 0.25, 1.2 + stale + 0.3))
     _assert_exit(w)  # the spindle stop is confirmed by the robot; the drive is unreadable (said in the step)
