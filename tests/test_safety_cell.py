@@ -441,6 +441,7 @@ def test_drive_speed_mismatch_aborts(welds):
     p = w.recipe.supervisor
     _assert_aborted(w, "D03", (1.2 + p.follow_s - 0.05, 1.2 + p.follow_s + 0.5))
     assert "drive turns" in w.result.reason
+    _assert_exit(w)  # the robot confirms the stop; the slipping drive reads 500 rpm below it (at 0: 0)
 
 
 def test_torque_over_limit_aborts(welds):
