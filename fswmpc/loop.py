@@ -91,18 +91,28 @@ class ControlLoop:
             return None, f"returned a non-finite command ({result.rpm_cmd}, {result.z_cmd_mm})", step_ms
         return result, "", step_ms
 
+    def hand_over(self, controller: Controller, t_s: float, meas: Measurement) -> str:
+        """Make ``controller`` the active one, started bumplessly from the last command sent.
+
+        The one mechanism for an operator's hand-over (e.g. integral -> MPC) and for the
+        take-over by the paper's controller when the active one fails (C01, C02).
+        """
+        old = self.controller.name
+        bumpless = dataclasses.replace(meas, rpm_applied=self.rpm_sent, z_applied_mm=self.z_sent)
+        controller.start(t_s, bumpless, self._plan)
+        self.controller = controller
+        self._overruns = 0
+        return f"hand-over {old} -> {controller.name} (bumpless from {self.rpm_sent:.0f} rpm, {self.z_sent:.3f} mm)"
+
     def _take_over(self, t_s: float, meas: Measurement, why: str) -> None:
         from fswmpc.controllers.integral import IntegralController
 
         if isinstance(self.controller, IntegralController):
             raise ControllerFailed(f"the paper's integral controller {why}")
         name = self.controller.name
-        self.controller = IntegralController(self.recipe)
-        bumpless = dataclasses.replace(meas, rpm_applied=self.rpm_sent, z_applied_mm=self.z_sent)
-        self.controller.start(t_s, bumpless, self._plan)
+        self.hand_over(IntegralController(self.recipe), t_s, meas)
         code = "C02" if "overran" in why else "C01"
         self.degraded = f"{code} controller {name!r} {why}: the paper's integral controller took over"
-        self._overruns = 0
 
     def tick(self, t_s: float, meas: Measurement, dt_s: float | None = None, rpm_cap: float | None = None) -> Tick:
         """One period: step (with take-over), cap, guard. ``dt_s``: wall time since the last command."""
@@ -123,6 +133,54 @@ class ControlLoop:
         acted = rpm_s != result.rpm_cmd or z_s != result.z_cmd_mm
         self.rpm_sent, self.z_sent = rpm_s, z_s
         return Tick(rpm_s, z_s, result, acted, step_ms, self.degraded)
+
+
+class Shadow:
+    """A controller that sees every measurement the active one sees and computes commands that are
+    never sent (shadow mode): a lab's way to watch a new controller on its cell before trusting it.
+
+    Its failures never touch the weld: an exception, a non-finite command or ``overrun_max``
+    overruns of ``step_budget_s`` in a row switch it off for the rest of the weld, with the reason.
+    """
+
+    def __init__(self, controller: Controller, step_budget_s: float | None = None, overrun_max: int = 3):
+        self.controller = controller
+        self.step_budget_s = step_budget_s
+        self.overrun_max = overrun_max
+        self.off = ""  # why it was switched off
+        self._overruns = 0
+
+    @property
+    def name(self) -> str:
+        return self.controller.name
+
+    def _fail(self, why: str) -> tuple[float, float, str]:
+        self.off = f"shadow {self.name} switched off: {why}"
+        return math.nan, math.nan, "off"
+
+    def start(self, t_s: float, meas: Measurement, plan: Plan) -> None:
+        try:
+            self.controller.start(t_s, meas, plan)
+        except Exception as exc:
+            self._fail(f"start raised {type(exc).__name__}: {exc}")
+
+    def step(self, t_s: float, meas: Measurement) -> tuple[float, float, str]:
+        """(rpm, z, status) the shadow would send now; NaN and ``off`` once switched off."""
+        if self.off:
+            return math.nan, math.nan, "off"
+        t0 = time.perf_counter()
+        try:
+            r = self.controller.step(t_s, meas)
+        except Exception as exc:
+            return self._fail(f"raised {type(exc).__name__}: {exc}")
+        if not (math.isfinite(r.rpm_cmd) and math.isfinite(r.z_cmd_mm)):
+            return self._fail("returned a non-finite command")
+        if self.step_budget_s is not None:
+            slow = time.perf_counter() - t0 > self.step_budget_s
+            self._overruns = self._overruns + 1 if slow else 0
+            if self._overruns >= self.overrun_max:
+                return self._fail(f"overran {self.step_budget_s * 1e3:g} ms {self.overrun_max} times in a row")
+        return r.rpm_cmd, r.z_cmd_mm, r.status
 
 
 def plan_for(scenario: Scenario, recipe: Recipe, feedback: str = "probe") -> Plan:

@@ -421,3 +421,84 @@ def test_a_live_weld_log_reads_back_as_a_weld_log(recipe, tmp_path):
     log = read_log(path)
     assert len(log.t_s) == res.ticks == 60
     assert np.allclose(log.z_cmd_mm, [r["z_cmd_mm"] for r in res.rows])
+
+
+def test_hand_over_at_15_s_on_fig29_is_bumpless(recipe):
+    sc = SCENARIOS["fig29"]
+    clock = VirtualClock()
+    io = FaultyIO(SimulatedCell(recipe, sc), clock)
+    res = run_weld(
+        recipe,
+        make_controller("integral", recipe),
+        io,
+        plan_for(sc, recipe),
+        25.0,
+        clock=clock,
+        switch_to=make_controller("mpc", recipe),
+        switch_at_s=15.0,
+    )
+    assert res.status == "completed", res.reason
+    k = next(i for i, r in enumerate(res.rows) if "hand-over" in r["event"])
+    assert res.rows[k]["t_s"] == pytest.approx(15.0) and "integral -> mpc" in res.rows[k]["event"]
+    assert {r["controller"] for r in res.rows[:k]} == {"integral"} and {r["controller"] for r in res.rows[k:]} == {
+        "mpc"
+    }
+    L, Ts = recipe.limits, recipe.control_period_s
+    for a, b in ((k - 1, k), (k, k + 1)):  # across the switch: within one period's rate limit
+        assert abs(res.rows[b]["rpm_cmd"] - res.rows[a]["rpm_cmd"]) <= L.rpm_rate * Ts + 1e-9
+        assert abs(res.rows[b]["z_cmd_mm"] - res.rows[a]["z_cmd_mm"]) <= L.z_rate * Ts + 1e-9
+    assert res.metrics(sc, recipe).limit_violations == 0
+
+
+def test_shadow_is_logged_never_sent_and_replays_offline(recipe, tmp_path):
+    from fswmpc.runtime.replay import read_runtime_rows, replay
+
+    sc = SCENARIOS["fig29"]
+    path = tmp_path / "w.csv"
+    clock = VirtualClock()
+    io = FaultyIO(SimulatedCell(recipe, sc), clock)
+    shadowed = run_weld(
+        recipe,
+        make_controller("integral", recipe),
+        io,
+        plan_for(sc, recipe),
+        12.0,
+        clock=clock,
+        log=WeldLogWriter(path),
+        shadow=make_controller("mpc", recipe),
+    )
+    plain, _ = _weld(recipe, sc, 12.0)
+    # the shadow changed nothing that was sent
+    assert [r["rpm_cmd"] for r in shadowed.rows] == [r["rpm_cmd"] for r in plain.rows]
+    rows = read_runtime_rows(path)
+    rpm_s = np.array([float(r["rpm_shadow"]) for r in rows])
+    assert np.max(np.abs(rpm_s - np.array([float(r["rpm_cmd"]) for r in rows]))) > 1.0  # it would differ
+    again = replay(make_controller("mpc", recipe), rows, plan_for(sc, recipe))
+    ok = [i for i, r in enumerate(rows) if r["shadow_status"] != "fallback" and again.status[i] != "fallback"]
+    assert len(ok) > 0.95 * len(rows)
+    assert np.max(np.abs(again.rpm_cmd[ok] - rpm_s[ok])) < 0.5  # rpm, solver tolerance
+    z_s = np.array([float(r["z_shadow_mm"]) for r in rows])
+    assert np.max(np.abs(again.z_cmd_mm[ok] - z_s[ok])) < 1e-3  # mm
+
+
+def test_a_failing_shadow_never_touches_the_weld(recipe):
+    class Broken(_Scripted):
+        name = "broken"
+
+    sc = SCENARIOS["fig25"]
+    res, _ = _weld(recipe, sc, 3.0)
+    clock = VirtualClock()
+    io = FaultyIO(SimulatedCell(recipe, sc), clock)
+    shadowed = run_weld(
+        recipe,
+        make_controller("integral", recipe),
+        io,
+        plan_for(sc, recipe),
+        3.0,
+        clock=clock,
+        shadow=Broken(recipe, fail_at=1.0, how="raise"),
+    )
+    assert shadowed.status == "completed"
+    assert [r["rpm_cmd"] for r in shadowed.rows] == [r["rpm_cmd"] for r in res.rows]
+    off = [r for r in shadowed.rows if "shadow broken switched off" in r["event"]]
+    assert len(off) == 1 and off[0]["t_s"] == pytest.approx(1.0)

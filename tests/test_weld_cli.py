@@ -41,6 +41,20 @@ def runs(tmp_path_factory):
         "sigint": ["weld", "--duration", "20"],
         "sigterm": ["weld", "--duration", "20", "--json"],
         "short": ["weld", "--duration", "2"],
+        "shadow": [
+            "weld",
+            "--scenario",
+            "fig29",
+            "--duration",
+            "8",
+            "--json",
+            "--shadow",
+            "mpc",
+            "--switch-to",
+            "smith",
+            "--switch-at",
+            "6",
+        ],
     }
     procs = {k: (_popen(*a, "--log", str(tmp / f"{k}.csv")), tmp / f"{k}.csv") for k, a in specs.items()}
     # the signals go in during the traverse: once the log has its first periods
@@ -127,3 +141,34 @@ def test_cell_survives_two_quick_signals_with_the_readme_faults():
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
+
+
+def test_shadow_mpc_on_a_live_fig29_weld_is_the_offline_mpc_and_the_hand_over_is_bumpless(runs, recipe):
+    import numpy as np
+
+    from fswmpc.controllers import make_controller
+    from fswmpc.loop import plan_for
+    from fswmpc.runtime.replay import read_runtime_rows, replay
+    from fswmpc.scenarios import get_scenario
+
+    code, stdout, stderr, log = runs["shadow"]
+    assert code == 0, stderr
+    res = json.loads(stdout)
+    assert res["shadow"]["controller"] == "mpc" and res["shadow"]["periods"] == res["ticks"]
+    rows = read_runtime_rows(log)
+    # shadow: the logged MPC commands are what the MPC computes offline from the logged measurements
+    again = replay(make_controller("mpc", recipe), rows, plan_for(get_scenario("fig29", recipe), recipe))
+    ok = [i for i, r in enumerate(rows) if r["shadow_status"] != "fallback" and again.status[i] != "fallback"]
+    assert len(ok) > 0.9 * len(rows)
+    rpm_s = np.array([float(r["rpm_shadow"]) for r in rows])
+    z_s = np.array([float(r["z_shadow_mm"]) for r in rows])
+    assert np.max(np.abs(again.rpm_cmd[ok] - rpm_s[ok])) < 0.5
+    assert np.max(np.abs(again.z_cmd_mm[ok] - z_s[ok])) < 1e-3
+    # hand-over at 6 s: logged, bumpless (within one period's rate limit), smith from then on
+    k = next(i for i, r in enumerate(rows) if "hand-over integral -> smith" in r["event"])
+    assert abs(float(rows[k]["t_s"]) - 6.0) < 0.06
+    assert {r["controller"] for r in rows[k:]} == {"smith"}
+    L, Ts = recipe.limits, recipe.control_period_s
+    for a, b in ((k - 1, k), (k, k + 1)):
+        assert abs(float(rows[b]["rpm_cmd"]) - float(rows[a]["rpm_cmd"])) <= L.rpm_rate * Ts + 1e-3
+        assert abs(float(rows[b]["z_cmd_mm"]) - float(rows[a]["z_cmd_mm"])) <= L.z_rate * Ts + 1e-5

@@ -32,6 +32,9 @@ def register(sub) -> None:
     p.add_argument("--duration", help=f"traverse time to weld [s], at most {MAX_WELD_S:g} (default: the scenario's)")
     p.add_argument("--feedback", choices=("probe", "shoulder"), default="probe", help="thermocouple to regulate")
     p.add_argument("--log", metavar="CSV", help="weld log (default: fswmpc-weld-<time>.csv; never overwritten)")
+    p.add_argument("--shadow", metavar="NAME", help="also run this controller in shadow mode (logged, never sent)")
+    p.add_argument("--switch-to", metavar="NAME", help="hand over to this controller during the traverse (bumpless)")
+    p.add_argument("--switch-at", metavar="S", help="when to hand over [s from the first period]")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=run)
 
@@ -49,7 +52,7 @@ def _run(args, stop) -> int:
     from fswmpc.commands.simulate import check_controller
     from fswmpc.drivers.config import load_cell_config
     from fswmpc.drivers.virtual.faults import parse_faults
-    from fswmpc.runtime.procedure import weld_on_cell
+    from fswmpc.runtime.procedure import shadow_summary, weld_on_cell
 
     recipe = load_recipe_arg(args.recipe)
     sc = resolve_scenario(args.scenario, recipe)
@@ -63,6 +66,19 @@ def _run(args, stop) -> int:
     duration = sc.duration_s if args.duration is None else check_duration(args.duration, "--duration", MAX_WELD_S)
     if duration <= sc.settle_s:
         print(f"note: --duration {duration:g} s ends within the settling window ({sc.settle_s:g} s): no metrics")
+    for option, name in (("--shadow", args.shadow), ("--switch-to", args.switch_to)):
+        if name is not None:
+            try:
+                check_controller(name)
+            except CLIError as exc:
+                raise CLIError(f"{option}: {exc}") from None
+    if (args.switch_to is None) != (args.switch_at is None):
+        raise CLIError("--switch-to and --switch-at go together (e.g. --switch-to mpc --switch-at 15)")
+    switch_at = None
+    if args.switch_at is not None:
+        switch_at = check_duration(args.switch_at, "--switch-at", MAX_WELD_S)
+        if switch_at >= duration:
+            raise CLIError(f"--switch-at {switch_at:g}: must be within the weld's {duration:g} s")
     config = load_cell_config(args.config) if args.config else None
     log_path = Path(args.log or time.strftime("fswmpc-weld-%Y%m%d-%H%M%S.csv"))
     out = weld_on_cell(
@@ -76,9 +92,13 @@ def _run(args, stop) -> int:
         faults=faults,
         feedback=args.feedback,
         stop=stop,
+        shadow=args.shadow,
+        switch_to=args.switch_to,
+        switch_at_s=switch_at,
     )
     res = out.result
     metrics = res.metrics(out.scenario, recipe)
+    shadow = shadow_summary(res.rows)
     summary = {
         "status": res.status,
         "reason": res.reason,
@@ -95,6 +115,7 @@ def _run(args, stop) -> int:
         "exit_sequence": [{"step": s.name, "ok": s.ok, "detail": s.detail, "t_s": s.t_s} for s in res.exit_steps],
         "exit_ok": res.exit_ok,
         "driver_errors": out.driver_error_count,
+        "shadow": {"controller": args.shadow, **shadow} if shadow else None,
         "metrics": metrics.as_dict() if metrics is not None else None,
     }
     if args.json:
@@ -112,12 +133,18 @@ def _run(args, stop) -> int:
             print(f"  driver error: {text}")
         if out.driver_error_count > 5:
             print(f"  ... {out.driver_error_count - 5} more driver errors (see the log)")
+        if shadow:
+            print(
+                f"  shadow {args.shadow}: |w* - shadow| mean {shadow['rpm_diff_mean']:.1f} max "
+                f"{shadow['rpm_diff_max']:.1f} rpm, |z* - shadow| mean {shadow['z_diff_mean_mm']:.3f} max "
+                f"{shadow['z_diff_max_mm']:.3f} mm over {shadow['periods']} periods"
+            )
         if metrics is None:
             print(f"  no metrics: the weld ended before the settling window ({out.scenario.settle_s:g} s) was over")
         else:
             m = metrics.as_dict()
             for key in ("iae_T", "iae_F", "max_abs_err_T", "max_abs_err_F", "limit_violations"):
-                print(f"  {key:<18} {m[key]:.4g}")
+                print(f"  {key:<18} {'n/a' if m[key] is None else format(m[key], '.4g')}")
         print(f"log: {out.log_path}")
     if res.error:
         import sys

@@ -30,6 +30,12 @@ RUNTIME_COLUMNS = (
     "torque_Nm",
     "drive_rpm",
     "phase",
+    "tc_ok",
+    "force_ok",
+    "controller",  # the active controller this period
+    "rpm_shadow",  # shadow mode: what the shadow controller would have sent (never sent)
+    "z_shadow_mm",
+    "shadow_status",
     "guard_acted",
     "fallback",
     "state",
@@ -40,8 +46,10 @@ RUNTIME_COLUMNS = (
 LOG_COLUMNS = (*PUBLIC_COLUMNS, *EXTRA_COLUMNS, *RUNTIME_COLUMNS)
 #: Row kinds that are not control periods (readers of the trace skip them).
 NON_PERIOD_ACTIONS = NON_PERIOD_ROWS
-#: Times to the microsecond and commands to well below their resolution, so that a trace read back from
-#: the log shows the rate limits as they were enforced (see fswmpc.limits.count_violations).
+#: Times to the microsecond, commands to well below their resolution and everything else to 10 digits,
+#: so that a trace read back from the log shows the rate limits as they were enforced
+#: (fswmpc.limits.count_violations) and a controller replayed on the logged measurements computes
+#: what it computed live.
 _PRECISION = {"t_unix_s": ".6f", "t_s": ".6f", "t_cmd_s": ".6f", "rpm_cmd": ".4f", "z_cmd_mm": ".6f"}
 
 
@@ -119,5 +127,5 @@ def _fmt(column: str, v: object) -> str:
     if isinstance(v, float):
         if not math.isfinite(v):
             return ""
-        return f"{v:{_PRECISION.get(column, '.6g')}}"
+        return f"{v:{_PRECISION.get(column, '.10g')}}"
     return str(v)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fswmpc.controllers import Controller, Plan
-from fswmpc.loop import ControllerFailed, ControlLoop
+from fswmpc.loop import ControllerFailed, ControlLoop, Shadow
 from fswmpc.measurement import CellStatus, Measurement
 from fswmpc.recipe import Recipe
 from fswmpc.runtime.cellio import (
@@ -133,6 +133,8 @@ class _Recorder:
             "torque_Nm": st.torque_Nm,
             "drive_rpm": st.drive_speed_rpm,
             "phase": st.phase,
+            "tc_ok": meas.tc_ok,
+            "force_ok": meas.force_ok,
             "state": state,
             "status": status,
             "action": action,
@@ -189,10 +191,16 @@ def run_weld(
     supervisor: Supervisor | None = None,
     stop: StopRequest | None = None,
     watchdog: bool | None = None,
+    shadow: Controller | None = None,
+    switch_to: Controller | None = None,
+    switch_at_s: float | None = None,
 ) -> WeldResult:
     """Weld for ``duration_s`` of traverse, or until the supervisor, the operator or an error stops it.
 
-    ``watchdog`` (default: on with the wall clock) starts the loop watchdog thread.
+    ``watchdog`` (default: on with the wall clock) starts the loop watchdog thread. ``shadow``
+    sees every measurement and its commands are logged, never sent. ``switch_to`` takes over
+    from the active controller at loop time ``switch_at_s`` (bumpless; during a hold, at the
+    resume); if it is the shadow's kind, the shadow ends there.
     """
     clock = clock or WallClock()
     if watchdog is None:
@@ -202,6 +210,9 @@ def run_weld(
     p = recipe.supervisor
     Ts = recipe.control_period_s
     loop = ControlLoop(controller, recipe, step_budget_s=p.step_budget_s, overrun_max=p.overrun_max)
+    shadow_ = Shadow(shadow, p.step_budget_s, p.overrun_max) if shadow is not None else None
+    if (switch_to is None) != (switch_at_s is None):
+        raise ValueError("switch_to and switch_at_s go together")
     rec = _Recorder(log, plan, getattr(io, "extras", None))
     t0 = clock.now()  # re-set once the cell is prepared: loop time 0 is the first period
 
@@ -236,7 +247,7 @@ def run_weld(
         next_t = clock.now()
         last_cmd: float | None = None
         holding = False
-        first = True
+        first = first_shadow = True
         while True:
             clock.sleep_until(next_t)
             if stop.requested:
@@ -273,6 +284,12 @@ def run_weld(
                 if verdict.action == "degrade":
                     degraded += 1
                     event = event or verdict.text
+                if switch_to is not None and t >= switch_at_s - 1e-9:
+                    event = loop.hand_over(switch_to, t, meas)
+                    if shadow_ is not None and shadow_.name == switch_to.name:
+                        shadow_ = None
+                        event += f"; the shadow {switch_to.name} ends"
+                    switch_to = None
                 t_cmd = now()
                 tick = loop.tick(t, meas, dt_s=None if last_cmd is None else t_cmd - last_cmd, rpm_cap=verdict.rpm_cap)
                 rpm, z, step_status = tick.rpm_cmd, tick.z_cmd_mm, tick.result.status
@@ -292,6 +309,15 @@ def run_weld(
             last_cmd = t_cmd
             first = False
             max_ms = max(max_ms, (time.perf_counter() - w0) * 1e3)
+            extra["controller"] = loop.controller.name
+            if shadow_ is not None:  # after the command went out: the shadow never delays it
+                if first_shadow:  # started on the first logged period, so a replay of the log matches
+                    shadow_.start(t, meas, plan)
+                    first_shadow = False
+                was_on = not shadow_.off
+                extra["rpm_shadow"], extra["z_shadow_mm"], extra["shadow_status"] = shadow_.step(t, meas)
+                if was_on and shadow_.off:
+                    event = f"{event}; {shadow_.off}" if event else shadow_.off
             rec.period(t, t_cmd, meas, st, rpm, z, step_status, verdict.action, event, sup.state, **extra)
             if wd is not None:
                 wd.beat()

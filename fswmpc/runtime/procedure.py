@@ -55,6 +55,28 @@ def operator_signals(stop: StopRequest) -> Iterator[StopRequest]:
             signal.signal(s, h)
 
 
+def shadow_summary(rows: list[dict]) -> dict | None:
+    """How far the shadow's commands were from the ones sent (None without a shadow)."""
+    import math
+
+    pairs = [
+        (r["rpm_cmd"] - r["rpm_shadow"], r["z_cmd_mm"] - r["z_shadow_mm"])
+        for r in rows
+        if isinstance(r.get("rpm_shadow"), float) and math.isfinite(r["rpm_shadow"])
+    ]
+    if not pairs:
+        return None
+    dr = [abs(a) for a, _ in pairs]
+    dz = [abs(b) for _, b in pairs]
+    return {
+        "periods": len(pairs),
+        "rpm_diff_mean": sum(dr) / len(dr),
+        "rpm_diff_max": max(dr),
+        "z_diff_mean_mm": sum(dz) / len(dz),
+        "z_diff_max_mm": max(dz),
+    }
+
+
 @dataclass(frozen=True)
 class WeldOutcome:
     result: WeldResult
@@ -79,6 +101,9 @@ def weld_on_cell(
     feedback: str = "probe",
     stop: StopRequest | None = None,
     approach_s: float = 1.0,
+    shadow: str | None = None,
+    switch_to: str | None = None,
+    switch_at_s: float | None = None,
 ) -> WeldOutcome:
     """One supervised weld; returns however it ended (the cell has been stopped safely)."""
     from fswmpc.drivers.runner import DriverCell
@@ -105,6 +130,17 @@ def weld_on_cell(
             where = config_name or "cell"
         log = stack.enter_context(WeldLogWriter(log_path))
         cell = stack.enter_context(DriverCell(config, feedback=feedback))
-        result = run_weld(recipe, ctrl, cell, plan_for(sc, recipe, feedback), duration_s, log=log, stop=stop)
+        result = run_weld(
+            recipe,
+            ctrl,
+            cell,
+            plan_for(sc, recipe, feedback),
+            duration_s,
+            log=log,
+            stop=stop,
+            shadow=make_controller(shadow, recipe) if shadow else None,
+            switch_to=make_controller(switch_to, recipe) if switch_to else None,
+            switch_at_s=switch_at_s if switch_to else None,
+        )
         errors, count = list(cell.errors), cell.error_count
     return WeldOutcome(result, ctrl.name, sc, where, Path(log_path), errors, count)

@@ -1,0 +1,70 @@
+"""A weld log read back as the loop saw it, and a controller replayed on it offline.
+
+Shadow mode logs what a controller would have sent; :func:`replay` computes
+what the same controller sends when it is given the logged measurements
+again, so a lab can check that the shadow it watched is the controller it
+will weld with (and compare any controller on a weld it did not run).
+A log cut short by a crash (a last row without its newline) is read up to
+its last whole row.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fswmpc.controllers import Controller, Plan
+from fswmpc.logformat import NON_PERIOD_ROWS
+from fswmpc.measurement import Measurement
+
+
+def read_runtime_rows(path: str | Path) -> list[dict[str, str]]:
+    """The control-period rows of a live weld log (exit and end rows left out; a cut last row too)."""
+    text = Path(path).read_text(encoding="utf-8", errors="replace")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # a row cut by a crash
+    rows = list(csv.DictReader(text.splitlines()))
+    return [r for r in rows if r.get("action", "") not in NON_PERIOD_ROWS]
+
+
+def _f(text: str) -> float:
+    return float(text) if text not in ("", None) else math.nan
+
+
+def measurement_of(row: dict[str, str]) -> Measurement:
+    """The measurement the loop acted on in one logged period."""
+    return Measurement(
+        _f(row["t_s"]),
+        _f(row["T_probe_degC"]),
+        _f(row["T_shoulder_degC"]),
+        _f(row["F_N"]),
+        _f(row["rpm_applied"]),
+        _f(row["z_applied_mm"]),
+        tc_ok=row.get("tc_ok", "1") != "0",
+        force_ok=row.get("force_ok", "1") != "0",
+    )
+
+
+@dataclass(frozen=True)
+class Replay:
+    t_s: np.ndarray
+    rpm_cmd: np.ndarray
+    z_cmd_mm: np.ndarray
+    status: list[str]
+
+
+def replay(controller: Controller, rows: list[dict[str, str]], plan: Plan) -> Replay:
+    """Start ``controller`` on the first logged period and step it on every one after."""
+    meas = [measurement_of(r) for r in rows]
+    controller.start(meas[0].t_s, meas[0], plan)
+    rpm, z, status = [], [], []
+    for m in meas:
+        res = controller.step(m.t_s, m)
+        rpm.append(res.rpm_cmd)
+        z.append(res.z_cmd_mm)
+        status.append(res.status)
+    return Replay(np.array([m.t_s for m in meas]), np.array(rpm), np.array(z), status)
