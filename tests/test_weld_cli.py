@@ -41,6 +41,7 @@ def runs(tmp_path_factory):
         "sigint": ["weld", "--duration", "20"],
         "sigterm": ["weld", "--duration", "20", "--json"],
         "short": ["weld", "--duration", "2"],
+        "kill": ["weld", "--duration", "20"],
         "shadow": [
             "weld",
             "--scenario",
@@ -58,7 +59,7 @@ def runs(tmp_path_factory):
     }
     procs = {k: (_popen(*a, "--log", str(tmp / f"{k}.csv")), tmp / f"{k}.csv") for k, a in specs.items()}
     # the signals go in during the traverse: once the log has its first periods
-    for key, sig in (("sigint", signal.SIGINT), ("sigterm", signal.SIGTERM)):
+    for key, sig in (("sigint", signal.SIGINT), ("sigterm", signal.SIGTERM), ("kill", signal.SIGKILL)):
         proc, log = procs[key]
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline and (not log.exists() or log.read_text().count("\n") < 20):
@@ -172,3 +173,56 @@ def test_shadow_mpc_on_a_live_fig29_weld_is_the_offline_mpc_and_the_hand_over_is
     for a, b in ((k - 1, k), (k, k + 1)):
         assert abs(float(rows[b]["rpm_cmd"]) - float(rows[a]["rpm_cmd"])) <= L.rpm_rate * Ts + 1e-3
         assert abs(float(rows[b]["z_cmd_mm"]) - float(rows[a]["z_cmd_mm"])) <= L.z_rate * Ts + 1e-5
+
+
+def _report(*args: str) -> tuple[int, str, str]:
+    p = subprocess.run(
+        [sys.executable, "-m", "fswmpc", "report", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    return p.returncode, p.stdout, p.stderr
+
+
+def test_report_gives_the_welds_own_metrics(runs, tmp_path):
+    code, stdout, _, log = runs["main"]
+    weld = json.loads(stdout)
+    rc, out, err = _report(str(log), "--json", "--plot", str(tmp_path / "r.png"))
+    assert rc == 0, err
+    rep = json.loads(out)
+    assert rep["ended"].startswith("completed") and rep["periods"] == weld["ticks"]
+    assert rep["held"] == weld["hold_ticks"]
+    assert [e["event"].split()[0] for e in rep["events"]][:2] == ["start", "P06"]
+    for k in ("iae_T", "iae_F", "max_abs_err_T", "max_abs_err_F"):
+        assert rep["metrics"][k] == pytest.approx(weld["metrics"][k], rel=0.01)
+    assert rep["jitter_ms"]["p50"] < 5.0 and (tmp_path / "r.png").stat().st_size > 10_000
+    assert rep["manifest"]["versions"]["fswmpc"] and rep["manifest"]["exit_code"] == 0
+
+
+def test_report_reads_a_log_killed_mid_weld_up_to_its_last_period(runs):
+    code, _, _, log = runs["kill"]
+    assert code == -signal.SIGKILL
+    whole = [line for line in log.read_text().splitlines(keepends=True) if line.endswith("\n")]
+    rc, out, err = _report(str(log), "--json")
+    assert rc == 0, err
+    rep = json.loads(out)
+    assert rep["ended"].startswith("no end row")
+    assert rep["periods"] == len(whole) - 1 >= 20  # every whole period row but the header
+    assert rep["manifest"]["status"] is None  # the manifest of a weld that never ended says so
+
+
+def test_simulate_like_reruns_a_weld_with_its_settings(runs):
+    _, stdout, _, log = runs["main"]
+    p = subprocess.run(
+        [sys.executable, "-m", "fswmpc", "simulate", "--like", str(log), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert p.returncode == 0, p.stderr
+    sim = json.loads(p.stdout)
+    assert sim["controller"] == "integral" and sim["scenario"] == "recipe"
+    assert sim["metrics"]["limit_violations"] == 0

@@ -117,8 +117,9 @@ from fswmpc.commands import (  # noqa: E402
     map_cmd,
     plan_steps,
     recipe_cmd,
+    report,
     simulate,
     weld,
 )
 
-COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, compare, plan_steps, identify, cell, weld]
+COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, compare, plan_steps, identify, cell, weld, report]

@@ -23,7 +23,10 @@ def register(sub) -> None:
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--scenario", help=f"one of: {', '.join(scenario_names())}")
     what.add_argument("--program", metavar="TOML", help="step-test program (plan-steps)")
-    p.add_argument("--controller", default="integral", help=f"one of: {', '.join(controller_names())}")
+    what.add_argument(
+        "--like", metavar="LOG", help="re-run a live weld in simulation: its recipe, scenario, controller, duration"
+    )
+    p.add_argument("--controller", help=f"one of: {', '.join(controller_names())} (default: integral)")
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--loops", choices=LOOPS, help="override which loops are closed")
     p.add_argument("--feedback", choices=("probe", "shoulder"), default="probe", help="thermocouple to regulate")
@@ -54,6 +57,20 @@ def prepared_scenario(args, recipe):
     return sc
 
 
+def _like(args):
+    """Recipe, scenario, controller and feedback of the live weld whose log is ``--like``."""
+    from fswmpc.runtime.manifest import ManifestError, read_manifest, recipe_of, scenario_of
+
+    if args.recipe or args.loops or args.duration:
+        raise CLIError("--like takes the recipe, loops and duration from the weld's manifest; drop the others")
+    try:
+        m = read_manifest(args.like)
+    except ManifestError as exc:
+        raise CLIError(f"--like {args.like}: {exc}") from None
+    recipe = recipe_of(m)
+    return recipe, scenario_of(m, recipe), args.controller or m["controller"], m.get("feedback", args.feedback)
+
+
 def check_controller(name: str) -> None:
     from fswmpc.controllers import controller_names
 
@@ -67,10 +84,14 @@ def run(args) -> int:
     check_seed(args.seed)
     check_plot_path(args.plot)
     check_output_path(args.log, "--log")
-    recipe = load_recipe_arg(args.recipe)
-    sc = prepared_scenario(args, recipe)
-    check_controller(args.controller)
-    res = simulate(recipe, sc, args.controller, seed=args.seed, feedback=args.feedback)
+    if args.like:
+        recipe, sc, controller, feedback = _like(args)
+    else:
+        recipe = load_recipe_arg(args.recipe)
+        sc = prepared_scenario(args, recipe)
+        controller, feedback = args.controller or "integral", args.feedback
+    check_controller(controller)
+    res = simulate(recipe, sc, controller, seed=args.seed, feedback=feedback)
     if args.plot:
         from fswmpc.plots import plot_runs
 

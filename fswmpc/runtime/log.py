@@ -24,6 +24,7 @@ from pathlib import Path
 from fswmpc.logformat import EXTRA_COLUMNS, NON_PERIOD_ROWS, PUBLIC_COLUMNS
 
 RUNTIME_COLUMNS = (
+    "T_degC",  # the regulated temperature (probe or shoulder thermocouple, --feedback)
     "t_cmd_s",  # loop clock when the command was computed and sent [s since the weld's start]
     "t_unix_s",  # wall-clock timestamp of the period (seconds since the epoch, UTC)
     "ack_ms",

@@ -11,6 +11,7 @@ its next period (:func:`operator_signals`).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import signal
 import sys
 from collections.abc import Iterator
@@ -25,6 +26,7 @@ from fswmpc.recipe import Recipe
 from fswmpc.runtime.cellio import StopRequest
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.loop import WeldResult, run_weld
+from fswmpc.runtime.manifest import finish_manifest, start_manifest
 from fswmpc.scenarios import Scenario
 
 
@@ -129,6 +131,20 @@ def weld_on_cell(
         else:
             where = config_name or "cell"
         log = stack.enter_context(WeldLogWriter(log_path))
+        manifest = start_manifest(
+            log_path,
+            recipe,
+            controller=ctrl.name,
+            shadow=shadow,
+            switch_to=switch_to,
+            switch_at_s=switch_at_s,
+            scenario=scenario.name,
+            duration_s=duration_s,
+            feedback=feedback,
+            cell=where,
+            cell_file=config_name or None,
+            faults=[dataclasses.asdict(f) for f in faults],
+        )
         cell = stack.enter_context(DriverCell(config, feedback=feedback))
         result = run_weld(
             recipe,
@@ -143,4 +159,5 @@ def weld_on_cell(
             switch_at_s=switch_at_s if switch_to else None,
         )
         errors, count = list(cell.errors), cell.error_count
+        finish_manifest(log_path, manifest, result.status, result.reason, result.exit_code)
     return WeldOutcome(result, ctrl.name, sc, where, Path(log_path), errors, count)

@@ -1,0 +1,165 @@
+"""What a weld log says about its weld: metrics, loop timing, supervisor events, exit, how it ended.
+
+:func:`weld_report` reads a live weld's log (and its run manifest, for the
+recipe and the scenario the metrics need) and computes the simulator's
+metrics (:mod:`fswmpc.metrics`) on the logged trace, the periods held,
+degraded, late and skipped, the period jitter and the measurement-to-command
+latency (p50 / p99 / max), every supervisor event with its time and cause,
+the exit steps, and the end. A log cut short by a crash or ``kill -9`` is
+read up to its last whole period and said to have no end row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from fswmpc.runtime.manifest import ManifestError, read_manifest, recipe_of, scenario_of
+from fswmpc.runtime.procedure import shadow_summary
+
+_NUMERIC = (
+    *("t_s", "t_cmd_s", "rpm_cmd", "z_cmd_mm", "T_degC", "T_ref_degC", "F_N", "F_ref_N"),
+    *("guard_acted", "fallback"),
+)
+
+
+@dataclass(frozen=True)
+class WeldReport:
+    log: str
+    ended: str  # the end row's event, or why there is none
+    manifest: dict
+    periods: int
+    held: int
+    degraded: int
+    late: int
+    skipped: int
+    jitter_ms: dict[str, float]
+    latency_ms: dict[str, float]
+    events: list[dict] = field(default_factory=list)  # supervisor events: t_s, action, event
+    exit_steps: list[dict] = field(default_factory=list)
+    metrics: dict | None = None
+    shadow: dict | None = None
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def _pct(a: np.ndarray) -> dict[str, float]:
+    if not len(a):
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
+
+
+def _float(text: str) -> float:
+    return float(text) if text else float("nan")
+
+
+def weld_report(log_path: str | Path) -> WeldReport:
+    import csv
+
+    path = Path(log_path)
+    text = path.read_text(encoding="utf-8", errors="replace")
+    cut = bool(text) and not text.endswith("\n")
+    if cut:
+        text = text[: text.rfind("\n") + 1]
+    rows = list(csv.DictReader(text.splitlines()))
+    if rows and "action" not in rows[0]:
+        raise ManifestError(f"{path}: not a live weld log (no action column); use fswmpc simulate --log logs elsewhere")
+    periods = [r for r in rows if r["action"] not in ("exit", "end")]
+    ends = [r for r in rows if r["action"] == "end"]
+    if ends:
+        ended = ends[-1]["event"]
+    else:
+        ended = "no end row: the weld was cut short (crash or kill -9)" + (
+            "; the last row was incomplete and is left out" if cut else ""
+        )
+    manifest = read_manifest(path)
+    recipe = recipe_of(manifest)
+    Ts = recipe.control_period_s
+    tr = {k: np.array([_float(r[k]) for r in periods]) for k in _NUMERIC}
+    gaps = np.diff(tr["t_s"]) if len(periods) > 1 else np.zeros(0)
+    late = int(np.count_nonzero(gaps > 1.5 * Ts))
+    skipped = int(np.sum(np.maximum(np.round(gaps / Ts) - 1, 0)))
+    metrics = None
+    if periods:
+        sc = scenario_of(manifest, recipe)
+        if np.count_nonzero(tr["t_s"] >= sc.settle_s) >= 2:
+            from fswmpc.metrics import compute_metrics
+
+            metrics = compute_metrics(SimpleNamespace(trace=tr, scenario=sc, recipe=recipe)).as_dict()
+    shadow_rows = [
+        {
+            "rpm_cmd": _float(r["rpm_cmd"]),
+            "z_cmd_mm": _float(r["z_cmd_mm"]),
+            "rpm_shadow": _float(r.get("rpm_shadow", "")),
+            "z_shadow_mm": _float(r.get("z_shadow_mm", "")),
+        }
+        for r in periods
+    ]
+    return WeldReport(
+        log=str(path),
+        ended=ended,
+        manifest={k: v for k, v in manifest.items() if k != "recipe"} | {"recipe": manifest["recipe"]["path"]},
+        periods=len(periods),
+        held=sum(r["action"] == "hold" for r in periods),
+        degraded=sum(r["action"] == "degrade" for r in periods),
+        late=late,
+        skipped=skipped,
+        jitter_ms=_pct(np.abs(gaps - Ts) * 1e3),
+        latency_ms=_pct((tr["t_cmd_s"] - tr["t_s"]) * 1e3),
+        events=[
+            {"t_s": _float(r["t_s"]), "action": r["action"], "state": r["state"], "event": r["event"]}
+            for r in periods
+            if r["event"]
+        ],
+        exit_steps=[
+            {"t_s": _float(r["t_s"]), "ok": r["status"] == "ok", "step": r["event"]}
+            for r in rows
+            if r["action"] == "exit"
+        ],
+        metrics=metrics,
+        shadow=shadow_summary(shadow_rows),
+    )
+
+
+def plot_report(log_path: str | Path, png: str | Path) -> None:
+    """Temperature and force against their set-points, the commands (and the shadow's), holds shaded."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with Path(log_path).open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["action"] not in ("exit", "end")]
+    t = np.array([_float(r["t_s"]) for r in rows])
+    wanted = ("T_degC", "T_ref_degC", "F_N", "F_ref_N", "rpm_cmd", "z_cmd_mm", "rpm_shadow", "z_shadow_mm")
+    col = {k: np.array([_float(r.get(k, "")) for r in rows]) for k in wanted}
+    fig, ax = plt.subplots(4, 1, sharex=True, figsize=(8, 9))
+    panels = (
+        ("T_degC", "T_ref_degC", None, "temperature [degC]"),
+        ("F_N", "F_ref_N", None, "axial force [N]"),
+        ("rpm_cmd", None, "rpm_shadow", "w* [rpm]"),
+        ("z_cmd_mm", None, "z_shadow_mm", "z* [mm]"),
+    )
+    held = np.array([r["action"] != "continue" for r in rows])
+    for a, (y, ref, shadow, label) in zip(ax, panels, strict=True):
+        a.plot(t, col[y], lw=1.0, label="measured" if ref else "sent")
+        if ref:
+            a.plot(t, col[ref], "k--", lw=0.8, label="set-point")
+        if shadow and np.isfinite(col[shadow]).any():
+            a.plot(t, col[shadow], lw=0.8, alpha=0.8, label="shadow (not sent)")
+        if held.any():
+            a.fill_between(t, 0, 1, where=held, transform=a.get_xaxis_transform(), color="0.85", label="hold/degrade")
+        a.set_ylabel(label)
+        a.legend(loc="best", fontsize=7)
+        a.grid(alpha=0.3)
+    ax[-1].set_xlabel("time since the first period [s]")
+    ax[0].set_title(f"weld log {Path(log_path).name}")
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
