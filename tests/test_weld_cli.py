@@ -226,3 +226,79 @@ def test_simulate_like_reruns_a_weld_with_its_settings(runs):
     sim = json.loads(p.stdout)
     assert sim["controller"] == "integral" and sim["scenario"] == "recipe"
     assert sim["metrics"]["limit_violations"] == 0
+
+
+def test_live_view_renders_the_period_without_drawing_in_the_loop():
+    import io
+
+    from rich.console import Console
+
+    from fswmpc.runtime.live import LiveView
+
+    buf = io.StringIO()
+    view = LiveView("fswmpc weld: integral on fig29", 40.0, 0.05, Console(file=buf, width=100, force_terminal=False))
+    row = {
+        "t_s": 12.5,
+        "T_degC": 551.2,
+        "T_ref_degC": 550.0,
+        "F_N": 4012.0,
+        "F_ref_N": 4000.0,
+        "rpm_applied": 2001.0,
+        "rpm_cmd": 2003.0,
+        "z_applied_mm": 10.5,
+        "z_cmd_mm": 10.51,
+        "rpm_shadow": float("nan"),
+        "state": "holding",
+        "phase": "TRAVERSE",
+        "controller": "integral",
+        "action": "hold",
+        "event": "P06 thermocouple unusable",
+    }
+    view.update(row)  # only stores
+    assert buf.getvalue() == ""
+    view.console.print(view.render())
+    text = buf.getvalue()
+    for piece in ("T [degC]", "551.2", "4012", "2003", "10.510", "holding", "TRAVERSE", "12.50 s  P06 thermocouple"):
+        assert piece in text, piece
+
+
+def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path):
+    import pty  # noqa: F401  (a real pseudo-terminal as the operator's terminal)
+    import select
+
+    master, slave = os.openpty()
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "120", "TERM": "xterm"}
+    p = subprocess.Popen(
+        [sys.executable, "-m", "fswmpc", "weld", "--duration", "3", "--log", str(tmp_path / "a.csv")],
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        env=env,
+    )
+    os.close(slave)
+    out = b""
+    try:
+        while True:
+            r, _, _ = select.select([master], [], [], 60)
+            if not r:
+                break
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            out += chunk
+    finally:
+        p.wait(timeout=60)
+        os.close(master)
+    text = out.decode(errors="replace")
+    assert p.returncode == 0 and "supervisor" in text and "last event" in text and "weld completed" in text
+    quiet = subprocess.run(
+        [sys.executable, "-m", "fswmpc", "weld", "--duration", "3", "--quiet", "--log", str(tmp_path / "b.csv")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert quiet.returncode == 0 and "last event" not in quiet.stdout + quiet.stderr

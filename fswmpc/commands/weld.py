@@ -10,6 +10,7 @@ Exit status: 0 completed, 1 aborted, 130 interrupted (SIGINT or SIGTERM), 2 bad 
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -35,7 +36,8 @@ def register(sub) -> None:
     p.add_argument("--shadow", metavar="NAME", help="also run this controller in shadow mode (logged, never sent)")
     p.add_argument("--switch-to", metavar="NAME", help="hand over to this controller during the traverse (bumpless)")
     p.add_argument("--switch-at", metavar="S", help="when to hand over [s from the first period]")
-    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--json", action="store_true", help="print the result as JSON (no live view)")
+    p.add_argument("--quiet", action="store_true", help="no live view while welding (it is off when not on a terminal)")
     p.set_defaults(func=run)
 
 
@@ -95,6 +97,7 @@ def _run(args, stop) -> int:
         shadow=args.shadow,
         switch_to=args.switch_to,
         switch_at_s=switch_at,
+        live=not (args.quiet or args.json) and sys.stderr.isatty(),
     )
     res = out.result
     metrics = res.metrics(out.scenario, recipe)
@@ -147,7 +150,5 @@ def _run(args, stop) -> int:
                 print(f"  {key:<18} {'n/a' if m[key] is None else format(m[key], '.4g')}")
         print(f"log: {out.log_path}")
     if res.error:
-        import sys
-
         sys.stderr.write(f"the weld was stopped safely after an unexpected error:\n{res.error}")
     return res.exit_code

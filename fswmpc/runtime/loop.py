@@ -103,7 +103,8 @@ class WeldResult:
 class _Recorder:
     """Rows for the log and the result; exit steps and the end row too."""
 
-    def __init__(self, log: WeldLogWriter | None, plan: Plan, extras):
+    def __init__(self, log: WeldLogWriter | None, plan: Plan, extras, on_period=None):
+        self.on_period = on_period
         self.log = log
         self.plan = plan
         self.extras = extras
@@ -150,6 +151,8 @@ class _Recorder:
                 row.setdefault(k, v)
         self.rows.append(row)
         self._write(row)
+        if self.on_period is not None:
+            self.on_period(row)
 
     def exit_step(self, step: ExitStep) -> None:
         self._write(
@@ -194,13 +197,15 @@ def run_weld(
     shadow: Controller | None = None,
     switch_to: Controller | None = None,
     switch_at_s: float | None = None,
+    on_period=None,
 ) -> WeldResult:
     """Weld for ``duration_s`` of traverse, or until the supervisor, the operator or an error stops it.
 
     ``watchdog`` (default: on with the wall clock) starts the loop watchdog thread. ``shadow``
     sees every measurement and its commands are logged, never sent. ``switch_to`` takes over
     from the active controller at loop time ``switch_at_s`` (bumpless; during a hold, at the
-    resume); if it is the shadow's kind, the shadow ends there.
+    resume); if it is the shadow's kind, the shadow ends there. ``on_period(row)`` is called with
+    every logged period (e.g. the operator's live view; it must only store the row).
     """
     clock = clock or WallClock()
     if watchdog is None:
@@ -213,7 +218,7 @@ def run_weld(
     shadow_ = Shadow(shadow, p.step_budget_s, p.overrun_max) if shadow is not None else None
     if (switch_to is None) != (switch_at_s is None):
         raise ValueError("switch_to and switch_at_s go together")
-    rec = _Recorder(log, plan, getattr(io, "extras", None))
+    rec = _Recorder(log, plan, getattr(io, "extras", None), on_period)
     t0 = clock.now()  # re-set once the cell is prepared: loop time 0 is the first period
 
     def now() -> float:

@@ -106,6 +106,7 @@ def weld_on_cell(
     shadow: str | None = None,
     switch_to: str | None = None,
     switch_at_s: float | None = None,
+    live: bool = False,
 ) -> WeldOutcome:
     """One supervised weld; returns however it ended (the cell has been stopped safely)."""
     from fswmpc.drivers.runner import DriverCell
@@ -146,6 +147,12 @@ def weld_on_cell(
             faults=[dataclasses.asdict(f) for f in faults],
         )
         cell = stack.enter_context(DriverCell(config, feedback=feedback))
+        view = None
+        if live:
+            from fswmpc.runtime.live import LiveView
+
+            title = f"fswmpc weld: {ctrl.name} on {scenario.name} ({where})" + (f", shadow {shadow}" if shadow else "")
+            view = stack.enter_context(LiveView(title, duration_s, recipe.control_period_s))
         result = run_weld(
             recipe,
             ctrl,
@@ -157,6 +164,7 @@ def weld_on_cell(
             shadow=make_controller(shadow, recipe) if shadow else None,
             switch_to=make_controller(switch_to, recipe) if switch_to else None,
             switch_at_s=switch_at_s if switch_to else None,
+            on_period=view.update if view is not None else None,
         )
         errors, count = list(cell.errors), cell.error_count
         finish_manifest(log_path, manifest, result.status, result.reason, result.exit_code)
