@@ -164,8 +164,12 @@ class Shadow:
         except Exception as exc:
             self._fail(f"start raised {type(exc).__name__}: {exc}")
 
-    def step(self, t_s: float, meas: Measurement) -> tuple[float, float, str]:
-        """(rpm, z, status) the shadow would send now; NaN and ``off`` once switched off."""
+    def step(self, t_s: float, meas: Measurement, sent: tuple[float, float]) -> tuple[float, float, str]:
+        """(rpm, z, status) the shadow would send now; NaN and ``off`` once switched off.
+
+        ``sent`` is what the active controller sent this period: the shadow follows it
+        (:meth:`Controller.follow`), so it never drifts on commands that were not applied.
+        """
         if self.off:
             return math.nan, math.nan, "off"
         t0 = time.perf_counter()
@@ -180,6 +184,10 @@ class Shadow:
             self._overruns = self._overruns + 1 if slow else 0
             if self._overruns >= self.overrun_max:
                 return self._fail(f"overran {self.step_budget_s * 1e3:g} ms {self.overrun_max} times in a row")
+        try:
+            self.controller.follow(*sent)
+        except Exception as exc:
+            return self._fail(f"follow raised {type(exc).__name__}: {exc}")
         return r.rpm_cmd, r.z_cmd_mm, r.status
 
 

@@ -61,14 +61,15 @@ def test_internal_models_see_the_applied_commands_and_integrators_do_not_wind_up
     tr = res.trace
     assert res.metrics.limit_violations == 0 and res.metrics.guard_interventions == 0
     assert tr["rpm_cmd"].max() == pytest.approx(2100.0)
-    # replay the applied commands through the recipe's models: same outputs as inside
+    # replay the applied commands through the recipe's models: same outputs as inside (the models
+    # take each command at the next step, so after the run they have taken all but the last)
     Ts = r.control_period_s
     u0 = np.array([tr["rpm_applied"][0], tr["z_applied_mm"][0]])
     u = np.column_stack([tr["rpm_cmd"] - u0[0], tr["z_cmd_mm"] - u0[1]])
     models = ((discretize(r.model, Ts), ctrl.delayed), (delay_free_model(r.model, Ts), ctrl.fast))
     for m, inner in models:
         x = np.zeros(m.nx)
-        for uk in u:
+        for uk in u[:-1]:
             x = m.A @ x + m.B @ uk
         np.testing.assert_allclose(m.C @ x, inner.output(), rtol=1e-9, atol=1e-6)
     # anti-windup: while saturated the integrator reproduces the applied command exactly

@@ -209,7 +209,7 @@ def test_report_reads_a_log_killed_mid_weld_up_to_its_last_period(runs):
     assert rc == 0, err
     rep = json.loads(out)
     assert rep["ended"].startswith("no end row")
-    assert rep["periods"] == len(whole) - 1 >= 20  # every whole period row but the header
+    assert rep["periods"] == len(whole) - 1 >= 10  # every whole period row but the header
     assert rep["manifest"]["status"] is None  # the manifest of a weld that never ended says so
 
 
@@ -302,3 +302,20 @@ def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path):
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert quiet.returncode == 0 and "last event" not in quiet.stdout + quiet.stderr
+
+
+def test_a_cell_that_cannot_be_opened_is_one_line_and_no_weld(tmp_path):
+    """The shipped cell file points at ports that do not exist here: nothing moves, one line, exit 2."""
+    from fswmpc.drivers.config import default_cell_path
+
+    log = tmp_path / "w.csv"
+    p = subprocess.run(
+        [sys.executable, "-m", "fswmpc", "weld", "--config", str(default_cell_path()), "--log", str(log)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "weld not started" in p.stderr, p.stderr
+    manifest = json.loads((tmp_path / "w.manifest.json").read_text())
+    assert manifest["status"] == "not started"

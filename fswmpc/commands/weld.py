@@ -54,7 +54,7 @@ def _run(args, stop) -> int:
     from fswmpc.commands.simulate import check_controller
     from fswmpc.drivers.config import load_cell_config
     from fswmpc.drivers.virtual.faults import parse_faults
-    from fswmpc.runtime.procedure import shadow_summary, weld_on_cell
+    from fswmpc.runtime.procedure import CellOpenError, shadow_summary, weld_on_cell
 
     recipe = load_recipe_arg(args.recipe)
     sc = resolve_scenario(args.scenario, recipe)
@@ -83,22 +83,25 @@ def _run(args, stop) -> int:
             raise CLIError(f"--switch-at {switch_at:g}: must be within the weld's {duration:g} s")
     config = load_cell_config(args.config) if args.config else None
     log_path = Path(args.log or time.strftime("fswmpc-weld-%Y%m%d-%H%M%S.csv"))
-    out = weld_on_cell(
-        recipe,
-        args.controller,
-        sc,
-        duration,
-        log_path,
-        config=config,
-        config_name=args.config or "",
-        faults=faults,
-        feedback=args.feedback,
-        stop=stop,
-        shadow=args.shadow,
-        switch_to=args.switch_to,
-        switch_at_s=switch_at,
-        live=not (args.quiet or args.json) and sys.stderr.isatty(),
-    )
+    try:
+        out = weld_on_cell(
+            recipe,
+            args.controller,
+            sc,
+            duration,
+            log_path,
+            config=config,
+            config_name=args.config or "",
+            faults=faults,
+            feedback=args.feedback,
+            stop=stop,
+            shadow=args.shadow,
+            switch_to=args.switch_to,
+            switch_at_s=switch_at,
+            live=not (args.quiet or args.json) and sys.stderr.isatty(),
+        )
+    except CellOpenError as exc:  # nothing moved: the loops never closed
+        raise CLIError(f"weld not started: {exc}") from None
     res = out.result
     metrics = res.metrics(out.scenario, recipe)
     shadow = shadow_summary(res.rows)

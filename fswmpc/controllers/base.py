@@ -94,6 +94,21 @@ class Controller(ABC):
     def step(self, t_s: float, meas: Measurement) -> StepResult:
         """Compute the command for this control instant."""
 
+    def follow(self, rpm: float, z_mm: float) -> None:
+        """The command the cell actually got this period, if not this controller's own.
+
+        Shadow mode and offline replays call it after each step: the controller's memory of its
+        last command (its rate limits, its model's inputs, its integrators' anti-windup) becomes
+        what was applied, so its next step answers "what would you send now" from the real state
+        instead of drifting on commands that never reached the cell.
+        """
+        self.rpm_last, self.z_last = rpm, z_mm
+        self._follow(rpm, z_mm)
+
+    def _follow(self, rpm: float, z_mm: float) -> None:
+        """Re-align internal state to an applied command (subclasses with state override it)."""
+        return None
+
     def _limit(self, rpm: float, z_mm: float) -> tuple[float, float, LimitFlags]:
         """Apply bounds and rate limits relative to the last command and remember it."""
         rpm, z_mm, flags = self.limiter.clamp(rpm, z_mm, self.rpm_last, self.z_last)

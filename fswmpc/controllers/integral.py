@@ -94,6 +94,9 @@ class IntegralController(Controller):
         e_T, e_F = self.errors(t_s, meas)
         return self.step_with_errors(t_s, e_T, e_F)
 
+    def _follow(self, rpm: float, z_mm: float) -> None:
+        self.law.track(rpm, z_mm, self.plan.temperature_loop, self.plan.force_loop)
+
     def step_with_errors(self, t_s: float, e_T: float, e_F: float) -> StepResult:
         """One step of the law on given errors (a Smith predictor feeds corrected ones)."""
         plan = self.plan

@@ -499,6 +499,7 @@ class MPCController(Controller):
         self.t0 = t_s
         self._k = 0
         self.obs.reset()
+        self._predict_pending = False
         self.fallback_law.start(self.rpm_last, self.z_last)
         self.closed = (plan.temperature_loop, plan.force_loop)
         self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
@@ -589,6 +590,9 @@ class MPCController(Controller):
         vec[n + qp.l_inf] = -np.inf
         vec[n + m + qp.u_inf] = np.inf
 
+    def _follow(self, rpm: float, z_mm: float) -> None:
+        self.fallback_law.track(rpm, z_mm, self.plan.temperature_loop, self.plan.force_loop)
+
     def step(self, t_s: float, meas: Measurement) -> StepResult:
         plan = self.plan
         self._k = k = int(round((t_s - self.t0) / self.Ts))
@@ -596,10 +600,12 @@ class MPCController(Controller):
         y[0] = plan.temperature(meas) - self.y0[0]
         y[1] = meas.F_N - self.y0[1]
         valid = None if (meas.tc_ok and meas.force_ok) else np.array([meas.tc_ok, meas.force_ok])
-        xa = self.obs.correct(y, valid)
         u_prev = self._u
         u_prev[0] = self.rpm_last - self.u0[0]
         u_prev[1] = self.z_last - self.u0[1]
+        if self._predict_pending:  # the observer takes the last command applied (own, or followed)
+            self.obs.predict(u_prev)
+        xa = self.obs.correct(y, valid)
         status = "ok"
         solve_ms = iterations = solver_status = None
         slack = (0.0, 0.0)
@@ -654,9 +660,7 @@ class MPCController(Controller):
             rpm, z = self.u0[0] + cmd[0], self.u0[1] + cmd[1]
         rpm, z, flags = self._limit(rpm, z)
         self.fallback_law.track(rpm, z, plan.temperature_loop, plan.force_loop)
-        u_prev[0] = rpm - self.u0[0]
-        u_prev[1] = z - self.u0[1]
-        self.obs.predict(u_prev)
+        self._predict_pending = True  # predicted at the next step, with what was applied
         if at_rate[0] or at_rate[1]:
             flags = LimitFlags(
                 flags.rpm_bound,

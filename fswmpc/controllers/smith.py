@@ -78,9 +78,15 @@ class SmithPredictor(IntegralController):
         self.fast.reset()
         self.u0[:] = (self.rpm_last, self.z_last)
         self.y0[:] = (self.plan.temperature(meas), meas.F_N)
+        self._advance_pending = False
 
     def step(self, t_s: float, meas: Measurement) -> StepResult:
         plan = self.plan
+        if self._advance_pending:  # the models take the last command applied (own, or followed)
+            self._u[0] = self.rpm_last - self.u0[0]
+            self._u[1] = self.z_last - self.u0[1]
+            self.delayed.advance(self._u)
+            self.fast.advance(self._u)
         y_d = self.delayed.output()
         y_f = self.fast.output()
         T_model_err = plan.temperature(meas) - self.y0[0] - y_d[0]  # what the model misses
@@ -88,9 +94,6 @@ class SmithPredictor(IntegralController):
         e_T = plan.T_ref.value(t_s) - self.y0[0] - (T_model_err + y_f[0])
         e_F = plan.F_ref.value(t_s) - self.y0[1] - (F_model_err + y_f[1])
         res = self.step_with_errors(t_s, e_T, e_F)
-        self._u[0] = res.rpm_cmd - self.u0[0]
-        self._u[1] = res.z_cmd_mm - self.u0[1]
-        self.delayed.advance(self._u)
-        self.fast.advance(self._u)
+        self._advance_pending = True  # advanced at the next step, with what was applied
         res.terms.update(T_model_err_degC=float(T_model_err), F_model_err_N=float(F_model_err))
         return res

@@ -320,7 +320,7 @@ def run_weld(
                     shadow_.start(t, meas, plan)
                     first_shadow = False
                 was_on = not shadow_.off
-                extra["rpm_shadow"], extra["z_shadow_mm"], extra["shadow_status"] = shadow_.step(t, meas)
+                extra["rpm_shadow"], extra["z_shadow_mm"], extra["shadow_status"] = shadow_.step(t, meas, (rpm, z))
                 if was_on and shadow_.off:
                     event = f"{event}; {shadow_.off}" if event else shadow_.off
             rec.period(t, t_cmd, meas, st, rpm, z, step_status, verdict.action, event, sup.state, **extra)

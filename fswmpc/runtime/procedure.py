@@ -21,6 +21,7 @@ from pathlib import Path
 
 from fswmpc.controllers import make_controller
 from fswmpc.drivers.config import CellConfig
+from fswmpc.drivers.interfaces import DriverError
 from fswmpc.loop import plan_for
 from fswmpc.recipe import Recipe
 from fswmpc.runtime.cellio import StopRequest
@@ -79,6 +80,10 @@ def shadow_summary(rows: list[dict]) -> dict | None:
     }
 
 
+class CellOpenError(RuntimeError):
+    """The cell's devices could not be opened; no weld was started (the message names the device)."""
+
+
 @dataclass(frozen=True)
 class WeldOutcome:
     result: WeldResult
@@ -119,16 +124,13 @@ def weld_on_cell(
         if config is None:
             from fswmpc.drivers.virtual.cell import VirtualCell, VirtualOptions
 
-            virtual = stack.enter_context(
-                VirtualCell(
-                    recipe,
-                    sc,
-                    faults=faults,
-                    options=VirtualOptions(approach_s=approach_s, traverse_s=duration_s + 1.0),
-                )
-            )
-            config = virtual.cell_config()
             where = "virtual cell"
+            opts = VirtualOptions(approach_s=approach_s, traverse_s=duration_s + 1.0)
+            try:
+                virtual = stack.enter_context(VirtualCell(recipe, sc, faults=faults, options=opts))
+            except RuntimeError as exc:  # its Modbus server did not come up
+                raise CellOpenError(f"cannot start the virtual cell: {exc}") from exc
+            config = virtual.cell_config()
         else:
             where = config_name or "cell"
         log = stack.enter_context(WeldLogWriter(log_path))
@@ -146,7 +148,11 @@ def weld_on_cell(
             cell_file=config_name or None,
             faults=[dataclasses.asdict(f) for f in faults],
         )
-        cell = stack.enter_context(DriverCell(config, feedback=feedback))
+        try:
+            cell = stack.enter_context(DriverCell(config, feedback=feedback))
+        except (DriverError, OSError) as exc:  # nothing has moved: the loops never closed
+            finish_manifest(log_path, manifest, "not started", f"{type(exc).__name__}: {exc}", 2)
+            raise CellOpenError(f"cannot open the drivers of the {where}: {exc}") from exc
         view = None
         if live:
             from fswmpc.runtime.live import LiveView

@@ -57,13 +57,19 @@ class Replay:
     status: list[str]
 
 
-def replay(controller: Controller, rows: list[dict[str, str]], plan: Plan) -> Replay:
-    """Start ``controller`` on the first logged period and step it on every one after."""
+def replay(controller: Controller, rows: list[dict[str, str]], plan: Plan, follow: bool = True) -> Replay:
+    """Start ``controller`` on the first logged period and step it on every one after.
+
+    With ``follow`` (shadow mode's way) the controller follows the logged commands after each
+    step, as if it had been watching the weld; without, it is fed only the measurements.
+    """
     meas = [measurement_of(r) for r in rows]
     controller.start(meas[0].t_s, meas[0], plan)
     rpm, z, status = [], [], []
-    for m in meas:
+    for m, row in zip(meas, rows, strict=True):
         res = controller.step(m.t_s, m)
+        if follow:
+            controller.follow(_f(row["rpm_cmd"]), _f(row["z_cmd_mm"]))
         rpm.append(res.rpm_cmd)
         z.append(res.z_cmd_mm)
         status.append(res.status)
