@@ -1,7 +1,18 @@
-"""The live closed-loop weld: control loop, safety supervisor and a log that loses nothing.
+"""The live closed-loop weld: loop, supervisor, exit sequence, watchdog, log, report.
 
-The runtime drives a controller through :class:`fswmpc.loop.ControlLoop`, the
-same object the simulator uses, over an injected cell I/O (the real or the
-virtual cell through the drivers, or the simulated cell directly) and an
-injected clock (wall clock for a weld, virtual clock for tests).
+* :mod:`~fswmpc.runtime.loop` -- :func:`run_weld`: prepare, arm, then every period measure,
+  supervise, step, send, log; every way out through the one exit sequence.
+* :mod:`~fswmpc.runtime.cellio` -- what the loop needs from a cell (:class:`CellIO`), the clocks,
+  the operator's stop request, and the simulated cell behind the same interface.
+* :mod:`~fswmpc.runtime.supervisor`, :mod:`~fswmpc.runtime.safety` -- the latched supervisor and
+  its rule table (docs/safety.md).
+* :mod:`~fswmpc.runtime.exit`, :mod:`~fswmpc.runtime.watchdog` -- the safe stop and the loop watchdog.
+* :mod:`~fswmpc.runtime.procedure` -- the weld procedure of ``fswmpc weld`` (drivers, virtual
+  cell, signals, manifest, live view).
+* :mod:`~fswmpc.runtime.log`, :mod:`~fswmpc.runtime.manifest`, :mod:`~fswmpc.runtime.report`,
+  :mod:`~fswmpc.runtime.replay` -- the weld log, its run manifest, ``fswmpc report`` and replays.
+* :mod:`~fswmpc.runtime.live` -- the operator's live terminal view.
+
+The cell I/O and the clock are injected, so the same loop welds on the real cell (drivers +
+wall clock), against the virtual cell, or in virtual time on the simulated cell in tests.
 """
