@@ -52,7 +52,7 @@ class CommandLimiter:
         rate holds per wall second (never a burst)."""
         L = self.limits
         d_rpm, d_z = self.d_rpm, self.d_z
-        if dt_s is not None and dt_s < self.Ts:
+        if dt_s is not None and dt_s < self.Ts * (1.0 - 1e-9):  # (a period's round-off is a period)
             frac = max(dt_s, 0.0) / self.Ts
             d_rpm, d_z = d_rpm * frac, d_z * frac
         r_rate = min(max(rpm, prev_rpm - d_rpm), prev_rpm + d_rpm)

@@ -239,9 +239,15 @@ class SimResult:
     terms: list[dict[str, float]] = field(repr=False, default_factory=list)
     metrics: Metrics | None = None
     wall_s: float = 0.0
+    observed: tuple[tuple[float, str, str], ...] = ()  # what the supervisor would have done on a cell
 
     def to_json(self) -> dict:
-        return {"scenario": self.scenario.name, "controller": self.controller, "metrics": self.metrics.as_dict()}
+        return {
+            "scenario": self.scenario.name,
+            "controller": self.controller,
+            "metrics": self.metrics.as_dict(),
+            "supervisor_observed": [{"t_s": t, "action": a, "reason": why} for t, a, why in self.observed],
+        }
 
 
 def simulate(
@@ -252,55 +258,31 @@ def simulate(
     seed: int | None = None,
     feedback: str = "probe",
 ) -> SimResult:
-    """Run ``controller`` on ``scenario`` in the simulated cell and compute the metrics."""
+    """Run ``controller`` on ``scenario`` in the simulated cell and compute the metrics.
+
+    The run goes through the live weld's loop (:func:`fswmpc.runtime.loop.run_weld`) on the
+    simulated cell in virtual time, with the supervisor observing: the result's ``observed``
+    says what it would have done on a cell, and the exit sequence runs at the end as it would.
+    """
+    from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
+    from fswmpc.runtime.loop import run_weld
+
     wall0 = time.perf_counter()
     ctrl = make_controller(controller, recipe) if isinstance(controller, str) else controller
     cell = SimulatedCell(recipe, scenario, seed=seed)
-    loop = ControlLoop(ctrl, recipe)
-    Ts = recipe.control_period_s
-    n = int(round(scenario.duration_s / Ts))
-    tr = {name: np.zeros(n) for name in TRACE_FIELDS}
-    statuses: list[str] = []
-    terms: list[dict[str, float]] = []
+    clock = VirtualClock()
     plan = plan_for(scenario, recipe, feedback)
-    T_ref = plan.T_ref(np.arange(n) * Ts)
-    F_ref = plan.F_ref(np.arange(n) * Ts)
-    for k in range(n):
-        t = k * Ts
-        cell.advance_to(t)
-        meas = cell.measure(t)
-        if k == 0:
-            loop.start(t, meas, plan)
-        tick = loop.tick(t, meas)
-        cell.command(t, tick.rpm_cmd, tick.z_cmd_mm)
-        res = tick.result
-        kk = cell.k - 1
-        row = (
-            t,
-            T_ref[k],
-            F_ref[k],
-            plan.temperature(meas),
-            meas.T_probe_degC,
-            meas.T_shoulder_degC,
-            meas.F_N,
-            tick.rpm_cmd,
-            tick.z_cmd_mm,
-            res.rpm_cmd,
-            res.z_cmd_mm,
-            meas.rpm_applied,
-            meas.z_applied_mm,
-            cell.op.T_degC + cell.T_dev[kk],
-            cell.op.F_N + cell.F_dev[kk],
-            tick.step_ms,
-            np.nan if res.solve_ms is None else res.solve_ms,
-            float(tick.guard_acted),
-            float(res.status == "fallback"),
-        )
-        for name, value in zip(TRACE_FIELDS, row, strict=True):
-            tr[name][k] = value
-        statuses.append(res.status)
-        terms.append(res.terms)
-    result = SimResult(scenario, ctrl.name, recipe, tr, cell, statuses, terms)
+    run = run_weld(
+        recipe, ctrl, SimulatedIO(cell, clock), plan, scenario.duration_s, clock=clock, supervise="observe"
+    )
+    if run.status != "completed":
+        raise RuntimeError(f"simulation of {scenario.name} stopped: {run.reason}\n{run.error}")
+    rows = run.rows
+    tr = {name: np.array([float(r.get(name, np.nan)) for r in rows]) for name in TRACE_FIELDS}
+    result = SimResult(
+        scenario, ctrl.name, recipe, tr, cell, [r["status"] for r in rows], [r.get("terms", {}) for r in rows]
+    )
+    result.observed = run.observed
     result.metrics = compute_metrics(result)
     result.wall_s = time.perf_counter() - wall0
     return result

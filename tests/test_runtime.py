@@ -502,3 +502,27 @@ def test_a_failing_shadow_never_touches_the_weld(recipe):
     assert [r["rpm_cmd"] for r in shadowed.rows] == [r["rpm_cmd"] for r in res.rows]
     off = [r for r in shadowed.rows if "shadow broken switched off" in r["event"]]
     assert len(off) == 1 and off[0]["t_s"] == pytest.approx(1.0)
+
+
+def test_simulation_runs_the_live_loop_and_shows_what_the_supervisor_would_do(recipe):
+    from fswmpc.loop import simulate
+
+    sc = SCENARIOS["corner"].with_loops("force")  # the plunge runaway of Fig. 3
+    sim = simulate(recipe, sc, "integral")
+    clock = VirtualClock()
+    live = run_weld(
+        recipe,
+        make_controller("integral", recipe),
+        SimulatedIO(SimulatedCell(recipe, sc), clock),
+        plan_for(sc, recipe),
+        sc.duration_s,
+        clock=clock,
+        supervise="observe",
+    )
+    # the same loop: the simulator's trace is the live loop's, command for command
+    assert np.array_equal(sim.trace["rpm_cmd"], [r["rpm_cmd"] for r in live.rows])
+    assert np.array_equal(sim.trace["z_cmd_mm"], [r["z_cmd_mm"] for r in live.rows])
+    # observed, not enforced: the run went on, and says where a cell would have degraded, then aborted
+    actions = [(a, why.split()[0]) for _, a, why in sim.observed]
+    assert ("degrade", "P04") in actions and actions[-1] == ("abort", "P03")
+    assert len(sim.trace["t_s"]) == round(sc.duration_s / recipe.control_period_s)

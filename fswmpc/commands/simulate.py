@@ -107,6 +107,10 @@ def run(args) -> int:
     for k, v in res.metrics.as_dict().items():
         if v is not None:
             print(f"  {k:<22} {v:.4g}" if isinstance(v, float) else f"  {k:<22} {v}")
+    for t, action, why in res.observed[:10]:
+        print(f"  on a cell the supervisor would {action} at {t:.2f} s: {why}")
+    if len(res.observed) > 10:
+        print(f"  ... and {len(res.observed) - 10} more supervisor decisions")
     for name, path in (("plot", args.plot), ("log", args.log)):
         if path:
             print(f"{name}: {path}")

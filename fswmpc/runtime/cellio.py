@@ -12,7 +12,6 @@ their acknowledgement, because the loops no longer run then.
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Protocol
 
@@ -191,4 +190,7 @@ class SimulatedIO:
         return ""
 
     def extras(self) -> dict[str, float]:
-        return {"ack_ms": 0.0, "torque_Nm": math.nan}
+        """What only a simulated cell knows: the true (noise-free, unfiltered) outputs now."""
+        c = self.cell
+        kk = c.k - 1
+        return {"ack_ms": 0.0, "T_true_degC": c.op.T_degC + c.T_dev[kk], "F_true_N": c.op.F_N + c.F_dev[kk]}

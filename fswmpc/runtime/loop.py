@@ -40,7 +40,7 @@ from fswmpc.runtime.cellio import (
 from fswmpc.runtime.exit import ExitSequence, ExitStep
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.safety import reason as rule_reason
-from fswmpc.runtime.supervisor import Supervisor
+from fswmpc.runtime.supervisor import Supervisor, Verdict
 from fswmpc.runtime.watchdog import LoopWatchdog
 from fswmpc.scenarios import Scenario
 
@@ -56,6 +56,7 @@ __all__ = [
 ]
 
 EXIT_STATUS = {"completed": 0, "aborted": 1, "interrupted": 130}
+_CONTINUE = Verdict("continue")
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,7 @@ class WeldResult:
     events: tuple[tuple[float, str, str], ...] = ()  # supervisor state changes (t, state, why)
     error: str = ""  # traceback of an unexpected exception (the weld was stopped safely)
     clock_t0: float = math.nan  # the clock's reading at loop time 0 (the first period)
+    observed: tuple[tuple[float, str, str], ...] = ()  # supervise="observe": (t, action, why) it would have
 
     @property
     def exit_ok(self) -> bool:
@@ -198,6 +200,7 @@ def run_weld(
     switch_to: Controller | None = None,
     switch_at_s: float | None = None,
     on_period=None,
+    supervise: str = "enforce",
 ) -> WeldResult:
     """Weld for ``duration_s`` of traverse, or until the supervisor, the operator or an error stops it.
 
@@ -206,7 +209,13 @@ def run_weld(
     from the active controller at loop time ``switch_at_s`` (bumpless; during a hold, at the
     resume); if it is the shadow's kind, the shadow ends there. ``on_period(row)`` is called with
     every logged period (e.g. the operator's live view; it must only store the row).
+    ``supervise="observe"`` (the simulator's way) records what the supervisor would have done
+    (``WeldResult.observed``) but never holds, degrades or stops the run, and the controller
+    has no step budget, so a simulation is the same on any machine.
     """
+    if supervise not in ("enforce", "observe"):
+        raise ValueError(f"supervise must be 'enforce' or 'observe', not {supervise!r}")
+    observing = supervise == "observe"
     clock = clock or WallClock()
     if watchdog is None:
         watchdog = bool(getattr(clock, "wall", False))
@@ -214,7 +223,8 @@ def run_weld(
     stop = stop or StopRequest()
     p = recipe.supervisor
     Ts = recipe.control_period_s
-    loop = ControlLoop(controller, recipe, step_budget_s=p.step_budget_s, overrun_max=p.overrun_max)
+    budget = None if observing else p.step_budget_s
+    loop = ControlLoop(controller, recipe, step_budget_s=budget, overrun_max=p.overrun_max)
     shadow_ = Shadow(shadow, p.step_budget_s, p.overrun_max) if shadow is not None else None
     if (switch_to is None) != (switch_at_s is None):
         raise ValueError("switch_to and switch_at_s go together")
@@ -226,6 +236,7 @@ def run_weld(
 
     exit_seq = ExitSequence(recipe, io, clock, t0, on_step=rec.exit_step)
     status, why, ramp_down = "aborted", "", False
+    observed = []
     error = ""
     holds = degraded = overruns = skipped = 0
     max_ms = 0.0
@@ -244,12 +255,18 @@ def run_weld(
         t = now()
         meas, st = io.measure(t), io.status()
         verdict = sup.arm(t, meas, st)
-        if verdict.action != "continue":
-            raise CellNotReady(verdict.text)
+        observed: list[tuple[float, str, str]] = []
+        sup_live = verdict.action == "continue"
+        last_seen: tuple = ("continue", ())
+        if not sup_live:
+            if not observing:
+                raise CellNotReady(verdict.text)
+            observed.append((t, "abort", verdict.text))
         loop.start(t, meas, plan)
         if watchdog:
             wd = LoopWatchdog(p.watchdog_s, on_watchdog).start()
-        next_t = clock.now()
+        k_next = 0  # periods on the grid t0 + k Ts (exact multiples: no drift of the set-point times)
+        next_t = t0
         last_cmd: float | None = None
         holding = False
         first = first_shadow = True
@@ -267,7 +284,17 @@ def run_weld(
                 break
             w0 = time.perf_counter()
             meas, st = io.measure(t), io.status()
-            verdict = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
+            if observing:
+                if sup_live:
+                    seen = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
+                    key = (seen.action, seen.codes)
+                    if key != last_seen and seen.action != "continue":  # each change of decision, once
+                        observed.append((t, seen.action, seen.text))
+                    last_seen = key
+                    sup_live = seen.action != "abort"
+                verdict = _CONTINUE
+            else:
+                verdict = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
             event = "start" if first else ""
             if verdict.action == "abort":
                 status, why, ramp_down = "aborted", verdict.text, verdict.ramp_down
@@ -301,6 +328,9 @@ def run_weld(
                 if tick.degraded and step_status != "fallback" and tick.degraded not in verdict.text:
                     event = event or tick.degraded
                 extra = {
+                    "rpm_ctrl": tick.result.rpm_cmd,
+                    "z_ctrl_mm": tick.result.z_cmd_mm,
+                    "terms": tick.result.terms,
                     "step_ms": tick.step_ms,
                     "solve_ms": math.nan if tick.result.solve_ms is None else tick.result.solve_ms,
                     "guard_acted": float(tick.guard_acted),
@@ -326,13 +356,15 @@ def run_weld(
             rec.period(t, t_cmd, meas, st, rpm, z, step_status, verdict.action, event, sup.state, **extra)
             if wd is not None:
                 wd.beat()
-            next_t += Ts
+            k_next += 1
+            next_t = t0 + k_next * Ts
             late = clock.now() - next_t
             if late > 0:  # C03: skip the periods missed, resume on the grid (never closer than Ts)
                 overruns += 1
                 missed = int(late // Ts) + 1
                 skipped += missed
-                next_t += missed * Ts
+                k_next += missed
+                next_t = t0 + k_next * Ts
     except CellNotReady as exc:
         if stop.requested:
             status, why = "interrupted", rule_reason("S02", f"{stop.reason} before the loops closed")
@@ -375,4 +407,5 @@ def run_weld(
         tuple(sup.events),
         error,
         t0,
+        tuple(observed),
     )
