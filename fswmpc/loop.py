@@ -14,8 +14,6 @@ import math
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from fswmpc.controllers import Controller, Plan, StepResult, make_controller
 from fswmpc.limits import CommandLimiter
 from fswmpc.measurement import Measurement
@@ -23,6 +21,7 @@ from fswmpc.metrics import Metrics, compute_metrics
 from fswmpc.models.cell import SimulatedCell
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
+from fswmpc.trace import Trace
 
 
 @dataclass(frozen=True)
@@ -233,7 +232,7 @@ class SimResult:
     scenario: Scenario
     controller: str
     recipe: Recipe
-    trace: dict[str, np.ndarray]
+    trace: Trace
     cell: SimulatedCell
     statuses: list[str]
     terms: list[dict[str, float]] = field(repr=False, default_factory=list)
@@ -272,13 +271,11 @@ def simulate(
     cell = SimulatedCell(recipe, scenario, seed=seed)
     clock = VirtualClock()
     plan = plan_for(scenario, recipe, feedback)
-    run = run_weld(
-        recipe, ctrl, SimulatedIO(cell, clock), plan, scenario.duration_s, clock=clock, supervise="observe"
-    )
+    run = run_weld(recipe, ctrl, SimulatedIO(cell, clock), plan, scenario.duration_s, clock=clock, supervise="observe")
     if run.status != "completed":
         raise RuntimeError(f"simulation of {scenario.name} stopped: {run.reason}\n{run.error}")
     rows = run.rows
-    tr = {name: np.array([float(r.get(name, np.nan)) for r in rows]) for name in TRACE_FIELDS}
+    tr = Trace.from_rows(rows, scenario, recipe, ctrl.name, names=TRACE_FIELDS)
     result = SimResult(
         scenario, ctrl.name, recipe, tr, cell, [r["status"] for r in rows], [r.get("terms", {}) for r in rows]
     )

@@ -66,11 +66,11 @@ def step_time_constants(t: np.ndarray, y: np.ndarray, ref: np.ndarray, min_step:
     return out
 
 
-def compute_metrics(result) -> Metrics:
-    """Metrics of a :class:`fswmpc.loop.SimResult` (or anything with the same trace)."""
-    tr = result.trace
-    sc = result.scenario
-    recipe = result.recipe
+def compute_metrics(run) -> Metrics:
+    """Metrics of a :class:`fswmpc.trace.Trace` (or of a result that carries one as ``trace``)."""
+    tr = run if hasattr(run, "scenario") and not hasattr(run, "trace") else run.trace
+    sc = tr.scenario
+    recipe = tr.recipe
     Ts = recipe.control_period_s
     t = tr["t_s"]
     win = t >= sc.settle_s

@@ -57,18 +57,24 @@ def runs(tmp_path_factory):
             "6",
         ],
     }
-    procs = {k: (_popen(*a, "--log", str(tmp / f"{k}.csv")), tmp / f"{k}.csv") for k, a in specs.items()}
-    # the signals go in during the traverse: once the log has its first periods
-    for key, sig in (("sigint", signal.SIGINT), ("sigterm", signal.SIGTERM), ("kill", signal.SIGKILL)):
-        proc, log = procs[key]
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and (not log.exists() or log.read_text().count("\n") < 20):
-            time.sleep(0.05)
-        proc.send_signal(sig)
     out = {}
-    for k, (p, log) in procs.items():
-        stdout, stderr = p.communicate(timeout=120)
-        out[k] = (p.returncode, stdout, stderr, log)
+    # two waves of at most four welds: each runs its own virtual cell, and a 2-core machine
+    # shared by seven of them starves their sensor streams (holds and aborts that are load)
+    waves = (("main", "faulted", "shadow", "short"), ("sigint", "sigterm", "kill"))
+    for wave in waves:
+        procs = {k: (_popen(*specs[k], "--log", str(tmp / f"{k}.csv")), tmp / f"{k}.csv") for k in wave}
+        # the signals go in during the traverse: once the log has its first periods
+        for key, sig in (("sigint", signal.SIGINT), ("sigterm", signal.SIGTERM), ("kill", signal.SIGKILL)):
+            if key not in procs:
+                continue
+            proc, log = procs[key]
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline and (not log.exists() or log.read_text().count("\n") < 20):
+                time.sleep(0.05)
+            proc.send_signal(sig)
+        for k, (p, log) in procs.items():
+            stdout, stderr = p.communicate(timeout=120)
+            out[k] = (p.returncode, stdout, stderr, log)
     return out
 
 

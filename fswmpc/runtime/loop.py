@@ -22,8 +22,6 @@ import time
 import traceback
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from fswmpc.controllers import Controller, Plan
 from fswmpc.loop import ControllerFailed, ControlLoop, Shadow
 from fswmpc.measurement import CellStatus, Measurement
@@ -43,6 +41,7 @@ from fswmpc.runtime.safety import reason as rule_reason
 from fswmpc.runtime.supervisor import Supervisor, Verdict
 from fswmpc.runtime.watchdog import LoopWatchdog
 from fswmpc.scenarios import Scenario
+from fswmpc.trace import Trace
 
 __all__ = [
     "CellIO",
@@ -84,22 +83,14 @@ class WeldResult:
     def exit_code(self) -> int:
         return EXIT_STATUS[self.status]
 
-    def trace(self) -> dict[str, np.ndarray]:
-        """The numeric columns of ``rows`` as arrays (the trace the metrics read)."""
-        keys = [k for k, v in self.rows[0].items() if isinstance(v, int | float)] if self.rows else []
-        return {k: np.array([float(r[k]) for r in self.rows]) for k in keys}
+    def trace(self, scenario: Scenario | None = None, recipe: Recipe | None = None) -> Trace:
+        """This weld's :class:`~fswmpc.trace.Trace` (the one record the metrics, plots and reports read)."""
+        return Trace.from_rows(self.rows, scenario, recipe)
 
     def metrics(self, scenario: Scenario, recipe: Recipe):
         """The simulator's metrics (:mod:`fswmpc.metrics`) of this weld's trace; None if it ended
         before the scenario's settling window was over (nothing to measure)."""
-        from types import SimpleNamespace
-
-        from fswmpc.metrics import compute_metrics
-
-        tr = self.trace()
-        if not tr or np.count_nonzero(tr["t_s"] >= scenario.settle_s) < 2:
-            return None
-        return compute_metrics(SimpleNamespace(trace=tr, scenario=scenario, recipe=recipe))
+        return self.trace(scenario, recipe).metrics()
 
 
 class _Recorder:

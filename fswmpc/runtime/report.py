@@ -13,12 +13,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
 from fswmpc.runtime.manifest import ManifestError, read_manifest, recipe_of, scenario_of
 from fswmpc.runtime.procedure import shadow_summary
+from fswmpc.trace import Trace
 
 _NUMERIC = (
     *("t_s", "t_cmd_s", "rpm_cmd", "z_cmd_mm", "T_degC", "T_ref_degC", "F_N", "F_ref_N"),
@@ -79,17 +79,14 @@ def weld_report(log_path: str | Path) -> WeldReport:
     manifest = read_manifest(path)
     recipe = recipe_of(manifest)
     Ts = recipe.control_period_s
-    tr = {k: np.array([_float(r[k]) for r in periods]) for k in _NUMERIC}
+    sc = scenario_of(manifest, recipe)
+    trace = Trace.from_log(path, sc, recipe, manifest.get("controller", ""))
+    tr = {k: trace[k] if k in trace else np.full(len(periods), np.nan) for k in _NUMERIC}
     gaps = np.diff(tr["t_s"]) if len(periods) > 1 else np.zeros(0)
     late = int(np.count_nonzero(gaps > 1.5 * Ts))
     skipped = int(np.sum(np.maximum(np.round(gaps / Ts) - 1, 0)))
-    metrics = None
-    if periods:
-        sc = scenario_of(manifest, recipe)
-        if np.count_nonzero(tr["t_s"] >= sc.settle_s) >= 2:
-            from fswmpc.metrics import compute_metrics
-
-            metrics = compute_metrics(SimpleNamespace(trace=tr, scenario=sc, recipe=recipe)).as_dict()
+    m = trace.metrics() if periods else None
+    metrics = m.as_dict() if m is not None else None
     shadow_rows = [
         {
             "rpm_cmd": _float(r["rpm_cmd"]),
