@@ -13,6 +13,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from fswmpc.controllers import Controller, Plan, StepResult, make_controller
 from fswmpc.limits import CommandLimiter
@@ -256,14 +257,17 @@ def simulate(
     *,
     seed: int | None = None,
     feedback: str = "probe",
+    log: str | Path | None = None,
 ) -> SimResult:
     """Run ``controller`` on ``scenario`` in the simulated cell and compute the metrics.
 
     The run goes through the live weld's loop (:func:`fswmpc.runtime.loop.run_weld`) on the
     simulated cell in virtual time, with the supervisor observing: the result's ``observed``
     says what it would have done on a cell, and the exit sequence runs at the end as it would.
+    ``log``: write the run's log with the live weld's writer (the same format; never overwritten).
     """
     from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
+    from fswmpc.runtime.log import WeldLogWriter
     from fswmpc.runtime.loop import run_weld
 
     wall0 = time.perf_counter()
@@ -271,7 +275,9 @@ def simulate(
     cell = SimulatedCell(recipe, scenario, seed=seed)
     clock = VirtualClock()
     plan = plan_for(scenario, recipe, feedback)
-    run = run_weld(recipe, ctrl, SimulatedIO(cell, clock), plan, scenario.duration_s, clock=clock, supervise="observe")
+    writer = WeldLogWriter(log) if log is not None else None
+    io = SimulatedIO(cell, clock)
+    run = run_weld(recipe, ctrl, io, plan, scenario.duration_s, clock=clock, log=writer, supervise="observe")
     if run.status != "completed":
         raise RuntimeError(f"simulation of {scenario.name} stopped: {run.reason}\n{run.error}")
     rows = run.rows

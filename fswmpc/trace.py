@@ -8,7 +8,7 @@ the scenario and the recipe they belong to. The loop's rows make one
 (:meth:`Trace.from_rows`, for the simulator and the live weld alike), a live
 weld's log reads back as one (:meth:`Trace.from_log`), and the metrics
 (:mod:`fswmpc.metrics`), the figures (:mod:`fswmpc.plots`), the simulator's
-log (:func:`fswmpc.logformat.write_sim_log`) and ``fswmpc report`` all read
+log (written for a simulation and a weld alike by :mod:`fswmpc.runtime.log`) and ``fswmpc report`` read
 it. It is a read-only mapping of column name to array.
 """
 

@@ -62,7 +62,8 @@ def test_simulate_json_plot_log(capsys, tmp_path):
     assert png.stat().st_size > 20_000
     with log.open() as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 800
+    periods = [r for r in rows if r["action"] not in ("exit", "end")]  # the weld log's own format
+    assert len(periods) == 800 and rows[-1]["action"] == "end"
     assert {"t_s", "rpm_cmd", "z_cmd_mm", "T_probe_degC", "T_shoulder_degC", "F_N"} <= set(rows[0])
 
 

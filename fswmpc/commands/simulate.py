@@ -91,15 +91,14 @@ def run(args) -> int:
         sc = prepared_scenario(args, recipe)
         controller, feedback = args.controller or "integral", args.feedback
     check_controller(controller)
-    res = simulate(recipe, sc, controller, seed=args.seed, feedback=feedback)
+    try:
+        res = simulate(recipe, sc, controller, seed=args.seed, feedback=feedback, log=args.log)
+    except FileExistsError as exc:  # LogExists: logs are never overwritten
+        raise CLIError(f"--log {args.log}: {exc.strerror}") from None
     if args.plot:
         from fswmpc.plots import plot_runs
 
         plot_runs([res], args.plot)
-    if args.log:
-        from fswmpc.logformat import write_sim_log
-
-        write_sim_log(res, args.log)
     if args.json:
         print_json(res.to_json())
         return 0
