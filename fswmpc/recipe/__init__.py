@@ -1,0 +1,278 @@
+"""The weld recipe: the one shared model and constraint description.
+
+Every controller, the simulator, the virtual cell and the live runtime read the
+process model (Table 1 of the paper), the operating point, the actuator limits
+and their own tuning from one recipe file (TOML). ``load_recipe()`` validates
+it completely before anything runs; a bad value is reported with the file, the
+``[section] key`` and what is allowed (:class:`fswmpc.schema.ConfigError`).
+
+Signals in the model are deviations from ``[operating_point]``; limits are
+absolute values of the commands sent to the robot.
+
+Beyond each field's bounds (see the ``doc`` of every field), the sections are
+checked against each other: the operating point inside ``[limits]``; the
+``[supervisor]`` limits against the operating point and the ``[weld]``
+set-points (T below ``T_degrade_degC`` below ``T_max_degC`` below the
+solidus, forces strictly between ``F_min_N`` and ``F_max_N``), ``z_clear_mm``
+shallower than ``z_min_mm``, ``step_budget_s`` below the control period,
+``watchdog_s`` at least two periods, ``unusable_window_s`` longer than
+``hold_timeout_s``; the MPC horizon beyond the delays and at most
+``MAX_HORIZON_PERIODS`` periods; the delays longer than the cell's latencies.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from fswmpc.recipe.controllers import CONTROLLER_PARAMS, IntegralParams, MPCParams, SmithParams
+from fswmpc.recipe.sections import (
+    DEFAULT_RECIPE_NAME,
+    MAX_DURATION_S,
+    MAX_HORIZON_PERIODS,
+    MAX_RPM,
+    MAX_Z_MM,
+    CellParams,
+    Limits,
+    ModelParams,
+    OperatingPoint,
+    WeldParams,
+    _check_schedule,
+    _require,
+)
+from fswmpc.recipe.supervisor import SupervisorParams
+from fswmpc.schema import MAX_TOML_BYTES, ConfigError, build, load_toml, read_user_file
+
+__all__ = [
+    "CONTROLLER_PARAMS",
+    "MAX_DURATION_S",
+    "MAX_HORIZON_PERIODS",
+    "MAX_RPM",
+    "MAX_Z_MM",
+    "CellParams",
+    "IntegralParams",
+    "Limits",
+    "MPCParams",
+    "ModelParams",
+    "OperatingPoint",
+    "Recipe",
+    "SmithParams",
+    "SupervisorParams",
+    "WeldParams",
+    "default_recipe_path",
+    "load_recipe",
+    "recipe_from_dict",
+    "recipe_text",
+]
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A validated recipe. ``plant`` is the simulated plant's model (mismatch studies)."""
+
+    model: ModelParams
+    operating_point: OperatingPoint
+    limits: Limits
+    controllers: dict[str, Any]
+    plant: ModelParams
+    cell: CellParams
+    weld: WeldParams
+    supervisor: SupervisorParams
+    source: str
+    raw: dict[str, Any] = dataclasses.field(repr=False, compare=False)
+
+    def controller(self, name: str) -> Any:
+        """Tuning of controller ``name`` (defaults where the recipe is silent)."""
+        try:
+            return self.controllers[name]
+        except KeyError:
+            raise KeyError(f"no controller section {name!r}; known: {', '.join(self.controllers)}") from None
+
+    @property
+    def control_period_s(self) -> float:
+        return 1.0 / self.cell.control_rate_hz
+
+
+def _check_supervisor(
+    sup: SupervisorParams, op: OperatingPoint, limits: Limits, cell: CellParams, weld: WeldParams, source: str
+) -> None:
+    """Cross-checks of [supervisor] against the operating point, the [weld] set-points and the cell."""
+    T_set = max(p[1] for p in weld.T_ref_degC)
+    F_lo = min(p[1] for p in weld.F_ref_N)
+    F_hi = max(p[1] for p in weld.F_ref_N)
+    # the highest temperature the weld asks for, and where it comes from
+    T_top, T_top_is = max(
+        (op.T_degC, f"the operating point ([operating_point] T_degC = {op.T_degC:g} degC)"),
+        (T_set, f"the highest temperature set-point ([weld] T_ref_degC: {T_set:g} degC)"),
+        key=lambda x: x[0],
+    )
+    where = "[supervisor] T_max_degC"
+    _require(
+        sup.T_max_degC > T_top,
+        source,
+        where,
+        f"{sup.T_max_degC:g} degC is not above {T_top_is}; allowed: {T_top:g} < T_max_degC < "
+        f"{cell.solidus_degC:g} degC (the solidus)",
+    )
+    _require(
+        T_top < sup.T_degrade_degC < sup.T_max_degC,
+        source,
+        "[supervisor] T_degrade_degC",
+        f"{sup.T_degrade_degC:g} degC is not between {T_top_is} and T_max_degC ({sup.T_max_degC:g} degC); "
+        f"allowed: {T_top:g} < T_degrade_degC < {sup.T_max_degC:g} degC",
+    )
+    _require(
+        sup.F_min_N < sup.F_max_N,
+        source,
+        "[supervisor] F_min_N",
+        f"{sup.F_min_N:g} N is not below F_max_N ({sup.F_max_N:g} N); allowed: F_min_N < F_max_N",
+    )
+    allowed = f"allowed: F_min_N < force set-points and operating point < F_max_N ({sup.F_min_N:g}..{sup.F_max_N:g} N)"
+    for value, what in ((op.F_N, "[operating_point] F_N"), (F_lo, "[weld] F_ref_N"), (F_hi, "[weld] F_ref_N")):
+        _require(
+            value < sup.F_max_N,
+            source,
+            "[supervisor] F_max_N",
+            f"{sup.F_max_N:g} N is not above {what} = {value:g} N; {allowed}",
+        )
+        _require(
+            value > sup.F_min_N,
+            source,
+            "[supervisor] F_min_N",
+            f"{sup.F_min_N:g} N is not below {what} = {value:g} N; {allowed}",
+        )
+    _require(
+        sup.z_clear_mm < limits.z_min_mm,
+        source,
+        "[supervisor] z_clear_mm",
+        f"{sup.z_clear_mm:g} mm is not shallower than [limits] z_min_mm ({limits.z_min_mm:g} mm); "
+        f"allowed: z_clear_mm < {limits.z_min_mm:g} mm",
+    )
+    Ts = 1.0 / cell.control_rate_hz
+    _require(
+        sup.step_budget_s < Ts,
+        source,
+        "[supervisor] step_budget_s",
+        f"{sup.step_budget_s:g} s is not below the control period ({Ts:g} s at [cell] control_rate_hz = "
+        f"{cell.control_rate_hz:g}); allowed: 0 < step_budget_s < {Ts:g} s",
+    )
+    _require(
+        sup.watchdog_s >= 2 * Ts,
+        source,
+        "[supervisor] watchdog_s",
+        f"{sup.watchdog_s:g} s is shorter than 2 control periods ({2 * Ts:g} s at [cell] control_rate_hz = "
+        f"{cell.control_rate_hz:g}); allowed: {2 * Ts:g} <= watchdog_s <= 5 s",
+    )
+    _require(
+        sup.unusable_window_s > sup.hold_timeout_s,
+        source,
+        "[supervisor] unusable_window_s",
+        f"{sup.unusable_window_s:g} s is not longer than hold_timeout_s ({sup.hold_timeout_s:g} s); "
+        f"allowed: {sup.hold_timeout_s:g} < unusable_window_s <= 60 s",
+    )
+
+
+def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
+    """Validate a parsed recipe table (see module docstring)."""
+    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"}
+    for key in data:
+        if key not in known:
+            raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
+    for required in ("model", "operating_point", "limits"):
+        if required not in data:
+            raise ConfigError(source, f"[{required}]", "missing required section")
+    model = build(ModelParams, data["model"], source, "model")
+    op = build(OperatingPoint, data["operating_point"], source, "operating_point")
+    limits = build(Limits, data["limits"], source, "limits")
+    L = limits
+    _require(L.rpm_min < L.rpm_max, source, "[limits] rpm_min", f"must be below rpm_max ({L.rpm_min} >= {L.rpm_max})")
+    z_problem = f"must be below z_max_mm ({L.z_min_mm} >= {L.z_max_mm})"
+    _require(L.z_min_mm < L.z_max_mm, source, "[limits] z_min_mm", z_problem)
+    _require(
+        L.rpm_min <= op.rpm <= L.rpm_max,
+        source,
+        "[operating_point] rpm",
+        f"{op.rpm} outside [limits] rpm_min..rpm_max ({L.rpm_min}..{L.rpm_max})",
+    )
+    _require(
+        L.z_min_mm <= op.z_mm <= L.z_max_mm,
+        source,
+        "[operating_point] z_mm",
+        f"{op.z_mm} outside [limits] z_min_mm..z_max_mm ({L.z_min_mm}..{L.z_max_mm})",
+    )
+    ctrl_tables = data.get("controller", {})
+    if not isinstance(ctrl_tables, dict):
+        raise ConfigError(source, "[controller]", "expected tables such as [controller.integral]")
+    for name in ctrl_tables:
+        if name not in CONTROLLER_PARAMS:
+            allowed = ", ".join(CONTROLLER_PARAMS)
+            raise ConfigError(source, f"[controller.{name}]", f"unknown controller; allowed: {allowed}")
+    controllers = {
+        name: build(cls, ctrl_tables.get(name, {}), source, f"controller.{name}")
+        for name, cls in CONTROLLER_PARAMS.items()
+    }
+    plant_table = data.get("plant", {})
+    if not isinstance(plant_table, dict):
+        raise ConfigError(source, "[plant]", "expected a table of [model] keys")
+    fields = {f.name: f for f in dataclasses.fields(ModelParams)}
+    for key in plant_table:
+        if key not in fields:
+            raise ConfigError(source, f"[plant] {key}", f"unknown key; [plant] takes [model] keys: {', '.join(fields)}")
+    plant = build(ModelParams, {**data["model"], **plant_table}, source, "plant")
+    cell = build(CellParams, data.get("cell", {}), source, "cell")
+    soft_ok = cell.soften_onset_degC < cell.solidus_degC
+    _require(soft_ok, source, "[cell] soften_onset_degC", "must be below solidus_degC")
+    _require(
+        cell.robot_rate_hz <= cell.control_rate_hz,
+        source,
+        "[cell] robot_rate_hz",
+        "the robot cannot apply commands faster than they are sent (control_rate_hz)",
+    )
+    weld = build(WeldParams, data.get("weld", {}), source, "weld")
+    _check_schedule(weld.T_ref_degC, source, "[weld] T_ref_degC")
+    _check_schedule(weld.F_ref_N, source, "[weld] F_ref_N")
+    if weld.settle_s >= weld.duration_s:
+        raise ConfigError(source, "[weld] settle_s", "must be shorter than duration_s")
+    supervisor = build(SupervisorParams, data.get("supervisor", {}), source, "supervisor")
+    _require(
+        supervisor.T_max_degC < cell.solidus_degC,
+        source,
+        "[supervisor] T_max_degC",
+        f"must be below the solidus ([cell] solidus_degC = {cell.solidus_degC:g})",
+    )
+    _check_supervisor(supervisor, op, limits, cell, weld, source)
+    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data)
+    for params in controllers.values():  # cross-field checks of controller sections
+        if hasattr(params, "check"):
+            params.check(recipe, source)
+    # Imported here: the delay budget lives with the simulated cell, one place.
+    from fswmpc.models.cell import delay_budget
+
+    for loop in ("T", "F"):
+        budget = delay_budget(recipe, loop, which="plant")
+        if budget.transport_s <= 0:
+            raise ConfigError(
+                source,
+                f"[plant] Td_{loop}" if f"Td_{loop}" in plant_table else f"[model] Td_{loop}",
+                f"{getattr(plant, 'Td_' + loop)} s is shorter than the cell's fixed latencies "
+                f"({budget.fixed_s:.3f} s: link, robot update, filter); increase it or reduce [cell] latencies",
+            )
+    return recipe
+
+
+def default_recipe_path() -> Path:
+    return Path(str(resources.files("fswmpc") / "data" / DEFAULT_RECIPE_NAME))
+
+
+def load_recipe(path: str | Path | None = None) -> Recipe:
+    """Load and validate a recipe; ``None`` gives the paper's recipe shipped with fswmpc."""
+    path = default_recipe_path() if path is None else Path(path)
+    return recipe_from_dict(load_toml(path), str(path))
+
+
+def recipe_text(path: str | Path | None = None) -> str:
+    path = default_recipe_path() if path is None else Path(path)
+    return read_user_file(path, "TOML", MAX_TOML_BYTES)

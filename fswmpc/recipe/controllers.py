@@ -1,0 +1,186 @@
+"""The controllers' sections of a recipe: ``[controller.integral]``, ``[controller.smith]``,
+``[controller.mpc]``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+from fswmpc.recipe.sections import MAX_HORIZON_PERIODS, _require
+from fswmpc.schema import ConfigError, spec
+
+if TYPE_CHECKING:
+    from fswmpc.recipe import Recipe
+
+
+@dataclass(frozen=True)
+class IntegralParams:
+    """The paper's decoupled integral controller (section 3.4)."""
+
+    section: ClassVar[str] = "integral"
+
+    Kc_T: float = spec(20.0, unit="rpm/(degC s)", doc="temperature integral gain", ge=0)
+    Kc_F: float = spec(0.001, unit="mm/(N s)", doc="force integral gain", ge=0)
+    Khat_W: float = spec(250.0, unit="rpm/mm", doc="static decoupling z* -> w* (Kp_W K_F)")
+    Khat_Z: float = spec(0.0, unit="mm/rpm", doc="static decoupling w* -> z*")
+
+    def check(self, recipe: Recipe, source: str) -> None:
+        _require(
+            abs(self.Khat_W * self.Khat_Z) < 1.0,
+            source,
+            f"[controller.{self.section}] Khat_Z",
+            "|Khat_W * Khat_Z| must be < 1 for the decoupling to be invertible",
+        )
+
+
+@dataclass(frozen=True)
+class SmithParams(IntegralParams):
+    """Smith predictor around the paper's decoupled integral law.
+
+    The law acts on the error corrected by the recipe's model,
+    e = r - (y_meas - y_model_delayed + y_model_delay_free), so the loop sees
+    (nominally) no transport delay and the gains can rise above the paper's,
+    up to what the resonance and the model mismatch tolerate: the defaults
+    keep >= 6 dB gain margin on the delay-free loops and stay stable for the
+    plant at +-30 % gains, +-25 % delays and +-30 % natural frequency.
+    """
+
+    section: ClassVar[str] = "smith"
+
+    Kc_T: float = spec(75.0, unit="rpm/(degC s)", doc="temperature integral gain (delay-free loop)", ge=0)
+    Kc_F: float = spec(0.0016, unit="mm/(N s)", doc="force integral gain (delay-free loop)", ge=0)
+
+
+@dataclass(frozen=True)
+class MPCParams:
+    """Delay-aware model-predictive controller (see :mod:`fswmpc.controllers.mpc`).
+
+    Every cost term is normalised by a physical scale, so weights are
+    dimensionless and comparable: per step of the horizon
+    weight_T ((T - T*)/T_scale)^2 + weight_F ((F - F*)/F_scale)^2
+    + weight_move_rpm (dw*/(rpm_rate Ts))^2 + weight_move_z (dz*/(z_rate Ts))^2,
+    i.e. an error of one scale costs as much as a move at the full rate limit
+    when the weights are equal. Moves are counted relative to reference moves:
+    those a static inverse of the model makes to follow the previewed
+    set-points (spread over ``ref_smoothing_s``) plus the drift the estimated
+    disturbance slope asks for. Following the preview and ramps thus costs
+    little, and the move weights damp only feedback corrections, which is what
+    keeps the loop stable under model mismatch (gains +-30 %, delays +-25 %,
+    natural frequency +-30 %).
+    Output ceilings are soft (one slack per output in units of its scale,
+    quadratic penalty: a linear one would dominate the QP's scaling and slow
+    OSQP down tenfold); bounds and rate limits of the commands are hard.
+    """
+
+    horizon_s: float = spec(
+        2.0,
+        unit="s",
+        doc=f"prediction horizon (must exceed the longer delay; at most {MAX_HORIZON_PERIODS} control periods)",
+        gt=0,
+        le=10,
+    )
+    move_blocks: int = spec(
+        10,
+        doc="distinct moves (blocks of growing length) over the horizon minus the longer delay; 0 = one per period",
+        ge=0,
+    )
+    T_scale_degC: float = spec(10.0, unit="degC", doc="temperature error scale (the paper's +-10 degC band)", gt=0)
+    F_scale_N: float = spec(250.0, unit="N", doc="force error scale (the force band of the metrics)", gt=0)
+    weight_T: float = spec(1.0, doc="weight of the temperature error", ge=0)
+    weight_F: float = spec(1.0, doc="weight of the force error", ge=0)
+    weight_move_rpm: float = spec(10.0, doc="weight of spindle speed moves (per full-rate move)", ge=0)
+    weight_move_z: float = spec(30.0, doc="weight of z* moves (per full-rate move)", ge=0)
+    ref_smoothing_s: float = spec(
+        0.5,
+        unit="s",
+        doc="window over which a set-point step's reference moves are spread",
+        ge=0,
+        le=5,
+    )
+    T_ceiling_degC: float = spec(
+        570.0,
+        unit="degC",
+        doc="soft probe temperature ceiling: where 6061 starts to soften, 12 degC below the solidus",
+        gt=0,
+    )
+    F_ceiling_N: float = spec(6500.0, unit="N", doc="soft ceiling of the axial force", gt=0)
+    weight_slack: float = spec(1.0e3, doc="penalty of a ceiling violation of one scale (quadratic)", gt=0)
+    obs_T_std_degC: float = spec(0.3, unit="degC", doc="observer: noise of the revolution-averaged temperature", gt=0)
+    obs_F_std_N: float = spec(20.0, unit="N", doc="observer: noise of the revolution-averaged force", gt=0)
+    obs_heat_level_rpm: float = spec(
+        2.0,
+        unit="rpm/sqrt(s)",
+        doc="observer: random walk of the heat-input disturbance level",
+        gt=0,
+    )
+    obs_heat_slope_rpm: float = spec(
+        50.0,
+        unit="rpm/s/sqrt(s)",
+        doc="observer: random walk of the heat-input disturbance slope",
+        gt=0,
+    )
+    obs_surface_level_mm: float = spec(
+        0.001,
+        unit="mm/sqrt(s)",
+        doc="observer: random walk of the surface (plunge) disturbance level",
+        gt=0,
+    )
+    obs_surface_slope_mm: float = spec(
+        0.01,
+        unit="mm/s/sqrt(s)",
+        doc="observer: random walk of the surface disturbance slope",
+        gt=0,
+    )
+    formulation: str = spec("condensed", doc="QP form given to OSQP", choices=("condensed", "sparse"))
+    eps_abs: float = spec(1e-5, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
+    eps_rel: float = spec(1e-5, doc="OSQP relative tolerance", gt=0, le=1e-2)
+    max_iter: int = spec(400, doc="OSQP iteration limit per step", ge=10, le=100000)
+    time_budget_ms: float = spec(
+        20.0,
+        unit="ms",
+        doc="solve-time budget per step; beyond it the step falls back to the integral law",
+        gt=0,
+        le=1000,
+    )
+
+    def check(self, recipe: Recipe, source: str) -> None:
+        Ts = recipe.control_period_s
+        longest = max(recipe.model.Td_T, recipe.model.Td_F)
+        if self.horizon_s < longest + 10 * Ts:
+            raise ConfigError(
+                source,
+                "[controller.mpc] horizon_s",
+                f"{self.horizon_s} s leaves too little beyond the longer delay ({longest} s); "
+                f"give at least {longest + 10 * Ts:.2f} s",
+            )
+        steps = int(round(self.horizon_s / Ts))
+        if steps > MAX_HORIZON_PERIODS:
+            raise ConfigError(
+                source,
+                "[controller.mpc] horizon_s",
+                f"{self.horizon_s:g} s is {steps} control periods at [cell] control_rate_hz = "
+                f"{recipe.cell.control_rate_hz:g}; allowed: at most {MAX_HORIZON_PERIODS} periods "
+                f"({MAX_HORIZON_PERIODS * Ts:g} s)",
+            )
+        if self.move_blocks > steps:
+            raise ConfigError(source, "[controller.mpc] move_blocks", f"at most the horizon's {steps} periods")
+        op = recipe.operating_point
+        if self.T_ceiling_degC <= op.T_degC:
+            raise ConfigError(
+                source,
+                "[controller.mpc] T_ceiling_degC",
+                f"must lie above the operating point ({op.T_degC} degC)",
+            )
+        if self.F_ceiling_N <= op.F_N:
+            raise ConfigError(
+                source,
+                "[controller.mpc] F_ceiling_N",
+                f"must lie above the operating point ({op.F_N} N)",
+            )
+
+
+CONTROLLER_PARAMS: dict[str, type] = {
+    "integral": IntegralParams,
+    "smith": SmithParams,
+    "mpc": MPCParams,
+}
