@@ -14,14 +14,13 @@ it. It is a read-only mapping of column name to array.
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from fswmpc.logformat import NON_PERIOD_ROWS
+from fswmpc.runtime.log import is_period, log_number, read_log_rows
 
 
 class Trace(Mapping[str, np.ndarray]):
@@ -52,25 +51,18 @@ class Trace(Mapping[str, np.ndarray]):
 
     @classmethod
     def from_rows(cls, rows: Iterable[Mapping], scenario, recipe, controller: str = "", names=None) -> Trace:
-        """The numeric columns of the loop's rows (``names``: these, NaN where a row has none)."""
+        """The numeric columns of rows -- the loop's own, or a log's text rows (``names``: these, NaN
+        where a row has none)."""
         rows = list(rows)
         if names is None:
-            names = (
-                [k for k, v in rows[0].items() if isinstance(v, int | float) and not isinstance(v, bool)]
-                if rows
-                else []
-            )
-        return cls({k: np.array([_num(r.get(k)) for r in rows]) for k in names}, scenario, recipe, controller)
+            names = [k for k in (rows[0] if rows else {}) if _numeric_column(rows, k)]
+        return cls({k: np.array([log_number(r.get(k)) for r in rows]) for k in names}, scenario, recipe, controller)
 
     @classmethod
     def from_log(cls, path: str | Path, scenario, recipe, controller: str = "") -> Trace:
         """A live weld's log (control periods only; a last row cut by a crash is left out)."""
-        text = Path(path).read_text(encoding="utf-8", errors="replace")
-        if text and not text.endswith("\n"):
-            text = text[: text.rfind("\n") + 1]
-        rows = [r for r in csv.DictReader(text.splitlines()) if r.get("action", "") not in NON_PERIOD_ROWS]
-        names = [k for k in (rows[0] if rows else {}) if _numeric_column(rows, k)]
-        return cls({k: np.array([_num(r[k]) for r in rows]) for k in names}, scenario, recipe, controller)
+        rows, _ = read_log_rows(path)
+        return cls.from_rows([r for r in rows if is_period(r)], scenario, recipe, controller)
 
     def metrics(self):
         """The metrics of :mod:`fswmpc.metrics` (None before the settling window is over)."""
@@ -81,24 +73,15 @@ class Trace(Mapping[str, np.ndarray]):
         return compute_metrics(self)
 
 
-def _num(v) -> float:
-    if v is None or v == "":
-        return math.nan
-    if isinstance(v, bool):
-        return float(v)
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def _numeric_column(rows: list[dict], name: str) -> bool:
-    """A column whose non-empty cells are numbers (phase, state, event ... are not)."""
+def _numeric_column(rows: list[Mapping], name: str) -> bool:
+    """A column of numbers: numeric values, or text cells that parse (phase, state, event do not;
+    the loop's flags, True / False, are left out)."""
     for r in rows[:50]:
-        v = r.get(name, "")
-        if v:
-            try:
-                float(v)
-            except ValueError:
-                return False
+        v = r.get(name)
+        if isinstance(v, bool):
+            return False
+        if isinstance(v, str) and v and math.isnan(log_number(v)):
+            return False
+        if not isinstance(v, str | int | float | type(None)):
+            return False
     return True

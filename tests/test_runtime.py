@@ -80,13 +80,14 @@ class FaultyIO(SimulatedIO):
         super().send(t_s, rpm, z_mm)
 
 
-def _weld(recipe, sc, duration, faults=(), log=None, controller="integral", stop=None, io_hook=None):
+def _weld(recipe, sc, duration, faults=(), log=None, controller="integral", stop=None, io_hook=None, **run):
+    """One weld in virtual time on the simulated cell with ``faults``; ``run``: more run_weld options."""
     clock = VirtualClock()
     io = FaultyIO(SimulatedCell(recipe, sc), clock, faults)
     if io_hook:
         io_hook(io)
     ctrl = make_controller(controller, recipe) if isinstance(controller, str) else controller
-    res = run_weld(recipe, ctrl, io, plan_for(sc, recipe), duration, clock=clock, log=log, stop=stop)
+    res = run_weld(recipe, ctrl, io, plan_for(sc, recipe), duration, clock=clock, log=log, stop=stop, **run)
     return res, io
 
 
@@ -425,18 +426,7 @@ def test_a_live_weld_log_reads_back_as_a_weld_log(recipe, tmp_path):
 
 def test_hand_over_at_15_s_on_fig29_is_bumpless(recipe):
     sc = SCENARIOS["fig29"]
-    clock = VirtualClock()
-    io = FaultyIO(SimulatedCell(recipe, sc), clock)
-    res = run_weld(
-        recipe,
-        make_controller("integral", recipe),
-        io,
-        plan_for(sc, recipe),
-        25.0,
-        clock=clock,
-        switch_to=make_controller("mpc", recipe),
-        switch_at_s=15.0,
-    )
+    res, _ = _weld(recipe, sc, 25.0, switch_to=make_controller("mpc", recipe), switch_at_s=15.0)
     assert res.status == "completed", res.reason
     k = next(i for i, r in enumerate(res.rows) if "hand-over" in r["event"])
     assert res.rows[k]["t_s"] == pytest.approx(15.0) and "integral -> mpc" in res.rows[k]["event"]
@@ -455,18 +445,7 @@ def test_shadow_is_logged_never_sent_and_replays_offline(recipe, tmp_path):
 
     sc = SCENARIOS["fig29"]
     path = tmp_path / "w.csv"
-    clock = VirtualClock()
-    io = FaultyIO(SimulatedCell(recipe, sc), clock)
-    shadowed = run_weld(
-        recipe,
-        make_controller("integral", recipe),
-        io,
-        plan_for(sc, recipe),
-        12.0,
-        clock=clock,
-        log=WeldLogWriter(path),
-        shadow=make_controller("mpc", recipe),
-    )
+    shadowed, _ = _weld(recipe, sc, 12.0, log=WeldLogWriter(path), shadow=make_controller("mpc", recipe))
     plain, _ = _weld(recipe, sc, 12.0)
     # the shadow changed nothing that was sent
     assert [r["rpm_cmd"] for r in shadowed.rows] == [r["rpm_cmd"] for r in plain.rows]
@@ -487,17 +466,7 @@ def test_a_failing_shadow_never_touches_the_weld(recipe):
 
     sc = SCENARIOS["fig25"]
     res, _ = _weld(recipe, sc, 3.0)
-    clock = VirtualClock()
-    io = FaultyIO(SimulatedCell(recipe, sc), clock)
-    shadowed = run_weld(
-        recipe,
-        make_controller("integral", recipe),
-        io,
-        plan_for(sc, recipe),
-        3.0,
-        clock=clock,
-        shadow=Broken(recipe, fail_at=1.0, how="raise"),
-    )
+    shadowed, _ = _weld(recipe, sc, 3.0, shadow=Broken(recipe, fail_at=1.0, how="raise"))
     assert shadowed.status == "completed"
     assert [r["rpm_cmd"] for r in shadowed.rows] == [r["rpm_cmd"] for r in res.rows]
     off = [r for r in shadowed.rows if "shadow broken switched off" in r["event"]]

@@ -139,52 +139,66 @@ class _RampRpm(_Ramp):
     axis = "rpm"
 
 
-class _Raising(Controller):
-    name = "raising"
+class _Scripted(Controller):
+    """Holds the command; from 1 s into the weld it misbehaves every period (or ``once``)."""
+
+    name = "scripted"
+    once = False
 
     def _start(self, t_s, meas):
         self.t_start = t_s
+        self.done = False
 
     def step(self, t_s, meas):
-        if t_s - self.t_start > 1.0:
-            raise RuntimeError("scripted controller failure")
+        if t_s - self.t_start > 1.0 and not (self.once and self.done):
+            self.done = True
+            self.misbehave()
         return StepResult(self.rpm_last, self.z_last)
 
+    def misbehave(self) -> None:
+        raise NotImplementedError
 
-class _Slow(_Raising):
+
+class _Raising(_Scripted):
+    name = "raising"
+
+    def misbehave(self):
+        raise RuntimeError("scripted controller failure")
+
+
+class _Slow(_Scripted):
     name = "slow"
 
-    def step(self, t_s, meas):
-        if t_s - self.t_start > 1.0:
-            time.sleep(self.recipe.supervisor.step_budget_s * 1.4)
-        return StepResult(self.rpm_last, self.z_last)
+    def misbehave(self):
+        time.sleep(self.recipe.supervisor.step_budget_s * 1.4)
 
 
-class _Stalling(_Raising):
+class _Stalling(_Scripted):
     name = "stalling"
+    once = True
 
-    def step(self, t_s, meas):
-        if t_s - self.t_start > 1.0 and not getattr(self, "stalled", False):
-            self.stalled = True
-            self.stall_at = time.monotonic()
-            time.sleep(1.5)  # the loop stops beating
-        return StepResult(self.rpm_last, self.z_last)
+    def misbehave(self):
+        self.stall_at = time.monotonic()
+        time.sleep(1.5)  # the loop stops beating
 
 
-class _Late(_Raising):
+class _Late(_Scripted):
     name = "late"
+    once = True
 
-    def step(self, t_s, meas):
-        if t_s - self.t_start > 1.0 and not getattr(self, "was_late", False):
-            self.was_late = True
-            time.sleep(0.23)  # one late period (below the watchdog time)
-        return StepResult(self.rpm_last, self.z_last)
+    def misbehave(self):
+        time.sleep(0.23)  # one late period (below the watchdog time)
+
+
+def _wait_for(w: Weld, delay: float) -> None:
+    """Until ``delay`` seconds into the traverse."""
+    while time.monotonic() < w.t0_cell + delay:
+        time.sleep(0.01)
 
 
 def _stop_after(delay):
     def during(vcell, drivers, stop, w):
-        while time.monotonic() < w.t0_cell + delay:
-            time.sleep(0.01)
+        _wait_for(w, delay)
         stop.request("operator stop (SIGTERM)")
 
     return during
@@ -192,9 +206,7 @@ def _stop_after(delay):
 
 def _hang_up_robot_after(delay):
     def during(vcell, drivers, stop, w):
-        while time.monotonic() < w.t0_cell + delay:
-            time.sleep(0.01)
-        w.hung_up_at = time.monotonic()
+        _wait_for(w, delay)
         vcell.robot_port.close()
 
     return during
@@ -335,8 +347,7 @@ def test_exception_in_the_loop_aborts_with_the_exit_sequence(tmp_path):
     w = Weld(duration_s=3.0)
 
     def during(vcell, drivers, stop, weld):
-        while time.monotonic() < weld.t0_cell + 1.0:
-            time.sleep(0.01)
+        _wait_for(weld, 1.0)
 
         def boom(*a, **k):
             raise ZeroDivisionError("bug in a driver")

@@ -54,7 +54,8 @@ def _run(args, stop) -> int:
     from fswmpc.commands.simulate import check_controller
     from fswmpc.drivers.config import load_cell_config
     from fswmpc.drivers.virtual.faults import parse_faults
-    from fswmpc.runtime.procedure import CellOpenError, shadow_summary, weld_on_cell
+    from fswmpc.runtime.procedure import CellOpenError, weld_on_cell
+    from fswmpc.runtime.report import shadow_summary
 
     recipe = load_recipe_arg(args.recipe)
     sc = resolve_scenario(args.scenario, recipe)
@@ -104,7 +105,7 @@ def _run(args, stop) -> int:
         raise CLIError(f"weld not started: {exc}") from None
     res = out.result
     metrics = res.metrics(out.scenario, recipe)
-    shadow = shadow_summary(res.rows)
+    shadow = shadow_summary(res.trace())
     summary = {
         "status": res.status,
         "reason": res.reason,

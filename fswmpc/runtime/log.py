@@ -45,8 +45,6 @@ RUNTIME_COLUMNS = (
     "event",
 )
 LOG_COLUMNS = (*PUBLIC_COLUMNS, *EXTRA_COLUMNS, *RUNTIME_COLUMNS)
-#: Row kinds that are not control periods (readers of the trace skip them).
-NON_PERIOD_ACTIONS = NON_PERIOD_ROWS
 #: Times to the microsecond, commands to well below their resolution and everything else to 10 digits,
 #: so that a trace read back from the log shows the rate limits as they were enforced
 #: (fswmpc.limits.count_violations) and a controller replayed on the logged measurements computes
@@ -120,6 +118,30 @@ class WeldLogWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def read_log_rows(path: str | Path) -> tuple[list[dict[str, str]], bool]:
+    """Every whole row of a weld log, as text, and whether a last row cut short by a crash was left out."""
+    text = Path(path).read_text(encoding="utf-8", errors="replace")
+    cut = bool(text) and not text.endswith("\n")
+    if cut:
+        text = text[: text.rfind("\n") + 1]
+    return list(csv.DictReader(text.splitlines())), cut
+
+
+def is_period(row: dict) -> bool:
+    """A control-period row (not one of the exit sequence's rows, nor the end row)."""
+    return row.get("action", "") not in NON_PERIOD_ROWS
+
+
+def log_number(v: object) -> float:
+    """A numeric cell of a row (logged text or the loop's own value); empty or not a number: NaN."""
+    if v is None or v == "":
+        return math.nan
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def _fmt(column: str, v: object) -> str:

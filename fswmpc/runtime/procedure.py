@@ -58,28 +58,6 @@ def operator_signals(stop: StopRequest) -> Iterator[StopRequest]:
             signal.signal(s, h)
 
 
-def shadow_summary(rows: list[dict]) -> dict | None:
-    """How far the shadow's commands were from the ones sent (None without a shadow)."""
-    import math
-
-    pairs = [
-        (r["rpm_cmd"] - r["rpm_shadow"], r["z_cmd_mm"] - r["z_shadow_mm"])
-        for r in rows
-        if isinstance(r.get("rpm_shadow"), float) and math.isfinite(r["rpm_shadow"])
-    ]
-    if not pairs:
-        return None
-    dr = [abs(a) for a, _ in pairs]
-    dz = [abs(b) for _, b in pairs]
-    return {
-        "periods": len(pairs),
-        "rpm_diff_mean": sum(dr) / len(dr),
-        "rpm_diff_max": max(dr),
-        "z_diff_mean_mm": sum(dz) / len(dz),
-        "z_diff_max_mm": max(dz),
-    }
-
-
 class CellOpenError(RuntimeError):
     """The cell's devices could not be opened; no weld was started (the message names the device)."""
 

@@ -10,40 +10,31 @@ its last whole row.
 
 from __future__ import annotations
 
-import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from fswmpc.controllers import Controller, Plan
-from fswmpc.logformat import NON_PERIOD_ROWS
 from fswmpc.measurement import Measurement
+from fswmpc.runtime.log import is_period, log_number, read_log_rows
 
 
 def read_runtime_rows(path: str | Path) -> list[dict[str, str]]:
     """The control-period rows of a live weld log (exit and end rows left out; a cut last row too)."""
-    text = Path(path).read_text(encoding="utf-8", errors="replace")
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]  # a row cut by a crash
-    rows = list(csv.DictReader(text.splitlines()))
-    return [r for r in rows if r.get("action", "") not in NON_PERIOD_ROWS]
-
-
-def _f(text: str) -> float:
-    return float(text) if text not in ("", None) else math.nan
+    rows, _ = read_log_rows(path)
+    return [r for r in rows if is_period(r)]
 
 
 def measurement_of(row: dict[str, str]) -> Measurement:
     """The measurement the loop acted on in one logged period."""
     return Measurement(
-        _f(row["t_s"]),
-        _f(row["T_probe_degC"]),
-        _f(row["T_shoulder_degC"]),
-        _f(row["F_N"]),
-        _f(row["rpm_applied"]),
-        _f(row["z_applied_mm"]),
+        log_number(row["t_s"]),
+        log_number(row["T_probe_degC"]),
+        log_number(row["T_shoulder_degC"]),
+        log_number(row["F_N"]),
+        log_number(row["rpm_applied"]),
+        log_number(row["z_applied_mm"]),
         tc_ok=row.get("tc_ok", "1") != "0",
         force_ok=row.get("force_ok", "1") != "0",
     )
@@ -69,7 +60,7 @@ def replay(controller: Controller, rows: list[dict[str, str]], plan: Plan, follo
     for m, row in zip(meas, rows, strict=True):
         res = controller.step(m.t_s, m)
         if follow:
-            controller.follow(_f(row["rpm_cmd"]), _f(row["z_cmd_mm"]))
+            controller.follow(log_number(row["rpm_cmd"]), log_number(row["z_cmd_mm"]))
         rpm.append(res.rpm_cmd)
         z.append(res.z_cmd_mm)
         status.append(res.status)

@@ -16,14 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fswmpc.runtime.log import is_period, log_number, read_log_rows
 from fswmpc.runtime.manifest import ManifestError, read_manifest, recipe_of, scenario_of
-from fswmpc.runtime.procedure import shadow_summary
 from fswmpc.trace import Trace
-
-_NUMERIC = (
-    *("t_s", "t_cmd_s", "rpm_cmd", "z_cmd_mm", "T_degC", "T_ref_degC", "F_N", "F_ref_N"),
-    *("guard_acted", "fallback"),
-)
 
 
 @dataclass(frozen=True)
@@ -53,22 +48,30 @@ def _pct(a: np.ndarray) -> dict[str, float]:
     return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
 
 
-def _float(text: str) -> float:
-    return float(text) if text else float("nan")
+def shadow_summary(trace) -> dict | None:
+    """How far the shadow's commands were from the ones sent (None without a shadow)."""
+    if "rpm_shadow" not in trace:
+        return None
+    on = np.isfinite(trace["rpm_shadow"])
+    if not on.any():
+        return None
+    dr = np.abs(trace["rpm_cmd"][on] - trace["rpm_shadow"][on])
+    dz = np.abs(trace["z_cmd_mm"][on] - trace["z_shadow_mm"][on])
+    return {
+        "periods": int(on.sum()),
+        "rpm_diff_mean": float(dr.mean()),
+        "rpm_diff_max": float(dr.max()),
+        "z_diff_mean_mm": float(dz.mean()),
+        "z_diff_max_mm": float(dz.max()),
+    }
 
 
 def weld_report(log_path: str | Path) -> WeldReport:
-    import csv
-
     path = Path(log_path)
-    text = path.read_text(encoding="utf-8", errors="replace")
-    cut = bool(text) and not text.endswith("\n")
-    if cut:
-        text = text[: text.rfind("\n") + 1]
-    rows = list(csv.DictReader(text.splitlines()))
+    rows, cut = read_log_rows(path)
     if rows and "action" not in rows[0]:
         raise ManifestError(f"{path}: not a live weld log (no action column); use fswmpc simulate --log logs elsewhere")
-    periods = [r for r in rows if r["action"] not in ("exit", "end")]
+    periods = [r for r in rows if is_period(r)]
     ends = [r for r in rows if r["action"] == "end"]
     if ends:
         ended = ends[-1]["event"]
@@ -79,23 +82,12 @@ def weld_report(log_path: str | Path) -> WeldReport:
     manifest = read_manifest(path)
     recipe = recipe_of(manifest)
     Ts = recipe.control_period_s
-    sc = scenario_of(manifest, recipe)
-    trace = Trace.from_log(path, sc, recipe, manifest.get("controller", ""))
-    tr = {k: trace[k] if k in trace else np.full(len(periods), np.nan) for k in _NUMERIC}
-    gaps = np.diff(tr["t_s"]) if len(periods) > 1 else np.zeros(0)
+    trace = Trace.from_rows(periods, scenario_of(manifest, recipe), recipe, manifest.get("controller", ""))
+    t = trace["t_s"] if periods else np.zeros(0)
+    gaps = np.diff(t)
     late = int(np.count_nonzero(gaps > 1.5 * Ts))
     skipped = int(np.sum(np.maximum(np.round(gaps / Ts) - 1, 0)))
-    m = trace.metrics() if periods else None
-    metrics = m.as_dict() if m is not None else None
-    shadow_rows = [
-        {
-            "rpm_cmd": _float(r["rpm_cmd"]),
-            "z_cmd_mm": _float(r["z_cmd_mm"]),
-            "rpm_shadow": _float(r.get("rpm_shadow", "")),
-            "z_shadow_mm": _float(r.get("z_shadow_mm", "")),
-        }
-        for r in periods
-    ]
+    m = trace.metrics()
     return WeldReport(
         log=str(path),
         ended=ended,
@@ -106,36 +98,37 @@ def weld_report(log_path: str | Path) -> WeldReport:
         late=late,
         skipped=skipped,
         jitter_ms=_pct(np.abs(gaps - Ts) * 1e3),
-        latency_ms=_pct((tr["t_cmd_s"] - tr["t_s"]) * 1e3),
+        latency_ms=_pct((trace["t_cmd_s"] - t) * 1e3 if periods else np.zeros(0)),
         events=[
-            {"t_s": _float(r["t_s"]), "action": r["action"], "state": r["state"], "event": r["event"]}
+            {"t_s": log_number(r["t_s"]), "action": r["action"], "state": r["state"], "event": r["event"]}
             for r in periods
             if r["event"]
         ],
         exit_steps=[
-            {"t_s": _float(r["t_s"]), "ok": r["status"] == "ok", "step": r["event"]}
+            {"t_s": log_number(r["t_s"]), "ok": r["status"] == "ok", "step": r["event"]}
             for r in rows
             if r["action"] == "exit"
         ],
-        metrics=metrics,
-        shadow=shadow_summary(shadow_rows),
+        metrics=m.as_dict() if m is not None else None,
+        shadow=shadow_summary(trace),
     )
 
 
 def plot_report(log_path: str | Path, png: str | Path) -> None:
     """Temperature and force against their set-points, the commands (and the shadow's), holds shaded."""
-    import csv
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with Path(log_path).open() as fh:
-        rows = [r for r in csv.DictReader(fh) if r["action"] not in ("exit", "end")]
-    t = np.array([_float(r["t_s"]) for r in rows])
-    wanted = ("T_degC", "T_ref_degC", "F_N", "F_ref_N", "rpm_cmd", "z_cmd_mm", "rpm_shadow", "z_shadow_mm")
-    col = {k: np.array([_float(r.get(k, "")) for r in rows]) for k in wanted}
+    rows = [r for r in read_log_rows(log_path)[0] if is_period(r)]
+    trace = Trace.from_rows(rows, None, None)
+    t = trace["t_s"]
+    nan = np.full(len(rows), np.nan)
+    col = {
+        k: trace[k] if k in trace else nan
+        for k in ("T_degC", "T_ref_degC", "F_N", "F_ref_N", "rpm_cmd", "z_cmd_mm", "rpm_shadow", "z_shadow_mm")
+    }
     fig, ax = plt.subplots(4, 1, sharex=True, figsize=(8, 9))
     panels = (
         ("T_degC", "T_ref_degC", None, "temperature [degC]"),
