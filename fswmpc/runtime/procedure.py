@@ -58,6 +58,12 @@ def operator_signals(stop: StopRequest) -> Iterator[StopRequest]:
             signal.signal(s, h)
 
 
+#: The virtual cell's plunge [s]. Its program starts when the cell starts, so this must cover
+#: opening the drivers, the first robot frame and the 0.3 s tare; at 1 s a loaded 2-core machine
+#: sometimes let the traverse begin during the tare (refused safely, rule S01).
+VIRTUAL_PLUNGE_S = 2.0
+
+
 class CellOpenError(RuntimeError):
     """The cell's devices could not be opened; no weld was started (the message names the device)."""
 
@@ -85,7 +91,7 @@ def weld_on_cell(
     faults=(),
     feedback: str = "probe",
     stop: StopRequest | None = None,
-    approach_s: float = 1.0,
+    approach_s: float = VIRTUAL_PLUNGE_S,
     shadow: str | None = None,
     switch_to: str | None = None,
     switch_at_s: float | None = None,
