@@ -1,4 +1,4 @@
-"""``fswmpc recipe show|check``: print or validate a recipe."""
+"""``fswmpc recipe list|show|check``: the shipped recipes; print or validate a recipe."""
 
 from __future__ import annotations
 
@@ -8,12 +8,23 @@ from fswmpc.commands import load_recipe_arg
 def register(sub) -> None:
     p = sub.add_parser("recipe", help="show or check a recipe (the shared model and limits)")
     rsub = p.add_subparsers(dest="recipe_command", required=True)
+    lst = rsub.add_parser("list", help="the recipes shipped with fswmpc (usable as --recipe NAME)")
+    lst.set_defaults(func=_list)
     show = rsub.add_parser("show", help="print the recipe (default: the paper's recipe)")
-    show.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
+    show.add_argument("--recipe", help="recipe TOML file or shipped recipe name (default: paper)")
     show.set_defaults(func=_show)
     check = rsub.add_parser("check", help="validate a recipe and print a summary")
-    check.add_argument("recipe", help="recipe TOML file")
+    check.add_argument("recipe", help="recipe TOML file or shipped recipe name")
     check.set_defaults(func=_check)
+
+
+def _list(args) -> int:
+    from fswmpc.recipe import load_recipe, recipe_summary, shipped_recipes
+
+    for name, path in shipped_recipes().items():
+        print(f"{name:<12} {recipe_summary(load_recipe(path))}")
+        print(f"{'':<12} {path}")
+    return 0
 
 
 def _show(args) -> int:

@@ -44,6 +44,7 @@ from fswmpc.recipe.sections import (
     _require,
 )
 from fswmpc.recipe.supervisor import SupervisorParams
+from fswmpc.recipe.uncertainty import Uncertainty, uncertainty_from_table
 from fswmpc.schema import MAX_TOML_BYTES, ConfigError, build, load_toml, read_user_file
 
 __all__ = [
@@ -61,8 +62,12 @@ __all__ = [
     "Recipe",
     "SmithParams",
     "SupervisorParams",
+    "Uncertainty",
     "WeldParams",
     "default_recipe_path",
+    "recipe_path",
+    "recipe_summary",
+    "shipped_recipes",
     "load_recipe",
     "recipe_from_dict",
     "recipe_text",
@@ -83,6 +88,8 @@ class Recipe:
     supervisor: SupervisorParams
     source: str
     raw: dict[str, Any] = dataclasses.field(repr=False, compare=False)
+    #: how far the real plant may lie from ``model`` (robustness, tuning, selection)
+    uncertainty: Uncertainty | None = dataclasses.field(default=None, repr=False, compare=False)
 
     def controller(self, name: str) -> Any:
         """Tuning of controller ``name`` (defaults where the recipe is silent)."""
@@ -177,7 +184,7 @@ def _check_supervisor(
 
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     """Validate a parsed recipe table (see module docstring)."""
-    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"}
+    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor", "uncertainty"}
     for key in data:
         if key not in known:
             raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
@@ -244,7 +251,14 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         f"must be below the solidus ([cell] solidus_degC = {cell.solidus_degC:g})",
     )
     _check_supervisor(supervisor, op, limits, cell, weld, source)
-    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data)
+    if weld.controller and weld.controller not in CONTROLLER_PARAMS:
+        raise ConfigError(
+            source,
+            "[weld] controller",
+            f"{weld.controller!r} is not a controller; allowed: {', '.join(CONTROLLER_PARAMS)}",
+        )
+    uncertainty = uncertainty_from_table(data.get("uncertainty"), model, source)
+    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data, uncertainty)
     for params in controllers.values():  # cross-field checks of controller sections
         if hasattr(params, "check"):
             params.check(recipe, source)
@@ -252,6 +266,15 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     from fswmpc.models.cell import delay_budget
 
     for loop in ("T", "F"):
+        fixed_s = delay_budget(recipe, loop, which="model").fixed_s
+        shortest = uncertainty[f"Td_{loop}"].support[0]
+        _require(
+            shortest > fixed_s,
+            source,
+            f"[uncertainty] Td_{loop}",
+            f"its spread reaches {shortest:.3f} s, not longer than the cell's fixed latencies ({fixed_s:.3f} s: "
+            "link, robot update, filter); give a narrower spread",
+        )
         budget = delay_budget(recipe, loop, which="plant")
         if budget.transport_s <= 0:
             raise ConfigError(
@@ -263,16 +286,65 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     return recipe
 
 
+def recipe_summary(recipe: Recipe) -> str:
+    """One line: the file's first comment line (its description) and the numbers that set a cell apart."""
+    first = ""
+    try:
+        line = recipe_text(recipe.source).splitlines()[0]
+        if line.startswith("#"):
+            first = line.lstrip("# ").removeprefix("fswmpc recipe:").strip()
+    except (ConfigError, IndexError):
+        pass
+    m = recipe.model
+    numbers = f"Td_T {m.Td_T:g} s, Td_F {m.Td_F:g} s, K_F {m.K_F:g} N/mm, fn {m.fn_hz:g} Hz"
+    return f"{first} ({numbers})" if first else numbers
+
+
+def _data_dir() -> Path:
+    return Path(str(resources.files("fswmpc") / "data"))
+
+
 def default_recipe_path() -> Path:
-    return Path(str(resources.files("fswmpc") / "data" / DEFAULT_RECIPE_NAME))
+    return _data_dir() / DEFAULT_RECIPE_NAME
+
+
+def shipped_recipes() -> dict[str, Path]:
+    """The recipe library shipped in ``fswmpc/data/``: name (file stem) -> path.
+
+    A TOML file there is a recipe if it has a ``[model]`` table (``cell.toml`` is a cell file).
+    """
+    out = {}
+    for path in sorted(_data_dir().glob("*.toml")):
+        try:
+            if "model" in load_toml(path):
+                out[path.stem] = path
+        except ConfigError:
+            continue
+    return out
+
+
+def recipe_path(name_or_path: str | Path | None) -> Path:
+    """A recipe file: ``None`` is the paper's; an existing file is itself; else a shipped recipe's name."""
+    if name_or_path is None:
+        return default_recipe_path()
+    path = Path(name_or_path)
+    if path.exists() or path.suffix or len(path.parts) > 1:
+        return path
+    library = shipped_recipes()
+    if str(name_or_path) in library:
+        return library[str(name_or_path)]
+    raise ConfigError(
+        str(name_or_path),
+        "file",
+        f"no such file, and no shipped recipe of that name; give a recipe file or one of: {', '.join(library)}",
+    )
 
 
 def load_recipe(path: str | Path | None = None) -> Recipe:
-    """Load and validate a recipe; ``None`` gives the paper's recipe shipped with fswmpc."""
-    path = default_recipe_path() if path is None else Path(path)
+    """Load and validate a recipe: a file, a shipped recipe's name, or ``None`` for the paper's."""
+    path = recipe_path(path)
     return recipe_from_dict(load_toml(path), str(path))
 
 
 def recipe_text(path: str | Path | None = None) -> str:
-    path = default_recipe_path() if path is None else Path(path)
-    return read_user_file(path, "TOML", MAX_TOML_BYTES)
+    return read_user_file(recipe_path(path), "TOML", MAX_TOML_BYTES)

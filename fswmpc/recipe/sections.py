@@ -135,6 +135,11 @@ class WeldParams:
     settle_s: float = spec(5.0, unit="s", doc="metrics start after this (shorter than duration_s)", ge=0)
     loops: str = spec("both", doc="closed loops", choices=("none", "temperature", "force", "both"))
     travel_mm_min: float = spec(300.0, unit="mm/min", doc="travel speed", gt=0)
+    controller: str = spec(
+        "",
+        doc="controller to weld with when --controller is not given (written by fswmpc select);"
+        " empty: the paper's integral controller",
+    )
     T_ref_degC: list[list[float]] = spec(
         [[0.0, 550.0]],
         unit="degC",
