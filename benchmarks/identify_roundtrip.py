@@ -21,11 +21,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_identification import PLANTS as ROUND_TRIP_PLANTS  # noqa: E402  (the acceptance sets)
 
 from fswmpc.analysis import analyze_paper_controller  # noqa: E402
+from fswmpc.identification import PARAM_NAMES, fitted_recipe_table, identify  # noqa: E402
+from fswmpc.identification.steptest import plan_steps, program_scenario  # noqa: E402
 from fswmpc.logformat import WeldLog  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
-from fswmpc.models.identification import PARAM_NAMES, fitted_recipe_table, identify  # noqa: E402
 from fswmpc.recipe import load_recipe, recipe_from_dict  # noqa: E402
-from fswmpc.steptest import plan_steps, program_scenario  # noqa: E402
 
 PLANTS = {**ROUND_TRIP_PLANTS, "table1": {}}
 
@@ -43,19 +43,13 @@ def main(seeds: int) -> None:
         times = []
         for seed in range(1, seeds + 1):
             tr = simulate(plant, program_scenario(program, plant), seed=seed).trace
-            log = WeldLog(
-                "sim", tr["t_s"], tr["rpm_cmd"], tr["z_cmd_mm"], tr["T_probe_degC"], tr["F_N"]
-            )
+            log = WeldLog("sim", tr["t_s"], tr["rpm_cmd"], tr["z_cmd_mm"], tr["T_probe_degC"], tr["F_N"])
             t0 = time.perf_counter()
             fit = identify([log], base)
             times.append(time.perf_counter() - t0)
             for p in PARAM_NAMES:
                 e, tv = fit.estimates[p], getattr(plant.plant, p)
-                err = (
-                    (e.value - tv) * 1e3
-                    if p.startswith("Td") or p == "Kp_Z"
-                    else 100 * (e.value - tv) / tv
-                )
+                err = (e.value - tv) * 1e3 if p.startswith("Td") or p == "Kp_Z" else 100 * (e.value - tv) / tv
                 worst[p] = max(worst[p], abs(err))
                 covered[p] += e.ci95[0] <= tv <= e.ci95[1]
             got = analyze_paper_controller(recipe_from_dict(fitted_recipe_table(fit, base), "fit"))

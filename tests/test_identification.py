@@ -16,9 +16,7 @@ import tomli_w
 
 from fswmpc.analysis import analyze_paper_controller
 from fswmpc.cli import main
-from fswmpc.logformat import WeldLog
-from fswmpc.loop import simulate
-from fswmpc.models.identification import (
+from fswmpc.identification import (
     PARAM_NAMES,
     IdentificationError,
     cell_timing,
@@ -26,8 +24,10 @@ from fswmpc.models.identification import (
     identify,
     simulate_response,
 )
+from fswmpc.identification.steptest import plan_steps, program_scenario
+from fswmpc.logformat import WeldLog
+from fswmpc.loop import simulate
 from fswmpc.recipe import load_recipe, recipe_from_dict
-from fswmpc.steptest import plan_steps, program_scenario
 
 #: Plants that differ from Table 1 (the round-trip acceptance sets).
 PLANTS = {
@@ -110,14 +110,18 @@ def test_model_reproduces_the_noise_free_cell(base, program):
     )
     log = _log_of(simulate(plant, program_scenario(program, plant)))
     w, z = log.rpm_cmd - log.rpm_cmd[0], log.z_cmd_mm - log.z_cmd_mm[0]
-    T, F = simulate_response(plant.plant, w, z, cell_timing(log, plant), phase=0)
+    T, F = simulate_response(
+        plant.plant, w, z, cell_timing(log.period_s, 60.0 / np.median(log.rpm_cmd), plant), phase=0
+    )
     eT = log.T_probe_degC - plant.operating_point.T_degC - T
     eF = log.F_N - plant.operating_point.F_N - F
     assert np.ptp(T) > 15 and np.ptp(F) > 500
     assert np.sqrt(np.mean(eT**2)) < 0.03 and np.max(np.abs(eT)) < 0.15  # degC, of 20 degC steps
     assert np.sqrt(np.mean(eF**2)) < 0.6 and np.max(np.abs(eF)) < 3.0  # N, of 600 N steps
     # the other robot phase is clearly worse: the phase is identifiable
-    T1, _ = simulate_response(plant.plant, w, z, cell_timing(log, plant), phase=1)
+    T1, _ = simulate_response(
+        plant.plant, w, z, cell_timing(log.period_s, 60.0 / np.median(log.rpm_cmd), plant), phase=1
+    )
     assert np.sqrt(np.mean((log.T_probe_degC - plant.operating_point.T_degC - T1) ** 2)) > 0.05
 
 
@@ -219,9 +223,7 @@ def test_saturated_sensor_and_command(base):
         identify([pinned], base)
     beyond = _synthetic(rpm_step_at=5.0, z_step_at=10.0)
     beyond.rpm_cmd[100:] = 3100.0
-    with pytest.raises(
-        IdentificationError, match=r"rpm_cmd = 3100 rpm at t = 5 s is beyond \[limits\] rpm_max"
-    ):
+    with pytest.raises(IdentificationError, match=r"rpm_cmd = 3100 rpm at t = 5 s is beyond \[limits\] rpm_max"):
         identify([beyond], base)
 
 
@@ -269,22 +271,15 @@ def test_cli_workflow_plan_simulate_identify_analyze(tmp_path, capsys):
     assert png.stat().st_size > 10_000
     assert main(["analyze", "--recipe", str(out), "--json"]) == 0
     margins = json.loads(capsys.readouterr().out)
-    true = analyze_paper_controller(
-        recipe_from_dict({**base.raw, "model": {**base.raw["model"], **PLANTS["thermal"]}})
-    )
+    true = analyze_paper_controller(recipe_from_dict({**base.raw, "model": {**base.raw["model"], **PLANTS["thermal"]}}))
     for loop in ("temperature", "force"):
         assert margins[loop]["gain_margin_db"] == pytest.approx(true[loop].gain_margin_db, abs=1.0)
-        assert margins[loop]["phase_margin_deg"] == pytest.approx(
-            true[loop].phase_margin_deg, abs=5.0
-        )
+        assert margins[loop]["phase_margin_deg"] == pytest.approx(true[loop].phase_margin_deg, abs=5.0)
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):
     bad = tmp_path / "bad.csv"
-    bad.write_text(
-        "t_s,rpm_cmd,z_cmd_mm,T_probe_degC\n"
-        + "\n".join(f"{0.05 * k},2000,10.5,550" for k in range(20))
-    )
+    bad.write_text("t_s,rpm_cmd,z_cmd_mm,T_probe_degC\n" + "\n".join(f"{0.05 * k},2000,10.5,550" for k in range(20)))
     assert main(["identify", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.csv" in err and "missing column F_N" in err

@@ -34,7 +34,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from fswmpc.steptest import plan_steps
+    from fswmpc.identification.steptest import plan_steps
 
     for option, value in (("--rpm-step", args.rpm_step), ("--z-step", args.z_step)):
         if value is not None and not (math.isfinite(value) and value > 0):

@@ -40,7 +40,7 @@ def register(sub) -> None:
 
 def prepared_scenario(args, recipe):
     if getattr(args, "program", None):
-        from fswmpc.steptest import load_program, program_scenario
+        from fswmpc.identification.steptest import load_program, program_scenario
 
         if args.loops:
             raise CLIError("--loops does not apply to --program: a step test runs with open loops")

@@ -1,0 +1,103 @@
+"""95 % intervals of the fitted parameters, and how they were made.
+
+The plain linearised interval, cov = s^2 (J^T J)^-1, assumes white residuals
+and a model that fits exactly. Step-test residuals are neither: the revolution
+average and the unmodelled parts of a real cell (sensor sample timing, a
+window that follows the spindle speed, slow drift) leave residuals that are
+correlated within a step's response, and the same small model error repeats
+at every step. The coverage study (``benchmarks/identify_coverage.py``) found
+the linearised interval too narrow by a factor of 2-10 for the temperature
+parameters on fswmpc's own cell.
+
+The interval used is therefore the **segment-clustered sandwich**: with A =
+J^T J and g_s = J_s^T r_s the score of segment s (its T and F residuals
+together, offsets projected out),
+
+    cov = G / (G - 1) * A^-1 (sum_s g_s g_s^T) A^-1,
+
+which stays right for any correlation within a segment and for model error
+that differs between steps (up against down, speed against z*), with
+Student-t quantiles on G - 1 degrees of freedom (G segments). Where it is
+narrower than the linearised interval inflated for the residuals' lag-1
+autocorrelation, that one is used (the wider of the two, per parameter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import stdtrit
+
+from fswmpc.identification.problem import Problem
+
+METHOD_CLUSTER = "segment-clustered sandwich 95 %"
+METHOD_LINEAR = "linearised, lag-1 inflated 95 %"
+
+
+@dataclass(frozen=True)
+class Intervals:
+    """Half-widths and standard errors per parameter, and the method that gave each."""
+
+    se: np.ndarray
+    half: np.ndarray
+    method: tuple[str, ...]
+    residual_autocorr: float
+
+
+def jacobian(prob: Problem, theta: np.ndarray, typ: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Central-difference Jacobian of the weighted residuals (one-sided at a bound)."""
+    r0 = prob(theta)
+    J = np.empty((len(r0), len(theta)))
+    for i in range(len(theta)):
+        step = 1e-5 * typ[i]
+        up, dn = theta.copy(), theta.copy()
+        up[i] = min(theta[i] + step, hi[i])
+        dn[i] = max(theta[i] - step, lo[i])
+        J[:, i] = (prob(up) - prob(dn)) / (up[i] - dn[i])
+    return J
+
+
+def lag1(parts: list[np.ndarray]) -> float:
+    """Lag-1 autocorrelation of residuals pooled over segments."""
+    num = sum(float(p[1:] @ p[:-1]) for p in parts if len(p) > 1)
+    den = sum(float(p @ p) for p in parts)
+    return num / den if den > 0 else 0.0
+
+
+def intervals(prob: Problem, J: np.ndarray, r: np.ndarray) -> Intervals:
+    """Per-parameter 95 % half-widths at the optimum (see the module docstring)."""
+    slices = prob.segment_slices()
+    n_seg = len(slices) // 2
+    A_inv = np.linalg.pinv(J.T @ J)
+    # linearised, lag-1 inflated
+    n_off = len(slices)
+    dof = max(len(r) - J.shape[1] - n_off, 1)
+    s2 = float(r @ r) / dof
+    rho = lag1([r[s] for s in slices])
+    inflate = (1 + rho) / (1 - rho) if 0 < rho < 1 else 1.0
+    se_lin = np.sqrt(np.maximum(np.diag(A_inv) * s2 * inflate, 0.0))
+    half_lin = float(stdtrit(dof, 0.975)) * se_lin
+    # clustered by segment: T and F blocks of one time segment form one cluster
+    scores = []
+    per_log = [2 * len(d.segs) for d in prob.datas]
+    i = 0
+    for n in per_log:
+        blocks = slices[i : i + n]
+        half_n = n // 2
+        for j in range(half_n):
+            sT, sF = blocks[j], blocks[half_n + j]
+            scores.append(J[sT].T @ r[sT] + J[sF].T @ r[sF])
+        i += n
+    S = np.array(scores)
+    G = max(n_seg, 2)
+    cov_cl = (G / (G - 1)) * A_inv @ (S.T @ S) @ A_inv
+    se_cl = np.sqrt(np.maximum(np.diag(cov_cl), 0.0))
+    half_cl = float(stdtrit(G - 1, 0.975)) * se_cl
+    wider = half_cl >= half_lin
+    return Intervals(
+        se=np.where(wider, se_cl, se_lin),
+        half=np.where(wider, half_cl, half_lin),
+        method=tuple(METHOD_CLUSTER if w else METHOD_LINEAR for w in wider),
+        residual_autocorr=rho,
+    )
