@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from fswmpc.cli import main
+from fswmpc.identification.steptest import load_program, plan_steps, program_from_dict
 from fswmpc.limits import count_limit_hits, count_violations
 from fswmpc.logformat import read_log
 from fswmpc.recipe import load_recipe
 from fswmpc.schema import ConfigError
-from fswmpc.identification.steptest import load_program, plan_steps, program_from_dict
 
 
 @pytest.fixture(scope="module")

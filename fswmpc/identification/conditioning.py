@@ -6,7 +6,7 @@ spindle revolution) is used row by row. Any other log is conditioned here:
 
 * **Rows** every 1 / ``FIT_RATE_HZ`` s on the log's clock, from the first
   instant every stream has a revolution of history to the last sample of the
-  shortest stream.
+  shorter measured stream (commands hold to the end of the log).
 * **Measurements** sampled at ``RAW_SAMPLES_PER_REV`` or more per revolution
   are averaged over exactly one revolution ending at the newest sample at or
   before the row (:func:`fswmpc.signals.revolution_average`, the average the
@@ -148,7 +148,7 @@ def condition(cell: CellLog, fit_rate_hz: float = FIT_RATE_HZ) -> ConditionedLog
     w_max = 60.0 / float(np.min(rpm_src.values[rpm_src.values > 0], initial=rpm_med))
     required = [s[c] for c in ("rpm_cmd", "z_cmd_mm", "T_probe_degC", "F_N")]
     t0 = max(float(st.t_s[0]) for st in required) + w_max
-    t1 = min(float(st.t_s[-1]) for st in required)
+    t1 = min(float(s[c].t_s[-1]) for c in ("T_probe_degC", "F_N"))  # commands hold to the end
     if "rpm_actual" in s:
         t0, t1 = max(t0, float(s["rpm_actual"].t_s[0])), min(t1, float(s["rpm_actual"].t_s[-1]))
     t0 = np.ceil(t0 / h - 1e-9) * h

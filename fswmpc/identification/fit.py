@@ -124,7 +124,9 @@ def identify(
         theta, nfev = _solve(prob, theta, lo, hi)
         iterations += nfev
         cost = _raw_cost(prob, theta, sT, sF)
-        if best is None or cost < best[0]:
+        # a tick must beat the fit without one (the first option) by the BIC margin
+        margin = 0.0 if best is None or not estimate else _tick_margin(datas)
+        if best is None or cost < best[0] - margin:
             best = (cost, theta, lo, hi, typ, [(d.timing, d.phase) for d in datas], list(prob.sigma))
         theta = theta[:N_PARAMS]
     _, theta, lo, hi, typ, states, prob.sigma = best
@@ -199,23 +201,34 @@ def _tick_options(
     seed's delay grid with the seed's block shapes, both outputs in units of
     their no-tick residual variance. A tick is a candidate only if it beats no
     tick by the BIC margin for its two parameters (period, phase), scaled for
-    the correlation of rows whose revolution windows overlap; the two best
-    candidates of each log are fitted and the better fit is kept.
+    the correlation of rows whose revolution windows overlap. The options are:
+    no tick, then each log's two best candidates; each is fitted, and a tick
+    is kept only if its fit beats the fit without one by the same margin.
     """
     td_grid = delay_grid(datas, prior, lo)
     per_log = []
+    need = _tick_margin(datas)
     for d in datas:
         scores = tick_scores(d, shapes, td_grid, candidate_holds(d.timing.period_s))
         n = d.n_used
         sT2, sF2 = float(scores[1][0][0]) / n, float(scores[1][1][0]) / n
         total = {k: rT / max(sT2, 1e-300) + rF / max(sF2, 1e-300) for k, (rT, rF) in scores.items()}
-        overlap = max(0.0, 1.0 - d.timing.period_s / d.timing.window_s)
-        need = TICK_BIC_FACTOR * 2.0 * math.log(2 * n) * (1 + overlap) / (1 - overlap)
         ranked = sorted((float(np.min(v)), k, int(np.argmin(v))) for k, v in total.items() if k > 1)
-        ticks = [(k, p) for c, k, p in ranked[:2] if float(total[1][0]) - c > need]
-        per_log.append(ticks or [(1, 0)])
+        per_log.append([(k, p) for c, k, p in ranked[:2] if float(total[1][0]) - c > need])
     n_opt = max(len(t) for t in per_log)
-    return [[t[min(j, len(t) - 1)] for t in per_log] for j in range(n_opt)]
+    none = [(1, 0)] * len(datas)
+    return [none] + [[t[min(j, len(t) - 1)] if t else (1, 0) for t in per_log] for j in range(n_opt)]
+
+
+def _tick_margin(datas: list[LogData]) -> float:
+    """The BIC margin a robot tick (period and phase per log) must win by, in noise variances.
+
+    Rows whose revolution windows overlap are correlated; the margin grows by
+    (1 + overlap) / (1 - overlap) for that.
+    """
+    n = sum(2 * d.n_used for d in datas)
+    overlap = max(max(0.0, 1.0 - d.timing.period_s / d.timing.window_s) for d in datas)
+    return TICK_BIC_FACTOR * 2.0 * len(datas) * math.log(n) * (1 + overlap) / (1 - overlap)
 
 
 def _raw_cost(prob: Problem, theta: np.ndarray, sT: float, sF: float) -> float:
