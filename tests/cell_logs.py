@@ -192,3 +192,36 @@ def _write(path: Path, cols: dict, have: list[np.ndarray]) -> None:
         w.writerow(names)
         for k in range(len(arrays[0])):
             w.writerow([f"{a[k]:.6f}" if h[k] else "" for a, h in zip(arrays, have, strict=True)])
+
+
+def write_streams(sig: dict, directory: Path, stem: str, seed: int = 0) -> list[Path]:
+    """One file per stream group: commands on change, thermocouples 333 Hz, dynamometer 2500 Hz."""
+    rng = np.random.default_rng(seed)
+    end = sig["t"][-1]
+    t_tc, t_f = np.arange(0.0, end, 1.0 / 333.0), np.arange(0.0, end, 1.0 / 2500.0)
+    change = np.concatenate([[0], np.flatnonzero((np.diff(sig["rpm"]) != 0) | (np.diff(sig["z"]) != 0)) + 1])
+    tc, f = _sensors(sig, t_tc, rng), _sensors(sig, t_f, rng)
+    files = {
+        "commands": {"t_s": sig["t"][change], "rpm_cmd": sig["rpm"][change], "z_cmd_mm": sig["z"][change]},
+        "thermocouples": {"t_s": t_tc, "T_probe_degC": tc["T_probe_degC"], "T_shoulder_degC": tc["T_shoulder_degC"]},
+        "dynamometer": {"t_s": t_f, "F_N": f["F_N"]},
+    }
+    paths = []
+    for part, cols in files.items():
+        path = Path(directory) / f"{stem}_{part}.csv"
+        _write(path, cols, [np.ones(len(cols["t_s"]), bool)] * len(cols))
+        paths.append(path)
+    return paths
+
+
+def write_examples(directory: Path) -> None:
+    """The small example logs of docs/logs.md: 0.8 s of the "mid" cell around a z* step, each form."""
+    p = PARAMETER_SETS["mid"]
+    sig = simulate_cell(p, seed=5, n_rpm=2, n_z=2)
+    k0 = int(np.flatnonzero(np.diff(sig["z"]) != 0)[0])
+    cut = {key: v[k0 - 150 : k0 + 650] for key, v in sig.items()}
+    cut["t"] = cut["t"] - cut["t"][0]
+    directory = Path(directory)
+    write_uniform(cut, directory / "uniform_500hz.csv", seed=5)
+    write_multirate(cut, directory / "multirate_empty_cells.csv", seed=5)
+    write_streams(cut, directory, "streams", seed=5)

@@ -108,6 +108,8 @@ def read_cell_log(paths: str | Path | Sequence[str | Path]) -> CellLog:
                 )
             streams[col] = s
     source = " + ".join(str(p) for p in paths)
+    if rows < MIN_ROWS:
+        raise LogFormatError(source, "rows", f"only {rows} data rows; a log needs at least {MIN_ROWS}")
     missing = [c for c in REQUIRED_COLUMNS if c != "t_s" and c not in streams]
     if missing:
         raise LogFormatError(
@@ -191,8 +193,6 @@ def _read_file(path: Path, single: bool) -> tuple[dict[str, Stream], int, dict[s
             np.frombuffer(values[c], dtype=float).copy(),
             np.frombuffer(lines[c], dtype=np.int64).copy(),
         )
-    if rows < MIN_ROWS:
-        raise LogFormatError(source, "rows", f"only {rows} data rows; a log needs at least {MIN_ROWS}")
     return streams, rows, skipped
 
 
