@@ -53,6 +53,9 @@ RELATIVE = (
     "fn_hz",
 )  # gains and time constants: 10 %
 DELAYS = ("Td_T", "Td_F")  # 0.03 s
+#: The default timing (robot tick and latency estimated from the log) on one plant, this
+#: project's [cell] (the recipe's timing) on the others: both must recover the plant.
+TIMING = {"thermal": "estimate"}
 
 
 def _recipe_with_plant(plant: dict, **cell):
@@ -94,7 +97,7 @@ def _fit(name: str, base, program):
     if name not in _fits:
         plant = _recipe_with_plant(PLANTS.get(name, {}))
         log = _log_of(simulate(plant, program_scenario(program, plant), seed=7))
-        _fits[name] = (plant, identify([log], base))
+        _fits[name] = (plant, identify([log], base, timing=TIMING.get(name, "recipe")))
     return _fits[name]
 
 
@@ -257,7 +260,8 @@ def test_cli_workflow_plan_simulate_identify_analyze(tmp_path, capsys):
         == 0
     )
     capsys.readouterr()
-    assert main(["identify", str(log), "--json", "--out", str(out), "--plot", str(png)]) == 0
+    cmd = ["identify", str(log), "--timing", "recipe", "--json", "--out", str(out), "--plot", str(png)]
+    assert main(cmd) == 0
     doc = json.loads(capsys.readouterr().out)
     assert list(doc["model"]) == list(PARAM_NAMES)
     for name, entry in doc["model"].items():
