@@ -16,16 +16,19 @@ estimate), and the fit times.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
+# Many small fits: one BLAS thread each is faster (and kinder to a shared machine); set before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+import numpy as np  # noqa: E402
 from cell_logs import PARAMETER_SETS, simulate_cell, whole_cell_delays, write_uniform  # noqa: E402
 from test_identification import PLANTS  # noqa: E402
 

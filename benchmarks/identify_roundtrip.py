@@ -1,12 +1,17 @@
-"""Round-trip accuracy and run time of ``identify`` on the simulated cell (run by hand).
+"""Round-trip accuracy and run time of ``identify`` (run by hand).
 
-    python benchmarks/identify_roundtrip.py [SEEDS]
+    python benchmarks/identify_roundtrip.py [SEEDS] [--cells]
 
 For each plant of the round-trip tests plus Table 1: plan with the paper's
 recipe, simulate the program with ripple and noise for SEEDS noise seeds
 (default 5), identify, and print the worst error of each parameter over the
 seeds (percent; ms for delays), how often the 95 % interval held the truth,
 the margin differences of the paper's controller and the fit time.
+
+With ``--cells``: the independent 1 kHz cell of the tests (``tests/cell_logs.py``)
+instead, each parameter set as a raw 500 Hz log and as 333/2500 Hz streams
+with empty cells, identified with ``--timing estimate`` and ``none``; worst
+errors over the seeds (percent; ms for delays against the whole-cell delay).
 """
 
 from __future__ import annotations
@@ -28,6 +33,37 @@ from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import load_recipe, recipe_from_dict  # noqa: E402
 
 PLANTS = {**ROUND_TRIP_PLANTS, "table1": {}}
+
+
+def cells(seeds: int) -> None:
+    import tempfile
+
+    from cell_logs import PARAMETER_SETS, simulate_cell, whole_cell_delays, write_multirate, write_uniform
+
+    from fswmpc.identification import load_log
+
+    base = load_recipe()
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, p in PARAMETER_SETS.items():
+            truth = {**p, **whole_cell_delays(p)}
+            for form, write in (("500Hz", write_uniform), ("333/2500Hz", write_multirate)):
+                for timing in ("estimate", "none"):
+                    worst = dict.fromkeys(PARAM_NAMES, 0.0)
+                    times = []
+                    for seed in range(1, seeds + 1):
+                        path = write(simulate_cell(p, seed=seed), Path(tmp) / f"{name}.csv", seed=seed)
+                        t0 = time.perf_counter()
+                        fit = identify([load_log(path)], base, timing=timing)
+                        times.append(time.perf_counter() - t0)
+                        for q in PARAM_NAMES:
+                            e, tv = fit.estimates[q].value, truth[q]
+                            err = (e - tv) * 1e3 if q.startswith("Td") or q == "Kp_Z" else 100 * (e - tv) / tv
+                            worst[q] = max(worst[q], abs(err))
+                    cells_txt = " ".join(
+                        f"{q} {worst[q]:.1f}{'ms' if q.startswith('Td') else ('e-3' if q == 'Kp_Z' else '%')}"
+                        for q in PARAM_NAMES
+                    )
+                    print(f"{name:<11} {form:<10} {timing:<8} {cells_txt} | {max(times):.1f} s", flush=True)
 
 
 def main(seeds: int) -> None:
@@ -66,4 +102,5 @@ def main(seeds: int) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5)
+    n = int(next((a for a in sys.argv[1:] if a.isdigit()), 5))
+    cells(n) if "--cells" in sys.argv else main(n)

@@ -152,35 +152,40 @@ def write_uniform(sig: dict, path: Path, rate_hz: float = 500.0, seed: int = 0) 
 
 
 def write_multirate(sig: dict, path: Path, seed: int = 0, tc_hz: float = 333.0, f_hz: float = 2500.0) -> Path:
-    """Each stream at its own rate, empty cells elsewhere: thermocouples, dynamometer, commands on change.
+    """Each stream at its own rate, empty cells elsewhere: thermocouples, dynamometer, torque, commands on change.
 
-    The thermocouple times are 333 Hz rounded to the microsecond (not a whole
-    number of samples per second: the rows are not uniform).
+    333 Hz is not a whole number of samples per 2500 Hz tick: the rows are not
+    uniform. The spindle torque (5 Hz, as over Modbus) is read and checked,
+    not fitted.
     """
     rng = np.random.default_rng(seed)
     end = sig["t"][-1]
     t_tc = np.arange(0.0, end, 1.0 / tc_hz)
     t_f = np.arange(0.0, end, 1.0 / f_hz)
+    t_q = np.arange(0.0, end, 0.2)
     # commands logged when they change (the DAQ's event log), and at the start
-    t_cmd = np.concatenate([[0.0], sig["t"][1:][np.diff(sig["rpm"]) != 0], sig["t"][1:][np.diff(sig["z"]) != 0]])
-    t_cmd = np.unique(np.round(t_cmd, 7))
-    t = np.unique(np.round(np.concatenate([t_tc, t_f, t_cmd]), 7))
-    tc = _sensors(sig, t_tc, rng)
-    f = _sensors(sig, t_f, rng)
-    cols = {c: np.full(len(t), np.nan) for c in ("rpm_cmd", "z_cmd_mm", "T_probe_degC", "T_shoulder_degC", "F_N")}
-    have = {c: np.zeros(len(t), bool) for c in cols}
-    for c, times, values in (
-        ("T_probe_degC", t_tc, tc["T_probe_degC"]),
-        ("T_shoulder_degC", t_tc, tc["T_shoulder_degC"]),
-        ("F_N", t_f, f["F_N"]),
-    ):
-        i = np.searchsorted(t, np.round(times, 7))
-        cols[c][i], have[c][i] = values, True
-    i = np.searchsorted(t, np.round(t_cmd, 7))
+    changed = (np.diff(sig["rpm"]) != 0) | (np.diff(sig["z"]) != 0)
+    t_cmd = np.concatenate([[0.0], sig["t"][1:][changed]])
+    t = np.unique(np.round(np.concatenate([t_tc, t_f, t_q, t_cmd]), 7))  # rows: every stream's instants
+    tc, f = _sensors(sig, t_tc, rng), _sensors(sig, t_f, rng)
     k = np.searchsorted(sig["t"], t_cmd + 1e-9, side="right") - 1
-    for c, key in (("rpm_cmd", "rpm"), ("z_cmd_mm", "z")):
-        cols[c][i], have[c][i] = sig[key][k], True  # both commands at every change of either
-    _write(path, {"t_s": t, **cols}, [np.ones(len(t), bool), *have.values()])
+    streams = {
+        "rpm_cmd": (t_cmd, sig["rpm"][k]),  # both commands at every change of either
+        "z_cmd_mm": (t_cmd, sig["z"][k]),
+        "T_probe_degC": (t_tc, tc["T_probe_degC"]),
+        "T_shoulder_degC": (t_tc, tc["T_shoulder_degC"]),
+        "F_N": (t_f, f["F_N"]),
+        "torque_Nm": (t_q, 40.0 + 0.01 * (np.interp(t_q, sig["t"], sig["rpm"]) - RPM_OP)),
+    }
+    cols = {"t_s": t}
+    have = [np.ones(len(t), bool)]
+    for c, (times, values) in streams.items():
+        i = np.searchsorted(t, np.round(times, 7))
+        cols[c] = np.full(len(t), np.nan)
+        cols[c][i] = values
+        have.append(np.zeros(len(t), bool))
+        have[-1][i] = True
+    _write(path, cols, have)
     return path
 
 

@@ -35,6 +35,9 @@ def test_the_three_example_forms_give_the_same_rows():
         assert np.mean(np.abs(other["z_cmd_mm"] - rows[0]["z_cmd_mm"])) < 0.01
         assert np.sqrt(np.mean((other["F_N"] - rows[0]["F_N"]) ** 2)) < 20.0  # noise of the averages
         assert np.sqrt(np.mean((other["T_probe_degC"] - rows[0]["T_probe_degC"]) ** 2)) < 0.5
+    torque = read_cell_log(EXAMPLES / "multirate_empty_cells.csv").stream("torque_Nm")
+    assert torque is not None and torque.rate_hz == pytest.approx(5.0) and len(torque) == 4
+    assert logs[1].rates_hz["torque_Nm"] == pytest.approx(5.0)
     # the z* step of the example shows in the averaged force (about K_F * 0.6 mm, delayed)
     F = logs[0].log.F_N
     assert F[-5:].mean() - F[:5].mean() > 150.0

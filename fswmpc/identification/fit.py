@@ -94,6 +94,7 @@ def identify(
                 yT=y_T[k_start:].copy(),
                 yF=log.F_N[k_start:].copy(),
                 segs=[(s.k0 - k_start, s.k1 - k_start) for s in segs],
+                segments=tuple(segs),
             )
         )
     sT = float(np.median([noise_std(d.yT) for d in datas]))

@@ -5,9 +5,11 @@ and a model that fits exactly. Step-test residuals are neither: the revolution
 average and the unmodelled parts of a real cell (sensor sample timing, a
 window that follows the spindle speed, slow drift) leave residuals that are
 correlated within a step's response, and the same small model error repeats
-at every step. The coverage study (``benchmarks/identify_coverage.py``) found
-the linearised interval too narrow by a factor of 2-10 for the temperature
-parameters on fswmpc's own cell.
+at every step. On fswmpc's own cell (Table 1, 20 Hz logs) the linearised
+interval, even inflated for lag-1 correlation, held the true Kp_T, tau_T and
+Td_T in none of 8 noise seeds: their errors, mostly a bias from sensor timing
+the model does not represent, were 1.6-2 times its half-width
+(``benchmarks/identify_coverage.py`` measures the coverage).
 
 The interval used is therefore the **segment-clustered sandwich**: with A =
 J^T J and g_s = J_s^T r_s the score of segment s (its T and F residuals
@@ -17,7 +19,8 @@ together, offsets projected out),
 
 which stays right for any correlation within a segment and for model error
 that differs between steps (up against down, speed against z*), with
-Student-t quantiles on G - 1 degrees of freedom (G segments). Where it is
+Student-t quantiles on G_p - 1 degrees of freedom (G_p: the segments that
+step the input identifying parameter p). Where it is
 narrower than the linearised interval inflated for the residuals' lag-1
 autocorrelation, that one is used (the wider of the two, per parameter).
 """
@@ -29,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import stdtrit
 
+from fswmpc.identification.params import NEEDS_INPUT, PARAM_NAMES
 from fswmpc.identification.problem import Problem
 
 METHOD_CLUSTER = "segment-clustered sandwich 95 %"
@@ -93,7 +97,9 @@ def intervals(prob: Problem, J: np.ndarray, r: np.ndarray) -> Intervals:
     G = max(n_seg, 2)
     cov_cl = (G / (G - 1)) * A_inv @ (S.T @ S) @ A_inv
     se_cl = np.sqrt(np.maximum(np.diag(cov_cl), 0.0))
-    half_cl = float(stdtrit(G - 1, 0.975)) * se_cl
+    # degrees of freedom: the segments that step the input identifying each parameter
+    dof_cl = np.array([max(g, 2) - 1 for g in _informative_segments(prob, J.shape[1])])
+    half_cl = stdtrit(dof_cl, 0.975) * se_cl
     wider = half_cl >= half_lin
     return Intervals(
         se=np.where(wider, se_cl, se_lin),
@@ -101,3 +107,19 @@ def intervals(prob: Problem, J: np.ndarray, r: np.ndarray) -> Intervals:
         method=tuple(METHOD_CLUSTER if w else METHOD_LINEAR for w in wider),
         residual_autocorr=rho,
     )
+
+
+def _informative_segments(prob: Problem, n_theta: int) -> list[int]:
+    """Per parameter, the number of segments with a step of the input that identifies it."""
+    counts = dict.fromkeys(NEEDS_INPUT, 0)
+    for d in prob.datas:
+        for seg in d.segments:
+            for col in {e.input for e in seg.steps}:
+                counts[col] += 1
+    total = sum(len(d.segs) for d in prob.datas)
+    out = []
+    for i in range(n_theta):
+        name = PARAM_NAMES[i] if i < len(PARAM_NAMES) else ""
+        col = next((c for c, names in NEEDS_INPUT.items() if name in names), None)
+        out.append(counts[col] if col and counts[col] else total)
+    return out

@@ -14,6 +14,7 @@ import numpy as np
 from fswmpc.identification.conditioning import ConditionedLog
 from fswmpc.identification.params import PARAM_NAMES, params_of
 from fswmpc.identification.response import simulate_response
+from fswmpc.identification.segments import Segment
 from fswmpc.identification.timing import CellTiming
 
 N_PARAMS = len(PARAM_NAMES)
@@ -36,6 +37,7 @@ class LogData:
     yF: np.ndarray
     segs: list[tuple[int, int]]  # [a, b) relative to k_start
     phase: int = 0
+    segments: tuple[Segment, ...] = ()  # the same windows, with the steps in each
 
     @property
     def log(self):

@@ -14,6 +14,13 @@ from fswmpc.logformat import WeldLog
 from fswmpc.recipe import ModelParams, Recipe
 
 
+CI_METHOD = (
+    "per parameter the wider of: segment-clustered sandwich A^-1 (sum_s g_s g_s^T) A^-1 (Student-t on the "
+    "segments stepping its input) and linearised s^2 (J^T J)^-1 inflated by (1+rho)/(1-rho); 95% "
+    "(model.<key>.ci_method names the one used)"
+)
+
+
 @dataclass(frozen=True)
 class ParameterEstimate:
     """One fitted [model] parameter with its 95 % interval and the method that gave it."""
@@ -100,7 +107,7 @@ class Identification:
                 "conditioning": [c.as_dict() for c in self.conditioned],
                 "skipped": [c.skipped for c in self.conditioned],
                 "residual_autocorr": self.residual_autocorr,
-                "ci_method": sorted({e.ci_method for e in self.estimates.values()}),
+                "ci_method": CI_METHOD,
                 "iterations": self.iterations,
                 "warnings": list(self.warnings),
             },
