@@ -179,7 +179,11 @@ def _read_file(path: Path, single: bool) -> tuple[dict[str, Stream], int, dict[s
             if not any_value:
                 skipped["no_sample"] += 1
     except csv.Error as exc:
-        raise LogFormatError(source, f"line {max(reader.line_num, 1)}", f"not readable as CSV ({exc})") from None
+        if "field larger" in str(exc):
+            problem = f"a field is longer than {csv.field_size_limit() // 1024} kB (the CSV field limit); not a log?"
+        else:
+            problem = f"not readable as CSV ({exc})"
+        raise LogFormatError(source, f"line {max(reader.line_num, 1)}", problem) from None
     if not header_line:
         raise LogFormatError(source, "header", "empty file; expected a CSV header with t_s and the log's columns")
     streams = {}
