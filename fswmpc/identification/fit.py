@@ -111,12 +111,12 @@ def identify(
     options = _tick_options(datas, prior, lo, shapes) if estimate else [[(d.timing.hold, d.phase) for d in datas]]
     best = None
     iterations = 0
-    for option in options:  # each a robot tick (rows, phase) per log; the best solved fit wins
+    for j, option in enumerate(options):  # each a robot tick (rows, phase) per log; the best fit wins
         for d, (hold, phase) in zip(datas, option, strict=True):
             d.timing, d.phase = d.timing.with_hold(hold) if estimate else d.timing, phase
         prob.sigma = [max(sT, 1e-9), max(sF, 1e-9)]
         lo, hi = _bounds(datas)
-        if len(options) > 1:
+        if j:  # the first option (no tick, or the given timing) has its seed already
             theta, _ = initial_guess(datas, prior, lo, hi)
         typ = _typical(theta, prior)
         if estimate:  # the command latency, fitted beside the [model]
@@ -126,11 +126,11 @@ def identify(
         iterations += nfev
         cost = _raw_cost(prob, theta, sT, sF)
         # a tick must beat the fit without one (the first option) by the BIC margin
-        margin = 0.0 if best is None or not estimate else _tick_margin(datas)
+        margin = _tick_margin(datas) if best is not None and best[-1] == 0 else 0.0
         if best is None or cost < best[0] - margin:
-            best = (cost, theta, lo, hi, typ, [(d.timing, d.phase) for d in datas], list(prob.sigma))
+            best = (cost, theta, lo, hi, typ, [(d.timing, d.phase) for d in datas], list(prob.sigma), j)
         theta = theta[:N_PARAMS]
-    _, theta, lo, hi, typ, states, prob.sigma = best
+    _, theta, lo, hi, typ, states, prob.sigma, _ = best
     for d, (t, phase) in zip(datas, states, strict=True):
         d.timing, d.phase = t, phase
     warnings += _phase_warnings(prob, theta)

@@ -13,7 +13,6 @@ from fswmpc.identification.timing import CellTiming
 from fswmpc.logformat import WeldLog
 from fswmpc.recipe import ModelParams, Recipe
 
-
 CI_METHOD = (
     "per parameter the wider of: segment-clustered sandwich A^-1 (sum_s g_s g_s^T) A^-1 (Student-t on the "
     "segments stepping its input) and linearised s^2 (J^T J)^-1 inflated by (1+rho)/(1-rho); 95% "
