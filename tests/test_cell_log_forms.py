@@ -135,3 +135,12 @@ def test_stuck_sensor_names_its_lines(raw_log, tmp_path):
         IdentificationError, match=r"F_N in .*edited\.csv holds 6000 exactly from .* \(lines 1001-2000\)"
     ):
         identify([load_log(stuck)], load_recipe(), timing="none")
+
+
+def test_too_few_samples_in_a_step(raw_log, tmp_path):
+    """A thermocouple logged at 2 Hz cannot show a 0.3 s delay: named, with the count."""
+    slow = _edited(raw_log, tmp_path, "T_probe_degC", lambda k, v: f"{v:.4f}" if k % 125 == 1 else "")
+    with pytest.raises(
+        IdentificationError, match=r"too few T_probe_degC samples in the rpm_cmd steps \(at most [0-9] in"
+    ):
+        identify([load_log(slow)], load_recipe(), timing="none")

@@ -12,9 +12,10 @@ import json
 import pytest
 from cell_logs import PARAMETER_SETS, simulate_cell, whole_cell_delays, write_multirate, write_uniform
 
+from fswmpc.analysis import analyze_paper_controller
 from fswmpc.cli import main
 from fswmpc.identification import PARAM_NAMES, identify, load_log
-from fswmpc.recipe import load_recipe
+from fswmpc.recipe import load_recipe, recipe_from_dict
 from fswmpc.recipe.uncertainty import _field_bounds
 
 RELATIVE = ("Kp_T", "tau_T", "Kp_W", "K_F", "tau_z", "fn_hz")  # 10 %
@@ -87,3 +88,10 @@ def test_cli_multirate_json_out_uncertainty(tmp_path, capsys):
         want_lo = lo if floor is None else max(lo, floor)  # cut at the key's own bound (tau_z >= 0)
         assert (spread.lo, spread.hi) == pytest.approx((want_lo, hi), rel=1e-4, abs=1e-12)
         assert spread.lo <= getattr(fitted.model, name) <= spread.hi
+    # the fitted recipe gives the paper's controller the margins it has on that cell
+    p = PARAMETER_SETS["fast_stiff"]
+    true = recipe_from_dict({**fitted.raw, "model": {**p, **whole_cell_delays(p)}}, "<true>")
+    got, want = analyze_paper_controller(fitted), analyze_paper_controller(true)
+    for loop in ("temperature", "force"):
+        assert got[loop].gain_margin_db == pytest.approx(want[loop].gain_margin_db, abs=0.5)
+        assert got[loop].phase_margin_deg == pytest.approx(want[loop].phase_margin_deg, abs=3.0)
