@@ -114,7 +114,10 @@ def run_linear(recipe) -> None:
             ev = mpc_closed_loop(recipe, plant_for(m, kT, kF, kd, kn), loops)
             z, f = least_damping(ev, Ts)
             rows.append((np.abs(ev).max(), z, f, (kT, kF, kd, kn)))
-        print(f"MPC ({name}): unconstrained law + Kalman filter against 81 plants (factors Kp_T, K_F, delays, fn)")
+        print(
+            f"MPC ({name}): unconstrained law + Kalman filter against 81 plants "
+            "(factors Kp_T, K_F, delays, fn)"
+        )
         print(f"  unstable: {sum(r[0] >= 1 for r in rows)} of {len(rows)}")
         r = max(rows, key=lambda r: r[0])
         print(f"  largest spectral radius {r[0]:.4f} at factors {r[3]}")
@@ -154,7 +157,12 @@ def run_sim(recipe_path, scenarios: list[str], controllers: list[str], full: boo
                 eF = np.sqrt(np.mean((tr["F_ref_N"] - tr["F_N"])[end] ** 2))
                 dw = np.mean(np.abs(np.diff(tr["rpm_cmd"][end])))
                 dz = np.mean(np.abs(np.diff(tr["z_cmd_mm"][end])))
-                ok = mt.limit_violations == 0 and mt.guard_interventions == 0 and dw < 5.0 and dz < 5e-3
+                ok = (
+                    mt.limit_violations == 0
+                    and mt.guard_interventions == 0
+                    and dw < 5.0
+                    and dz < 5e-3
+                )
                 settled = ok and eT < 1.5 and eF < 50.0
                 verdict = "settled" if settled else ("stable, not settled" if ok else "NOT OK")
                 bad += not ok
@@ -168,7 +176,9 @@ def run_sim(recipe_path, scenarios: list[str], controllers: list[str], full: boo
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("part", choices=("linear", "sim"), help="linear closed-loop check or simulations")
+    ap.add_argument(
+        "part", choices=("linear", "sim"), help="linear closed-loop check or simulations"
+    )
     ap.add_argument("--scenarios", default="fig25,fig29", help="comma list for 'sim'")
     ap.add_argument("--controllers", default="integral,smith,mpc", help="comma list for 'sim'")
     ap.add_argument("--full", action="store_true", help="'sim' over all 81 plants")

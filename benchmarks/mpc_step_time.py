@@ -78,10 +78,14 @@ def fmt(a: np.ndarray) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenario", default="fig26", help="scenario (default fig26: both loops always busy)")
+    ap.add_argument(
+        "--scenario", default="fig26", help="scenario (default fig26: both loops always busy)"
+    )
     ap.add_argument("--duration", type=float, default=60.0, help="closed-loop seconds (default 60)")
     ap.add_argument("--formulation", default="condensed", help="comma list: condensed,sparse")
-    ap.add_argument("--move-blocks", default=None, help="comma list of move_blocks values (default: recipe)")
+    ap.add_argument(
+        "--move-blocks", default=None, help="comma list of move_blocks values (default: recipe)"
+    )
     ap.add_argument("--repeat", type=int, default=3, help="runs per variant (default 3)")
     ap.add_argument("--recipe", help="recipe TOML (default: the paper's)")
     args = ap.parse_args(argv)
@@ -92,7 +96,11 @@ def main(argv: list[str] | None = None) -> int:
         sc = dataclasses.replace(sc, settle_s=0.0)
     sc = sc.with_duration(args.duration)
     base = recipe.controller("mpc")
-    blocks = [base.move_blocks] if args.move_blocks is None else [int(b) for b in args.move_blocks.split(",")]
+    blocks = (
+        [base.move_blocks]
+        if args.move_blocks is None
+        else [int(b) for b in args.move_blocks.split(",")]
+    )
     steps = int(round(sc.duration_s / recipe.control_period_s))
     load = os.getloadavg()[0]
     print(
@@ -106,11 +114,17 @@ def main(argv: list[str] | None = None) -> int:
         for mb in blocks:
             prm = dataclasses.replace(base, formulation=form, move_blocks=mb)
             if form == "sparse":  # far slower: give it room instead of measuring fallbacks
-                prm = dataclasses.replace(prm, max_iter=max(prm.max_iter, 4000), time_budget_ms=1000.0)
+                prm = dataclasses.replace(
+                    prm, max_iter=max(prm.max_iter, 4000), time_budget_ms=1000.0
+                )
             for i in range(args.repeat):
                 m = measure(recipe, sc, prm)
                 it = m["iters"]
-                its = f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}" if len(it) else "-"
+                its = (
+                    f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}"
+                    if len(it)
+                    else "-"
+                )
                 name = f"{form} blocks={mb}"
                 print(
                     f"{name:<24} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
