@@ -203,8 +203,7 @@ def _tick_options(
     their no-tick residual variance. A tick is a candidate only if it beats no
     tick by the BIC margin for its two parameters (period, phase), scaled for
     the correlation of rows whose revolution windows overlap. The options are:
-    no tick, then each log's best candidate (and the runner-up if the grid
-    cannot tell them apart); each is fitted, and a tick
+    no tick, then each log's two best candidates; each is fitted, and a tick
     is kept only if its fit beats the fit without one by the same margin.
     """
     td_grid = delay_grid(datas, prior, lo)
@@ -216,9 +215,9 @@ def _tick_options(
         sT2, sF2 = float(scores[1][0][0]) / n, float(scores[1][1][0]) / n
         total = {k: rT / max(sT2, 1e-300) + rF / max(sF2, 1e-300) for k, (rT, rF) in scores.items()}
         ranked = sorted((float(np.min(v)), k, int(np.argmin(v))) for k, v in total.items() if k > 1)
-        # the runner-up only if the grid cannot tell it from the best (a tick of one more row)
-        keep = [r for r in ranked[:2] if float(total[1][0]) - r[0] > need and r[0] - ranked[0][0] < need]
-        per_log.append([(k, p) for _, k, p in keep])
+        # the grid's delays are coarse (half a row): its best tick may be one row off, so the
+        # runner-up is fitted too (fswmpc's 10 Hz robot at 20 Hz rows ranks 3 rows before 2)
+        per_log.append([(k, p) for c, k, p in ranked[:2] if float(total[1][0]) - c > need])
     n_opt = max(len(t) for t in per_log)
     none = [(1, 0)] * len(datas)
     return [none] + [[t[min(j, len(t) - 1)] if t else (1, 0) for t in per_log] for j in range(n_opt)]

@@ -11,17 +11,21 @@ Td_T in none of 8 noise seeds: their errors, mostly a bias from sensor timing
 the model does not represent, were 1.6-2 times its half-width
 (``benchmarks/identify_coverage.py`` measures the coverage).
 
-The interval used is therefore the **segment-clustered sandwich**: with A =
-J^T J and g_s = J_s^T r_s the score of segment s (its T and F residuals
-together, offsets projected out),
+The interval used is therefore the **segment-clustered sandwich** in its
+jackknife form (CR3): with A = J^T J, and for segment s (its T and F
+residuals together, offsets projected out) A_s = J_s^T J_s and the
+leave-one-segment-out score g_s = J_s^T (I - J_s A^-1 J_s^T)^-1 r_s
+(= J_s^T r_s + A_s (A - A_s)^-1 J_s^T r_s),
 
-    cov = G / (G - 1) * A^-1 (sum_s g_s g_s^T) A^-1,
+    cov = (G - 1) / G * A^-1 (sum_s g_s g_s^T) A^-1,
 
 which stays right for any correlation within a segment and for model error
-that differs between steps (up against down, speed against z*), with
-Student-t quantiles on G_p - 1 degrees of freedom (G_p: the segments that
-step the input identifying parameter p). Where it is
-narrower than the linearised interval inflated for the residuals' lag-1
+that differs between steps (up against down, speed against z*); the
+jackknife form does not shrink with the few (16-20) segments a test has,
+as the plain one does (that held Kp_Z in 88 % of 40 seeds on Table 1).
+Quantiles are Student-t on G_p - 1 degrees of freedom (G_p: the segments
+that step the input identifying parameter p). Where the result is narrower
+than the linearised interval inflated for the residuals' lag-1
 autocorrelation, that one is used (the wider of the two, per parameter).
 """
 
@@ -35,7 +39,7 @@ from scipy.special import stdtrit
 from fswmpc.identification.params import NEEDS_INPUT, PARAM_NAMES
 from fswmpc.identification.problem import Problem
 
-METHOD_CLUSTER = "segment-clustered sandwich 95 %"
+METHOD_CLUSTER = "segment-clustered sandwich (jackknife) 95 %"
 METHOD_LINEAR = "linearised, lag-1 inflated 95 %"
 
 
@@ -83,6 +87,7 @@ def intervals(prob: Problem, J: np.ndarray, r: np.ndarray) -> Intervals:
     se_lin = np.sqrt(np.maximum(np.diag(A_inv) * s2 * inflate, 0.0))
     half_lin = float(stdtrit(dof, 0.975)) * se_lin
     # clustered by segment: T and F blocks of one time segment form one cluster
+    A = J.T @ J
     scores = []
     per_log = [2 * len(d.segs) for d in prob.datas]
     i = 0
@@ -90,12 +95,15 @@ def intervals(prob: Problem, J: np.ndarray, r: np.ndarray) -> Intervals:
         blocks = slices[i : i + n]
         half_n = n // 2
         for j in range(half_n):
-            sT, sF = blocks[j], blocks[half_n + j]
-            scores.append(J[sT].T @ r[sT] + J[sF].T @ r[sF])
+            Js = np.vstack([J[blocks[j]], J[blocks[half_n + j]]])
+            rs = np.concatenate([r[blocks[j]], r[blocks[half_n + j]]])
+            g, A_s = Js.T @ rs, Js.T @ Js
+            # leave-one-segment-out (jackknife, CR3) score: J_s^T (I - H_ss)^-1 r_s by Woodbury
+            scores.append(g + A_s @ np.linalg.lstsq(A - A_s, g, rcond=None)[0])
         i += n
     S = np.array(scores)
     G = max(n_seg, 2)
-    cov_cl = (G / (G - 1)) * A_inv @ (S.T @ S) @ A_inv
+    cov_cl = ((G - 1) / G) * A_inv @ (S.T @ S) @ A_inv
     se_cl = np.sqrt(np.maximum(np.diag(cov_cl), 0.0))
     # degrees of freedom: the segments that step the input identifying each parameter
     dof_cl = np.array([max(g, 2) - 1 for g in _informative_segments(prob, J.shape[1])])
