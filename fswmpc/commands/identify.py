@@ -125,10 +125,15 @@ def run(args) -> int:
         )
     for t in result.timing:
         tick = f"robot tick {t.tick_s:g} s" if t.hold > 1 else "no robot tick"
-        print(f"timing ({t.mode}): {tick}, io delay {t.io_delay_s:.3f} s")
+        print(f"timing ({t.mode}): {tick}, command latency {t.latency_s:.3f} s, io delay {t.io_delay_s:.3f} s")
     print(f"{'param':<7} {'value':>11} {'95% interval':>25} {'base':>10}  unit")
     for name, e in result.estimates.items():
         print(f"{name:<7} {e.value:11.5g} [{e.ci95[0]:11.5g}, {e.ci95[1]:11.5g}] {e.prior:10.4g}  {e.unit}")
+    methods = sorted({e.ci_method for e in result.estimates.values()})
+    print(
+        "intervals: "
+        + "; ".join(f"{m} ({', '.join(n for n, e in result.estimates.items() if e.ci_method == m)})" for m in methods)
+    )
     for col, o in result.outputs.items():
         print(f"{col}: NRMSE {o.nrmse:.3f} (fit {100 * (1 - o.nrmse):.1f}%), residual RMS {o.residual_rms:.3g}")
     m = result.model
