@@ -15,7 +15,7 @@ The interval used is therefore the **segment-clustered sandwich** in its
 jackknife form (CR3): with A = J^T J, and for segment s (its T and F
 residuals together, offsets projected out) A_s = J_s^T J_s and the
 leave-one-segment-out score g_s = J_s^T (I - J_s A^-1 J_s^T)^-1 r_s
-(= J_s^T r_s + A_s (A - A_s)^-1 J_s^T r_s),
+(= (I - A_s A^-1)^-1 J_s^T r_s, the segment's leverages capped at 0.5),
 
     cov = (G - 1) / G * A^-1 (sum_s g_s g_s^T) A^-1,
 
@@ -41,6 +41,8 @@ from fswmpc.identification.problem import Problem
 
 METHOD_CLUSTER = "segment-clustered sandwich (jackknife) 95 %"
 METHOD_LINEAR = "linearised, lag-1 inflated 95 %"
+#: Largest leverage of one segment the jackknife correction takes (its factor is at most 2).
+MAX_LEVERAGE = 0.5
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,10 @@ def intervals(prob: Problem, J: np.ndarray, r: np.ndarray) -> Intervals:
     half_lin = float(stdtrit(dof, 0.975)) * se_lin
     # clustered by segment: T and F blocks of one time segment form one cluster
     A = J.T @ J
+    w, V = np.linalg.eigh(A)
+    keep = w > 1e-12 * max(float(w[-1]), 1e-300)
+    A_half = (V[:, keep] * np.sqrt(w[keep])) @ V[:, keep].T  # A^1/2 and A^-1/2 on A's range
+    A_mhalf = (V[:, keep] / np.sqrt(w[keep])) @ V[:, keep].T
     scores = []
     per_log = [2 * len(d.segs) for d in prob.datas]
     i = 0
@@ -97,9 +103,7 @@ def intervals(prob: Problem, J: np.ndarray, r: np.ndarray) -> Intervals:
         for j in range(half_n):
             Js = np.vstack([J[blocks[j]], J[blocks[half_n + j]]])
             rs = np.concatenate([r[blocks[j]], r[blocks[half_n + j]]])
-            g, A_s = Js.T @ rs, Js.T @ Js
-            # leave-one-segment-out (jackknife, CR3) score: J_s^T (I - H_ss)^-1 r_s by Woodbury
-            scores.append(g + A_s @ np.linalg.lstsq(A - A_s, g, rcond=None)[0])
+            scores.append(_jackknife_score(Js.T @ rs, Js.T @ Js, A_half, A_mhalf))
         i += n
     S = np.array(scores)
     G = max(n_seg, 2)
@@ -115,6 +119,19 @@ def intervals(prob: Problem, J: np.ndarray, r: np.ndarray) -> Intervals:
         method=tuple(METHOD_CLUSTER if w else METHOD_LINEAR for w in wider),
         residual_autocorr=rho,
     )
+
+
+def _jackknife_score(g: np.ndarray, A_s: np.ndarray, A_half: np.ndarray, A_mhalf: np.ndarray) -> np.ndarray:
+    """Leave-one-segment-out score (I - A_s A^-1)^-1 g = J_s^T (I - H_ss)^-1 r_s.
+
+    The segment's leverages (eigenvalues of A^-1/2 A_s A^-1/2) are capped at
+    MAX_LEVERAGE: a segment that alone identifies a direction would make the
+    correction unbounded.
+    """
+    lev, U = np.linalg.eigh(A_mhalf @ A_s @ A_mhalf)
+    lev = np.clip(lev, 0.0, MAX_LEVERAGE)
+    inv = A_half @ (U / (1.0 - lev)) @ U.T @ A_mhalf
+    return inv @ g
 
 
 def _informative_segments(prob: Problem, n_theta: int) -> list[int]:
