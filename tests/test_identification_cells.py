@@ -19,14 +19,14 @@ from fswmpc.recipe import load_recipe, recipe_from_dict
 from fswmpc.recipe.uncertainty import _field_bounds
 
 RELATIVE = ("Kp_T", "tau_T", "Kp_W", "K_F", "tau_z", "fn_hz")  # 10 %
-#: (set, log form, timing): every set in both forms and both timings that assume no cell.
+#: (set, log form, timing): every set, both forms, both timings that assume nothing of the cell
+#: (the CLI test below adds fast_stiff / multirate / none; benchmarks/identify_roundtrip.py
+#: --cells runs every combination over several seeds).
 CASES = [
     ("fast_stiff", "uniform", "estimate"),
-    ("fast_stiff", "multirate", "none"),
-    ("slow_soft", "uniform", "none"),
-    ("slow_soft", "multirate", "estimate"),
-    ("mid", "uniform", "estimate"),
-    ("mid", "multirate", "none"),
+    ("slow_soft", "multirate", "none"),
+    ("mid", "uniform", "none"),
+    ("mid", "multirate", "estimate"),
 ]
 PROGRAM = {"n_rpm": 8, "n_z": 10}  # shorter than a real test, enough for the tolerances
 
