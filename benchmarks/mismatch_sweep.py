@@ -29,10 +29,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fswmpc.controllers.mpc import build_observer_gain, build_qp  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
-from fswmpc.models.discrete import discretize  # noqa: E402
 from fswmpc.recipe import default_recipe_path, load_recipe, recipe_from_dict  # noqa: E402
+from fswmpc.robustness.linear import closed_loop_eigenvalues, least_damping  # noqa: E402
 from fswmpc.scenarios import SCENARIOS  # noqa: E402
 from fswmpc.schema import load_toml  # noqa: E402
 
@@ -52,53 +51,8 @@ def plant_for(model, kT: float, kF: float, kd: float, kn: float):
 
 
 def mpc_closed_loop(recipe, plant, loops: tuple[bool, bool] = (True, True)) -> np.ndarray:
-    """Eigenvalues of plant + Kalman filter + unconstrained MPC law.
-
-    An open loop's command is held (its program is constant): that exact
-    eigenvalue 1 is removed, it says nothing about stability.
-    """
-    Ts = recipe.control_period_s
-    prm = recipe.controller("mpc")
-    qp = build_qp(recipe.model, prm, recipe.limits, Ts, *loops)
-    aug, K = build_observer_gain(recipe.model, prm, Ts)
-    P = qp.P.toarray()
-    P = P + np.triu(P, 1).T
-    Mq = qp.M[: qp.n] if isinstance(qp.M, np.ndarray) else qp.M[: qp.n].toarray()
-    G = -np.linalg.solve(P, Mq)  # unconstrained optimum w = G p (+ const)
-    lay = qp.layout
-    Fx, Fu = np.zeros((2, lay.nxa)), np.zeros((2, 2))
-    for ch in (0, 1):
-        if qp.first[ch] is not None:
-            Fx[ch] = G[qp.first[ch]][lay.xa] * qp.scale[ch]
-            Fu[ch] = G[qp.first[ch]][lay.u_prev] * qp.scale[ch]
-    pm = discretize(plant, Ts)
-    npl, na = pm.nx, aug.nx
-    Xp, Xh = K @ pm.C, np.eye(na) - K @ aug.C  # corrected estimate = Xp x_plant + Xh x_prior
-    Up, Uh, Uu = Fx @ Xp, Fx @ Xh, np.eye(2) + Fu  # command = Up x + Uh xh + Uu u_prev
-    N = npl + na + 2
-    A = np.zeros((N, N))
-    ip, ih, iu = slice(0, npl), slice(npl, npl + na), slice(npl + na, N)
-    A[ip, ip], A[ip, ih], A[ip, iu] = pm.A + pm.B @ Up, pm.B @ Uh, pm.B @ Uu
-    A[ih, ip] = aug.A @ Xp + aug.B @ Up
-    A[ih, ih] = aug.A @ Xh + aug.B @ Uh
-    A[ih, iu] = aug.B @ Uu
-    A[iu, ip], A[iu, ih], A[iu, iu] = Up, Uh, Uu
-    ev = np.linalg.eigvals(A)
-    if not all(loops):
-        held = next(ch for ch in (0, 1) if not loops[ch])
-        i = int(np.argmin(np.abs(ev - 1.0)))
-        assert abs(ev[i] - 1.0) < 1e-9, f"held command {held} should give an eigenvalue 1"
-        ev = np.delete(ev, i)
-    return ev
-
-
-def least_damping(ev: np.ndarray, Ts: float) -> tuple[float, float]:
-    """(damping ratio, frequency Hz) of the least damped oscillatory mode."""
-    osc = ev[(np.abs(np.angle(ev)) > 0.02) & (np.abs(ev) > 1e-9)]
-    s = np.log(osc) / Ts
-    zeta = -s.real / np.abs(s)
-    i = int(np.argmin(zeta))
-    return float(zeta[i]), float(abs(s[i].imag) / (2 * np.pi))
+    """Eigenvalues of plant + Kalman filter + unconstrained MPC law (fswmpc.robustness.linear)."""
+    return closed_loop_eigenvalues(recipe, "mpc", plant, loops)
 
 
 def run_linear(recipe) -> None:
@@ -114,10 +68,7 @@ def run_linear(recipe) -> None:
             ev = mpc_closed_loop(recipe, plant_for(m, kT, kF, kd, kn), loops)
             z, f = least_damping(ev, Ts)
             rows.append((np.abs(ev).max(), z, f, (kT, kF, kd, kn)))
-        print(
-            f"MPC ({name}): unconstrained law + Kalman filter against 81 plants "
-            "(factors Kp_T, K_F, delays, fn)"
-        )
+        print(f"MPC ({name}): unconstrained law + Kalman filter against 81 plants (factors Kp_T, K_F, delays, fn)")
         print(f"  unstable: {sum(r[0] >= 1 for r in rows)} of {len(rows)}")
         r = max(rows, key=lambda r: r[0])
         print(f"  largest spectral radius {r[0]:.4f} at factors {r[3]}")
@@ -157,12 +108,7 @@ def run_sim(recipe_path, scenarios: list[str], controllers: list[str], full: boo
                 eF = np.sqrt(np.mean((tr["F_ref_N"] - tr["F_N"])[end] ** 2))
                 dw = np.mean(np.abs(np.diff(tr["rpm_cmd"][end])))
                 dz = np.mean(np.abs(np.diff(tr["z_cmd_mm"][end])))
-                ok = (
-                    mt.limit_violations == 0
-                    and mt.guard_interventions == 0
-                    and dw < 5.0
-                    and dz < 5e-3
-                )
+                ok = mt.limit_violations == 0 and mt.guard_interventions == 0 and dw < 5.0 and dz < 5e-3
                 settled = ok and eT < 1.5 and eF < 50.0
                 verdict = "settled" if settled else ("stable, not settled" if ok else "NOT OK")
                 bad += not ok
@@ -176,9 +122,7 @@ def run_sim(recipe_path, scenarios: list[str], controllers: list[str], full: boo
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument(
-        "part", choices=("linear", "sim"), help="linear closed-loop check or simulations"
-    )
+    ap.add_argument("part", choices=("linear", "sim"), help="linear closed-loop check or simulations")
     ap.add_argument("--scenarios", default="fig25,fig29", help="comma list for 'sim'")
     ap.add_argument("--controllers", default="integral,smith,mpc", help="comma list for 'sim'")
     ap.add_argument("--full", action="store_true", help="'sim' over all 81 plants")

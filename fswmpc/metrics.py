@@ -66,6 +66,68 @@ def step_time_constants(t: np.ndarray, y: np.ndarray, ref: np.ndarray, min_step:
     return out
 
 
+def _grace_mask(t: np.ndarray, ref: np.ndarray, jump: float, grace_s: float) -> np.ndarray:
+    """True where a set-point step of at least ``jump`` happened within the last ``grace_s``."""
+    steps = t[1:][np.abs(np.diff(ref)) >= jump]
+    mask = np.zeros(len(t), bool)
+    for ts in steps:
+        mask |= (t >= ts) & (t < ts + grace_s)
+    return mask
+
+
+@dataclass(frozen=True)
+class WindowFigures:
+    """How a run sat in the recipe's ``[weld]`` quality windows (see :func:`window_figures`)."""
+
+    excursion_s: float  # time outside a window (0: the run stayed inside)
+    peak_T_degC: float  # largest |T - T*| where the windows apply (0 if the loop is open)
+    peak_F_N: float  # largest |F - F*| there
+
+    def peak_in_windows(self, T_window: float, F_window: float) -> float:
+        """The larger peak as a fraction of its window (1 = at the window's edge)."""
+        return max(self.peak_T_degC / T_window, self.peak_F_N / F_window)
+
+
+def window_figures(tr) -> WindowFigures:
+    """The run's excursion from the ``[weld]`` quality windows and its peak errors where they apply.
+
+    The windows apply to the closed loops after ``settle_s``, except for ``window_grace_s``
+    after each set-point step (a change of at least half a window in one period): a step's
+    own transient is not a quality failure, and the peak of a step response is the step.
+    """
+    sc, weld = tr.scenario, tr.recipe.weld
+    Ts = tr.recipe.control_period_s
+    t = tr["t_s"]
+    win = t >= sc.settle_s
+    out = np.zeros(len(t), bool)
+    peaks = []
+    for closed, ref, y, band in (
+        (sc.temperature_loop, tr["T_ref_degC"], tr["T_degC"], weld.T_window_degC),
+        (sc.force_loop, tr["F_ref_N"], tr["F_N"], weld.F_window_N),
+    ):
+        if not closed:
+            peaks.append(0.0)
+            continue
+        counted = win & ~_grace_mask(t, ref, 0.5 * band, weld.window_grace_s)
+        err = np.abs(ref - y)
+        out |= (err > band) & counted
+        peaks.append(float(np.max(err[counted])) if counted.any() else 0.0)
+    return WindowFigures(float(np.count_nonzero(out) * Ts), *peaks)
+
+
+def actuator_effort(tr) -> float:
+    """Mean fraction of the rate limits the commands used over the run (0: still, 1: both slewing flat out).
+
+    (sum |dw*| / rpm_rate + sum |dz*| / z_rate) / (2 duration): how hard a controller works the
+    spindle and the robot, comparable across controllers and recipes.
+    """
+    L = tr.recipe.limits
+    t = tr["t_s"]
+    duration = max(float(t[-1] - t[0]), tr.recipe.control_period_s)
+    moves = np.sum(np.abs(np.diff(tr["rpm_cmd"]))) / L.rpm_rate + np.sum(np.abs(np.diff(tr["z_cmd_mm"]))) / L.z_rate
+    return float(moves / (2.0 * duration))
+
+
 def compute_metrics(run) -> Metrics:
     """Metrics of a :class:`fswmpc.trace.Trace` (or of a result that carries one as ``trace``)."""
     tr = run if hasattr(run, "scenario") and not hasattr(run, "trace") else run.trace

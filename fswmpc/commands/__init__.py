@@ -118,8 +118,21 @@ from fswmpc.commands import (  # noqa: E402
     plan_steps,
     recipe_cmd,
     report,
+    robustness,
     simulate,
     weld,
 )
 
-COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, compare, plan_steps, identify, cell, weld, report]
+COMMAND_MODULES = [
+    recipe_cmd,
+    analyze,
+    map_cmd,
+    simulate,
+    compare,
+    robustness,
+    plan_steps,
+    identify,
+    cell,
+    weld,
+    report,
+]

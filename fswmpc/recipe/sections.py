@@ -135,6 +135,20 @@ class WeldParams:
     settle_s: float = spec(5.0, unit="s", doc="metrics start after this (shorter than duration_s)", ge=0)
     loops: str = spec("both", doc="closed loops", choices=("none", "temperature", "force", "both"))
     travel_mm_min: float = spec(300.0, unit="mm/min", doc="travel speed", gt=0)
+    T_window_degC: float = spec(
+        10.0,
+        unit="degC",
+        doc="quality window: the weld is good while |T - T*| stays within this (the paper's +-10 degC)",
+        gt=0,
+    )
+    F_window_N: float = spec(250.0, unit="N", doc="quality window of the axial force: |F - F*| within this", gt=0)
+    window_grace_s: float = spec(
+        5.0,
+        unit="s",
+        doc="after a set-point step (a change of at least half a window in one period) the windows"
+        " wait this long: a step's own transient is not a quality failure",
+        ge=0,
+    )
     controller: str = spec(
         "",
         doc="controller to weld with when --controller is not given (written by fswmpc select);"

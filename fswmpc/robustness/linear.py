@@ -1,0 +1,162 @@
+"""Linear closed-loop stability of each controller against a plant that is not its model.
+
+Each controller's law, without bounds and rate limits, is a discrete linear system
+from the measured outputs (T, F) to the commands (w*, z*) at the control period.
+Closed around the plant's discrete model (:func:`fswmpc.models.discrete.discretize`,
+fractional delays exact), the loop is stable when every eigenvalue lies inside the
+unit circle. This is what "stable" means in a robustness sweep: it does not depend on
+a scenario's disturbances or on how long a simulation runs, and a slowly growing
+oscillation that a 40 s run would not show is still found.
+
+What it leaves out (the simulations keep them): the robot's 10 Hz update tick and the
+revolution-average filter (both inside Table 1's whole-cell delays, which the model
+keeps), bounds and rate limits (they can only bound a divergence, not cause stability),
+and the force softening near the solidus.
+
+An open loop's command is held: its integrator (or the MPC's held channel) gives an
+exact eigenvalue 1 that says nothing about stability and is removed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fswmpc.models.discrete import discretize
+from fswmpc.recipe import ModelParams, Recipe
+
+#: A loop counts as stable when its spectral radius is below this.
+STABLE_RADIUS = 1.0 - 1e-9
+
+
+@dataclass(frozen=True)
+class LinearVerdict:
+    """Spectral radius and the least damped oscillatory mode of a closed loop."""
+
+    radius: float
+    damping: float  # damping ratio of the least damped oscillatory mode (1.0 if none)
+    freq_hz: float  # its frequency
+
+    @property
+    def stable(self) -> bool:
+        return self.radius < STABLE_RADIUS
+
+
+def _decoupling(gains) -> np.ndarray:
+    """(dw, dz) = M (u_T, u_F): the static decoupling of the integral law, both loops closed."""
+    Kw, Kz = gains.Khat_W, gains.Khat_Z
+    den = 1.0 - Kw * Kz
+    return np.array([[1.0 / den, -Kw / den], [-Kz / den, 1.0 + Kz * Kw / den]])
+
+
+def _integral_matrix(recipe: Recipe, name: str, plant: ModelParams, loops: tuple[bool, bool]) -> np.ndarray:
+    """Closed loop of the integral law (``smith``: on Smith-corrected errors) around ``plant``."""
+    from fswmpc.controllers.smith import delay_free_model
+
+    Ts = recipe.control_period_s
+    gains = recipe.controller(name)
+    G = Ts * np.diag([gains.Kc_T if loops[0] else 0.0, gains.Kc_F if loops[1] else 0.0])
+    Mdec = _decoupling(gains)
+    if not loops[1]:  # z* held at its program (a constant: no deviation), w* = u_T
+        Mdec = np.array([[1.0, 0.0], [0.0, 0.0]])
+    if not loops[0]:  # w* held, z* = u_F
+        Mdec = np.array([[0.0, 0.0], [0.0, 1.0]])
+    pm = discretize(plant, Ts)
+    blocks = [(pm.A, pm.B, -pm.C)]  # (A, B, contribution to the error e = r - y_corrected)
+    if name == "smith":
+        md = discretize(recipe.model, Ts)
+        mf = delay_free_model(recipe.model, Ts)
+        blocks += [(md.A, md.B, md.C), (mf.A, mf.B, -mf.C)]
+    sizes = [b[0].shape[0] for b in blocks]
+    n = sum(sizes) + 2
+    E = np.zeros((2, n))  # error at step k as a function of [x..., s(k-1)]
+    A = np.zeros((n, n))
+    B = np.zeros((n, 2))
+    i = 0
+    for (Ab, Bb, Eb), size in zip(blocks, sizes, strict=True):
+        A[i : i + size, i : i + size] = Ab
+        B[i : i + size] = Bb
+        E[:, i : i + size] = Eb
+        i += size
+    S = np.zeros((2, n))  # integrators after this step's update: s(k) = s(k-1) + G e(k)
+    S[:, i:] = np.eye(2)
+    S += G @ E
+    U = Mdec @ S  # command u(k)
+    Acl = A + B @ U
+    Acl[i:, :] = S
+    return Acl
+
+
+def _mpc_matrix(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool]) -> np.ndarray:
+    """Plant + Kalman filter + the MPC's unconstrained law (the QP's first move, linear in its parameters)."""
+    from fswmpc.controllers.mpc import build_observer_gain, build_qp
+
+    Ts = recipe.control_period_s
+    prm = recipe.controller("mpc")
+    qp = build_qp(recipe.model, prm, recipe.limits, Ts, *loops)
+    aug, K = build_observer_gain(recipe.model, prm, Ts)
+    P = qp.P.toarray()
+    P = P + np.triu(P, 1).T
+    Mq = qp.M[: qp.n] if isinstance(qp.M, np.ndarray) else qp.M[: qp.n].toarray()
+    G = -np.linalg.solve(P, Mq)  # unconstrained optimum w = G p (+ const)
+    lay = qp.layout
+    Fx, Fu = np.zeros((2, lay.nxa)), np.zeros((2, 2))
+    for ch in (0, 1):
+        if qp.first[ch] is not None:
+            Fx[ch] = G[qp.first[ch]][lay.xa] * qp.scale[ch]
+            Fu[ch] = G[qp.first[ch]][lay.u_prev] * qp.scale[ch]
+    pm = discretize(plant, Ts)
+    npl, na = pm.nx, aug.nx
+    Xp, Xh = K @ pm.C, np.eye(na) - K @ aug.C  # corrected estimate = Xp x_plant + Xh x_prior
+    Up, Uh, Uu = Fx @ Xp, Fx @ Xh, np.eye(2) + Fu  # command = Up x + Uh xh + Uu u_prev
+    N = npl + na + 2
+    A = np.zeros((N, N))
+    ip, ih, iu = slice(0, npl), slice(npl, npl + na), slice(npl + na, N)
+    A[ip, ip], A[ip, ih], A[ip, iu] = pm.A + pm.B @ Up, pm.B @ Uh, pm.B @ Uu
+    A[ih, ip] = aug.A @ Xp + aug.B @ Up
+    A[ih, ih] = aug.A @ Xh + aug.B @ Uh
+    A[ih, iu] = aug.B @ Uu
+    A[iu, ip], A[iu, ih], A[iu, iu] = Up, Uh, Uu
+    return A
+
+
+def closed_loop_eigenvalues(
+    recipe: Recipe, controller: str, plant: ModelParams, loops: tuple[bool, bool] = (True, True)
+) -> np.ndarray:
+    """Eigenvalues of ``controller`` (tuned on ``recipe.model``) closed around ``plant``."""
+    if not any(loops):
+        return np.zeros(0)
+    if controller in ("integral", "smith"):
+        A = _integral_matrix(recipe, controller, plant, loops)
+    elif controller == "mpc":
+        A = _mpc_matrix(recipe, plant, loops)
+    else:
+        raise KeyError(f"no linear law for controller {controller!r}")
+    ev = np.linalg.eigvals(A)
+    if not all(loops):  # the held channel's exact eigenvalue 1
+        i = int(np.argmin(np.abs(ev - 1.0)))
+        if abs(ev[i] - 1.0) < 1e-8:
+            ev = np.delete(ev, i)
+    return ev
+
+
+def least_damping(ev: np.ndarray, Ts: float) -> tuple[float, float]:
+    """(damping ratio, frequency Hz) of the least damped oscillatory mode; (1, 0) if there is none."""
+    osc = ev[(np.abs(np.angle(ev)) > 0.02) & (np.abs(ev) > 1e-9)]
+    if len(osc) == 0:
+        return 1.0, 0.0
+    s = np.log(osc) / Ts
+    zeta = -s.real / np.abs(s)
+    i = int(np.argmin(zeta))
+    return float(zeta[i]), float(abs(s[i].imag) / (2 * np.pi))
+
+
+def linear_verdict(
+    recipe: Recipe, controller: str, plant: ModelParams, loops: tuple[bool, bool] = (True, True)
+) -> LinearVerdict:
+    ev = closed_loop_eigenvalues(recipe, controller, plant, loops)
+    if len(ev) == 0:
+        return LinearVerdict(0.0, 1.0, 0.0)
+    zeta, f = least_damping(ev, recipe.control_period_s)
+    return LinearVerdict(float(np.abs(ev).max()), zeta, f)

@@ -1,0 +1,230 @@
+"""What a robustness sweep says about each controller, its score, and its worst draws as recipes.
+
+Per controller, over all its runs (draws x scenarios): the fraction of runs that are
+stable (linear closed loop), inside the quality windows (``[weld]`` windows, no
+excursion), and free of limit violations; the median, p90 and worst of each metric;
+the worst draws.
+
+**The score** ranks controllers (:func:`score_key`; smaller is better), in this order:
+
+1. the fraction of runs inside the quality windows (more is better);
+2. the worst case: the largest error of any run where the windows apply, as a fraction of its
+   window, ``max(peak|e_T| / T_window, peak|e_F| / F_window)`` (an unstable or stopped run is worst;
+   see :func:`fswmpc.metrics.window_figures`: a set-point step's own transient does not count);
+3. the median IAE, each loop as a fraction of its window (``iae_T / T_window + iae_F / F_window``);
+4. the median actuator effort (:func:`fswmpc.metrics.actuator_effort`).
+
+A draw's badness for one controller is its worst run's normalised error, with an
+unstable or stopped run first: the worst draws are the ones a user replays.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fswmpc.robustness.sweep import RUN_METRICS, RunRecord, SweepResult, SweepSpec, plant_recipe
+
+#: How many worst draws per controller are kept (and written as recipes with --out).
+WORST_DRAWS = 3
+
+
+def normalised_error(run: RunRecord, T_window: float, F_window: float) -> float:
+    """The run's peak error as a fraction of its quality window (inf if it stopped)."""
+    if run.error:
+        return math.inf
+    return max(run.peak_T_degC / T_window, run.peak_F_N / F_window)
+
+
+def _badness(run: RunRecord, T_window: float, F_window: float) -> tuple[int, float]:
+    return (0 if run.stable and not run.error else 1, normalised_error(run, T_window, F_window))
+
+
+@dataclass(frozen=True)
+class ControllerSummary:
+    controller: str
+    runs: int
+    stable: float  # fraction of runs
+    inside: float
+    violation_free: float
+    stats: dict[str, dict[str, float]]  # metric -> {median, p90, worst}
+    per_scenario: dict[str, dict[str, float]]  # scenario -> {stable, inside, violation_free, worst_T, worst_F}
+    worst_case: float  # score item 2
+    iae_median: float  # score item 3
+    effort_median: float  # score item 4
+    least_damping: float  # over all draws
+    worst_draws: tuple[tuple[int, str, float], ...]  # (draw, scenario, normalised error)
+
+    def score_key(self) -> tuple[float, float, float, float]:
+        return (-self.inside, self.worst_case, self.iae_median, self.effort_median)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "controller": self.controller,
+            "runs": self.runs,
+            "fraction_stable": self.stable,
+            "fraction_inside_windows": self.inside,
+            "fraction_violation_free": self.violation_free,
+            "metrics": self.stats,
+            "scenarios": self.per_scenario,
+            "score": {
+                "fraction_inside_windows": self.inside,
+                "worst_normalised_error": _finite(self.worst_case),
+                "median_normalised_iae": _finite(self.iae_median),
+                "median_actuator_effort": _finite(self.effort_median),
+            },
+            "least_damping": self.least_damping,
+            "worst_draws": [{"draw": d, "scenario": s, "normalised_error": _finite(e)} for d, s, e in self.worst_draws],
+        }
+
+
+def _finite(x: float) -> float | None:
+    return None if not math.isfinite(x) else x
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values, float)
+    if len(a) == 0:
+        return {"median": math.nan, "p90": math.nan, "worst": math.nan}
+    return {"median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "worst": float(np.max(a))}
+
+
+def summarize(result: SweepResult) -> list[ControllerSummary]:
+    """One summary per controller, in the order of the sweep's controllers."""
+    weld = result.spec.recipe().weld
+    Tw, Fw = weld.T_window_degC, weld.F_window_N
+    out = []
+    for name in result.spec.controllers:
+        runs = [r for r in result.runs if r.controller == name]
+        n = max(len(runs), 1)
+        ok = [r for r in runs if not r.error]
+        stats = {k: _stats([r.metrics[k] for r in ok]) for k in RUN_METRICS}
+        stats["window_excursion_s"] = _stats([r.excursion_s for r in ok])
+        stats["peak_T_degC"] = _stats([r.peak_T_degC for r in ok])
+        stats["peak_F_N"] = _stats([r.peak_F_N for r in ok])
+        stats["actuator_effort"] = _stats([r.effort for r in ok])
+        per_sc = {}
+        for sc in result.spec.scenarios:
+            rs = [r for r in runs if r.scenario == sc]
+            m = max(len(rs), 1)
+            per_sc[sc] = {
+                "stable": sum(r.stable and not r.error for r in rs) / m,
+                "inside": sum(r.inside for r in rs) / m,
+                "violation_free": sum(r.violation_free for r in rs) / m,
+                "worst_peak_T_degC": max((r.peak_T_degC for r in rs if not r.error), default=math.nan),
+                "worst_peak_F_N": max((r.peak_F_N for r in rs if not r.error), default=math.nan),
+            }
+        by_draw: dict[int, RunRecord] = {}
+        for r in runs:
+            if r.draw not in by_draw or _badness(r, Tw, Fw) > _badness(by_draw[r.draw], Tw, Fw):
+                by_draw[r.draw] = r
+        ranked = sorted(by_draw.values(), key=lambda r: _badness(r, Tw, Fw), reverse=True)
+        unstable = any(not r.stable or r.error for r in runs)
+        worst_case = math.inf if unstable else max((normalised_error(r, Tw, Fw) for r in runs), default=math.nan)
+        out.append(
+            ControllerSummary(
+                controller=name,
+                runs=len(runs),
+                stable=sum(r.stable and not r.error for r in runs) / n,
+                inside=sum(r.inside for r in runs) / n,
+                violation_free=sum(r.violation_free for r in runs) / n,
+                stats=stats,
+                per_scenario=per_sc,
+                worst_case=worst_case,
+                iae_median=float(np.median([r.metrics["iae_T"] / Tw + r.metrics["iae_F"] / Fw for r in ok]))
+                if ok
+                else math.inf,
+                effort_median=float(np.median([r.effort for r in ok])) if ok else math.inf,
+                least_damping=min((r.damping for r in runs), default=math.nan),
+                worst_draws=tuple((r.draw, r.scenario, normalised_error(r, Tw, Fw)) for r in ranked[:WORST_DRAWS]),
+            )
+        )
+    return out
+
+
+def ranking(summaries: list[ControllerSummary]) -> list[ControllerSummary]:
+    """Best first, by the score (module docstring)."""
+    return sorted(summaries, key=ControllerSummary.score_key)
+
+
+def draw_recipe_text(spec: SweepSpec, index: int, why: str, scenario: str = "all") -> str:
+    """Draw ``index`` as a recipe: the sweep's recipe with ``[plant]`` (and the noise seed) of the draw.
+
+    ``fswmpc simulate --recipe FILE`` and ``fswmpc compare --recipe FILE`` replay it exactly.
+    """
+    import tomli_w
+
+    recipe = plant_recipe(spec.recipe(), spec, index)
+    table = {k: v for k, v in spec.recipe_table.items()}
+    table["plant"] = {k: getattr(recipe.plant, k) for k in _model_keys()}
+    table["cell"] = {**spec.recipe_table.get("cell", {}), "seed": recipe.cell.seed}
+    head = [
+        f"# fswmpc recipe: draw {index} of a robustness sweep of {spec.source} (seed {spec.seed}): {why}",
+        "# [plant] is the drawn plant and [cell] seed its sensor noise; the controllers keep [model].",
+        f"# Replay: fswmpc compare --recipe THIS_FILE --scenario {scenario}",
+        "",
+    ]
+    return "\n".join(head) + tomli_w.dumps(table)
+
+
+def _model_keys() -> tuple[str, ...]:
+    from fswmpc.recipe.uncertainty import MODEL_KEYS
+
+    return MODEL_KEYS
+
+
+def write_worst_draws(result: SweepResult, summaries: list[ControllerSummary], out_dir: Path) -> list[Path]:
+    """Each controller's worst draws as recipes in ``out_dir`` (``worst-<controller>-<rank>.toml``)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for s in summaries:
+        for rank, (draw, scenario, err) in enumerate(s.worst_draws, 1):
+            path = out_dir / f"worst-{s.controller}-{rank}.toml"
+            why = f"{s.controller}'s worst draw no. {rank}, error {err:.2f} windows on {scenario}"
+            path.write_text(draw_recipe_text(result.spec, draw, why, scenario))
+            paths.append(path)
+    return paths
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with every non-finite float as None (JSON has no inf or nan)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def sweep_json(result: SweepResult, summaries: list[ControllerSummary]) -> dict[str, Any]:
+    """The sweep as JSON-ready data: its specification, the summaries, the ranking, every run."""
+    spec = result.spec
+    return json_safe(
+        {
+            "recipe": spec.source,
+            "seed": spec.seed,
+            "samples": spec.samples,
+            "draws_finished": len(result.draws),
+            "interrupted": result.interrupted,
+            "controllers": list(spec.controllers),
+            "scenarios": list(spec.scenarios),
+            "workers": result.workers,
+            "wall_s": result.wall_s,
+            "summary": [s.as_dict() for s in summaries],
+            "ranking": [s.controller for s in ranking(summaries)],
+            "draws": [
+                {
+                    "draw": d.index,
+                    "plant": d.plant,
+                    "noise_seed": d.noise_seed,
+                    "runs": [{k: v for k, v in r.as_dict().items() if k != "draw"} for r in d.runs],
+                }
+                for d in result.draws
+            ],
+        }
+    )

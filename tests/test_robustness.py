@@ -1,0 +1,160 @@
+"""Robustness sweeps: the linear stability verdict, reproducible draws on any number of workers,
+summaries, the worst draws as recipes that replay exactly, and the command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from fswmpc.analysis import analyze_paper_controller
+from fswmpc.cli import main
+from fswmpc.loop import simulate
+from fswmpc.recipe import load_recipe, recipe_from_dict, recipe_path
+from fswmpc.robustness.linear import linear_verdict
+from fswmpc.robustness.summary import draw_recipe_text, summarize, sweep_json
+from fswmpc.robustness.sweep import SweepSpec, run_sweep
+from fswmpc.scenarios import get_scenario
+from fswmpc.schema import load_toml
+
+
+@pytest.fixture(scope="module")
+def recipe():
+    return load_recipe()
+
+
+def with_gains(recipe, name: str, **gains):
+    ctrl = dataclasses.replace(recipe.controller(name), **gains)
+    return dataclasses.replace(recipe, controllers={**recipe.controllers, name: ctrl})
+
+
+@pytest.mark.parametrize("loop, key", [("temperature", "Kc_T"), ("force", "Kc_F")])
+def test_the_linear_verdict_breaks_where_the_exact_delay_gain_margin_says(recipe, loop, key):
+    """The discrete closed loop goes unstable at the gain the continuous exact-delay margin predicts
+    (within what sampling the loop at 20 Hz changes)."""
+    loops = (loop == "temperature", loop == "force")
+    gm_db = analyze_paper_controller(recipe)[loop].gain_margin_db
+    nominal = getattr(recipe.controller("integral"), key)
+    predicted = nominal * 10 ** (gm_db / 20)
+
+    def radius_minus_one(gain):
+        return linear_verdict(with_gains(recipe, "integral", **{key: gain}), "integral", recipe.model, loops).radius - 1
+
+    critical = brentq(radius_minus_one, nominal, 3 * predicted, xtol=1e-9 * nominal)
+    assert critical == pytest.approx(predicted, rel=0.03)
+
+
+def test_every_controller_is_stable_on_its_model_and_a_stiff_plant_breaks_the_integral_force_loop(recipe):
+    for name in ("integral", "smith", "mpc"):
+        assert linear_verdict(recipe, name, recipe.model).stable, name
+    stiff = recipe.model.replace(K_F=4 * recipe.model.K_F)  # 12 dB more loop gain than the 9.6 dB margin
+    assert not linear_verdict(recipe, "integral", stiff, (False, True)).stable
+    # and the simulated cell agrees: the force oscillation grows instead of settling
+    plant = dataclasses.replace(recipe, plant=stiff)
+    res = simulate(plant, get_scenario("fig23a", plant).with_duration(20.0), "integral")
+    t, e = res.trace["t_s"], res.trace["F_ref_N"] - res.trace["F_N"]
+    early = np.ptp(e[(t > 5) & (t < 10)])
+    late = np.ptp(e[(t > 15) & (t < 20)])
+    assert late > 2 * early
+
+
+def small_spec(samples=3, controllers=("integral", "mpc"), scenarios=("fig23a",), seed=5) -> SweepSpec:
+    return SweepSpec(load_toml(recipe_path(None)), "paper", controllers, scenarios, samples, seed)
+
+
+def test_a_sweep_gives_the_same_figures_on_one_or_two_workers():
+    spec = small_spec()
+    one = run_sweep(spec, workers=1)
+    two = run_sweep(spec, workers=2)
+    assert [d.index for d in two.draws] == [0, 1, 2]
+    assert one.draws == two.draws
+    # the plants differ from draw to draw, the controllers of one draw meet the same plant and noise
+    assert len({tuple(d.plant.values()) for d in one.draws}) == 3
+    assert all(len({r.controller for r in d.runs}) == 2 for d in one.draws)
+
+
+def test_an_interrupted_sweep_keeps_the_draws_that_finished():
+    spec = small_spec(samples=4, controllers=("integral",))
+
+    def stop_after_two(done, total):
+        if done == 2:
+            raise KeyboardInterrupt
+
+    res = run_sweep(spec, workers=1, progress=stop_after_two)
+    assert res.interrupted and [d.index for d in res.draws] == [0, 1]
+    full = run_sweep(spec, workers=1)
+    assert res.draws == full.draws[:2]
+    assert summarize(res)[0].runs == 2
+
+
+def test_summary_fractions_and_the_worst_draw_replays_exactly(tmp_path):
+    spec = small_spec(samples=3, controllers=("integral",), scenarios=("fig29",))
+    res = run_sweep(spec, workers=1)
+    (s,) = summarize(res)
+    runs = res.runs
+    assert s.runs == 3
+    assert s.inside == sum(r.excursion_s == 0 for r in runs) / 3
+    assert s.stats["peak_T_degC"]["worst"] == max(r.peak_T_degC for r in runs)
+    worst_draw, scenario, err = s.worst_draws[0]
+    worst = next(r for r in runs if r.draw == worst_draw)
+    assert err == pytest.approx(max(worst.peak_T_degC / 10.0, worst.peak_F_N / 250.0))
+    path = tmp_path / "worst.toml"
+    path.write_text(draw_recipe_text(spec, worst_draw, "test", scenario))
+    replay = load_recipe(path)
+    assert replay.model == load_recipe().model  # the controllers keep the model
+    again = simulate(replay, get_scenario(scenario, replay), "integral")
+    assert again.metrics.as_dict() == {**again.metrics.as_dict(), **worst.metrics}
+    data = sweep_json(res, [s])
+    json.dumps(data, allow_nan=False)
+    assert data["ranking"] == ["integral"] and len(data["draws"]) == 3
+
+
+def test_robustness_command_json_and_out(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(
+        [
+            "robustness",
+            "--samples",
+            "2",
+            "--scenarios",
+            "fig23a",
+            "--controllers",
+            "integral,smith",
+            "--workers",
+            "1",
+            "--json",
+            "--out",
+            str(out),
+            "--plot",
+            str(tmp_path / "r.png"),
+        ]
+    )
+    assert code == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["samples"] == 2 and data["scenarios"] == ["fig23a"]
+    assert {s["controller"] for s in data["summary"]} == {"integral", "smith"}
+    assert (tmp_path / "r.png").stat().st_size > 10_000
+    written = sorted(p.name for p in out.iterdir())
+    assert "sweep.json" in written and "worst-integral-1.toml" in written
+    recipe_from_dict(load_toml(out / "worst-smith-1.toml"))
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--samples", "0"], "--samples 0"),
+        (["--scenarios", "fig99"], "unknown scenario 'fig99'"),
+        (["--scenarios", "fig22,fig22"], "twice"),
+        (["--controllers", "pid"], "unknown controller 'pid'"),
+        (["--scheduler", "10.0.0.5:8786"], "tcp://host:8786"),
+        (["--workers", "0"], "--workers 0"),
+        (["--seed", "-1"], "--seed -1"),
+    ],
+)
+def test_robustness_bad_arguments_are_one_line_errors(args, words, capsys):
+    assert main(["robustness", *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1
