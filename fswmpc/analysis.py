@@ -116,6 +116,56 @@ def analyze_paper_controller(recipe: Recipe) -> dict[str, LoopAnalysis]:
     return {name: analyze_loop(L, name) for name, L in loops.items()}
 
 
+def closed_loop_response(L: Factors, f_hz: float | np.ndarray) -> np.ndarray:
+    """Closed loop L/(1+L) at ``f_hz`` (complex): the set-point to output response of a single loop."""
+    Lj = L.response(2 * math.pi * np.atleast_1d(np.asarray(f_hz, float)))
+    return Lj / (1 + Lj)
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """Phase lag [deg] and magnitude ratio of an output behind a sinusoidal set-point."""
+
+    lag_deg: float
+    ratio: float
+
+    @classmethod
+    def of(cls, H: complex) -> Tracking:
+        return cls(float(-math.degrees(np.angle(H))), float(abs(H)))
+
+
+def combined_response(model: ModelParams, gains: IntegralParams, f_hz: float) -> np.ndarray:
+    """2x2 closed loop of the combined controller with its static decoupling, eq. (7)-(8), at f_hz.
+
+    Returns H with [T, F] = H @ [T*, F*] (complex, exact delays): w* = Kc_T/s e_T - Khat_W z*,
+    z* = Kc_F/s e_F - Khat_Z w*, T = P_T (w* + Kp_W F), F = P_F (z* + Kp_Z T).
+    """
+    w = np.array([2 * math.pi * f_hz])
+    P_T = complex(temperature_factors(model).response(w)[0])
+    P_F = complex(force_factors(model).response(w)[0])
+    C_T, C_F = gains.Kc_T / (1j * w[0]), gains.Kc_F / (1j * w[0])
+    # unknowns x = [T, F, w*, z*]; A x = B [T*, F*]
+    A = np.array(
+        [
+            [1, -P_T * model.Kp_W, -P_T, 0],
+            [-P_F * model.Kp_Z, 1, 0, -P_F],
+            [C_T, 0, 1, gains.Khat_W],
+            [0, C_F, gains.Khat_Z, 1],
+        ],
+        complex,
+    )
+    B = np.array([[0, 0], [0, 0], [C_T, 0], [0, C_F]], complex)
+    return np.linalg.solve(A, B)[:2]
+
+
+def solve_for(metric, target: float, lo: float, hi: float) -> float | None:
+    """The parameter value in [lo, hi] where ``metric(value) == target`` (Brent), or None if not bracketed."""
+    a, b = metric(lo) - target, metric(hi) - target
+    if not (math.isfinite(a) and math.isfinite(b)) or a * b > 0:
+        return None
+    return float(brentq(lambda x: metric(x) - target, lo, hi, xtol=1e-9, rtol=1e-9))
+
+
 # ---------------------------------------------------------------- Fig. 32 map
 @dataclass(frozen=True)
 class CrossoverMap:
@@ -178,3 +228,19 @@ def crossover_map(model: ModelParams, delays_s: np.ndarray, fn_hz: np.ndarray) -
         for j, f in enumerate(fn_hz):
             kc[i, j], out[i, j] = max_stable_crossover(model.replace(Td_F=float(d), fn_hz=float(f)))
     return CrossoverMap(delays_s, fn_hz, out, kc)
+
+
+#: The shipped recipe of the stiff machine Fig. 32 compares the robot with (section 5.2 / 5.5).
+CNC_RECIPE = "cnc_mill.toml"
+
+
+def machine_points(recipe: Recipe) -> tuple[tuple[str, float, float], ...]:
+    """Fig. 32's machines as (label, force delay Td_F s, fn Hz): ``recipe`` (the robot) and the CNC mill.
+
+    The CNC mill's numbers come from the shipped ``cnc_mill.toml`` (the paper's 85 ms delay,
+    0.05 mm/kN), the one place they are kept.
+    """
+    from fswmpc.recipe import default_recipe_path, load_recipe
+
+    cnc = load_recipe(default_recipe_path().with_name(CNC_RECIPE)).model
+    return (("robot", recipe.model.Td_F, recipe.model.fn_hz), ("CNC mill", cnc.Td_F, cnc.fn_hz))

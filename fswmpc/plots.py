@@ -27,34 +27,83 @@ def _color(name: str, i: int) -> str:
     return COLORS.get(name, plt.rcParams["axes.prop_cycle"].by_key()["color"][i % 10])
 
 
+def _loop_label(res, closed: bool) -> str:
+    """Legend name of one run's signal: its controller where that loop is closed, else no control."""
+    return res.controller if closed else "no control"
+
+
+def _zoom(ax, series: list[np.ndarray], min_span: float) -> None:
+    """Fit the y-range to ``series`` (raw bands included), at least ``min_span`` wide, so 1 mm moves show."""
+    lo = min(float(np.nanmin(s)) for s in series if len(s))
+    hi = max(float(np.nanmax(s)) for s in series if len(s))
+    if hi - lo < min_span:
+        mid = 0.5 * (hi + lo)
+        lo, hi = mid - 0.5 * min_span, mid + 0.5 * min_span
+    pad = 0.08 * (hi - lo)
+    ax.set_ylim(lo - pad, hi + pad)
+
+
+def _limit_lines(ax, lo: float, hi: float, unit: str) -> None:
+    """Dotted command limits, labelled, drawn only where they fall inside the panel's range."""
+    y0, y1 = ax.get_ylim()
+    for value in (lo, hi):
+        if y0 <= value <= y1:
+            ax.axhline(value, color="0.45", lw=0.9, ls=":")
+            ax.annotate(
+                f"limit {value:g} {unit}",
+                (1.0, value),
+                xycoords=("axes fraction", "data"),
+                ha="right",
+                va="bottom",
+                fontsize=7,
+                color="0.35",
+            )
+
+
 def plot_runs(results: Sequence, path: str, title: str | None = None, raw: bool | None = None) -> None:
-    """Overlay ``results`` (SimResult of one scenario) in one figure written to ``path``."""
+    """Overlay ``results`` (SimResult of one scenario) in one figure written to ``path``.
+
+    A loop that is open in a run is labelled "no control" and drawn grey; set-points are drawn
+    only when some run closes that loop. For a single run the raw 333 Hz probe samples and the
+    raw 2500 Hz force samples are drawn faintly behind the revolution averages (the y-range
+    includes them, so the ripple band is readable), with the shoulder thermocouple beside the
+    probe. Command panels fit their data, so a 1 mm move of z* is visible.
+    """
     if not results:
         raise ValueError("nothing to plot")
     sc = results[0].scenario
     recipe = results[0].recipe
     raw = len(results) == 1 if raw is None else raw
-    fig, axes = plt.subplots(4, 1, figsize=(8.0, 9.0), sharex=True, constrained_layout=True)
+    fig, axes = plt.subplots(4, 1, figsize=(8.0, 9.5), sharex=True, constrained_layout=True)
     axT, axF, axW, axZ = axes
     tr0 = results[0].trace
     t = tr0["t_s"]
+    bands_T: list[np.ndarray] = []
+    bands_F: list[np.ndarray] = []
     for i, res in enumerate(results):
         tr = res.trace
-        c = _color(res.controller, i)
-        label = res.controller
+        any_loop = res.scenario.temperature_loop or res.scenario.force_loop
+        c = _color(res.controller if any_loop else "none", i)
         if raw:
             tt, probe, _, _ = res.cell.thermocouple_samples(0.0, t[-1])
-            axT.plot(tt, probe, color=c, lw=0.25, alpha=0.18, label="raw 333 Hz (ripple at spindle frequency)")
-        axT.plot(t, tr["T_degC"], color=c, lw=1.4, label=f"{label} (measured)")
-        axF.plot(t, tr["F_N"] / 1e3, color=c, lw=1.4, label=f"{label} (measured)")
-        axW.step(t, tr["rpm_cmd"], where="post", color=c, lw=1.2, label=label)
-        axZ.step(t, tr["z_cmd_mm"], where="post", color=c, lw=1.2, label=label)
-    axT.plot(t, tr0["T_ref_degC"], "k--", lw=1.1, label="desired")
-    axF.plot(t, tr0["F_ref_N"] / 1e3, "k--", lw=1.1, label="desired")
-    L = recipe.limits
-    for ax, lo, hi in ((axW, L.rpm_min, L.rpm_max), (axZ, L.z_min_mm, L.z_max_mm)):
-        ax.axhline(lo, color="0.6", lw=0.8, ls=":")
-        ax.axhline(hi, color="0.6", lw=0.8, ls=":")
+            axT.plot(tt, probe, color=c, lw=0.25, alpha=0.25, label="probe, raw 333 Hz (ripple at spindle frequency)")
+            tf, fr = res.cell.force_samples(0.0, t[-1])
+            axF.plot(tf, fr / 1e3, color=c, lw=0.2, alpha=0.2, label="raw 2500 Hz (ripple at spindle frequency)")
+            bands_T.append(probe)
+            bands_F.append(fr / 1e3)
+        lab_T = _loop_label(res, res.scenario.temperature_loop)
+        lab_F = _loop_label(res, res.scenario.force_loop)
+        axT.plot(t, tr["T_degC"], color=c, lw=1.4, label=f"probe, {lab_T} (revolution average)")
+        if len(results) == 1 and "T_shoulder_degC" in tr:
+            axT.plot(t, tr["T_shoulder_degC"], color="#ff7f0e", lw=1.1, label="shoulder (revolution average)")
+            bands_T.append(tr["T_shoulder_degC"])
+        axF.plot(t, tr["F_N"] / 1e3, color=c, lw=1.4, label=f"{lab_F} (revolution average)")
+        axW.step(t, tr["rpm_cmd"], where="post", color=c, lw=1.2, label=_loop_label(res, any_loop))
+        axZ.step(t, tr["z_cmd_mm"], where="post", color=c, lw=1.2, label=_loop_label(res, any_loop))
+    if any(r.scenario.temperature_loop for r in results):
+        axT.plot(t, tr0["T_ref_degC"], "k--", lw=1.1, label="desired (probe)")
+    if any(r.scenario.force_loop for r in results):
+        axF.plot(t, tr0["F_ref_N"] / 1e3, "k--", lw=1.1, label="desired")
     for ax in axes:
         ax.axvspan(t[0], sc.settle_s, color="0.92", zorder=0)
         for te, text in sc.events:
@@ -62,15 +111,21 @@ def plot_runs(results: Sequence, path: str, title: str | None = None, raw: bool 
             if ax is axT:
                 ax.annotate(text, (te, 1.0), xycoords=("data", "axes fraction"), ha="center", va="bottom", fontsize=8)
         ax.grid(True, lw=0.4, alpha=0.5)
-    axT.set_ylabel("Probe temperature [°C]")
+    axT.set_ylabel("Interface temperature [°C]")
     axF.set_ylabel("Axial force [kN]")
     axW.set_ylabel("Spindle speed\ncommand [rpm]")
     axZ.set_ylabel("Vertical tool position\ncommand z* [mm]")
     axZ.set_xlabel("Time [s]")
     axZ.set_xlim(t[0], t[-1])
-    _zoom(axT, [r.trace["T_degC"] for r in results] + [tr0["T_ref_degC"]])
-    _zoom(axF, [r.trace["F_N"] / 1e3 for r in results] + [tr0["F_ref_N"] / 1e3])
-    axT.legend(loc="best", fontsize=8, ncol=2)
+    _zoom(axT, [r.trace["T_degC"] for r in results] + [tr0["T_ref_degC"]] + bands_T, 20.0)
+    _zoom(axF, [r.trace["F_N"] / 1e3 for r in results] + [tr0["F_ref_N"] / 1e3] + bands_F, 0.5)
+    _zoom(axW, [r.trace["rpm_cmd"] for r in results], 100.0)
+    _zoom(axZ, [r.trace["z_cmd_mm"] for r in results], 0.5)
+    L = recipe.limits
+    _limit_lines(axW, L.rpm_min, L.rpm_max, "rpm")
+    _limit_lines(axZ, L.z_min_mm, L.z_max_mm, "mm")
+    axT.legend(loc="best", fontsize=7, ncol=2)
+    axF.legend(loc="best", fontsize=7, ncol=2)
     if len(results) > 1:
         axW.legend(loc="best", fontsize=8)
     fig.suptitle(title or sc.title, fontsize=10)
@@ -78,38 +133,107 @@ def plot_runs(results: Sequence, path: str, title: str | None = None, raw: bool 
     plt.close(fig)
 
 
-def _zoom(ax, series: list[np.ndarray]) -> None:
-    """Fit the y-range to the averaged signals, so raw ripple does not squash them."""
-    lo = min(float(np.nanmin(s)) for s in series)
-    hi = max(float(np.nanmax(s)) for s in series)
-    pad = max(0.15 * (hi - lo), 1e-3 * max(abs(hi), 1.0))
-    ax.set_ylim(lo - pad, hi + pad)
+def ripple_amplitude(t_s: np.ndarray, y: np.ndarray, f_hz: float) -> float:
+    """Amplitude of the sinusoid at ``f_hz`` in ``y`` (least squares with an offset and a slope)."""
+    w = 2 * np.pi * f_hz
+    A = np.column_stack([np.sin(w * t_s), np.cos(w * t_s), np.ones_like(t_s), t_s - t_s.mean()])
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    return float(np.hypot(coef[0], coef[1]))
 
 
-def plot_crossover_map(m, recipe, path: str) -> None:
-    """Fig. 32: contours of the largest stable crossover [Hz] over delay and natural frequency."""
-    fig, ax = plt.subplots(figsize=(6.5, 5.0), constrained_layout=True)
-    D, Fn = np.meshgrid(m.delays_s, m.fn_hz, indexing="ij")
-    z = np.where(np.isfinite(m.crossover_hz), m.crossover_hz, np.nan)
-    levels = np.geomspace(0.1, 10.0, 21)
-    cs = ax.contourf(Fn, D, np.clip(z, levels[0], levels[-1]), levels=levels, cmap="viridis", norm=LogNorm())
-    ax.contour(Fn, D, z, levels=[0.2, 0.3, 0.5, 1.0, 2.0, 5.0], colors="k", linewidths=0.5)
-    fig.colorbar(cs, ax=ax, label="Maximum crossover frequency [Hz]", ticks=[0.1, 0.2, 0.5, 1, 2, 5, 10], format="%g")
-    ax.set_xscale("log")
-    ax.set_xlabel("Natural frequency [Hz]")
-    ax.set_ylabel("Time delay [s]")
-    model = recipe.model
-    ax.plot([model.fn_hz], [min(model.Td_F, m.delays_s[-1])], "wo", mec="k")
-    ax.annotate(
-        "robot", (model.fn_hz, min(model.Td_F, m.delays_s[-1])), textcoords="offset points", xytext=(6, -12), color="w"
+def plot_ripple(result, path: str, t0_s: float, span_s: float, paper: dict[str, float]) -> dict[str, float]:
+    """Fig. 20's point: the raw thermocouple and force samples over ``span_s``, ripple amplitudes fitted.
+
+    ``paper`` gives the paper's amplitudes (``probe``, ``shoulder`` degC, ``force`` N), drawn as
+    bands around each fitted mean. Returns the fitted amplitudes under the same keys.
+    """
+    cell, rpm = result.cell, float(result.trace["rpm_cmd"][0])
+    f_spin = rpm / 60.0
+    tt, probe, shoulder, _ = cell.thermocouple_samples(t0_s, t0_s + span_s)
+    tf, force = cell.force_samples(t0_s, t0_s + span_s)
+    fitted = {
+        "probe": ripple_amplitude(tt, probe, f_spin),
+        "shoulder": ripple_amplitude(tt, shoulder, f_spin),
+        "force": ripple_amplitude(tf, force, f_spin),
+    }
+    fig, (axT, axF) = plt.subplots(2, 1, figsize=(8.0, 6.0), sharex=True, constrained_layout=True)
+    for y, key, c in ((probe, "probe", "#1f77b4"), (shoulder, "shoulder", "#ff7f0e")):
+        axT.plot(tt, y, ".-", color=c, lw=0.7, ms=3, label=f"{key}, 333 Hz samples: fitted +-{fitted[key]:.1f} °C")
+        m = float(np.mean(y))
+        axT.axhspan(m - paper[key], m + paper[key], color=c, alpha=0.12, label=f"{key}, paper: +-{paper[key]:g} °C")
+    axF.plot(tf, force / 1e3, color="#1f77b4", lw=0.6, label=f"2500 Hz samples: fitted +-{fitted['force']:.0f} N")
+    m = float(np.mean(force)) / 1e3
+    axF.axhspan(
+        m - paper["force"] / 1e3,
+        m + paper["force"] / 1e3,
+        color="#1f77b4",
+        alpha=0.12,
+        label=f"paper: +-{paper['force']:g} N",
     )
-    fn_cnc = model.fn_hz * np.sqrt(20.0)  # 0.05 mm/kN vs 1 mm/kN
-    if m.fn_hz[0] <= fn_cnc <= m.fn_hz[-1]:
-        ax.plot([fn_cnc], [m.delays_s[0]], "ws", mec="k")
-        ax.annotate("CNC mill", (fn_cnc, m.delays_s[0]), textcoords="offset points", xytext=(-30, 8), color="w")
+    axT.set_ylabel("Interface temperature [°C]")
+    axF.set_ylabel("Axial force [kN]")
+    axF.set_xlabel("Time [s]")
+    for ax in (axT, axF):
+        ax.grid(True, lw=0.4, alpha=0.5)
+        ax.legend(loc="upper right", fontsize=7, ncol=2)
+    axT.set_ylim(axT.get_ylim()[0], axT.get_ylim()[1] + 0.35 * np.ptp(axT.get_ylim()))
+    axF.set_ylim(axF.get_ylim()[0], axF.get_ylim()[1] + 0.35 * np.ptp(axF.get_ylim()))
+    fig.suptitle(
+        f"Fig. 20 detail: ripple at the spindle frequency ({rpm:.0f} rpm = {f_spin:.1f} Hz), "
+        f"{span_s:g} s of raw samples",
+        fontsize=10,
+    )
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return fitted
+
+
+def plot_crossover_map(m, points: Sequence[tuple[str, float, float]], path: str) -> dict[str, tuple[float, float]]:
+    """Fig. 32: the largest stable crossover [Hz] over delay (x) and natural frequency (y), as the paper.
+
+    ``points`` are (label, delay s, fn Hz) of machines drawn on the map. The colour scale spans the
+    finite values; where an integral loop has no stability limit (phase never reaches -180 deg) the
+    map is hatched. Returns the drawn markers as {label: (delay s, fn Hz)}, read back from the figure.
+    """
+    fig, ax = plt.subplots(figsize=(7.0, 5.2), constrained_layout=True)
+    D, Fn = np.meshgrid(m.delays_s, m.fn_hz, indexing="ij")
+    finite = np.isfinite(m.crossover_hz)
+    z = np.where(finite, m.crossover_hz, np.nan)
+    lo, hi = float(np.nanmin(z)), float(np.nanmax(z))
+    levels = np.geomspace(lo * 0.999, hi * 1.001, 25)
+    cs = ax.contourf(D, Fn, z, levels=levels, cmap="viridis", norm=LogNorm(lo, hi))
+    lines = ax.contour(D, Fn, z, levels=[0.3, 0.5, 1.0, 2.0, 5.0], colors="k", linewidths=0.5)
+    ax.clabel(lines, fmt="%g Hz", fontsize=7)
+    if not finite.all():
+        ax.contourf(D, Fn, (~finite).astype(float), levels=[0.5, 1.5], colors="none", hatches=["//"])
+        ax.plot([], [], ls="", marker="s", mfc="w", mec="k", label="hatched: no stability limit")
+    ticks = [v for v in (0.2, 0.3, 0.5, 1, 2, 5, 10, 20) if lo <= v <= hi]
+    fig.colorbar(cs, ax=ax, label="Maximum crossover frequency [Hz]", ticks=ticks, format="%g")
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax.set_xlabel("Time delay [s]")
+    ax.set_ylabel("Natural frequency [Hz]")
+    drawn: dict[str, tuple[float, float]] = {}
+    for label, d, fn in points:
+        (line,) = ax.plot([d], [fn], "wo", mec="k", ms=7)
+        x, y = line.get_data()
+        drawn[label] = (float(x[0]), float(y[0]))
+        ax.annotate(
+            label,
+            (d, fn),
+            textcoords="offset points",
+            xytext=(7, 5),
+            color="w",
+            fontsize=9,
+            bbox={"fc": "0.2", "alpha": 0.6, "lw": 0},
+        )
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower left", fontsize=8)
     ax.set_title("Largest stable crossover of an integral force loop (exact delay)", fontsize=10)
     fig.savefig(path, dpi=130)
     plt.close(fig)
+    return drawn
 
 
 def plot_force_bode(models: Sequence, labels: Sequence[str], path: str, title: str) -> None:
@@ -135,6 +259,130 @@ def plot_force_bode(models: Sequence, labels: Sequence[str], path: str, title: s
     plt.close(fig)
 
 
+_F_GRID_HZ = np.logspace(-2, 2, 2000)
+
+
+def _bode_axes(fig_title: str, ncols: int = 1):
+    fig, axes = plt.subplots(2, ncols, figsize=(6.5 * ncols, 6.0), sharex=True, squeeze=False, constrained_layout=True)
+    fig.suptitle(fig_title, fontsize=10)
+    for ax in axes.ravel():
+        ax.grid(True, which="both", lw=0.4, alpha=0.5)
+    for ax in axes[1]:
+        ax.set_xlabel("Frequency [Hz]")
+        ax.set_ylabel("Phase [deg]")
+    return fig, axes
+
+
+def _draw_bode(axm, axp, fac, f_hz: np.ndarray = _F_GRID_HZ, **style) -> None:
+    w = 2 * np.pi * f_hz
+    axm.loglog(f_hz, fac.magnitude(w), **style)
+    axp.semilogx(f_hz, np.degrees(fac.phase(w)), **style)
+
+
+def plot_process_bode(model, path: str) -> None:
+    """Fig. 12: the open-loop process model, (a) T/w* [degC/rpm] and (b) F/z* [N/mm], exact delays."""
+    from fswmpc.models.process import force_factors, temperature_factors
+
+    fig, axes = _bode_axes("Fig. 12: open-loop process model (Table 1, exact delays)", ncols=2)
+    _draw_bode(axes[0, 0], axes[1, 0], temperature_factors(model), color="#1f77b4")
+    _draw_bode(axes[0, 1], axes[1, 1], force_factors(model), color="#1f77b4")
+    corner = 1.0 / (2 * np.pi * model.tau_T)
+    axes[0, 0].axhline(model.Kp_T, color="0.5", ls=":", lw=0.9, label=f"Kp_T = {model.Kp_T:g} °C/rpm")
+    axes[0, 0].axvline(corner, color="0.5", ls="--", lw=0.9, label=f"(2 pi tau_T)^-1 = {corner:.1f} Hz")
+    axes[0, 1].axhline(model.K_F, color="0.5", ls=":", lw=0.9, label=f"K_F = {model.K_F:g} N/mm")
+    axes[0, 1].axvline(model.fn_hz, color="0.5", ls="--", lw=0.9, label=f"fn = {model.fn_hz:g} Hz (oscillatory mode)")
+    axes[0, 0].set_ylabel("Magnitude [°C/rpm]")
+    axes[0, 1].set_ylabel("Magnitude [N/mm]")
+    axes[0, 0].set_title(f"(a) interface temperature / spindle speed, delay {model.Td_T:g} s", fontsize=9)
+    axes[0, 1].set_title(f"(b) axial force / z*, delay {model.Td_F:g} s", fontsize=9)
+    for ax in axes[1]:
+        ax.set_ylim(-360, 90)
+        ax.set_yticks(range(-360, 91, 90))
+    for ax in axes[0]:
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def plot_loop_bode(L, analysis, path: str, title: str, unit: str, paper_gm_db: float, paper_pm_deg: float) -> None:
+    """Figs. 14 and 17: the compensated open loop with its gain and phase margins marked."""
+    fig, axes = _bode_axes(title)
+    axm, axp = axes[0, 0], axes[1, 0]
+    _draw_bode(axm, axp, L, color="#1f77b4", label="open loop (Table 1, exact delay)")
+    axm.axhline(1.0, color="0.4", lw=0.8)
+    axp.axhline(-180.0, color="0.4", lw=0.8)
+    fc, fp = analysis.crossover_hz, analysis.phase_crossover_hz
+    mag_p = float(L.magnitude(np.array([2 * np.pi * fp]))[0])
+    axm.annotate("", (fp, 1.0), (fp, mag_p), arrowprops={"arrowstyle": "<->", "color": "#d62728"})
+    axm.plot(
+        [fp],
+        [mag_p],
+        "o",
+        color="#d62728",
+        label=f"gain margin {analysis.gain_margin_db:.1f} dB at {fp:.2f} Hz (paper: {paper_gm_db:g} dB)",
+    )
+    ph_c = -180.0 + analysis.phase_margin_deg
+    axp.annotate("", (fc, -180.0), (fc, ph_c), arrowprops={"arrowstyle": "<->", "color": "#2ca02c"})
+    axp.plot(
+        [fc],
+        [ph_c],
+        "o",
+        color="#2ca02c",
+        label=f"phase margin {analysis.phase_margin_deg:.1f} deg at {fc:.3f} Hz (paper: {paper_pm_deg:g} deg)",
+    )
+    axm.set_ylabel(f"Magnitude [{unit}]")
+    axm.set_ylim(1e-4, 1e2)
+    axp.set_ylim(-720, 0)
+    axp.set_yticks(range(-720, 1, 90))
+    axm.legend(fontsize=8)
+    axp.legend(fontsize=8, loc="lower left")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def plot_closed_loop_bode(
+    L, analysis, path: str, title: str, unit: str, paper_bw_hz: float, points: Sequence[tuple[float, str]] = ()
+) -> None:
+    """Figs. 15 and 18: the closed loop L/(1+L), -3 dB bandwidth and the experiments' frequencies marked.
+
+    ``points`` are (frequency Hz, the paper's text for it) of sinusoid experiments, labelled with
+    the model's lag and magnitude ratio there.
+    """
+
+    class _Closed:
+        def magnitude(self, w):
+            return np.abs(self.response(w))
+
+        def phase(self, w):
+            return np.unwrap(np.angle(self.response(w)))
+
+        def response(self, w):
+            Lj = L.response(w)
+            return Lj / (1 + Lj)
+
+    fig, axes = _bode_axes(title)
+    axm, axp = axes[0, 0], axes[1, 0]
+    _draw_bode(axm, axp, _Closed(), color="#1f77b4", label="closed loop (Table 1, exact delay)")
+    bw = analysis.bandwidth_hz
+    axm.axhline(1 / np.sqrt(2), color="0.5", lw=0.8, ls=":")
+    axm.axvline(bw, color="#d62728", lw=1.0, ls="--", label=f"-3 dB bandwidth {bw:.3f} Hz (paper: ~{paper_bw_hz:g} Hz)")
+    for i, (f, paper_text) in enumerate(points):
+        H = _Closed().response(np.array([2 * np.pi * f]))[0]
+        c = _color("", i + 2)
+        axm.plot([f], [abs(H)], "s", color=c, label=f"{f:g} Hz: ratio {abs(H):.2f} ({paper_text})")
+        axp.plot(
+            [f], [np.degrees(np.angle(H))], "s", color=c, label=f"{f:g} Hz: lag {-np.degrees(np.angle(H)):.1f} deg"
+        )
+    axm.set_ylabel(f"Magnitude [{unit}]")
+    axm.set_ylim(1e-3, 3)
+    axp.set_ylim(-720, 0)
+    axp.set_yticks(range(-720, 1, 90))
+    axm.legend(fontsize=8, loc="lower left")
+    axp.legend(fontsize=8, loc="lower left")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
 def plot_identification(result, path: str) -> None:
     """Measured vs identified model for each log (columns): T, F and the two commands.
 
@@ -142,9 +390,7 @@ def plot_identification(result, path: str) -> None:
     each segment's fitted offset; NRMSE per output in the titles.
     """
     n = len(result.logs)
-    fig, axes = plt.subplots(
-        4, n, figsize=(8.0 * n, 9.0), sharex="col", squeeze=False, constrained_layout=True
-    )
+    fig, axes = plt.subplots(4, n, figsize=(8.0 * n, 9.0), sharex="col", squeeze=False, constrained_layout=True)
     tcol = "T_probe_degC" if result.channel == "probe" else "T_shoulder_degC"
     for j, (log, (pT, pF)) in enumerate(zip(result.logs, result.predictions, strict=True)):
         axT, axF, axW, axZ = axes[:, j]

@@ -2,10 +2,30 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+import numpy as np
 import pytest
 
+from fswmpc.analysis import (
+    Tracking,
+    analyze_loop,
+    analyze_paper_controller,
+    closed_loop_response,
+    combined_response,
+    crossover_map,
+    integral_loops,
+    machine_points,
+    solve_for,
+)
 from fswmpc.loop import simulate
+from fswmpc.plots import plot_crossover_map
+from fswmpc.recipe import default_recipe_path, load_recipe
 from fswmpc.scenarios import SCENARIOS
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
+from reproduction import fig29  # noqa: E402
 
 
 @pytest.mark.parametrize("seed", [1, 7])
@@ -22,18 +42,64 @@ def test_fig26_combined_sinusoids(recipe):
     assert m.limit_hits == 0
 
 
-def test_fig29_calibration(recipe):
-    """No control: ~80 degC fall (ramp included); the paper's controller: a ~27 degC dip."""
+def test_fig29_follows_from_its_inputs(recipe):
+    """What fig29 derives (its dip is calibrated, so not asserted): the open-loop fall is the plate's loss
+    plus the ramp's lost heat, the integral loop cancels the steady loss one for one, a faster onset digs a
+    deeper dip, and the spindle range caps the heat loss at (rpm_max - rpm_min) Kp_T."""
     sc = SCENARIOS["fig29"]
-    none = simulate(recipe, sc.with_loops("none"), "integral")
-    tr = none.trace
-    fall = tr["T_degC"][tr["t_s"] < 3.0].mean() - tr["T_degC"].min()
-    assert 70.0 < fall < 85.0
-    m = simulate(recipe, sc, "integral").metrics
-    assert m.max_abs_err_T == pytest.approx(27.0, abs=3.0)
-    assert 1.0 < m.time_outside_T_s < 3.0
-    assert m.rpm_cmd_max < recipe.limits.rpm_max  # compensable inside 1700-2900 rpm
-    assert m.max_abs_err_F < 250.0
+    fall = fig29.open_loop_fall(recipe, simulate(recipe, sc.with_loops("none"), "integral"))
+    assert fall.vs_titanium == pytest.approx(fall.plate + fall.ramp, abs=2.0)
+    closed = simulate(recipe, sc, "integral")
+    rise = np.mean(closed.trace["rpm_cmd"][-20:]) - sc.op_rpm
+    assert rise == pytest.approx(-sc.heat_rpm.value(sc.duration_s), rel=0.03)
+    fast, slow = (simulate(recipe, fig29.variant(onset_s=o), "integral").metrics for o in (0.5, 4.0))
+    assert fast.max_abs_err_T > closed.metrics.max_abs_err_T > slow.max_abs_err_T
+    assert fig29.compensable_degC(recipe) == pytest.approx(48.0)
+    assert closed.metrics.rpm_cmd_max < recipe.limits.rpm_max  # the shipped loss is compensable
+    assert closed.metrics.max_abs_err_F < 250.0
+
+
+def test_fig26_lags_are_the_linear_closed_loop(recipe):
+    """The simulated cell's lags match the 2x2 closed loop of eq. (7)-(8) with the decoupling, exact delays."""
+    m = simulate(recipe, SCENARIOS["fig26"], "integral").metrics
+    H = combined_response(recipe.model, recipe.controller("integral"), 0.1)
+    T_lag = Tracking.of((H[0, 0] * 15.0 + H[0, 1] * 500.0j) / 15.0).lag_deg
+    assert m.phase_lag_T_deg == pytest.approx(T_lag, abs=1.5)
+    assert m.phase_lag_F_deg == pytest.approx(Tracking.of(H[1, 1]).lag_deg, abs=1.5)
+    assert Tracking.of(H[0, 0]).lag_deg == pytest.approx(44.0, abs=1.0)  # the paper's single-loop 44 deg
+
+
+def test_cnc_mill_recipe_carries_the_papers_85_ms_and_fig32_draws_it_there(tmp_path):
+    cnc = load_recipe(default_recipe_path().with_name("cnc_mill.toml"))
+    assert cnc.model.Td_T == pytest.approx(0.085)  # paper, section 5.2
+    assert cnc.model.Td_F == pytest.approx(0.085)
+    paper = load_recipe()
+    points = dict((label, (d, fn)) for label, d, fn in machine_points(paper))
+    assert points["CNC mill"] == pytest.approx((0.085, cnc.model.fn_hz))
+    cm = crossover_map(paper.model, np.array([0.0, 0.15, 0.3]), np.array([0.5, 1.5, 4.0]))
+    drawn = plot_crossover_map(cm, machine_points(paper), str(tmp_path / "fig32.png"))
+    assert drawn["CNC mill"] == pytest.approx((0.085, cnc.model.fn_hz))
+    assert drawn["robot"] == pytest.approx((paper.model.Td_F, paper.model.fn_hz))
+    assert (tmp_path / "fig32.png").stat().st_size > 10_000
+
+
+def test_cnc_mill_fig21_is_the_exact_closed_loop():
+    """Section 5.2's experiment on the mill's recipe: the simulated cell gives the exact closed loop's lag."""
+    cnc = load_recipe(default_recipe_path().with_name("cnc_mill.toml"))
+    m = simulate(cnc, SCENARIOS["fig21"], "integral").metrics
+    L = integral_loops(cnc.model, cnc.controller("integral"))["temperature"]
+    exact = Tracking.of(closed_loop_response(L, 0.2)[0])
+    assert m.phase_lag_T_deg == pytest.approx(exact.lag_deg, abs=2.0)
+    assert m.magnitude_ratio_T == pytest.approx(exact.ratio, abs=0.03)
+
+
+def test_force_gain_margin_candidates_reach_7_db(recipe):
+    g = recipe.controller("integral")
+    zeta = solve_for(
+        lambda z: analyze_loop(integral_loops(recipe.model.replace(zeta=z), g)["force"]).gain_margin_db, 7.0, 0.02, 0.2
+    )
+    assert zeta == pytest.approx(0.134, abs=0.001)
+    assert analyze_paper_controller(recipe)["force"].gain_margin_db == pytest.approx(9.65, abs=0.01)
 
 
 def test_fig20_open_loop_z_step(recipe):

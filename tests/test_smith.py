@@ -54,7 +54,8 @@ def test_bad_decoupling_is_a_config_error():
 
 
 def test_internal_models_see_the_applied_commands_and_integrators_do_not_wind_up():
-    # rpm_max 2100 leaves fig29's heat loss (about 1000 rpm) far from compensated: saturation
+    # rpm_max 2100 leaves fig29's heat loss (FIG29_HEAT_LOSS_RPM, 1150 rpm from a 1710 rpm start) far
+    # from compensated: saturation
     r = recipe_with(limits={"rpm_max": 2100.0})
     ctrl = SmithPredictor(r)
     res = simulate(r, SCENARIOS["fig29"], ctrl)
@@ -83,7 +84,7 @@ def test_internal_models_see_the_applied_commands_and_integrators_do_not_wind_up
 
 
 def test_bumpless_start_away_from_the_recipe_operating_point():
-    res = run("fig29", "smith")  # starts at 1750 rpm, the recipe's point is 2000 rpm
+    res = run("fig29", "smith")  # fig29 starts at its own 1710 rpm, the recipe's point is 2000 rpm
     tr = res.trace
     assert abs(tr["rpm_cmd"][0] - tr["rpm_applied"][0]) < 5.0
     assert abs(tr["z_cmd_mm"][0] - tr["z_applied_mm"][0]) < 5e-3

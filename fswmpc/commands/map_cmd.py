@@ -52,7 +52,7 @@ def _grid(text: str, name: str, log: bool) -> np.ndarray:
 
 
 def run(args) -> int:
-    from fswmpc.analysis import crossover_map
+    from fswmpc.analysis import crossover_map, machine_points
 
     delays = _grid(args.delays, "delays", log=False)
     fns = _grid(args.fn, "fn", log=True)
@@ -67,7 +67,7 @@ def run(args) -> int:
     if args.plot:
         from fswmpc.plots import plot_crossover_map
 
-        plot_crossover_map(m, recipe, args.plot)
+        plot_crossover_map(m, machine_points(recipe), args.plot)
     if args.json:
         print_json(m.as_dict())
         return 0

@@ -1,0 +1,102 @@
+"""The inputs that are not Table 1: what each is, where it comes from, how the results move with it."""
+
+from __future__ import annotations
+
+from fswmpc.recipe import Recipe
+from fswmpc.scenarios import FIG29_HEAT_LOSS_RPM, FIG29_ONSET_S, SCENARIOS
+
+from .common import ASSUMED, CALIBRATED, row
+
+
+def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
+    cell, L = recipe.cell, recipe.limits
+    sc29 = SCENARIOS["fig29"]
+    inputs = [
+        (
+            "fig29 plate heat loss",
+            f"{FIG29_HEAT_LOSS_RPM:.0f} rpm-equivalent ({recipe.model.Kp_T * FIG29_HEAT_LOSS_RPM:.0f} degC at Kp_T)",
+            CALIBRATED,
+            "as large as the spindle range can hold off from the operating point (the paper's controlled weld "
+            "stayed inside 1700-2900 rpm); moves the uncontrolled fall and the w* range",
+        ),
+        (
+            "fig29 plate onset",
+            f"{FIG29_ONSET_S:g} s to 85 % of the loss",
+            CALIBRATED,
+            "fitted to the paper's 27 degC dip with control; moves the dip and the time outside +-10 degC",
+        ),
+        ("fig29 onset start", "2 s before the interface", "from the paper", "the paper: ~2 s (10 mm) before"),
+        (
+            "fig29 loss shape after onset",
+            "97 % at +4 s, 100 % at +10 s, 96 % at the end",
+            ASSUMED,
+            "the paper's words: w* keeps rising, then levels off; less loss towards the plate's ends",
+        ),
+        (
+            "fig29 operating point",
+            f"{sc29.op_rpm:.0f} rpm",
+            ASSUMED,
+            "not given by the paper; chosen for headroom (see Fig. 29 above)",
+        ),
+        (
+            "corner heat build-up",
+            "+750 rpm-equivalent over 8-28 s, from 2500 rpm",
+            ASSUMED,
+            "the paper shows no corner experiment (Fig. 3 is a schematic)",
+        ),
+        (
+            "fig26 / fig22 / fig23 operating speed",
+            "2300 rpm",
+            f"from the paper (Figs. 22, 23); fig26 {ASSUMED}",
+            "inside the 2000-2300 rpm of the paper's welds",
+        ),
+        ("ramp disturbances", "+3 / -5 / -3 mm over the 170 mm weld", "from the paper", "Figs. 23, 27, 29"),
+        (
+            "ripple",
+            f"probe +-{cell.T_ripple_probe_degC:g} degC, shoulder +-{cell.T_ripple_shoulder_degC:g} "
+            f"degC, force +-{cell.F_ripple_N:g} N",
+            "from the paper",
+            "Fig. 20",
+        ),
+        ("sensor noise", f"{cell.T_noise_degC:g} degC, {cell.F_noise_N:g} N (std)", ASSUMED, "not given"),
+        (
+            "shoulder offset",
+            f"{cell.shoulder_offset_degC:g} degC below the probe",
+            ASSUMED,
+            "Figs. 25-26 show the shoulder below the probe; no number",
+        ),
+        (
+            "softening",
+            f"from {cell.soften_onset_degC:g} degC, {cell.soften_depth:.0%} of the force lost at "
+            f"{cell.solidus_degC:g} degC",
+            ASSUMED,
+            "the paper describes softening near the solidus, no model",
+        ),
+        (
+            "rate limits",
+            f"{L.rpm_rate:g} rpm/s, {L.z_rate:g} mm/s",
+            ASSUMED,
+            "the paper says the actuators are rate limited, no number",
+        ),
+    ]
+    lines = [
+        "## What is calibrated and assumed",
+        "",
+        "Table 1, the paper's gains, limits, set-points and command programs are used as printed. Every other "
+        "input is listed here; a number that depends on a calibrated input is tagged calibrated in the tables "
+        "above and is never compared with the paper as if it were reproduced. The tests assert derived "
+        "figures (margins, lags, steady-state relations, the heat-loss limit), not these targets.",
+        "",
+        row("input", "value", "tag", "source / what it was fitted to, and what it moves"),
+        row(*["---"] * 4),
+        *[row(*i) for i in inputs],
+        "",
+        *fig29_sweep,
+        "The dip is set by the onset (the calibration knob: the faster the plate's loss arrives, the deeper "
+        "the dip) and grows with the loss; the time outside +-10 degC moves the other way with the onset, so "
+        "no onset gives both the paper's 27 degC and 1.7 s. The uncontrolled fall follows the loss alone. "
+        f"From 2000 rpm the loss must stay below {L.rpm_max - 2000.0:.0f} rpm (2900 - 2000) to be held off; "
+        "at 850 rpm the uncontrolled fall is 46 degC, far from the paper's 80.",
+        "",
+    ]
+    return lines
