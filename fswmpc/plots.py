@@ -27,9 +27,11 @@ def _color(name: str, i: int) -> str:
     return COLORS.get(name, plt.rcParams["axes.prop_cycle"].by_key()["color"][i % 10])
 
 
-def _loop_label(res, closed: bool) -> str:
+def _loop_label(res, closed: bool, with_loops: bool = False) -> str:
     """Legend name of one run's signal: its controller where that loop is closed, else no control."""
-    return res.controller if closed else "no control"
+    if not closed:
+        return "no control"
+    return f"{res.controller}, loops: {res.scenario.loops}" if with_loops else res.controller
 
 
 def _zoom(ax, series: list[np.ndarray], min_span: float) -> None:
@@ -80,10 +82,14 @@ def plot_runs(results: Sequence, path: str, title: str | None = None, raw: bool 
     t = tr0["t_s"]
     bands_T: list[np.ndarray] = []
     bands_F: list[np.ndarray] = []
+    names = [r.controller for r in results]
+    with_loops = len({r.scenario.loops for r in results}) > 1
     for i, res in enumerate(results):
         tr = res.trace
         any_loop = res.scenario.temperature_loop or res.scenario.force_loop
         c = _color(res.controller if any_loop else "none", i)
+        if any_loop and names.count(res.controller) > 1 and with_loops:
+            c = _color("", i)  # the same controller with different loops: one colour per run
         if raw:
             tt, probe, _, _ = res.cell.thermocouple_samples(0.0, t[-1])
             axT.plot(tt, probe, color=c, lw=0.25, alpha=0.25, label="probe, raw 333 Hz (ripple at spindle frequency)")
@@ -91,15 +97,15 @@ def plot_runs(results: Sequence, path: str, title: str | None = None, raw: bool 
             axF.plot(tf, fr / 1e3, color=c, lw=0.2, alpha=0.2, label="raw 2500 Hz (ripple at spindle frequency)")
             bands_T.append(probe)
             bands_F.append(fr / 1e3)
-        lab_T = _loop_label(res, res.scenario.temperature_loop)
-        lab_F = _loop_label(res, res.scenario.force_loop)
+        lab_T = _loop_label(res, res.scenario.temperature_loop, with_loops)
+        lab_F = _loop_label(res, res.scenario.force_loop, with_loops)
         axT.plot(t, tr["T_degC"], color=c, lw=1.4, label=f"probe, {lab_T} (revolution average)")
         if len(results) == 1 and "T_shoulder_degC" in tr:
             axT.plot(t, tr["T_shoulder_degC"], color="#ff7f0e", lw=1.1, label="shoulder (revolution average)")
             bands_T.append(tr["T_shoulder_degC"])
         axF.plot(t, tr["F_N"] / 1e3, color=c, lw=1.4, label=f"{lab_F} (revolution average)")
-        axW.step(t, tr["rpm_cmd"], where="post", color=c, lw=1.2, label=_loop_label(res, any_loop))
-        axZ.step(t, tr["z_cmd_mm"], where="post", color=c, lw=1.2, label=_loop_label(res, any_loop))
+        axW.step(t, tr["rpm_cmd"], where="post", color=c, lw=1.2, label=_loop_label(res, any_loop, with_loops))
+        axZ.step(t, tr["z_cmd_mm"], where="post", color=c, lw=1.2, label=_loop_label(res, any_loop, with_loops))
     if any(r.scenario.temperature_loop for r in results):
         axT.plot(t, tr0["T_ref_degC"], "k--", lw=1.1, label="desired (probe)")
     if any(r.scenario.force_loop for r in results):
@@ -121,6 +127,9 @@ def plot_runs(results: Sequence, path: str, title: str | None = None, raw: bool 
     _zoom(axF, [r.trace["F_N"] / 1e3 for r in results] + [tr0["F_ref_N"] / 1e3] + bands_F, 0.5)
     _zoom(axW, [r.trace["rpm_cmd"] for r in results], 100.0)
     _zoom(axZ, [r.trace["z_cmd_mm"] for r in results], 0.5)
+    solidus = recipe.cell.solidus_degC
+    if axT.get_ylim()[1] > solidus:
+        axT.axhline(solidus, color="#d62728", lw=0.9, ls=":", label=f"6061 solidus {solidus:g} °C")
     L = recipe.limits
     _limit_lines(axW, L.rpm_min, L.rpm_max, "rpm")
     _limit_lines(axZ, L.z_min_mm, L.z_max_mm, "mm")
