@@ -128,7 +128,7 @@ def test_shipped_recipes_are_named_by_their_stem_and_listed(tmp_path, capsys):
         load_recipe("no_such_recipe")
     assert main(["recipe", "list"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("paper") and "Td_T 0.4 s" in out
+    assert "\npaper " in "\n" + out and "Td_T 0.4 s" in out and "cnc_mill" in out
 
 
 def test_weld_controller_key_is_checked(base):
