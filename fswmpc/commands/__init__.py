@@ -120,6 +120,7 @@ from fswmpc.commands import (  # noqa: E402
     report,
     robustness,
     simulate,
+    tune,
     weld,
 )
 
@@ -130,6 +131,7 @@ COMMAND_MODULES = [
     simulate,
     compare,
     robustness,
+    tune,
     plan_steps,
     identify,
     cell,
