@@ -16,6 +16,7 @@ import sys
 
 from fswmpc.commands import COMMAND_MODULES, CLIError
 from fswmpc.schema import ConfigError, one_line
+from fswmpc.threads import one_blas_thread
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    one_blas_thread()
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:  # the reader of our output went away (e.g. `| head`): nothing to report

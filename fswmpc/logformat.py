@@ -91,9 +91,7 @@ class WeldLog:
         if channel != "shoulder":
             raise ValueError(f"temperature channel must be 'probe' or 'shoulder', got {channel!r}")
         if self.T_shoulder_degC is None:
-            raise LogFormatError(
-                self.source, "column T_shoulder_degC", "missing; use the probe temperature instead"
-            )
+            raise LogFormatError(self.source, "column T_shoulder_degC", "missing; use the probe temperature instead")
         bad = np.flatnonzero(~np.isfinite(self.T_shoulder_degC))
         if len(bad):
             raise LogFormatError(
@@ -167,13 +165,9 @@ def read_log(path: str | Path) -> WeldLog:
             problem = f"not readable as CSV ({exc})"
         raise LogFormatError(source, f"line {max(reader.line_num, 1)}", problem) from None
     if not header_line:
-        raise LogFormatError(
-            source, "header", f"empty file; expected a CSV header with {', '.join(PUBLIC_COLUMNS)}"
-        )
+        raise LogFormatError(source, "header", f"empty file; expected a CSV header with {', '.join(PUBLIC_COLUMNS)}")
     if len(lines) < MIN_ROWS:
-        raise LogFormatError(
-            source, "rows", f"only {len(lines)} data rows; a log needs at least {MIN_ROWS}"
-        )
+        raise LogFormatError(source, "rows", f"only {len(lines)} data rows; a log needs at least {MIN_ROWS}")
     if first_error is not None:
         raise first_error
     cols = {c: np.frombuffer(data[c], dtype=float).copy() for c in wanted}

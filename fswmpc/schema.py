@@ -212,9 +212,7 @@ def read_user_file(path: str | Path, kind: str, max_bytes: int, error: type[Exce
             source, "file", f"larger than {max_bytes / 2**20:g} MiB; not a {kind} file fswmpc reads (wrong file?)"
         )
     if b"\0" in data:
-        raise error(
-            source, "file", f"not a text file (UTF-8 {kind} expected): NUL byte at offset {data.index(0)}"
-        )
+        raise error(source, "file", f"not a text file (UTF-8 {kind} expected): NUL byte at offset {data.index(0)}")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -45,9 +45,7 @@ class StepProgram:
     """An open-loop step-test weld: command schedules for both inputs."""
 
     duration_s: float = spec(unit="s", doc="weld (traverse) duration", gt=0, le=MAX_DURATION_S)
-    rpm: list[list[float]] = spec(
-        unit="rpm", doc="spindle speed command, [t_s, rpm] points joined linearly"
-    )
+    rpm: list[list[float]] = spec(unit="rpm", doc="spindle speed command, [t_s, rpm] points joined linearly")
     z_mm: list[list[float]] = spec(unit="mm", doc="z* command, [t_s, mm] points joined linearly")
     travel_mm_min: float = spec(300.0, unit="mm/min", doc="travel speed", gt=0)
     title: str = spec("step test", doc="what the program is for")
@@ -70,15 +68,11 @@ class StepProgram:
         }
 
 
-def program_from_dict(
-    data: dict[str, Any], recipe: Recipe, source: str = "<program>"
-) -> StepProgram:
+def program_from_dict(data: dict[str, Any], recipe: Recipe, source: str = "<program>") -> StepProgram:
     """Validate a parsed program against ``recipe``'s limits (bounds and rates)."""
     for key in data:
         if key != "program":
-            raise ConfigError(
-                source, f"[{key}]", "unknown section; a step-test program has one [program] table"
-            )
+            raise ConfigError(source, f"[{key}]", "unknown section; a step-test program has one [program] table")
     if "program" not in data:
         raise ConfigError(source, "[program]", "missing required section")
     prog = build(StepProgram, data["program"], source, "program")
@@ -113,9 +107,7 @@ def program_from_dict(
                         f"ramp over at least {dv / rate:g} s",
                     )
     if prog.rpm[-1][0] > prog.duration_s or prog.z_mm[-1][0] > prog.duration_s:
-        raise ConfigError(
-            source, "[program] duration_s", "shorter than the schedules; it must cover every point"
-        )
+        raise ConfigError(source, "[program] duration_s", "shorter than the schedules; it must cover every point")
     return prog
 
 
@@ -161,12 +153,10 @@ class StepPlan:
     def summary(self) -> list[str]:
         p = self.program
         return [
-            f"{self.rpm_steps} spindle speed steps of +-{self.rpm_step:g} rpm held "
-            f"{self.rpm_hold_s:g} s, z* held",
+            f"{self.rpm_steps} spindle speed steps of +-{self.rpm_step:g} rpm held {self.rpm_hold_s:g} s, z* held",
             f"{self.z_steps} z* steps of +-{self.z_step_mm:g} mm held {self.z_hold_s:g} s "
             f"(the last {self.z_last_hold_s:g} s), speed held",
-            f"predicted excursions: T +-{self.T_excursion_degC:.1f} degC, F "
-            f"+-{self.F_excursion_N:.0f} N",
+            f"predicted excursions: T +-{self.T_excursion_degC:.1f} degC, F +-{self.F_excursion_N:.0f} N",
             f"duration {p.duration_s:g} s = {p.duration_s * p.travel_mm_min / 60.0:.0f} mm of weld "
             f"at {p.travel_mm_min:g} mm/min",
         ]
@@ -246,13 +236,9 @@ def plan_steps(
         z_cap = budget / T_per_mm if T_per_mm > 0 else math.inf
         z_step_mm = _nice(min(0.1 * op.F_N / m.K_F, z_cap, room_z))
     if not 0 < rpm_step <= room_w / 0.9:
-        raise ValueError(
-            f"rpm_step {rpm_step:g} rpm: must be > 0 and leave op +- step inside the limits"
-        )
+        raise ValueError(f"rpm_step {rpm_step:g} rpm: must be > 0 and leave op +- step inside the limits")
     if not 0 < z_step_mm <= room_z / 0.9:
-        raise ValueError(
-            f"z_step_mm {z_step_mm:g} mm: must be > 0 and leave op +- step inside the limits"
-        )
+        raise ValueError(f"z_step_mm {z_step_mm:g} mm: must be > 0 and leave op +- step inside the limits")
     zeta_wn = m.zeta * m.wn
 
     def ticks(s: float) -> int:
@@ -301,9 +287,7 @@ def plan_steps(
         travel_mm_min=recipe.weld.travel_mm_min,
         title=title or f"identification of the [model] of {Path(recipe.source).name}",
     )
-    program_from_dict(
-        program.as_table(), recipe, "<planned program>"
-    )  # never hand out an invalid plan
+    program_from_dict(program.as_table(), recipe, "<planned program>")  # never hand out an invalid plan
     return StepPlan(
         program=program,
         rpm_step=rpm_step,

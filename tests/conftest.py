@@ -6,6 +6,9 @@ import tomllib
 import pytest
 
 from fswmpc.recipe import default_recipe_path, load_recipe, recipe_from_dict
+from fswmpc.threads import one_blas_thread
+
+one_blas_thread()  # as the command line does (fswmpc.threads)
 
 
 @pytest.fixture(scope="session")

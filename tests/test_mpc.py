@@ -182,15 +182,34 @@ def _meas(ctrl: MPCController, t: float, **changes) -> Measurement:
     return dataclasses.replace(m, **changes)
 
 
+class LiveTimedMPC(MPCController):
+    """The MPC with its wall-time budget on, as on a live cell (a simulation switches it off)."""
+
+    @property
+    def wall_time_limits(self) -> bool:
+        return True
+
+    @wall_time_limits.setter
+    def wall_time_limits(self, value: bool) -> None:
+        pass
+
+
 def test_solver_failure_falls_back_to_the_paper_law_bumplessly():
     """A QP that cannot be solved in time is answered by the integral law, exactly."""
     r = recipe_with(controller={"mpc": {"time_budget_ms": 1e-6}})
     sc = SCENARIOS["fig25"].with_duration(12.0)
-    mpc = simulate(r, sc, MPCController(r))
+    mpc = simulate(r, sc, LiveTimedMPC(r))
     paper = simulate(r, sc, "integral")
     assert mpc.metrics.fallback_steps == len(mpc.statuses)
     np.testing.assert_allclose(mpc.trace["rpm_cmd"], paper.trace["rpm_cmd"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(mpc.trace["z_cmd_mm"], paper.trace["z_cmd_mm"], rtol=0, atol=1e-12)
+
+
+def test_a_simulation_has_no_wall_time_budget():
+    """The same tiny budget in simulation: no fallback, so results do not depend on the machine's load."""
+    r = recipe_with(controller={"mpc": {"time_budget_ms": 1e-6}})
+    res = simulate(r, SCENARIOS["fig25"].with_duration(6.0), "mpc")
+    assert res.metrics.fallback_steps == 0
 
 
 def test_iteration_limit_is_reported_and_limits_still_hold():

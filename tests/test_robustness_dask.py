@@ -98,3 +98,21 @@ def test_the_command_takes_the_scheduler_address(cluster, capsys):
     assert main([*args, "--workers", "1"]) == 0
     local = json.loads(capsys.readouterr().out)
     assert remote["draws"] == local["draws"] and remote["summary"] == local["summary"]
+
+
+def test_select_chooses_the_same_with_and_without_the_cluster(cluster, tmp_path, capsys, monkeypatch):
+    from fswmpc.robustness import tuning
+
+    # two MPC candidates (the whole grid is the same search, only longer)
+    monkeypatch.setattr(tuning, "MPC_GRID", tuning.MPC_GRID[7:9])
+    monkeypatch.setattr(tuning, "MPC_FINALISTS", 2)
+    args = ["select", "--samples", "2", "--scenarios", "fig23a", "--json"]
+    assert main([*args, "--scheduler", cluster, "--out", str(tmp_path / "remote.toml")]) == 0
+    remote = json.loads(capsys.readouterr().out)
+    assert main([*args, "--workers", "1", "--out", str(tmp_path / "local.toml")]) == 0
+    local = json.loads(capsys.readouterr().out)
+    for key in ("chosen", "ranking", "tuned", "summary", "why"):
+        assert remote[key] == local[key], key
+    assert (tmp_path / "remote.toml").read_text().split("\n", 2)[2] == (tmp_path / "local.toml").read_text().split(
+        "\n", 2
+    )[2]

@@ -127,3 +127,35 @@ def test_mpc_search_screens_then_ranks_finalists_by_the_sweep_score(paper, monke
     light = next(c for c in candidates if c.settings["weight_move_rpm"] == 1.0)
     default = next(c for c in candidates if c.settings["weight_move_rpm"] == 10.0)
     assert light.least_damping < default.least_damping
+
+
+def test_a_selected_recipe_names_its_controller_and_simulate_uses_it(tmp_path, capsys):
+    import tomli_w
+
+    from fswmpc.recipe import default_recipe_path
+    from fswmpc.schema import load_toml
+
+    table = load_toml(default_recipe_path())
+    table["weld"] = {**table.get("weld", {}), "controller": "smith"}
+    path = tmp_path / "chosen.toml"
+    path.write_text(tomli_w.dumps(table))
+    assert main(["simulate", "--scenario", "fig23a", "--duration", "8", "--recipe", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["controller"] == "smith"
+    assert (
+        main(
+            [
+                "simulate",
+                "--scenario",
+                "fig23a",
+                "--duration",
+                "8",
+                "--recipe",
+                str(path),
+                "--controller",
+                "integral",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    assert json.loads(capsys.readouterr().out)["controller"] == "integral"

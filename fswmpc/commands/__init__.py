@@ -85,6 +85,11 @@ def load_recipe_arg(path: str | None):
     return load_recipe(path)
 
 
+def controller_for(name: str | None, recipe) -> str:
+    """The controller to run: ``--controller``, else the recipe's ``[weld] controller``, else the paper's."""
+    return name or recipe.weld.controller or "integral"
+
+
 def resolve_scenario(name: str, recipe):
     from fswmpc.scenarios import get_scenario
 
@@ -119,6 +124,7 @@ from fswmpc.commands import (  # noqa: E402
     recipe_cmd,
     report,
     robustness,
+    select_cmd,
     simulate,
     tune,
     weld,
@@ -132,6 +138,7 @@ COMMAND_MODULES = [
     compare,
     robustness,
     tune,
+    select_cmd,
     plan_steps,
     identify,
     cell,

@@ -95,9 +95,7 @@ def parse_controllers(text: str) -> list[str]:
     known = controller_names()
     for n in names:
         if n not in known:
-            raise CLIError(
-                f"--controllers: unknown controller {n!r}; choose from: {', '.join(known)}"
-            )
+            raise CLIError(f"--controllers: unknown controller {n!r}; choose from: {', '.join(known)}")
     if len(set(names)) != len(names):
         raise CLIError(f"--controllers: {text!r} names a controller twice")
     return names
@@ -113,8 +111,7 @@ def scenarios_for(name: str, recipe, duration: float | None) -> list:
         for sc in scs:
             if duration <= sc.settle_s:
                 raise CLIError(
-                    f"--duration {duration:g}: must exceed the settling window of {sc.name} "
-                    f"({sc.settle_s:g} s)"
+                    f"--duration {duration:g}: must exceed the settling window of {sc.name} ({sc.settle_s:g} s)"
                 )
         scs = [sc.with_duration(duration) for sc in scs]
     return scs
@@ -147,8 +144,7 @@ def format_table(results) -> str:
     """One row per controller; columns with no value for any controller are left out."""
     rows = [result_json(r) for r in results]
     vals = [
-        {**row["metrics"], "solve_ms_p50": row["solve_ms_p50"], "solve_ms_p99": row["solve_ms_p99"]}
-        for row in rows
+        {**row["metrics"], "solve_ms_p50": row["solve_ms_p50"], "solve_ms_p99": row["solve_ms_p99"]} for row in rows
     ]
     cols = [c for c in COLUMNS if any(v.get(c[0]) is not None for v in vals)]
     width = max(10, *(len(r.controller) for r in results))
@@ -166,9 +162,7 @@ def format_table(results) -> str:
     names = ["controller"] + [r.controller for r in results]
     out = []
     for name, line in zip(names, cells, strict=True):
-        out.append(
-            f"{name:<{width}} " + " ".join(f"{c:>{w}}" for c, w in zip(line, colw, strict=True))
-        )
+        out.append(f"{name:<{width}} " + " ".join(f"{c:>{w}}" for c, w in zip(line, colw, strict=True)))
     return "\n".join(out)
 
 
@@ -183,9 +177,7 @@ def run(args) -> int:
     many = len(scenarios) > 1
     objects = []
     for sc in scenarios:
-        results = [
-            simulate(recipe, sc, c, seed=args.seed, feedback=args.feedback) for c in controllers
-        ]
+        results = [simulate(recipe, sc, c, seed=args.seed, feedback=args.feedback) for c in controllers]
         path = None
         if args.plot:
             from fswmpc.plots import plot_runs

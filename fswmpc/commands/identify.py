@@ -17,21 +17,17 @@ def register(sub) -> None:
         "rpm_cmd, z_cmd_mm, T_probe_degC, F_N; T_shoulder_degC optional), with 95%% confidence "
         "intervals and the NRMSE per output. Plan the logs with fswmpc plan-steps.",
     )
-    p.add_argument(
-        "logs", nargs="+", metavar="LOG", help="weld log CSV (fswmpc simulate --log, or the cell's)"
-    )
+    p.add_argument("logs", nargs="+", metavar="LOG", help="weld log CSV (fswmpc simulate --log, or the cell's)")
     p.add_argument(
         "--recipe",
-        help="base recipe: the cell's [cell] timing, [limits], prior [model] "
-        "(default: the paper's)",
+        help="base recipe: the cell's [cell] timing, [limits], prior [model] (default: the paper's)",
     )
     p.add_argument(
         "--segment",
         action="append",
         default=[],
         metavar="T0:T1",
-        help="use only this window [s] of every log "
-        "(repeatable; default: segments around each step)",
+        help="use only this window [s] of every log (repeatable; default: segments around each step)",
     )
     p.add_argument(
         "--temperature",
@@ -45,9 +41,7 @@ def register(sub) -> None:
         help="print JSON: {model: {Kp_T: {value, ci95}, ...}, fit: {...}}",
     )
     p.add_argument("--plot", metavar="PNG", help="plot measured vs model")
-    p.add_argument(
-        "--out", metavar="RECIPE", help="write the base recipe with [model] replaced by the fit"
-    )
+    p.add_argument("--out", metavar="RECIPE", help="write the base recipe with [model] replaced by the fit")
     p.set_defaults(func=run)
 
 
@@ -76,9 +70,7 @@ def run(args) -> int:
     base = load_recipe_arg(args.recipe)
     try:
         logs = [read_log(path) for path in args.logs]
-        result = identify(
-            logs, base, [windows] * len(logs) if windows else None, channel=args.temperature
-        )
+        result = identify(logs, base, [windows] * len(logs) if windows else None, channel=args.temperature)
     except (LogFormatError, IdentificationError) as exc:
         raise CLIError(str(exc)) from None
     table = fitted_recipe_table(result, base)
@@ -99,27 +91,15 @@ def run(args) -> int:
     if args.json:
         print_json(result.to_json())
         return 0
-    print(
-        f"identified from {len(result.logs)} log(s), {len(result.segments)} segment(s), base "
-        f"{base.source}"
-    )
+    print(f"identified from {len(result.logs)} log(s), {len(result.segments)} segment(s), base {base.source}")
     print(f"{'param':<7} {'value':>11} {'95% interval':>25} {'base':>10}  unit")
     for name, e in result.estimates.items():
-        print(
-            f"{name:<7} {e.value:11.5g} [{e.ci95[0]:11.5g}, {e.ci95[1]:11.5g}] {e.prior:10.4g}  "
-            f"{e.unit}"
-        )
+        print(f"{name:<7} {e.value:11.5g} [{e.ci95[0]:11.5g}, {e.ci95[1]:11.5g}] {e.prior:10.4g}  {e.unit}")
     for col, o in result.outputs.items():
-        print(
-            f"{col}: NRMSE {o.nrmse:.3f} (fit {100 * (1 - o.nrmse):.1f}%), residual RMS "
-            f"{o.residual_rms:.3g}"
-        )
+        print(f"{col}: NRMSE {o.nrmse:.3f} (fit {100 * (1 - o.nrmse):.1f}%), residual RMS {o.residual_rms:.3g}")
     m = result.model
     decoupling = base.controller("integral").Khat_W
-    print(
-        f"static decoupling Kp_W*K_F = {m.Kp_W * m.K_F:.4g} rpm/mm ([controller.integral] Khat_W "
-        f"= {decoupling:g})"
-    )
+    print(f"static decoupling Kp_W*K_F = {m.Kp_W * m.K_F:.4g} rpm/mm ([controller.integral] Khat_W = {decoupling:g})")
     for w in result.warnings:
         print(f"warning: {w}")
     for name, path in (("plot", args.plot), ("recipe", args.out)):

@@ -22,9 +22,7 @@ def register(sub) -> None:
     )
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--out", metavar="TOML", help="write the program here instead of printing it")
-    p.add_argument(
-        "--rpm-step", type=float, help="spindle speed step size [rpm] (default: from the model)"
-    )
+    p.add_argument("--rpm-step", type=float, help="spindle speed step size [rpm] (default: from the model)")
     p.add_argument("--z-step", type=float, help="z* step size [mm] (default: from the model)")
     p.add_argument(
         "--rpm-steps", type=int, default=16, help=f"number of spindle speed steps, 2..{MAX_STEPS} (default 16)"

@@ -9,6 +9,7 @@ from fswmpc.commands import (
     check_output_path,
     check_plot_path,
     check_seed,
+    controller_for,
     load_recipe_arg,
     print_json,
     resolve_scenario,
@@ -26,7 +27,10 @@ def register(sub) -> None:
     what.add_argument(
         "--like", metavar="LOG", help="re-run a live weld in simulation: its recipe, scenario, controller, duration"
     )
-    p.add_argument("--controller", help=f"one of: {', '.join(controller_names())} (default: integral)")
+    p.add_argument(
+        "--controller",
+        help=f"one of: {', '.join(controller_names())} (default: the recipe's [weld] controller, else integral)",
+    )
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--loops", choices=LOOPS, help="override which loops are closed")
     p.add_argument("--feedback", choices=("probe", "shoulder"), default="probe", help="thermocouple to regulate")
@@ -89,7 +93,7 @@ def run(args) -> int:
     else:
         recipe = load_recipe_arg(args.recipe)
         sc = prepared_scenario(args, recipe)
-        controller, feedback = args.controller or "integral", args.feedback
+        controller, feedback = controller_for(args.controller, recipe), args.feedback
     check_controller(controller)
     try:
         res = simulate(recipe, sc, controller, seed=args.seed, feedback=feedback, log=args.log)

@@ -47,12 +47,12 @@ def check_margins(gm_db: float | None, pm_deg: float | None) -> tuple[float, flo
 def write_recipe(recipe, controller: str, changes: dict, path: str, why: str) -> None:
     import tomli_w
 
-    from fswmpc.recipe import recipe_from_dict, recipe_summary
+    from fswmpc.recipe import recipe_description, recipe_from_dict
     from fswmpc.robustness.tuning import tuned_recipe_table
 
-    table = tuned_recipe_table(recipe, controller, changes)
+    table = tuned_recipe_table(recipe.raw, controller, changes)
     recipe_from_dict(table, path)  # the written recipe is valid
-    head = f"# fswmpc recipe: {recipe_summary(recipe).split(' (')[0]}; {why}\n# from {recipe.source}\n\n"
+    head = f"# fswmpc recipe: {recipe_description(recipe)}; {why}\n# from {recipe.source}\n\n"
     Path(path).write_text(head + tomli_w.dumps(table))
 
 

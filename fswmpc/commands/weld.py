@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from fswmpc.commands import CLIError, check_duration, load_recipe_arg, print_json, resolve_scenario
+from fswmpc.commands import CLIError, check_duration, controller_for, load_recipe_arg, print_json, resolve_scenario
 
 #: Longest traverse `fswmpc weld` accepts [s].
 MAX_WELD_S = 3600.0
@@ -26,7 +26,10 @@ def register(sub) -> None:
 
     p = sub.add_parser("weld", help="weld in closed loop through the drivers (default: against a virtual cell)")
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
-    p.add_argument("--controller", default="integral", help=f"one of: {', '.join(controller_names())}")
+    p.add_argument(
+        "--controller",
+        help=f"one of: {', '.join(controller_names())} (default: the recipe's [weld] controller, else integral)",
+    )
     p.add_argument("--scenario", default="recipe", help=f"set-points and disturbances: {', '.join(scenario_names())}")
     p.add_argument("--config", metavar="CELL.toml", help="weld on the real cell this file describes")
     p.add_argument("--faults", metavar="SPEC", help="faults for the virtual cell (see `fswmpc cell --help`)")
@@ -59,6 +62,7 @@ def _run(args, stop) -> int:
 
     recipe = load_recipe_arg(args.recipe)
     sc = resolve_scenario(args.scenario, recipe)
+    args.controller = controller_for(args.controller, recipe)
     check_controller(args.controller)
     if args.config and args.faults:
         raise CLIError("--faults injects faults into the virtual cell; it cannot be used with --config")

@@ -72,6 +72,9 @@ class Controller(ABC):
 
     #: Name used on the command line and in recipes ([controller.NAME]).
     name: str = ""
+    #: Limits measured in wall time (a solver's time budget) apply. The simulated cell sets it
+    #: False before ``start``: a simulation then gives the same result on any machine and load.
+    wall_time_limits: bool = True
 
     def __init__(self, recipe: Recipe):
         self.recipe = recipe

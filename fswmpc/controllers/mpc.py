@@ -45,7 +45,8 @@ this problem it needs ~20 OSQP iterations of a few microseconds, the sparse
 one thousands of ten times dearer ones (``benchmarks/mpc_step_time.py``).
 
 Safe answer: if OSQP does not return "solved" (iteration or time limit,
-numerical trouble) or the step overruns ``time_budget_ms``, the step falls
+numerical trouble) or the step overruns ``time_budget_ms`` (live only: a simulation
+has no wall-time limit, ``Controller.wall_time_limits``), the step falls
 back to the paper's integral law, which is kept aligned with the applied
 commands every step so the switch is bumpless; the step is reported with
 status "fallback" and the solver's status. Commands always pass the
@@ -274,9 +275,7 @@ def build_qp(
     def u_ref(j: int) -> ca.SX:
         """Commands that hold the set-points reached j samples after now, statically."""
         r = [refs[o][min(max(j + lag[o], 0), Ny - 1)] for o in (0, 1)]
-        other = [
-            p[lay.program(ch)][min(max(j, 0), Nu - 1)] if j >= 0 else u_prev[ch] for ch in (0, 1)
-        ]
+        other = [p[lay.program(ch)][min(max(j, 0), Nu - 1)] if j >= 0 else u_prev[ch] for ch in (0, 1)]
         if closed[0] and closed[1]:
             return ca.mtimes(ca.DM(np.linalg.inv(G0)), ca.vertcat(*r))
         if closed[0]:
@@ -345,12 +344,8 @@ def build_qp(
     for gi, lo, hi, kind in rows:
         k = gi.numel()
         kinds += [kind] * k
-        lo_parts.append(
-            ca.SX.zeros(k) if lo is None else (lo * ca.SX.ones(k) if lo.numel() == 1 else lo)
-        )
-        hi_parts.append(
-            ca.SX.zeros(k) if hi is None else (hi * ca.SX.ones(k) if hi.numel() == 1 else hi)
-        )
+        lo_parts.append(ca.SX.zeros(k) if lo is None else (lo * ca.SX.ones(k) if lo.numel() == 1 else lo))
+        hi_parts.append(ca.SX.zeros(k) if hi is None else (hi * ca.SX.ones(k) if hi.numel() == 1 else hi))
         lo_inf += [lo is None] * k
         hi_inf += [hi is None] * k
     lo_e, hi_e = ca.vertcat(*lo_parts), ca.vertcat(*hi_parts)
@@ -381,9 +376,7 @@ def build_qp(
             keep[i] = any(closed[ch] and reach[ch, o, j] for ch in (0, 1))
     m_all, nw = len(kinds), w.numel()
     Amat = Amat[keep]
-    sel = np.concatenate(
-        [np.arange(nw), nw + np.flatnonzero(keep), nw + m_all + np.flatnonzero(keep)]
-    )
+    sel = np.concatenate([np.arange(nw), nw + np.flatnonzero(keep), nw + m_all + np.flatnonzero(keep)])
     Mmat, cvec = Mmat[sel], cvec[sel]
     density = np.count_nonzero(Mmat) / Mmat.size
     n_free = sum(nb for ch in (0, 1) if closed[ch])
@@ -406,9 +399,7 @@ def build_qp(
 
 
 @functools.lru_cache(maxsize=16)
-def build_observer_gain(
-    model: ModelParams, params: MPCParams, Ts: float
-) -> tuple[AugmentedModel, np.ndarray]:
+def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tuple[AugmentedModel, np.ndarray]:
     """Augmented model and stationary Kalman gain (solved once per model and tuning)."""
     aug = augment_input_disturbances(discretize(model, Ts))
     K = kalman_gain(
@@ -518,8 +509,7 @@ class MPCController(Controller):
         if not any(self.closed):
             self.qp, self.solver = None, None
             self.prog = tuple(
-                _Preview(pr, t_s, Ts, 1, u0)
-                for pr, u0 in zip((plan.rpm_program, plan.z_program), self.u0, strict=True)
+                _Preview(pr, t_s, Ts, 1, u0) for pr, u0 in zip((plan.rpm_program, plan.z_program), self.u0, strict=True)
             )
             return
         qp = build_qp(self.recipe.model, prm, L, Ts, *self.closed)
@@ -554,7 +544,7 @@ class MPCController(Controller):
             adaptive_rho=True,
             adaptive_rho_interval=25,
             check_termination=5,
-            time_limit=prm.time_budget_ms * 1e-3,
+            time_limit=prm.time_budget_ms * 1e-3 if self.wall_time_limits else 1e10,  # OSQP default: none
         )
         self.solver = solver
 
@@ -626,11 +616,8 @@ class MPCController(Controller):
             info = res.info
             iterations, solver_status = int(info.iter), str(info.status)
             x = res.x
-            ok = (
-                solver_status == SOLVED
-                and solve_ms <= self.params.time_budget_ms
-                and bool(np.all(np.isfinite(x)))
-            )
+            in_time = solve_ms <= self.params.time_budget_ms or not self.wall_time_limits
+            ok = solver_status == SOLVED and in_time and bool(np.all(np.isfinite(x)))
             if ok:
                 for ch in (0, 1):
                     i = qp.first[ch]

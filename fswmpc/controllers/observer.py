@@ -89,9 +89,7 @@ def _observable(A: np.ndarray, C: np.ndarray) -> bool:
     return True
 
 
-def kalman_gain(
-    aug: AugmentedModel, meas_std: np.ndarray, level_std: np.ndarray, slope_std: np.ndarray
-) -> np.ndarray:
+def kalman_gain(aug: AugmentedModel, meas_std: np.ndarray, level_std: np.ndarray, slope_std: np.ndarray) -> np.ndarray:
     """Stationary Kalman filter gain (current-estimate form) for an :class:`AugmentedModel`.
 
     Noise intensities are physical: ``meas_std`` per output (degC, N) for the

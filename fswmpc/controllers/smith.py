@@ -35,9 +35,14 @@ from fswmpc.models.discrete import DiscreteModel, discretize
 from fswmpc.recipe import ModelParams, Recipe, SmithParams
 
 
+def delay_free_params(model: ModelParams, Ts: float) -> ModelParams:
+    """The model the predictor feeds back: both delays cut to one sample (the causal minimum)."""
+    return model.replace(Td_T=Ts, Td_F=Ts)
+
+
 def delay_free_model(model: ModelParams, Ts: float) -> DiscreteModel:
-    """The coupled model with both delays cut to one sample (the causal minimum)."""
-    return discretize(model.replace(Td_T=Ts, Td_F=Ts), Ts)
+    """:func:`delay_free_params` at sample time ``Ts``."""
+    return discretize(delay_free_params(model, Ts), Ts)
 
 
 class _ModelRun:

@@ -53,12 +53,8 @@ class RobotConfig(SerialSettings):
         gt=0,
         le=2,
     )
-    heartbeat_s: float = spec(
-        0.2, unit="s", doc="host heartbeat period while no command is sent", gt=0, le=5
-    )
-    link_timeout_s: float = spec(
-        1.0, unit="s", doc="no robot frame for this long = link lost", gt=0, le=10
-    )
+    heartbeat_s: float = spec(0.2, unit="s", doc="host heartbeat period while no command is sent", gt=0, le=5)
+    link_timeout_s: float = spec(1.0, unit="s", doc="no robot frame for this long = link lost", gt=0, le=10)
 
 
 REGISTER_TABLES = ("input", "holding")
@@ -77,12 +73,8 @@ class RegisterSpec:
     address: int = spec(
         0, doc="register address (0-based, as on the wire); 32-bit types also use the next one", ge=0, le=65535
     )
-    type: str = spec(
-        "int16", doc="data type; 32-bit types use two registers", choices=REGISTER_TYPES
-    )
-    word_order: str = spec(
-        "big", doc="32-bit types: which register holds the high word", choices=("big", "little")
-    )
+    type: str = spec("int16", doc="data type; 32-bit types use two registers", choices=REGISTER_TYPES)
+    word_order: str = spec("big", doc="32-bit types: which register holds the high word", choices=("big", "little"))
     scale: float = spec(1.0, doc="engineering units per count")
 
     @property
@@ -127,12 +119,8 @@ class SpindleConfig:
         gt=0,
         le=5,
     )
-    poll_rate_hz: float = spec(
-        5.0, unit="Hz", doc="how often the runtime polls the drive", gt=0, le=100
-    )
-    registers: dict[str, RegisterSpec] = dataclasses.field(
-        default_factory=lambda: _default_registers()
-    )
+    poll_rate_hz: float = spec(5.0, unit="Hz", doc="how often the runtime polls the drive", gt=0, le=100)
+    registers: dict[str, RegisterSpec] = dataclasses.field(default_factory=lambda: _default_registers())
     status_bits: StatusBits = dataclasses.field(default_factory=StatusBits)
 
 
@@ -149,15 +137,11 @@ class StreamConfig(SerialSettings):
     """A streaming sensor on a serial line, and how its frames are supervised."""
 
     rate_hz: float = spec(333.0, unit="Hz", doc="nominal frame rate of the device", gt=0, le=MAX_STREAM_HZ)
-    link_timeout_s: float = spec(
-        0.1, unit="s", doc="no valid frame for this long = link lost", gt=0, le=10
-    )
+    link_timeout_s: float = spec(0.1, unit="s", doc="no valid frame for this long = link lost", gt=0, le=10)
     stale_after_s: float = spec(
         0.05, unit="s", doc="newest sample older than this = stale reading (below link_timeout_s)", gt=0, le=10
     )
-    frozen_after_s: float = spec(
-        0.2, unit="s", doc="bit-identical samples for this long = frozen channel", gt=0, le=10
-    )
+    frozen_after_s: float = spec(0.2, unit="s", doc="bit-identical samples for this long = frozen channel", gt=0, le=10)
     late_after_s: float = spec(
         0.05, unit="s", doc="a frame arriving later than this after its slot is late", gt=0, le=10
     )
@@ -183,15 +167,11 @@ class ForceConfig(StreamConfig):
         921600, unit="baud", doc="line speed (13-byte frames at 2500 Hz need >= 460800)", gt=0, le=MAX_BAUD
     )
     rate_hz: float = spec(2500.0, unit="Hz", doc="nominal frame rate of the ADC", gt=0, le=MAX_STREAM_HZ)
-    link_timeout_s: float = spec(
-        0.05, unit="s", doc="no valid frame for this long = link lost", gt=0, le=10
-    )
+    link_timeout_s: float = spec(0.05, unit="s", doc="no valid frame for this long = link lost", gt=0, le=10)
     stale_after_s: float = spec(
         0.02, unit="s", doc="newest sample older than this = stale reading (below link_timeout_s)", gt=0, le=10
     )
-    frozen_after_s: float = spec(
-        0.1, unit="s", doc="bit-identical axial samples for this long = frozen", gt=0, le=10
-    )
+    frozen_after_s: float = spec(0.1, unit="s", doc="bit-identical axial samples for this long = frozen", gt=0, le=10)
     late_after_s: float = spec(
         0.02, unit="s", doc="a frame arriving later than this after its slot is late", gt=0, le=10
     )
@@ -203,9 +183,7 @@ class ForceConfig(StreamConfig):
     offset_V: tuple[float, float, float] = spec(
         (0.0, 0.0, 0.0), unit="V", doc="amplifier zero x, y, z (tare refines it)"
     )
-    axial_axis: str = spec(
-        "z", doc="axis along the tool (the controlled force)", choices=("x", "y", "z")
-    )
+    axial_axis: str = spec("z", doc="axis along the tool (the controlled force)", choices=("x", "y", "z"))
     tare_s: float = spec(0.5, unit="s", doc="averaging time of a tare", gt=0, le=60)
     spike_N: float = spec(
         2500.0,
@@ -263,18 +241,14 @@ def _check_stream(cfg: StreamConfig, source: str, section: str) -> None:
             f"must be below link_timeout_s ({cfg.link_timeout_s} s)",
         )
     if cfg.buffer_s < 2.0 * cfg.frozen_after_s:
-        raise ConfigError(
-            source, f"[{section}] buffer_s", "must hold at least twice frozen_after_s"
-        )
+        raise ConfigError(source, f"[{section}] buffer_s", "must hold at least twice frozen_after_s")
 
 
 def cell_config_from_dict(data: dict[str, Any], source: str = "<cell>") -> CellConfig:
     """Validate a parsed cell table (see module docstring)."""
     for key in data:
         if key not in SECTIONS:
-            raise ConfigError(
-                source, f"[{key}]", f"unknown section; allowed: {', '.join(SECTIONS)}"
-            )
+            raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(SECTIONS)}")
     robot = build(RobotConfig, data.get("robot", {}), source, "robot")
     if robot.ack_timeout_s >= robot.link_timeout_s:
         raise ConfigError(
@@ -302,9 +276,7 @@ def cell_config_from_dict(data: dict[str, Any], source: str = "<cell>") -> CellC
         if force.N_per_V[i] == 0:
             raise ConfigError(source, "[force] N_per_V", f"the {axis} sensitivity must not be zero")
         if abs(force.offset_V[i]) >= force.full_scale_V:
-            raise ConfigError(
-                source, "[force] offset_V", f"the {axis} offset must lie within +-full_scale_V"
-            )
+            raise ConfigError(source, "[force] offset_V", f"the {axis} offset must lie within +-full_scale_V")
     return CellConfig(robot, spindle, tc, force, source)
 
 
@@ -320,9 +292,7 @@ REQUIRED_REGISTER_KEYS: dict[str, tuple[str, ...]] = {
 def _registers(regs_table: Any, source: str) -> dict[str, RegisterSpec]:
     """The register map: every register of DEFAULT_REGISTERS given, none overlapping another."""
     if not isinstance(regs_table, dict):
-        raise ConfigError(
-            source, "[spindle.registers]", "expected tables such as [spindle.registers.torque]"
-        )
+        raise ConfigError(source, "[spindle.registers]", "expected tables such as [spindle.registers.torque]")
     for name in regs_table:
         if name not in DEFAULT_REGISTERS:
             raise ConfigError(

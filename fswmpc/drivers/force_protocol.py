@@ -43,9 +43,7 @@ class ForceFrame:
     @property
     def saturated(self) -> bool:
         """Overload flagged, or any channel at the end of the ADC range."""
-        return bool(self.status & 7) or any(
-            c >= ADC_FULL_COUNTS - 1 or c <= -ADC_FULL_COUNTS for c in self.counts
-        )
+        return bool(self.status & 7) or any(c >= ADC_FULL_COUNTS - 1 or c <= -ADC_FULL_COUNTS for c in self.counts)
 
 
 def volts_to_counts(volts: float, full_scale_V: float) -> int:

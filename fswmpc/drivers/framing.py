@@ -46,14 +46,10 @@ def check_sealed(frame: bytes, sync: bytes, length: int, what: str) -> bytes:
     if len(frame) != length:
         raise MalformedFrame(f"{what}: {len(frame)} bytes, a frame has {length}")
     if frame[: len(sync)] != sync:
-        raise MalformedFrame(
-            f"{what}: bad sync bytes {frame[: len(sync)].hex()} (expected {sync.hex()})"
-        )
+        raise MalformedFrame(f"{what}: bad sync bytes {frame[: len(sync)].hex()} (expected {sync.hex()})")
     body, (crc,) = frame[:-2], struct.unpack(">H", frame[-2:])
     if crc16(body) != crc:
-        raise MalformedFrame(
-            f"{what}: CRC mismatch (frame {crc:#06x}, computed {crc16(body):#06x})"
-        )
+        raise MalformedFrame(f"{what}: CRC mismatch (frame {crc:#06x}, computed {crc16(body):#06x})")
     return body
 
 

@@ -132,9 +132,7 @@ class ModbusSpindleDrive(SpindleDrive):
             raise LinkLost(f"spindle: connection to {self.where} lost: {exc}") from exc
         except ModbusIOException as exc:
             self.timeouts += 1
-            raise DeviceTimeout(
-                f"spindle: no reply from {self.where} within {self.config.timeout_s} s"
-            ) from exc
+            raise DeviceTimeout(f"spindle: no reply from {self.where} within {self.config.timeout_s} s") from exc
         except (ModbusException, OSError) as exc:
             self.link_losses += 1
             raise LinkLost(f"spindle: Modbus failure at {self.where}: {exc}") from exc

@@ -164,9 +164,7 @@ class FrameClock:
         if offset < self.anchor:
             self.anchor = offset
         else:
-            self.anchor = min(
-                offset, self.anchor + DRIFT_PPM * 1e-6 * max(t_recv - self.t_anchor, 0.0)
-            )
+            self.anchor = min(offset, self.anchor + DRIFT_PPM * 1e-6 * max(t_recv - self.t_anchor, 0.0))
         self.t_anchor = t_recv
         late = offset - self.anchor
         if late > self.late_after_s:
@@ -276,6 +274,5 @@ class StreamDriver:
         silent_s = now - self._last_rx
         if silent_s > self.config.link_timeout_s:
             raise LinkLost(
-                f"{self.name}: no valid frame for {silent_s:.3f} s "
-                f"(link timeout {self.config.link_timeout_s} s)"
+                f"{self.name}: no valid frame for {silent_s:.3f} s (link timeout {self.config.link_timeout_s} s)"
             )

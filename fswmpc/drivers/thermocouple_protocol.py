@@ -89,9 +89,7 @@ def decode_tc_frame(frame: bytes) -> TcFrame:
     body = check_sealed(frame, TC_SYNC, TC_FRAME_LEN, "thermocouple frame")
     _, counter, s, p, flags, idx = _BODY.unpack(body)
     if not flags & FLAG_SHOULDER_OPEN and s == OPEN_RAW:
-        raise MalformedFrame(
-            "thermocouple frame: shoulder carries the open marker without its flag"
-        )
+        raise MalformedFrame("thermocouple frame: shoulder carries the open marker without its flag")
     if not flags & FLAG_PROBE_OPEN and p == OPEN_RAW:
         raise MalformedFrame("thermocouple frame: probe carries the open marker without its flag")
     return TcFrame(counter, s, p, flags, idx)

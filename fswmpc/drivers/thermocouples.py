@@ -59,9 +59,7 @@ class ThermocoupleReceiver(StreamDriver, TemperatureReceiver):
             if t is None:
                 continue
             ts.append(t)
-            rows.append(
-                (f.probe_degC, f.shoulder_degC, f.probe_raw, f.shoulder_raw, f.flags, f.angle_rad)
-            )
+            rows.append((f.probe_degC, f.shoulder_degC, f.probe_raw, f.shoulder_raw, f.flags, f.angle_rad))
             if not f.probe_open:
                 self.runs["probe"].update(f.probe_raw, t)
             if not f.shoulder_open:
@@ -89,9 +87,7 @@ class ThermocoupleReceiver(StreamDriver, TemperatureReceiver):
             ("shoulder", _SHOULDER, _SHOULDER_RAW, 1),
         ):
             valid = ~np.isnan(x[:, col]) if len(t) else np.zeros(0, bool)
-            value = (
-                revolution_average(t[valid], x[valid, col], t_ref, rpm) if valid.any() else math.nan
-            )
+            value = revolution_average(t[valid], x[valid, col], t_ref, rpm) if valid.any() else math.nan
             if not len(t):
                 state = ChannelState("stale" if math.isfinite(latest) else "no_data")
             elif stale:

@@ -183,9 +183,7 @@ def _coeffs_cached(
     kind: str, p1: float, p2: float, p3: float, h: float, delay: float, window: float
 ) -> tuple[np.ndarray, np.ndarray]:
     if kind == "T":
-        A, B, C, D = temperature_state_space(
-            ModelParams(1.0, p1, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0)
-        )
+        A, B, C, D = temperature_state_space(ModelParams(1.0, p1, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0))
     else:
         A, B, C, D = force_state_space(ModelParams(1.0, 1.0, 1.0, 0.0, 0.0, 1.0, p1, p2, p3, 1.0))
     if window <= 0.0:
@@ -298,9 +296,7 @@ class Segment:
         }
 
 
-def find_events(
-    u: np.ndarray, t: np.ndarray, name: str, log: int = 0, gap: int = 2
-) -> list[StepEvent]:
+def find_events(u: np.ndarray, t: np.ndarray, name: str, log: int = 0, gap: int = 2) -> list[StepEvent]:
     """Changes of command ``u``; changes at most ``gap`` samples apart form one event (a ramp)."""
     u = np.asarray(u, float)
     tol = 1e-9 * max(1.0, float(np.max(np.abs(u))))
@@ -313,9 +309,7 @@ def find_events(
         if k is not None and k - prev <= gap:
             prev = k
             continue
-        events.append(
-            StepEvent(log, name, start, prev + 1, float(t[start]), float(u[prev] - u[start - 1]))
-        )
+        events.append(StepEvent(log, name, start, prev + 1, float(t[start]), float(u[prev] - u[start - 1])))
         if k is not None:
             start = prev = k
     return events
@@ -348,16 +342,13 @@ def auto_segments(events: list[StepEvent], log: WeldLog, log_index: int) -> list
         if i:
             k0 = max(
                 k0,
-                max(e.k1 for e in groups[i - 1])
-                + (g[0].k0 - max(e.k1 for e in groups[i - 1])) // 2,
+                max(e.k1 for e in groups[i - 1]) + (g[0].k0 - max(e.k1 for e in groups[i - 1])) // 2,
             )
         starts.append(max(k0, 0))
     segs = []
     for i, g in enumerate(groups):
         k0, k1 = starts[i], starts[i + 1] if i + 1 < len(groups) else n
-        segs.append(
-            Segment(log_index, k0, k1, float(log.t_s[k0]), float(log.t_s[k1 - 1]), tuple(g))
-        )
+        segs.append(Segment(log_index, k0, k1, float(log.t_s[k0]), float(log.t_s[k1 - 1]), tuple(g)))
     return segs
 
 
@@ -368,24 +359,17 @@ def given_segments(
     segs = []
     for t0, t1 in sorted(windows):
         if not t1 > t0:
-            raise IdentificationError(
-                f"{log.source}: segment {t0:g}:{t1:g}: the end must be after the start"
-            )
+            raise IdentificationError(f"{log.source}: segment {t0:g}:{t1:g}: the end must be after the start")
         if t1 < log.t_s[0] or t0 > log.t_s[-1]:
             raise IdentificationError(
-                f"{log.source}: segment {t0:g}:{t1:g} lies outside the log ({log.t_s[0]:g} .. "
-                f"{log.t_s[-1]:g} s)"
+                f"{log.source}: segment {t0:g}:{t1:g} lies outside the log ({log.t_s[0]:g} .. {log.t_s[-1]:g} s)"
             )
         k0 = int(np.searchsorted(log.t_s, t0, side="left"))
         k1 = int(np.searchsorted(log.t_s, t1, side="right"))
         if segs and k0 < segs[-1].k1:
-            raise IdentificationError(
-                f"{log.source}: segment {t0:g}:{t1:g} overlaps the previous one"
-            )
+            raise IdentificationError(f"{log.source}: segment {t0:g}:{t1:g} overlaps the previous one")
         if k1 - k0 < 3:
-            raise IdentificationError(
-                f"{log.source}: segment {t0:g}:{t1:g} holds fewer than 3 samples"
-            )
+            raise IdentificationError(f"{log.source}: segment {t0:g}:{t1:g} holds fewer than 3 samples")
         steps = tuple(e for e in events if k0 <= e.k0 < k1)
         segs.append(Segment(log_index, k0, k1, float(log.t_s[k0]), float(log.t_s[k1 - 1]), steps))
     return segs
@@ -531,13 +515,9 @@ class _Problem:
         self.sigma = [sigma_T, sigma_F]
         self.nfev = 0
 
-    def log_residuals(
-        self, theta: np.ndarray, d: _LogData, phase: int
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def log_residuals(self, theta: np.ndarray, d: _LogData, phase: int) -> tuple[np.ndarray, np.ndarray]:
         T, F = simulate_response(_params(theta), d.w, d.z, d.timing, phase)
-        return _demeaned(d.yT - T, d.segs) / self.sigma[0], _demeaned(
-            d.yF - F, d.segs
-        ) / self.sigma[1]
+        return _demeaned(d.yT - T, d.segs) / self.sigma[0], _demeaned(d.yF - F, d.segs) / self.sigma[1]
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         self.nfev += 1
@@ -564,9 +544,7 @@ def _shifted(y: np.ndarray, shifts: np.ndarray) -> np.ndarray:
     return pad[idx]
 
 
-def _grid_block(
-    datas: list[_LogData], kind: str, m: ModelParams, td_grid: np.ndarray
-) -> np.ndarray:
+def _grid_block(datas: list[_LogData], kind: str, m: ModelParams, td_grid: np.ndarray) -> np.ndarray:
     """RSS[log, phase, delay] of one block shape, gains and offsets solved linearly.
 
     The unit response (and the coupling response to the other measured output)
@@ -589,9 +567,7 @@ def _grid_block(
         ext_shift = np.maximum(ext_shift, 0)
         for p in range(d.timing.hold):
             u = robot_hold(d.w if kind == "T" else d.z, d.timing.hold, p)
-            E = _demeaned_rows(
-                _shifted(lfilter(bw, aw, np.repeat(u, 2)), ext_shift)[:, ::2], d.segs
-            )
+            E = _demeaned_rows(_shifted(lfilter(bw, aw, np.repeat(u, 2)), ext_shift)[:, ::2], d.segs)
             ee, ec, cc = (
                 np.einsum("ij,ij->i", E, E),
                 np.einsum("ij,ij->i", E, C),
@@ -600,18 +576,14 @@ def _grid_block(
             ey, cy, yy = E @ Y, C @ Y, float(Y @ Y)
             det = ee * cc - ec**2
             ok = det > 1e-12 * np.maximum(ee * cc, 1e-300)
-            g1 = np.where(
-                ok, (cc * ey - ec * cy) / np.where(ok, det, 1.0), ey / np.maximum(ee, 1e-300)
-            )
+            g1 = np.where(ok, (cc * ey - ec * cy) / np.where(ok, det, 1.0), ey / np.maximum(ee, 1e-300))
             g2 = np.where(ok, (ee * cy - ec * ey) / np.where(ok, det, 1.0), 0.0)
             out[i, p] = yy - g1 * ey - g2 * cy
     return out
 
 
 def _demeaned_rows(X: np.ndarray, segs: list[tuple[int, int]]) -> np.ndarray:
-    return np.concatenate(
-        [X[:, a:b] - X[:, a:b].mean(axis=1, keepdims=True) for a, b in segs], axis=1
-    )
+    return np.concatenate([X[:, a:b] - X[:, a:b].mean(axis=1, keepdims=True) for a, b in segs], axis=1)
 
 
 def _pooled_gains(datas: list[_LogData], kind: str, m: ModelParams, Td: float) -> np.ndarray:
@@ -623,19 +595,13 @@ def _pooled_gains(datas: list[_LogData], kind: str, m: ModelParams, Td: float) -
         bc, ac = block_filter(kind, m, h, max(Td - d.timing.io_delay_s - 0.5 * h, 0.0))
         u = robot_hold(d.w if kind == "T" else d.z, d.timing.hold, d.phase)
         other = d.yF - d.yF[0] if kind == "T" else d.yT - d.yT[0]
-        Xs.append(
-            np.column_stack(
-                [_demeaned(lfilter(b, a, u), d.segs), _demeaned(lfilter(bc, ac, other), d.segs)]
-            )
-        )
+        Xs.append(np.column_stack([_demeaned(lfilter(b, a, u), d.segs), _demeaned(lfilter(bc, ac, other), d.segs)]))
         Ys.append(_demeaned(d.yT if kind == "T" else d.yF, d.segs))
     coef, *_ = np.linalg.lstsq(np.vstack(Xs), np.concatenate(Ys), rcond=None)
     return coef
 
 
-def _initial_guess(
-    datas: list[_LogData], prior: ModelParams, lo: np.ndarray, hi: np.ndarray
-) -> np.ndarray:
+def _initial_guess(datas: list[_LogData], prior: ModelParams, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Seed the fit (and each log's robot phase) from grids; gains by linear least squares.
 
     Temperature: delay x tau_T. Force: delay x fn x zeta (tau_z from the base
@@ -649,9 +615,7 @@ def _initial_guess(
     zeta_grid = (0.06, 0.12, 0.2, 0.35, 0.6, 1.0)
     shapes_T = [prior.replace(tau_T=float(tau)) for tau in tau_grid]
     shapes_F = [prior.replace(fn_hz=float(fn), zeta=float(z)) for fn in fn_grid for z in zeta_grid]
-    rss_T = np.array(
-        [_grid_block(datas, "T", m, td_grid) for m in shapes_T]
-    )  # [shape, log, phase, delay]
+    rss_T = np.array([_grid_block(datas, "T", m, td_grid) for m in shapes_T])  # [shape, log, phase, delay]
     rss_F = np.array([_grid_block(datas, "F", m, td_grid) for m in shapes_F])
     sT2 = max(np.min(rss_T), 1e-300)
     sF2 = max(np.min(rss_F), 1e-300)
@@ -669,9 +633,7 @@ def _initial_guess(
     gF = _pooled_gains(datas, "F", mF, TdF)
     Kp_T = gT[0] if gT[0] > 0 else prior.Kp_T
     K_F = gF[0] if gF[0] > 0 else prior.K_F
-    theta = np.array(
-        [Kp_T, mT.tau_T, TdT, gT[1] / Kp_T, K_F, prior.tau_z, mF.zeta, mF.fn_hz, TdF, gF[1] / K_F]
-    )
+    theta = np.array([Kp_T, mT.tau_T, TdT, gT[1] / Kp_T, K_F, prior.tau_z, mF.zeta, mF.fn_hz, TdF, gF[1] / K_F])
     span = np.where(np.isfinite(hi - lo), hi - lo, np.abs(theta) + 1.0)
     return np.clip(theta, lo + 1e-6 * span, hi - 1e-6 * span)
 
@@ -681,9 +643,7 @@ def _typical(theta: np.ndarray, prior: ModelParams) -> np.ndarray:
     return np.maximum(np.maximum(np.abs(theta), np.abs(_theta(prior))), floor)
 
 
-def _jacobian(
-    prob: _Problem, theta: np.ndarray, typ: np.ndarray, lo: np.ndarray, hi: np.ndarray
-) -> np.ndarray:
+def _jacobian(prob: _Problem, theta: np.ndarray, typ: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Central-difference Jacobian (one-sided at a bound)."""
     r0 = prob(theta)
     J = np.empty((len(r0), len(theta)))
@@ -785,10 +745,8 @@ def _check_logs(
         "z_cmd_mm": prior.Td_F + 3.0 / (prior.zeta * prior.wn),
     }
     need_why = {
-        "rpm_cmd": "the temperature response needs about {:.1f} s "
-        "(Td_T + 5 tau_T + 0.5 s of the base model)",
-        "z_cmd_mm": "the force response needs about {:.1f} s "
-        "(Td_F + 3/(zeta wn) of the base model)",
+        "rpm_cmd": "the temperature response needs about {:.1f} s (Td_T + 5 tau_T + 0.5 s of the base model)",
+        "z_cmd_mm": "the force response needs about {:.1f} s (Td_F + 3/(zeta wn) of the base model)",
     }
     big_all = [e for ev in events for e in ev if abs(e.size) >= min_size[e.input]]
     for col, params in NEEDS_INPUT.items():
@@ -809,9 +767,7 @@ def _check_logs(
             d = datas[e.log]
             end = d.k_start + d.segs[-1][1]
             if given:
-                end = next(
-                    d.k_start + b for a, b in d.segs if d.k_start + a <= e.k0 < d.k_start + b
-                )
+                end = next(d.k_start + b for a, b in d.segs if d.k_start + a <= e.k0 < d.k_start + b)
             nxt = [f.k0 for f in big_all if f.log == e.log and f.k0 >= e.k1]
             longest = max(longest, (min([*nxt, end]) - e.k0) * d.timing.period_s)
         if longest < need_s[col]:
@@ -836,9 +792,7 @@ def _check_logs(
 
 def _saturation_note(datas: list[_LogData], col: str, recipe: Recipe) -> str:
     lim = recipe.limits
-    lo, hi, key = (
-        (lim.rpm_min, lim.rpm_max, "rpm") if col == "rpm_cmd" else (lim.z_min_mm, lim.z_max_mm, "z")
-    )
+    lo, hi, key = (lim.rpm_min, lim.rpm_max, "rpm") if col == "rpm_cmd" else (lim.z_min_mm, lim.z_max_mm, "z")
     u = np.concatenate([getattr(d.log, col)[d.k_start :] for d in datas])
     for bound, name in ((hi, f"{key}_max"), (lo, f"{key}_min")):
         frac = float(np.mean(np.abs(u - bound) <= 1e-6 * (hi - lo)))
@@ -871,9 +825,7 @@ def identify(
     all_segments: list[Segment] = []
     for i, log in enumerate(logs):
         y_T = log.temperature(channel)
-        ev = find_events(log.rpm_cmd, log.t_s, "rpm_cmd", i) + find_events(
-            log.z_cmd_mm, log.t_s, "z_cmd_mm", i
-        )
+        ev = find_events(log.rpm_cmd, log.t_s, "rpm_cmd", i) + find_events(log.z_cmd_mm, log.t_s, "z_cmd_mm", i)
         if segments is not None and segments[i]:
             segs = given_segments(segments[i], ev, log, i)
         elif ev:
@@ -909,9 +861,7 @@ def identify(
     prob = _Problem(datas, max(sT, 1e-9), max(sF, 1e-9))
     iterations = 0
     for _ in range(3):
-        res = least_squares(
-            prob, theta, bounds=(lo, hi), x_scale="jac", method="trf", xtol=1e-10, ftol=1e-10
-        )
+        res = least_squares(prob, theta, bounds=(lo, hi), x_scale="jac", method="trf", xtol=1e-10, ftol=1e-10)
         theta, iterations = res.x, iterations + res.nfev
         rT, rF = prob.split(res.fun)
         rmsT = float(np.sqrt(np.mean(rT**2))) * prob.sigma[0]
@@ -983,9 +933,7 @@ def _best_phases(prob: _Problem, theta: np.ndarray) -> bool:
     """Give each log the robot phase that fits it best at ``theta``; True if any changed."""
     changed = False
     for d in prob.datas:
-        costs = [
-            sum(float(r @ r) for r in prob.log_residuals(theta, d, p)) for p in range(d.timing.hold)
-        ]
+        costs = [sum(float(r @ r) for r in prob.log_residuals(theta, d, p)) for p in range(d.timing.hold)]
         best = int(np.argmin(costs))
         if best != d.phase:
             d.phase, changed = best, True
@@ -997,9 +945,7 @@ def _phase_warnings(prob: _Problem, theta: np.ndarray) -> list[str]:
     for d in prob.datas:
         if d.timing.hold < 2:
             continue
-        costs = sorted(
-            sum(float(r @ r) for r in prob.log_residuals(theta, d, p)) for p in range(d.timing.hold)
-        )
+        costs = sorted(sum(float(r @ r) for r in prob.log_residuals(theta, d, p)) for p in range(d.timing.hold))
         if costs[1] - costs[0] < 4.0:  # less than a 2-sigma likelihood difference
             out.append(
                 f"{d.log.source}: the robot's tick phase is not identifiable (steps at one "
@@ -1035,12 +981,8 @@ def _quality(
         preds.append((pT, pF))
     tcol = "T_probe_degC" if channel == "probe" else "T_shoulder_degC"
     outputs = {
-        tcol: OutputFit(
-            tcol, math.sqrt(num[0] / den[0]) if den[0] else math.nan, math.sqrt(num[0] / n), sT, n
-        ),
-        "F_N": OutputFit(
-            "F_N", math.sqrt(num[1] / den[1]) if den[1] else math.nan, math.sqrt(num[1] / n), sF, n
-        ),
+        tcol: OutputFit(tcol, math.sqrt(num[0] / den[0]) if den[0] else math.nan, math.sqrt(num[0] / n), sT, n),
+        "F_N": OutputFit("F_N", math.sqrt(num[1] / den[1]) if den[1] else math.nan, math.sqrt(num[1] / n), sF, n),
     }
     return outputs, preds
 

@@ -65,6 +65,7 @@ __all__ = [
     "Uncertainty",
     "WeldParams",
     "default_recipe_path",
+    "recipe_description",
     "recipe_path",
     "recipe_summary",
     "shipped_recipes",
@@ -286,15 +287,18 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     return recipe
 
 
-def recipe_summary(recipe: Recipe) -> str:
-    """One line: the file's first comment line (its description) and the numbers that set a cell apart."""
-    first = ""
+def recipe_description(recipe: Recipe) -> str:
+    """The recipe file's one-line description: its first comment line ("" if it has none)."""
     try:
         line = recipe_text(recipe.source).splitlines()[0]
-        if line.startswith("#"):
-            first = line.lstrip("# ").removeprefix("fswmpc recipe:").strip()
     except (ConfigError, IndexError):
-        pass
+        return ""
+    return line.lstrip("# ").removeprefix("fswmpc recipe:").strip() if line.startswith("#") else ""
+
+
+def recipe_summary(recipe: Recipe) -> str:
+    """One line: the recipe's description and the numbers that set a cell apart."""
+    first = recipe_description(recipe)
     m = recipe.model
     numbers = f"Td_T {m.Td_T:g} s, Td_F {m.Td_F:g} s, K_F {m.K_F:g} N/mm, fn {m.fn_hz:g} Hz"
     return f"{first} ({numbers})" if first else numbers

@@ -19,11 +19,12 @@ exact eigenvalue 1 that says nothing about stability and is removed.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from fswmpc.models.discrete import discretize
+from fswmpc.models.discrete import DiscreteModel, discretize
 from fswmpc.recipe import ModelParams, Recipe
 
 #: A loop counts as stable when its spectral radius is below this.
@@ -43,6 +44,13 @@ class LinearVerdict:
         return self.radius < STABLE_RADIUS
 
 
+@functools.lru_cache(maxsize=512)
+def _discrete(model: ModelParams, Ts: float) -> DiscreteModel:
+    """``discretize`` once per plant: sweeps and tuning ask for the same plants again and again
+    (the returned arrays are shared: read only)."""
+    return discretize(model, Ts)
+
+
 def _decoupling(gains) -> np.ndarray:
     """(dw, dz) = M (u_T, u_F): the static decoupling of the integral law, both loops closed."""
     Kw, Kz = gains.Khat_W, gains.Khat_Z
@@ -52,7 +60,7 @@ def _decoupling(gains) -> np.ndarray:
 
 def _integral_matrix(recipe: Recipe, name: str, plant: ModelParams, loops: tuple[bool, bool]) -> np.ndarray:
     """Closed loop of the integral law (``smith``: on Smith-corrected errors) around ``plant``."""
-    from fswmpc.controllers.smith import delay_free_model
+    from fswmpc.controllers.smith import delay_free_params
 
     Ts = recipe.control_period_s
     gains = recipe.controller(name)
@@ -62,11 +70,11 @@ def _integral_matrix(recipe: Recipe, name: str, plant: ModelParams, loops: tuple
         Mdec = np.array([[1.0, 0.0], [0.0, 0.0]])
     if not loops[0]:  # w* held, z* = u_F
         Mdec = np.array([[0.0, 0.0], [0.0, 1.0]])
-    pm = discretize(plant, Ts)
+    pm = _discrete(plant, Ts)
     blocks = [(pm.A, pm.B, -pm.C)]  # (A, B, contribution to the error e = r - y_corrected)
     if name == "smith":
-        md = discretize(recipe.model, Ts)
-        mf = delay_free_model(recipe.model, Ts)
+        md = _discrete(recipe.model, Ts)
+        mf = _discrete(delay_free_params(recipe.model, Ts), Ts)
         blocks += [(md.A, md.B, md.C), (mf.A, mf.B, -mf.C)]
     sizes = [b[0].shape[0] for b in blocks]
     n = sum(sizes) + 2
@@ -106,7 +114,7 @@ def _mpc_matrix(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool]) ->
         if qp.first[ch] is not None:
             Fx[ch] = G[qp.first[ch]][lay.xa] * qp.scale[ch]
             Fu[ch] = G[qp.first[ch]][lay.u_prev] * qp.scale[ch]
-    pm = discretize(plant, Ts)
+    pm = _discrete(plant, Ts)
     npl, na = pm.nx, aug.nx
     Xp, Xh = K @ pm.C, np.eye(na) - K @ aug.C  # corrected estimate = Xp x_plant + Xh x_prior
     Up, Uh, Uu = Fx @ Xp, Fx @ Xh, np.eye(2) + Fu  # command = Up x + Uh xh + Uu u_prev

@@ -25,6 +25,7 @@ import numpy as np
 
 from fswmpc.recipe import Recipe, recipe_from_dict
 from fswmpc.recipe.uncertainty import MODEL_KEYS
+from fswmpc.threads import one_blas_thread
 
 #: Per-run figures kept from :class:`fswmpc.metrics.Metrics` (all "smaller is better").
 RUN_METRICS = (
@@ -124,6 +125,7 @@ def plant_recipe(recipe: Recipe, spec: SweepSpec, index: int) -> Recipe:
 
 def run_draw(spec: SweepSpec, index: int) -> DrawResult:
     """Every controller on every scenario against plant number ``index`` (one task)."""
+    one_blas_thread()  # also on a Dask worker (cheap when already set)
     from fswmpc.loop import simulate
     from fswmpc.metrics import actuator_effort, window_figures
     from fswmpc.robustness.linear import linear_verdict
@@ -239,7 +241,7 @@ def _pool_results(spec: SweepSpec, indices: Iterable[int], n: int) -> Iterable[D
     # fork: workers start at once with fswmpc imported; every worker is created by the
     # submits below, before the caller's progress display can start a thread
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=_one_blas_thread) as pool:
+    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=one_blas_thread) as pool:
         futures = [pool.submit(run_draw, spec, i) for i in indices]
         try:
             for fut in as_completed(futures):
@@ -247,14 +249,6 @@ def _pool_results(spec: SweepSpec, indices: Iterable[int], n: int) -> Iterable[D
         finally:
             for fut in futures:
                 fut.cancel()
-
-
-def _one_blas_thread() -> None:
-    """A worker's BLAS uses one thread: the matrices are small and the cores are the workers'
-    (two workers with two BLAS threads each ran 1.5x slower on two cores)."""
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)
 
 
 def _dask_results(spec: SweepSpec, indices: Iterable[int], scheduler: str) -> Iterable[DrawResult]:

@@ -102,9 +102,10 @@ def loop_response(recipe: Recipe, controller: str, loop: str, Kc: float, plant: 
     P = process_response(plant, loop)
     if controller == "integral":
         return lambda w: Kc / (1j * w) * P(w)
-    Ts = recipe.control_period_s
+    from fswmpc.controllers.smith import delay_free_params
+
     Gd = process_response(recipe.model, loop)
-    Gf = process_response(recipe.model.replace(Td_T=Ts, Td_F=Ts), loop)
+    Gf = process_response(delay_free_params(recipe.model, recipe.control_period_s), loop)
 
     def L(w: np.ndarray) -> np.ndarray:
         C = Kc / (1j * w)
@@ -249,9 +250,10 @@ def tune_gains(
             # margins on every plant first (fast); the closed-loop check at the gain found, and only
             # where it fails a search with the check (margins on a stable open loop imply stability)
             for plant in robust_plants(recipe, loop)[1:]:
-                g, why = largest_gain(recipe, controller, loop, plant, gm_db, pm_deg, start=best)
-                if g < best:
-                    best, binding, where = g, why, plant
+                if not _failure(recipe, controller, loop, best, plant, gm_db, pm_deg, False):
+                    continue  # this plant takes at least the gain found so far
+                best, binding = largest_gain(recipe, controller, loop, plant, gm_db, pm_deg, start=best)
+                where = plant
             for plant in robust_plants(recipe, loop):
                 if not _stable(recipe, controller, loop, best, plant):
                     best, binding = largest_gain(recipe, controller, loop, plant, gm_db, pm_deg, True, best)
@@ -263,9 +265,9 @@ def tune_gains(
     return out
 
 
-def tuned_recipe_table(recipe: Recipe, controller: str, changes: dict[str, Any]) -> dict[str, Any]:
-    """The recipe's TOML table with ``[controller.NAME]`` updated by ``changes``."""
-    table = {k: (dict(v) if isinstance(v, dict) else v) for k, v in recipe.raw.items()}
+def tuned_recipe_table(raw: dict[str, Any], controller: str, changes: dict[str, Any]) -> dict[str, Any]:
+    """A recipe's TOML table (``Recipe.raw``) with ``[controller.NAME]`` updated by ``changes``."""
+    table = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
     ctrl = {k: dict(v) for k, v in table.get("controller", {}).items()}
     ctrl[controller] = {**ctrl.get(controller, {}), **changes}
     table["controller"] = ctrl
@@ -334,7 +336,7 @@ def tune_mpc(
     scenarios = scenarios or ("fig22", "fig25", "fig29", "corner")
     finalists = []
     for c in pool:
-        table = tuned_recipe_table(recipe, "mpc", c.settings)
+        table = tuned_recipe_table(recipe.raw, "mpc", c.settings)
         spec = SweepSpec(table, recipe.source, ("mpc",), scenarios, samples, seed)
         result = run(spec) if run is not None else run_sweep(spec)
         finalists.append(dataclasses.replace(c, summary=summarize(result)[0]))

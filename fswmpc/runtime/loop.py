@@ -202,7 +202,8 @@ def run_weld(
     every logged period (e.g. the operator's live view; it must only store the row).
     ``supervise="observe"`` (the simulator's way) records what the supervisor would have done
     (``WeldResult.observed``) but never holds, degrades or stops the run, and the controller
-    has no step budget, so a simulation is the same on any machine.
+    has no step budget nor, inside it, a solver time budget (``Controller.wall_time_limits``), so a
+    simulation is the same on any machine.
     """
     if supervise not in ("enforce", "observe"):
         raise ValueError(f"supervise must be 'enforce' or 'observe', not {supervise!r}")
@@ -215,6 +216,9 @@ def run_weld(
     p = recipe.supervisor
     Ts = recipe.control_period_s
     budget = None if observing else p.step_budget_s
+    for c in (controller, shadow, switch_to):
+        if c is not None and observing:
+            c.wall_time_limits = False  # nor does the controller's own solver budget (machine-independent)
     loop = ControlLoop(controller, recipe, step_budget_s=budget, overrun_max=p.overrun_max)
     shadow_ = Shadow(shadow, p.step_budget_s, p.overrun_max) if shadow is not None else None
     if (switch_to is None) != (switch_at_s is None):
