@@ -78,17 +78,6 @@ def augment_input_disturbances(model: DiscreteModel) -> AugmentedModel:
     return AugmentedModel(A, B, C, model.Ts, nx, nd, names)
 
 
-def _observable(A: np.ndarray, C: np.ndarray) -> bool:
-    """PBH test at the eigenvalues on or outside the unit circle (detectability)."""
-    n = A.shape[0]
-    for lam in np.linalg.eigvals(A):
-        if abs(lam) >= 1.0 - 1e-9:
-            M = np.vstack([lam * np.eye(n) - A, C])
-            if np.linalg.matrix_rank(M, tol=1e-8 * max(1.0, np.abs(M).max())) < n:
-                return False
-    return True
-
-
 def kalman_gain(aug: AugmentedModel, meas_std: np.ndarray, level_std: np.ndarray, slope_std: np.ndarray) -> np.ndarray:
     """Stationary Kalman filter gain (current-estimate form) for an :class:`AugmentedModel`.
 
@@ -98,8 +87,6 @@ def kalman_gain(aug: AugmentedModel, meas_std: np.ndarray, level_std: np.ndarray
     input units per s per sqrt(s) (how fast a ramp may change its rate).
     Everything else the model gets wrong is left for the disturbances to absorb.
     """
-    if not _observable(aug.A, aug.C):
-        raise ValueError("augmented disturbance model is not detectable from the measured outputs")
     Ts = aug.Ts
     n = aug.nx
     Q = np.zeros((n, n))
@@ -108,9 +95,18 @@ def kalman_gain(aug: AugmentedModel, meas_std: np.ndarray, level_std: np.ndarray
     # A tiny floor keeps the Riccati equation well posed on the delay-line states.
     Q[: aug.nx_plant, : aug.nx_plant] += 1e-9 * np.eye(aug.nx_plant)
     R = np.diag(np.asarray(meas_std, float) ** 2)
-    P = solve_discrete_are(aug.A.T, aug.C.T, Q, R)  # prior covariance
+    undetectable = "augmented disturbance model is not detectable from the measured outputs"
+    try:
+        P = solve_discrete_are(aug.A.T, aug.C.T, Q, R)  # prior covariance
+    except (np.linalg.LinAlgError, ValueError):
+        raise ValueError(undetectable) from None
     S = aug.C @ P @ aug.C.T + R
-    return np.linalg.solve(S, aug.C @ P).T  # x(k|k) = x(k|k-1) + K (y - C x(k|k-1))
+    K = np.linalg.solve(S, aug.C @ P).T  # x(k|k) = x(k|k-1) + K (y - C x(k|k-1))
+    # The filter must converge: its error x(k+1|k) follows (A - A K C). A rank test on the model
+    # itself (PBH) depends on the states' scaling; this does not.
+    if max(abs(np.linalg.eigvals(aug.A - aug.A @ K @ aug.C))) >= 1.0:
+        raise ValueError(undetectable)
+    return K
 
 
 class DisturbanceObserver:
