@@ -200,6 +200,8 @@ def plan_for(scenario: Scenario, recipe: Recipe, feedback: str = "probe") -> Pla
         temperature_loop=scenario.temperature_loop,
         force_loop=scenario.force_loop,
         feedback=feedback,
+        feedforward=recipe.feedforward,
+        travel_mm_s=scenario.travel_mm_min / 60.0,
     )
 
 
@@ -223,6 +225,9 @@ TRACE_FIELDS = (
     "solve_ms",
     "guard_acted",
     "fallback",
+    "position_mm",
+    "rpm_ff",
+    "z_ff_mm",
 )
 
 

@@ -22,6 +22,7 @@ class Measurement:
     z_applied_mm: float
     tc_ok: bool = True
     force_ok: bool = True
+    position_mm: float = math.nan  # along the seam (the robot's report); NaN: unknown
 
 
 @dataclass(frozen=True)

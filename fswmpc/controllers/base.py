@@ -11,12 +11,13 @@ drive controllers through exactly this interface (:mod:`fswmpc.loop`).
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 from fswmpc.limits import CommandLimiter, LimitFlags
 from fswmpc.measurement import Measurement
-from fswmpc.recipe import Recipe
+from fswmpc.recipe import FeedforwardParams, Recipe
 from fswmpc.signals import Profile
 
 FEEDBACK_CHANNELS = ("probe", "shoulder")
@@ -28,7 +29,10 @@ class Plan:
 
     Set-points are absolute (degC, N); the programs give w* [rpm] and z* [mm] for
     a loop that is open. ``feedback`` selects the thermocouple the temperature
-    loop regulates.
+    loop regulates. ``feedforward`` (the recipe's ``[feedforward]``) gives command
+    offsets by position along the seam for the closed loops; the position is the
+    measurement's (the robot's report), or ``travel_mm_s`` times the time on the
+    traverse where the cell reports none.
     """
 
     T_ref: Profile
@@ -38,6 +42,8 @@ class Plan:
     temperature_loop: bool = True
     force_loop: bool = True
     feedback: str = "probe"
+    feedforward: FeedforwardParams | None = None
+    travel_mm_s: float = 5.0
 
     def __post_init__(self) -> None:
         if self.feedback not in FEEDBACK_CHANNELS:
@@ -45,6 +51,18 @@ class Plan:
 
     def temperature(self, meas: Measurement) -> float:
         return meas.T_probe_degC if self.feedback == "probe" else meas.T_shoulder_degC
+
+    def position(self, t_s: float, meas: Measurement) -> float:
+        """Position along the seam [mm]: the robot's report, else from the travel speed."""
+        return meas.position_mm if math.isfinite(meas.position_mm) else self.travel_mm_s * t_s
+
+    def offsets(self, position_mm: float) -> tuple[float, float]:
+        """Feedforward (rpm, mm) at a position; 0 for an open loop or without a table."""
+        ff = self.feedforward
+        if ff is None:
+            return 0.0, 0.0
+        rpm, z = ff.at(position_mm)
+        return (rpm if self.temperature_loop else 0.0), (z if self.force_loop else 0.0)
 
 
 #: Status values of a step. "ok" and "limited" are normal operation; "fallback"
@@ -80,11 +98,14 @@ class Controller(ABC):
         self.plan: Plan | None = None
         self.rpm_last = recipe.operating_point.rpm
         self.z_last = recipe.operating_point.z_mm
+        self.ff_last = (0.0, 0.0)  # the feedforward (rpm, mm) inside rpm_last, z_last
 
     def start(self, t_s: float, meas: Measurement, plan: Plan) -> None:
         """Begin closed-loop control from the actuators' current values (bumpless)."""
         self.plan = plan
         self.rpm_last, self.z_last = self.limiter.clamp_position(meas.rpm_applied, meas.z_applied_mm)
+        # the applied command holds the feedforward of this position: the law starts from the rest
+        self.ff_last = self.feedforward(t_s, meas)
         self._start(t_s, meas)
 
     @abstractmethod
@@ -109,8 +130,28 @@ class Controller(ABC):
         """Re-align internal state to an applied command (subclasses with state override it)."""
         return None
 
-    def _limit(self, rpm: float, z_mm: float) -> tuple[float, float, LimitFlags]:
-        """Apply bounds and rate limits relative to the last command and remember it."""
-        rpm, z_mm, flags = self.limiter.clamp(rpm, z_mm, self.rpm_last, self.z_last)
+    @property
+    def own_last(self) -> tuple[float, float]:
+        """The controller's own part (rpm, mm) of its last command: the command less its feedforward."""
+        return self.rpm_last - self.ff_last[0], self.z_last - self.ff_last[1]
+
+    def feedforward(self, t_s: float, meas: Measurement) -> tuple[float, float]:
+        """The plan's feedforward (rpm, mm) at the position of this measurement."""
+        return self.plan.offsets(self.plan.position(t_s, meas))
+
+    def _limit(self, rpm: float, z_mm: float, ff: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float, LimitFlags]:
+        """Add the feedforward ``ff``, apply bounds and rate limits relative to the last command, remember it.
+
+        The controller's own part of what was sent is the result minus ``ff`` (``ff_last``):
+        its integrators and models track that, so they never absorb the feedforward.
+        """
+        rpm, z_mm, flags = self.limiter.clamp(rpm + ff[0], z_mm + ff[1], self.rpm_last, self.z_last)
         self.rpm_last, self.z_last = rpm, z_mm
+        self.ff_last = ff
         return rpm, z_mm, flags
+
+    @staticmethod
+    def with_feedforward(result: StepResult, ff: tuple[float, float]) -> StepResult:
+        """The step's result with the feedforward it contains among its terms (logged as columns)."""
+        result.terms["rpm_ff"], result.terms["z_ff_mm"] = ff
+        return result

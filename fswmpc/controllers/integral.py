@@ -83,7 +83,7 @@ class IntegralController(Controller):
         self.law = DecoupledIntegral(self.gains, self.Ts)
 
     def _start(self, t_s: float, meas: Measurement) -> None:
-        self.law.start(self.rpm_last, self.z_last)
+        self.law.start(*self.own_last)
 
     def errors(self, t_s: float, meas: Measurement) -> tuple[float, float]:
         """Set-point minus measurement for (T degC, F N)."""
@@ -92,13 +92,17 @@ class IntegralController(Controller):
 
     def step(self, t_s: float, meas: Measurement) -> StepResult:
         e_T, e_F = self.errors(t_s, meas)
-        return self.step_with_errors(t_s, e_T, e_F)
+        return self.step_with_errors(t_s, e_T, e_F, self.feedforward(t_s, meas))
 
     def _follow(self, rpm: float, z_mm: float) -> None:
-        self.law.track(rpm, z_mm, self.plan.temperature_loop, self.plan.force_loop)
+        self.law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)
 
-    def step_with_errors(self, t_s: float, e_T: float, e_F: float) -> StepResult:
-        """One step of the law on given errors (a Smith predictor feeds corrected ones)."""
+    def step_with_errors(self, t_s: float, e_T: float, e_F: float, ff: tuple[float, float] = (0.0, 0.0)) -> StepResult:
+        """One step of the law on given errors (a Smith predictor feeds corrected ones).
+
+        ``ff``: the feedforward (rpm, mm) added to the law's command before the limits; the
+        integrators track the applied command less it (anti-windup never absorbs it).
+        """
         plan = self.plan
         law = self.law
         law.integrate(e_T if plan.temperature_loop else None, e_F if plan.force_loop else None)
@@ -106,7 +110,7 @@ class IntegralController(Controller):
             None if plan.temperature_loop else plan.rpm_program.value(t_s),
             None if plan.force_loop else plan.z_program.value(t_s),
         )
-        rpm, z, flags = self._limit(rpm, z)
-        law.track(rpm, z, plan.temperature_loop, plan.force_loop)
+        rpm, z, flags = self._limit(rpm, z, ff)
+        law.track(*self.own_last, plan.temperature_loop, plan.force_loop)
         terms = {"e_T_degC": e_T, "e_F_N": e_F, **law.terms()}
-        return StepResult(rpm, z, "limited" if flags.any else "ok", flags, terms)
+        return self.with_feedforward(StepResult(rpm, z, "limited" if flags.any else "ok", flags, terms), ff)

@@ -24,7 +24,8 @@ limit x Ts so that the hard rate limits are the unit box |v| <= 1:
 
 The reference moves du_ref are what a static inverse of the model would do
 to follow the previewed set-points (spread over ``ref_smoothing_s``), plus
--Ts x the estimated disturbance slopes. Following the preview and ramps is
+-Ts x the estimated disturbance slopes, plus the moves of the recipe's
+``[feedforward]`` over the horizon. Following the preview and ramps is
 therefore almost free (no lag on fig21, no lasting error after a ramp), and
 the move weights damp only feedback corrections: that is what keeps the loop
 stable for plants +-30 % in gain, +-25 % in delay, +-30 % in natural
@@ -33,6 +34,15 @@ clamped to the ceilings, so the optimiser never aims where the slack must
 pay; ceiling rows nothing can change any more (inside the delay) are left
 out. An open loop's command is a parameter of the problem (its program,
 bounded and rate limited); its output has neither weight nor ceiling.
+
+Feedforward (``Plan.feedforward``, offsets by position along the seam) is a
+known future input: its values at the positions the tool will reach over
+the horizon are parameters. The commands the QP chooses are the whole
+commands sent; the model is driven by them less the feedforward (it
+compensates a disturbance the model does not have, and the observer keeps
+estimating only what the feedforward leaves), and following the
+feedforward's moves is free. So the optimiser starts a feedforward move
+early where the rate limits or bounds would otherwise delay it.
 
 CasADi writes the problem once, symbolically, and yields the constant
 Hessian and constraint matrix and the affine maps from the parameters
@@ -109,7 +119,8 @@ class ParamLayout:
     """Where each group sits in the parameter vector p of the QP maps.
 
     p = [x_a (estimate), u_prev (2), T* (Ny), F* (Ny), w program (Nu), z program (Nu),
-    u_lo (2), u_hi (2), y_hi (2)], all deviations from the values at start.
+    u_lo (2), u_hi (2), y_hi (2), w feedforward (Ny + 1), z feedforward (Ny + 1)], all
+    deviations from the values at start; a feedforward's first value is the one inside u_prev.
     """
 
     nxa: int
@@ -150,9 +161,12 @@ class ParamLayout:
     def y_hi(self) -> slice:
         return self._at(self.nxa + 6 + 2 * self.Ny + 2 * self.Nu, 2)
 
+    def fwd(self, ch: int) -> slice:
+        return self._at(self.nxa + 8 + 2 * self.Ny + 2 * self.Nu + ch * (self.Ny + 1), self.Ny + 1)
+
     @property
     def size(self) -> int:
-        return self.nxa + 8 + 2 * self.Ny + 2 * self.Nu
+        return self.nxa + 10 + 4 * self.Ny + 2 * self.Nu
 
 
 @dataclass(frozen=True)
@@ -256,6 +270,7 @@ def build_qp(
     refs = (p[lay.r_T], p[lay.r_F])
     u_lo, u_hi, y_hi = p[lay.u_lo], p[lay.u_hi], p[lay.y_hi]
     ff = -Ts * xa0[aug.slope.start : aug.slope.stop]  # moves that follow the disturbance ramp
+    fwd = [p[lay.fwd(ch)] for ch in (0, 1)]  # feedforward at the last command, then now .. Ny-1
     s = ca.SX.sym("s", 2)
     A, B, C = _dm(aug.A), _dm(aug.B), _dm(aug.C)
 
@@ -285,7 +300,8 @@ def build_qp(
 
     # Spread over a centred window, so a set-point step asks for a ramp, not a jump.
     h = int(round(params.ref_smoothing_s / (2 * Ts)))
-    du_ref = [(u_ref(j + h) - u_ref(j - h - 1)) / (2 * h + 1) + ff for j in range(Nu)]
+    du_fwd = [ca.vertcat(fwd[0][j + 1] - fwd[0][j], fwd[1][j + 1] - fwd[1][j]) for j in range(Ny)]
+    du_ref = [(u_ref(j + h) - u_ref(j - h - 1)) / (2 * h + 1) + ff + du_fwd[j] for j in range(Nu)]
     # command trajectories u_c(j), j = 0..Ny-1, as expressions
     traj: list[list[ca.SX]] = [[], []]
     for ch in (0, 1):
@@ -305,7 +321,7 @@ def build_qp(
                 J += w_move[ch] * ((du - du_ref[len(traj[ch]) - 1][ch]) / scale[ch]) ** 2
             prev = end
         for i in range(Ny - Nu):
-            traj[ch].append(prev + (i + 1) * ff[ch])
+            traj[ch].append(prev + (i + 1) * ff[ch] + fwd[ch][Nu + i + 1] - fwd[ch][Nu])
 
     sparse = params.formulation == "sparse"
     extra: list[ca.SX] = []
@@ -315,7 +331,7 @@ def build_qp(
         extra = [ca.vec(U), ca.vec(X)]
     x = xa0
     for j in range(Ny):
-        u = ca.vertcat(traj[0][j], traj[1][j])
+        u = ca.vertcat(traj[0][j] - fwd[0][j + 1], traj[1][j] - fwd[1][j + 1])  # the model's input
         if sparse:
             rows.append((U[:, j] - u, ca.SX.zeros(2), ca.SX.zeros(2), "eq"))
             rows.append(
@@ -485,6 +501,7 @@ class MPCController(Controller):
         self._p = np.zeros(0)
         self._vec = np.zeros(0)
         self._traj = (np.zeros(0), np.zeros(0))
+        self._ff_ahead = np.arange(self.Ny) * self.Ts  # s ahead of now of each feedforward value
         self._k = 0
         self.t0 = 0.0
         self.ceilings = np.zeros(2)  # (degC in the regulated channel, N)
@@ -494,13 +511,13 @@ class MPCController(Controller):
         plan = self.plan
         prm, L = self.params, self.recipe.limits
         Ts, Ny = self.Ts, self.Ny
-        self.u0[:] = (self.rpm_last, self.z_last)
+        self.u0[:] = self.own_last  # origin of the model's input (commands less feedforward)
         self.y0[:] = (plan.temperature(meas), meas.F_N)
         self.t0 = t_s
         self._k = 0
         self.obs.reset()
         self._predict_pending = False
-        self.fallback_law.start(self.rpm_last, self.z_last)
+        self.fallback_law.start(*self.own_last)
         self.closed = (plan.temperature_loop, plan.force_loop)
         self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
         self.hi_dev = np.array([L.rpm_max, L.z_max_mm]) - self.u0
@@ -536,7 +553,7 @@ class MPCController(Controller):
         self._p[lay.y_hi] = self.ceilings - self.y0
         self._vec = np.zeros(len(qp.c))
         self._n, self._m = qp.n, qp.m
-        self._fill_vectors(np.zeros(2))
+        self._fill_vectors(np.array(self.ff_last), self._fwd_preview(t_s, meas))
         n, m = self._n, self._m
         solver = osqp.OSQP()
         solver.setup(
@@ -570,14 +587,28 @@ class MPCController(Controller):
             out[j] = u
         return out
 
-    def _fill_vectors(self, u_prev: np.ndarray) -> None:
-        """[q; l; u] = M p + c for the current estimate, last command, preview and programs."""
+    def _fwd_preview(self, t_s: float, meas: Measurement) -> tuple[np.ndarray, np.ndarray] | None:
+        """The feedforward (rpm, mm) at the positions of now .. Ny-1 periods ahead (None: no table)."""
+        plan = self.plan
+        if plan.feedforward is None:
+            return None
+        pos = plan.position(t_s, meas) + plan.travel_mm_s * self._ff_ahead
+        rpm, z = plan.feedforward.along(pos)
+        return (rpm if plan.temperature_loop else 0.0 * rpm), (z if plan.force_loop else 0.0 * z)
+
+    def _fill_vectors(self, u_prev: np.ndarray, fwd: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """[q; l; u] = M p + c for the current estimate, last command, preview, programs, feedforward."""
         qp = self.qp
         lay = qp.layout
         p = self._p
         k = self._k
         p[lay.xa] = self.obs.x
         p[lay.u_prev] = u_prev
+        if fwd is not None:
+            for ch in (0, 1):
+                sl = p[lay.fwd(ch)]
+                sl[0] = self.ff_last[ch]
+                sl[1:] = fwd[ch]
         p[lay.r_T] = self.ref[0].window(k)
         p[lay.r_F] = self.ref[1].window(k)
         for ch in (0, 1):
@@ -591,7 +622,7 @@ class MPCController(Controller):
         vec[n + m + qp.u_inf] = np.inf
 
     def _follow(self, rpm: float, z_mm: float) -> None:
-        self.fallback_law.track(rpm, z_mm, self.plan.temperature_loop, self.plan.force_loop)
+        self.fallback_law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)
 
     def step(self, t_s: float, meas: Measurement) -> StepResult:
         plan = self.plan
@@ -604,8 +635,10 @@ class MPCController(Controller):
         u_prev[0] = self.rpm_last - self.u0[0]
         u_prev[1] = self.z_last - self.u0[1]
         if self._predict_pending:  # the observer takes the last command applied (own, or followed)
-            self.obs.predict(u_prev)
+            self.obs.predict(u_prev - self.ff_last)  # less the feedforward, as the prediction model
         xa = self.obs.correct(y, valid)
+        fwd = self._fwd_preview(t_s, meas)
+        ff_now = (0.0, 0.0) if fwd is None else (float(fwd[0][0]), float(fwd[1][0]))
         status = "ok"
         solve_ms = iterations = solver_status = None
         slack = (0.0, 0.0)
@@ -617,7 +650,7 @@ class MPCController(Controller):
         else:
             qp = self.qp
             t0 = time.perf_counter()
-            self._fill_vectors(u_prev)
+            self._fill_vectors(u_prev, fwd)
             n, m = self._n, self._m
             vec = self._vec
             self.solver.update(q=vec[:n], l=vec[n : n + m], u=vec[n + m :])
@@ -656,10 +689,10 @@ class MPCController(Controller):
                 None if plan.temperature_loop else self.u0[0] + self.prog[0].window(k)[0],
                 None if plan.force_loop else self.u0[1] + self.prog[1].window(k)[0],
             )
-        else:
-            rpm, z = self.u0[0] + cmd[0], self.u0[1] + cmd[1]
-        rpm, z, flags = self._limit(rpm, z)
-        self.fallback_law.track(rpm, z, plan.temperature_loop, plan.force_loop)
+        else:  # the QP's command is the whole command: its own part is it less the feedforward
+            rpm, z = self.u0[0] + cmd[0] - ff_now[0], self.u0[1] + cmd[1] - ff_now[1]
+        rpm, z, flags = self._limit(rpm, z, ff_now)
+        self.fallback_law.track(*self.own_last, plan.temperature_loop, plan.force_loop)
         self._predict_pending = True  # predicted at the next step, with what was applied
         if at_rate[0] or at_rate[1]:
             flags = LimitFlags(
@@ -679,4 +712,6 @@ class MPCController(Controller):
             "slack_T_degC": slack[0],
             "slack_F_N": slack[1],
         }
-        return StepResult(rpm, z, status, flags, terms, solve_ms, iterations, solver_status)
+        return self.with_feedforward(
+            StepResult(rpm, z, status, flags, terms, solve_ms, iterations, solver_status), ff_now
+        )

@@ -76,15 +76,16 @@ class SmithPredictor(IntegralController):
         super()._start(t_s, meas)
         self.delayed.reset()
         self.fast.reset()
-        self.u0[:] = (self.rpm_last, self.z_last)
+        self.u0[:] = self.own_last  # the models see the commands less the feedforward
         self.y0[:] = (self.plan.temperature(meas), meas.F_N)
         self._advance_pending = False
 
     def step(self, t_s: float, meas: Measurement) -> StepResult:
         plan = self.plan
         if self._advance_pending:  # the models take the last command applied (own, or followed)
-            self._u[0] = self.rpm_last - self.u0[0]
-            self._u[1] = self.z_last - self.u0[1]
+            own = self.own_last  # less the feedforward: it compensates what the models do not know
+            self._u[0] = own[0] - self.u0[0]
+            self._u[1] = own[1] - self.u0[1]
             self.delayed.advance(self._u)
             self.fast.advance(self._u)
         y_d = self.delayed.output()
@@ -93,7 +94,7 @@ class SmithPredictor(IntegralController):
         F_model_err = meas.F_N - self.y0[1] - y_d[1]
         e_T = plan.T_ref.value(t_s) - self.y0[0] - (T_model_err + y_f[0])
         e_F = plan.F_ref.value(t_s) - self.y0[1] - (F_model_err + y_f[1])
-        res = self.step_with_errors(t_s, e_T, e_F)
+        res = self.step_with_errors(t_s, e_T, e_F, self.feedforward(t_s, meas))
         self._advance_pending = True  # advanced at the next step, with what was applied
         res.terms.update(T_model_err_degC=float(T_model_err), F_model_err_N=float(F_model_err))
         return res

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from fswmpc.recipe.controllers import CONTROLLER_PARAMS, IntegralParams, MPCParams, SmithParams
+from fswmpc.recipe.feedforward import FeedforwardParams, check_feedforward
 from fswmpc.recipe.sections import (
     DEFAULT_RECIPE_NAME,
     MAX_DURATION_S,
@@ -53,6 +54,7 @@ __all__ = [
     "MAX_RPM",
     "MAX_Z_MM",
     "CellParams",
+    "FeedforwardParams",
     "IntegralParams",
     "Limits",
     "MPCParams",
@@ -83,6 +85,7 @@ class Recipe:
     supervisor: SupervisorParams
     source: str
     raw: dict[str, Any] = dataclasses.field(repr=False, compare=False)
+    feedforward: FeedforwardParams | None = None  # [feedforward]: offsets by position along the seam
 
     def controller(self, name: str) -> Any:
         """Tuning of controller ``name`` (defaults where the recipe is silent)."""
@@ -177,7 +180,7 @@ def _check_supervisor(
 
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     """Validate a parsed recipe table (see module docstring)."""
-    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"}
+    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor", "feedforward"}
     for key in data:
         if key not in known:
             raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
@@ -244,7 +247,11 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         f"must be below the solidus ([cell] solidus_degC = {cell.solidus_degC:g})",
     )
     _check_supervisor(supervisor, op, limits, cell, weld, source)
-    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data)
+    feedforward = None
+    if "feedforward" in data:
+        feedforward = build(FeedforwardParams, data["feedforward"], source, "feedforward")
+        check_feedforward(feedforward, limits, source)
+    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data, feedforward)
     for params in controllers.values():  # cross-field checks of controller sections
         if hasattr(params, "check"):
             params.check(recipe, source)

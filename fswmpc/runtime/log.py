@@ -31,6 +31,9 @@ RUNTIME_COLUMNS = (
     "torque_Nm",
     "drive_rpm",
     "phase",
+    "position_mm",  # along the seam, as the robot reports it [mm]
+    "rpm_ff",  # the feedforward inside rpm_cmd ([feedforward] at position_mm) [rpm]
+    "z_ff_mm",  # the feedforward inside z_cmd_mm [mm]
     "tc_ok",
     "force_ok",
     "controller",  # the active controller this period

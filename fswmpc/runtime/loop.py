@@ -17,6 +17,7 @@ wall time since the previous command.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import traceback
@@ -127,6 +128,7 @@ class _Recorder:
             "torque_Nm": st.torque_Nm,
             "drive_rpm": st.drive_speed_rpm,
             "phase": st.phase,
+            "position_mm": st.position_mm,
             "tc_ok": meas.tc_ok,
             "force_ok": meas.force_ok,
             "state": state,
@@ -275,6 +277,8 @@ def run_weld(
                 break
             w0 = time.perf_counter()
             meas, st = io.measure(t), io.status()
+            if math.isfinite(st.position_mm):  # the robot's report: where the feedforward is read
+                meas = dataclasses.replace(meas, position_mm=st.position_mm)
             if observing:
                 if sup_live:
                     seen = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
@@ -326,6 +330,8 @@ def run_weld(
                     "solve_ms": math.nan if tick.result.solve_ms is None else tick.result.solve_ms,
                     "guard_acted": float(tick.guard_acted),
                     "fallback": float(step_status == "fallback" or bool(tick.degraded)),
+                    "rpm_ff": tick.result.terms.get("rpm_ff", math.nan),
+                    "z_ff_mm": tick.result.terms.get("z_ff_mm", math.nan),
                 }
             with exit_seq.lock:
                 if exit_seq.started:

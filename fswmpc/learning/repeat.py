@@ -1,0 +1,164 @@
+"""The same part welded N times in the simulated cell, learning between welds.
+
+Welds differ as they do on a cell: another sensor-noise seed each time, the disturbances
+(backing plate, clamps, ramps: the scenario's ``heat_rpm`` and ``surface_mm``) shifted along the
+seam by up to +-``jitter_mm`` (a part never sits in its fixture to the millimetre), and a
+slightly different plate temperature at the start (a heat-input offset worth up to +-``plate_degC``
+that fades over the first ``PLATE_FADE_S`` of the seam).
+The feedforward is read by the position the cell reports (nominal: the part is where the program
+says; only the disturbance moves), so the jitter is what learning can never know in advance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fswmpc.learning.ilc import LearningParams, learn
+from fswmpc.learning.record import WeldRecord, record_from_trace, weld_error
+from fswmpc.loop import simulate
+from fswmpc.metrics import Metrics
+from fswmpc.recipe import FeedforwardParams, Recipe
+from fswmpc.scenarios import Scenario
+from fswmpc.signals import Profile
+from fswmpc.trace import Trace
+
+#: Seam time over which a warmer or cooler plate's offset fades [s] (50 mm at 300 mm/min).
+PLATE_FADE_S = 10.0
+
+
+@dataclass(frozen=True)
+class Variation:
+    """What differs in one weld of the same part."""
+
+    seed: int  # sensor noise
+    jitter_mm: float  # the disturbances' shift along the seam (+ = later)
+    plate_degC: float  # plate temperature offset at the start (+ = hotter)
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def shifted(profile: Profile, dt_s: float, offset: float = 0.0) -> Profile:
+    """``profile`` delayed by ``dt_s`` (negative: earlier) with ``offset`` added."""
+    pts = tuple((t + dt_s, v + offset) for t, v in profile.points)
+    sine = profile.sine
+    if sine is not None:
+        sine = dataclasses.replace(sine, start_s=sine.start_s + dt_s, stop_s=sine.stop_s + dt_s)
+    return Profile(pts, profile.linear, sine)
+
+
+def varied(scenario: Scenario, recipe: Recipe, v: Variation) -> Scenario:
+    """The scenario as this weld meets it: disturbances shifted, the plate warmer or cooler."""
+    dt = v.jitter_mm / (scenario.travel_mm_min / 60.0)
+    heat = shifted(scenario.heat_rpm, dt)
+    if v.plate_degC:  # the warmer (cooler) plate's offset fades over the first PLATE_FADE_S
+        warm = Profile.ramp((0.0, v.plate_degC / recipe.plant.Kp_T), (PLATE_FADE_S, 0.0))
+        heat = Profile.ramp(*((t, heat(t) + warm(t)) for t in sorted({*heat._tl, *warm._tl})))
+    return dataclasses.replace(scenario, heat_rpm=heat, surface_mm=shifted(scenario.surface_mm, dt))
+
+
+def draw_variations(n: int, seed: int, jitter_mm: float = 1.0, plate_degC: float = 1.0) -> list[Variation]:
+    """``n`` welds' variations, reproducible from ``seed`` (noise seeds seed, seed + 1, ...)."""
+    rng = np.random.default_rng(seed)
+    return [
+        Variation(seed + i, float(rng.uniform(-jitter_mm, jitter_mm)), float(rng.uniform(-plate_degC, plate_degC)))
+        for i in range(n)
+    ]
+
+
+def with_feedforward(recipe: Recipe, ff: FeedforwardParams | None) -> Recipe:
+    """The recipe welding with table ``ff`` (its raw TOML table follows, for writing it out)."""
+    raw = {k: v for k, v in recipe.raw.items() if k != "feedforward"}
+    if ff is not None:
+        raw["feedforward"] = ff.table()
+    return dataclasses.replace(recipe, feedforward=ff, raw=raw)
+
+
+@dataclass
+class Iteration:
+    """One weld of the series."""
+
+    index: int
+    variation: Variation
+    metrics: Metrics
+    error: float  # normalised RMS error (the stopping rule's measure)
+    feedforward: FeedforwardParams | None  # the table this weld was made with
+    learned: bool = False  # the table was updated after this weld
+    stopped: bool = False  # learning had stopped after this weld
+    message: str = ""
+    trace: Trace | None = field(default=None, repr=False)
+
+    def as_dict(self) -> dict:
+        return {
+            "iteration": self.index,
+            "variation": self.variation.as_dict(),
+            "metrics": self.metrics.as_dict(),
+            "error": self.error,
+            "learned": self.learned,
+            "stopped": self.stopped,
+            "message": self.message,
+        }
+
+
+@dataclass
+class RepeatResult:
+    """N welds of one scenario with one controller, and the table after the last."""
+
+    scenario: Scenario
+    controller: str
+    recipe: Recipe
+    iterations: list[Iteration]
+    feedforward: FeedforwardParams | None
+    learning: bool
+
+    def to_json(self) -> dict:
+        return {
+            "scenario": self.scenario.name,
+            "controller": self.controller,
+            "learning": self.learning,
+            "iterations": [it.as_dict() for it in self.iterations],
+            "stopped": next((it.message for it in self.iterations if it.stopped), ""),
+        }
+
+
+def repeat_welds(
+    recipe: Recipe,
+    scenario: Scenario,
+    controller: str = "integral",
+    n: int = 6,
+    *,
+    learning: bool = True,
+    seed: int | None = None,
+    params: LearningParams | None = None,
+    jitter_mm: float = 1.0,
+    plate_degC: float = 1.0,
+    feedback: str = "probe",
+    keep_traces: bool = True,
+    memory: int = 3,
+) -> RepeatResult:
+    """Weld ``scenario`` ``n`` times, learning between welds (``learning``), from the recipe's table.
+
+    Each update learns from the last ``memory`` welds (their disturbances' positions average out);
+    the stopping rule compares the newest weld's error.
+    """
+    params = params or LearningParams()
+    base = recipe.cell.seed if seed is None else seed
+    ff = recipe.feedforward
+    iterations: list[Iteration] = []
+    records: list[WeldRecord] = []
+    for i, v in enumerate(draw_variations(n, base, jitter_mm, plate_degC)):
+        res = simulate(
+            with_feedforward(recipe, ff), varied(scenario, recipe, v), controller, seed=v.seed, feedback=feedback
+        )
+        rec: WeldRecord = record_from_trace(res.trace, f"weld {i}")
+        it = Iteration(i, v, res.metrics, weld_error(rec), ff, trace=res.trace if keep_traces else None)
+        records = [*records[-(memory - 1) :], rec] if memory > 1 else [rec]
+        if learning:
+            step = learn(ff, records, recipe, params)
+            it.learned, it.stopped, it.message = step.learned, step.stopped, step.message
+            ff = step.feedforward
+        iterations.append(it)
+    return RepeatResult(scenario, controller, recipe, iterations, ff, learning)
