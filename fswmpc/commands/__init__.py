@@ -114,6 +114,7 @@ from fswmpc.commands import (  # noqa: E402
     cell,
     compare,
     identify,
+    learn,
     map_cmd,
     plan_steps,
     recipe_cmd,
@@ -122,4 +123,4 @@ from fswmpc.commands import (  # noqa: E402
     weld,
 )
 
-COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, compare, plan_steps, identify, cell, weld, report]
+COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, compare, plan_steps, identify, learn, cell, weld, report]

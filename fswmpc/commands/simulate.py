@@ -35,7 +35,19 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", metavar="PNG", help="write a figure in the paper's style")
     p.add_argument("--log", metavar="CSV", help="write the control-rate log (weld log format)")
+    p.add_argument(
+        "--repeat",
+        type=int,
+        metavar="N",
+        help=f"weld the same part N times (1..{MAX_REPEAT}) with weld-to-weld variation: another noise seed, "
+        "the disturbances shifted by up to +-1 mm, a slightly different plate temperature",
+    )
+    p.add_argument("--learn", action="store_true", help="with --repeat: learn the feedforward between welds")
     p.set_defaults(func=run)
+
+
+#: Most welds of one --repeat series.
+MAX_REPEAT = 100
 
 
 def prepared_scenario(args, recipe):
@@ -78,10 +90,57 @@ def check_controller(name: str) -> None:
         raise CLIError(f"unknown controller {name!r}; choose one of: {', '.join(controller_names())}")
 
 
+def _repeat(args) -> int:
+    """``--repeat N [--learn]``: the same part welded N times, learning between welds."""
+    from fswmpc.learning.repeat import repeat_welds
+
+    if args.like or args.program:
+        raise CLIError("--repeat takes a --scenario (a part to weld again and again)")
+    if args.log:
+        raise CLIError("--log does not apply to --repeat; weld once with --log, or use fswmpc learn on weld logs")
+    if not 1 <= args.repeat <= MAX_REPEAT:
+        raise CLIError(f"--repeat {args.repeat}: allowed: 1 to {MAX_REPEAT} welds")
+    recipe = load_recipe_arg(args.recipe)
+    sc = prepared_scenario(args, recipe)
+    controller = args.controller or "integral"
+    check_controller(controller)
+    res = repeat_welds(recipe, sc, controller, args.repeat, learning=args.learn, seed=args.seed, feedback=args.feedback)
+    if args.plot:
+        from fswmpc.learning.plots import plot_convergence
+
+        plot_convergence([res], args.plot, title=f"{sc.title}: {res.controller}, {args.repeat} welds")
+    if args.json:
+        print_json(res.to_json())
+        return 0
+    what = "learning between welds" if args.learn else "no learning"
+    print(f"{sc.title}  [controller: {res.controller}, {args.repeat} welds, {what}]")
+    print(
+        f"  {'weld':>4} {'jitter mm':>9} {'plate degC':>10} {'max|eT| degC':>12} {'max|eF| N':>9} "
+        f"{'iae_T':>7} {'error':>7} {'viol':>4}"
+    )
+    for it in res.iterations:
+        m, v = it.metrics, it.variation
+        print(
+            f"  {it.index + 1:>4} {v.jitter_mm:>+9.2f} {v.plate_degC:>+10.2f} {m.max_abs_err_T:>12.2f} "
+            f"{m.max_abs_err_F:>9.0f} {m.iae_T:>7.2f} {it.error:>7.4f} {m.limit_violations:>4}"
+        )
+    stop = next((it for it in res.iterations if it.stopped), None)
+    if stop is not None:
+        print(f"  after weld {stop.index + 1}: {stop.message}")
+    if args.plot:
+        print(f"plot: {args.plot}")
+    return 0
+
+
 def run(args) -> int:
     from fswmpc.loop import simulate
 
+    if args.learn and not args.repeat:
+        raise CLIError("--learn needs --repeat N: learning happens between welds of the same part")
     check_seed(args.seed)
+    if args.repeat is not None:
+        check_plot_path(args.plot)
+        return _repeat(args)
     check_plot_path(args.plot)
     check_output_path(args.log, "--log")
     if args.like:

@@ -139,6 +139,16 @@ class Controller(ABC):
         """The plan's feedforward (rpm, mm) at the position of this measurement."""
         return self.plan.offsets(self.plan.position(t_s, meas))
 
+    def ramped(self, ff: tuple[float, float]) -> tuple[float, float]:
+        """The feedforward moved from the last one by at most a rate limit's worth per period.
+
+        A law whose integrators track the applied command less the feedforward would otherwise
+        absorb whatever part of a feedforward jump the rate limit holds back, and lose it for good.
+        """
+        L = self.recipe.limits
+        steps = (L.rpm_rate * self.Ts, L.z_rate * self.Ts)
+        return tuple(last + min(max(f - last, -d), d) for f, last, d in zip(ff, self.ff_last, steps, strict=True))
+
     def _limit(self, rpm: float, z_mm: float, ff: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float, LimitFlags]:
         """Add the feedforward ``ff``, apply bounds and rate limits relative to the last command, remember it.
 

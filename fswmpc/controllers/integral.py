@@ -100,8 +100,9 @@ class IntegralController(Controller):
     def step_with_errors(self, t_s: float, e_T: float, e_F: float, ff: tuple[float, float] = (0.0, 0.0)) -> StepResult:
         """One step of the law on given errors (a Smith predictor feeds corrected ones).
 
-        ``ff``: the feedforward (rpm, mm) added to the law's command before the limits; the
-        integrators track the applied command less it (anti-windup never absorbs it).
+        ``ff``: the feedforward (rpm, mm) added to the law's command before the limits, at most at
+        the rate limits; the integrators track the applied command less it (anti-windup never
+        absorbs it).
         """
         plan = self.plan
         law = self.law
@@ -110,6 +111,7 @@ class IntegralController(Controller):
             None if plan.temperature_loop else plan.rpm_program.value(t_s),
             None if plan.force_loop else plan.z_program.value(t_s),
         )
+        ff = self.ramped(ff)
         rpm, z, flags = self._limit(rpm, z, ff)
         law.track(*self.own_last, plan.temperature_loop, plan.force_loop)
         terms = {"e_T_degC": e_T, "e_F_N": e_F, **law.terms()}

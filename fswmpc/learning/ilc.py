@@ -44,12 +44,10 @@ import osqp
 import scipy.sparse as sp
 
 from fswmpc.learning.lifted import lifted_blocks
-from fswmpc.learning.record import BANDS, WeldRecord, weld_error
+from fswmpc.learning.record import BANDS, LearningError, WeldRecord, weld_error
 from fswmpc.recipe import FeedforwardParams, Recipe
 
-
-class LearningError(ValueError):
-    """The welds given cannot be learned from (the message says why and what to do)."""
+__all__ = ["LearnStep", "LearningError", "LearningParams", "learn", "update_table"]
 
 
 @dataclass(frozen=True)
@@ -64,7 +62,7 @@ class LearningParams:
     rate_margin: float = 0.8  # the table's slopes use at most this fraction of the rate limits
     min_drop: float = 0.05  # a weld makes progress if its error is below (1 - min_drop) x the best
     patience: int = 2  # welds in a row without progress before learning stops
-    max_rise: float = 1.0  # a weld worse than (1 + max_rise) x the best stops learning at once
+    max_rise: float = 2.0  # a weld worse than (1 + max_rise) x the best stops learning at once
 
     def __post_init__(self) -> None:
         checks = (
@@ -92,6 +90,14 @@ class LearnStep:
     learned: bool  # the table was updated
     stopped: bool  # learning has stopped (now or earlier)
     message: str
+
+    def largest_change(self, before: FeedforwardParams | None) -> tuple[float, float]:
+        """Largest |change| of the rpm and z* offsets against the table ``before`` (None: zeros)."""
+        ff = self.feedforward
+        if before is None or len(before.rpm) != len(ff.rpm):
+            return float(np.max(np.abs(ff.rpm))), float(np.max(np.abs(ff.z_mm)))
+        d = np.abs(np.vstack([ff.rpm, ff.z_mm]) - np.vstack([before.rpm, before.z_mm]))
+        return float(d[0].max()), float(d[1].max())
 
 
 def empty_table(records: list[WeldRecord], grid_mm: float) -> FeedforwardParams:

@@ -77,6 +77,13 @@ def with_feedforward(recipe: Recipe, ff: FeedforwardParams | None) -> Recipe:
     return dataclasses.replace(recipe, feedforward=ff, raw=raw)
 
 
+def recipe_toml(recipe: Recipe, ff: FeedforwardParams | None) -> str:
+    """The recipe's TOML with ``ff`` as its [feedforward] (what ``fswmpc learn`` writes)."""
+    import tomli_w
+
+    return tomli_w.dumps(with_feedforward(recipe, ff).raw)
+
+
 @dataclass
 class Iteration:
     """One weld of the series."""

@@ -75,6 +75,8 @@ class VirtualOptions:
     # Plate surface [mm]: the tool leaves the plate once the applied z* <= surface_z_mm (shallower).
     # None: where the linear force model reaches 0 N (operating z - F / K_F; 2.5 mm shipped).
     surface_z_mm: float | None = None
+    # Position along the seam where the traverse starts [mm]: the robot reports positions from here.
+    start_mm: float = 0.0
 
     def __post_init__(self) -> None:
         if self.approach_s < 0 or (self.traverse_s is not None and self.traverse_s <= 0):
@@ -267,7 +269,7 @@ class VirtualCell:
         if exit_ is not None:
             end = min(end, max(exit_.t0, 0.0))
         t = min(max(self.sim_time(tau), 0.0), end)
-        return self.scenario.position_mm(t)
+        return self.options.start_mm + self.scenario.position_mm(t)
 
     def applied(self, tau: float | None = None) -> tuple[float, float]:
         """What the robot applies at ``tau`` (default now): (rpm, z* mm).
