@@ -33,18 +33,16 @@ SCENARIO_NAMES = ("fig29", "corner")
 
 
 def plants(model) -> dict[str, dict]:
-    """The mismatch corners of tests/test_mismatch.py ([plant] keys)."""
+    """The mismatch corners of tests/test_mismatch.py ([plant] keys), as factors on the model."""
+
+    def scaled(**factors: float) -> dict:
+        return {name: f * getattr(model, name) for name, f in factors.items()}
+
     return {
         "on model": {},
-        "gains+30": {"Kp_T": 1.3 * model.Kp_T, "K_F": 1.3 * model.K_F},
-        "delays+25": {"Td_T": 1.25 * model.Td_T, "Td_F": 1.25 * model.Td_F},
-        "worst": {
-            "Kp_T": 1.3 * model.Kp_T,
-            "K_F": 1.3 * model.K_F,
-            "Td_T": 1.25 * model.Td_T,
-            "Td_F": 1.25 * model.Td_F,
-            "fn_hz": 0.7 * model.fn_hz,
-        },
+        "gains+30": scaled(Kp_T=1.3, K_F=1.3),
+        "delays+25": scaled(Td_T=1.25, Td_F=1.25),
+        "worst": scaled(Kp_T=1.3, K_F=1.3, Td_T=1.25, Td_F=1.25, fn_hz=0.7),
     }
 
 
