@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from fswmpc.recipe.controllers import CONTROLLER_PARAMS, IntegralParams, MPCParams, SmithParams
+from fswmpc.recipe.feedforward import FeedforwardParams, check_feedforward
 from fswmpc.recipe.sections import (
     DEFAULT_RECIPE_NAME,
     MAX_DURATION_S,
@@ -54,6 +55,7 @@ __all__ = [
     "MAX_RPM",
     "MAX_Z_MM",
     "CellParams",
+    "FeedforwardParams",
     "IntegralParams",
     "Limits",
     "MPCParams",
@@ -89,6 +91,7 @@ class Recipe:
     supervisor: SupervisorParams
     source: str
     raw: dict[str, Any] = dataclasses.field(repr=False, compare=False)
+    feedforward: FeedforwardParams | None = None  # [feedforward]: offsets by position along the seam
     #: how far the real plant may lie from ``model`` (robustness, tuning, selection)
     uncertainty: Uncertainty | None = dataclasses.field(default=None, repr=False, compare=False)
 
@@ -185,7 +188,10 @@ def _check_supervisor(
 
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     """Validate a parsed recipe table (see module docstring)."""
-    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor", "uncertainty"}
+    known = {
+        *("model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"),
+        *("feedforward", "uncertainty"),
+    }
     for key in data:
         if key not in known:
             raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
@@ -258,8 +264,14 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
             "[weld] controller",
             f"{weld.controller!r} is not a controller; allowed: {', '.join(CONTROLLER_PARAMS)}",
         )
+    feedforward = None
+    if "feedforward" in data:
+        feedforward = build(FeedforwardParams, data["feedforward"], source, "feedforward")
+        check_feedforward(feedforward, limits, source)
     uncertainty = uncertainty_from_table(data.get("uncertainty"), model, source)
-    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data, uncertainty)
+    recipe = Recipe(
+        model, op, limits, controllers, plant, cell, weld, supervisor, source, data, feedforward, uncertainty
+    )
     for params in controllers.values():  # cross-field checks of controller sections
         if hasattr(params, "check"):
             params.check(recipe, source)
