@@ -104,7 +104,15 @@ FIG29_ONSET_S = 1.8
 FIG29_HEAT_LOSS_RPM = 1150.0
 
 
-def _backing_plate(interface_s: float, onset_s: float, loss_rpm: float, end_s: float) -> Profile:
+def backing_plate(interface_s: float, onset_s: float, loss_rpm: float, end_s: float) -> Profile:
+    """Heat loss [rpm-equivalent, negative] of a weld crossing onto a conducting backing plate.
+
+    ``interface_s`` is when the tool is over the plates' interface; the loss starts 2 s (10 mm at
+    300 mm/min, the paper's Fig. 29) before it, reaches 85 % of ``loss_rpm`` within ``onset_s``
+    (the calibrated knob of fig29: it sets the dip with control), creeps to the full loss 10 s after
+    the interface and eases to 96 % by ``end_s``. Studies vary onset and loss through this helper so
+    that their variants keep the shape of the shipped fig29.
+    """
     t0 = interface_s - 2.0
     return Profile.ramp(
         (0.0, 0.0),
@@ -234,7 +242,7 @@ SCENARIOS: dict[str, Scenario] = {
             loops="both",
             T_ref=Profile.constant(T0),
             F_ref=Profile.constant(F0),
-            heat_rpm=_backing_plate(FIG29_INTERFACE_S, FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM, 40.0),
+            heat_rpm=backing_plate(FIG29_INTERFACE_S, FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM, 40.0),
             surface_mm=_weld_ramp(-3.0, 170.0, 300.0),
             op_rpm=1710.0,
             travel_mm_min=300.0,

@@ -45,8 +45,10 @@ def delay_section(recipe) -> list[str]:
         )
     return lines + [
         "",
-        "Table 1's delays are the whole cell's, so the simulated process delay is what is left after the serial "
-        "link (10 ms, assumed), the robot's mean wait for its 10 Hz tick and the half revolution of the "
+        f"Table 1's delays are read as the whole cell's ({ASSUMED}: the paper identified them from command to "
+        "measured signal), so the simulated process delay is what is left after the serial "
+        f"link ({recipe.cell.link_latency_s * 1e3:g} ms, {ASSUMED}), the robot's mean wait for its "
+        f"{recipe.cell.robot_rate_hz:g} Hz tick and the half revolution of the "
         "revolution-average filter; a test measures the command-to-measurement delay of the simulated cell and "
         "finds Td.",
         "",

@@ -20,12 +20,12 @@ from fswmpc.analysis import (
     solve_for,
 )
 from fswmpc.loop import simulate
-from fswmpc.plots import plot_crossover_map
+from fswmpc.plots import plot_crossover_map, plot_runs
 from fswmpc.recipe import default_recipe_path, load_recipe
-from fswmpc.scenarios import SCENARIOS
+from fswmpc.scenarios import FIG29_HEAT_LOSS_RPM, FIG29_INTERFACE_S, FIG29_ONSET_S, SCENARIOS, backing_plate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
-from reproduction import fig29  # noqa: E402
+from reproduction import fig29, time_domain  # noqa: E402
 
 
 @pytest.mark.parametrize("seed", [1, 7])
@@ -103,11 +103,33 @@ def test_force_gain_margin_candidates_reach_7_db(recipe):
 
 
 def test_fig20_open_loop_z_step(recipe):
-    res = simulate(recipe, SCENARIOS["fig20"], "integral")
-    tr = res.trace
-    before = tr["t_s"] < 19.0
-    after = tr["t_s"] > 30.0
-    dF = tr["F_true_N"][after].mean() - tr["F_true_N"][before].mean()
-    dT = tr["T_true_degC"][after].mean() - tr["T_true_degC"][before].mean()
+    dF, dT = time_domain.step_response_fig20(simulate(recipe, SCENARIOS["fig20"], "integral"))
     assert dF == pytest.approx(250.0, rel=0.02)  # 0.5 mm at 500 N/mm
     assert dT == pytest.approx(5.0, rel=0.05)  # through Kp_W: 250 N -> 125 rpm-eq -> 5 degC
+
+
+def test_fig29_plate_is_the_public_backing_plate_helper():
+    """The study varies fig29 through scenarios.backing_plate; the shipped scenario is that helper's output."""
+    shipped = SCENARIOS["fig29"].heat_rpm
+    again = backing_plate(FIG29_INTERFACE_S, FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM, SCENARIOS["fig29"].duration_s)
+    times = np.linspace(0.0, 40.0, 161)
+    assert [shipped.value(t) for t in times] == [again.value(t) for t in times]
+    assert shipped.value(FIG29_INTERFACE_S - 2.0) == 0.0  # the loss starts 2 s before the interface (paper)
+    assert shipped.value(FIG29_INTERFACE_S - 2.0 + FIG29_ONSET_S) == pytest.approx(-0.85 * FIG29_HEAT_LOSS_RPM)
+
+
+def test_open_loops_are_labelled_no_control_without_set_points(recipe, tmp_path):
+    """A loop that is open is 'no control' in the legend and gets no set-point line; runs stay distinct."""
+    single = simulate(recipe, SCENARIOS["fig20"].with_duration(6.0), "integral")
+    labels = plot_runs([single], str(tmp_path / "fig20.png"))
+    assert not any("desired" in lab for lab in labels["T"] + labels["F"])
+    assert "probe, no control, revolution average" in labels["T"]
+    assert "no control, revolution average" in labels["F"]
+    assert labels["rpm"] == labels["z"] == ["no control"]
+    sc = SCENARIOS["fig23a"].with_duration(6.0)
+    runs = [simulate(recipe, sc.with_loops("none"), "integral"), simulate(recipe, sc, "integral")]
+    labels = plot_runs(runs, str(tmp_path / "fig23a.png"))
+    assert labels["T"] == ["probe, no control", "probe, integral (paper): no temperature control"]
+    assert labels["F"] == ["no control", "integral (paper)", "desired"]
+    assert labels["rpm"] == ["no control", "integral (paper): no temperature control"]
+    assert (tmp_path / "fig23a.png").stat().st_size > 10_000

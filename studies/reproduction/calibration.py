@@ -5,11 +5,12 @@ from __future__ import annotations
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import FIG29_HEAT_LOSS_RPM, FIG29_ONSET_S, SCENARIOS
 
-from .common import ASSUMED, CALIBRATED, row
+from .common import ASSUMED, CALIBRATED, cnc_recipe, row
 
 
 def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
     cell, L = recipe.cell, recipe.limits
+    cnc = cnc_recipe()
     sc29 = SCENARIOS["fig29"]
     inputs = [
         (
@@ -35,8 +36,9 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
         (
             "fig29 operating point",
             f"{sc29.op_rpm:.0f} rpm",
-            ASSUMED,
-            "not given by the paper; chosen for headroom (see Fig. 29 above)",
+            CALIBRATED,
+            "not given by the paper; chosen just above the 1700 rpm limit for the largest headroom, towards the "
+            "paper's >80 degC fall; moves the w* range and caps the loss that can be held off (sweep below)",
         ),
         (
             "corner heat build-up",
@@ -61,7 +63,7 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
         ("sensor noise", f"{cell.T_noise_degC:g} degC, {cell.F_noise_N:g} N (std)", ASSUMED, "not given"),
         (
             "shoulder offset",
-            f"{cell.shoulder_offset_degC:g} degC below the probe",
+            f"{abs(cell.shoulder_offset_degC):g} degC below the probe",
             ASSUMED,
             "Figs. 25-26 show the shoulder below the probe; no number",
         ),
@@ -71,6 +73,21 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
             f"{cell.solidus_degC:g} degC",
             ASSUMED,
             "the paper describes softening near the solidus, no model",
+        ),
+        ("serial link latency", f"{cell.link_latency_s * 1e3:g} ms", ASSUMED, "part of Td in the delay budget"),
+        (
+            "Table 1's delays are the cell's",
+            "Td_T, Td_F include link, robot tick and filter",
+            ASSUMED,
+            "the paper identified Td from command to measurement; sets the process transport delay",
+        ),
+        (
+            "CNC mill (section 5.2)",
+            f"fn {cnc.model.fn_hz:g} Hz, K_F {cnc.model.K_F:g} N/mm, zeta {cnc.model.zeta:g}; thermal model "
+            "and Kc_T as the robot's",
+            ASSUMED,
+            "the paper gives the mill's 85 ms and 0.05 mm/kN only; fn etc. by the lumped mechanics; moves the "
+            "section 5.2 numbers and the mill's point on Fig. 32",
         ),
         (
             "rate limits",
@@ -92,11 +109,5 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
         *[row(*i) for i in inputs],
         "",
         *fig29_sweep,
-        "The dip is set by the onset (the calibration knob: the faster the plate's loss arrives, the deeper "
-        "the dip) and grows with the loss; the time outside +-10 degC moves the other way with the onset, so "
-        "no onset gives both the paper's 27 degC and 1.7 s. The uncontrolled fall follows the loss alone. "
-        f"From 2000 rpm the loss must stay below {L.rpm_max - 2000.0:.0f} rpm (2900 - 2000) to be held off; "
-        "at 850 rpm the uncontrolled fall is 46 degC, far from the paper's 80.",
-        "",
     ]
     return lines

@@ -9,10 +9,16 @@ import numpy as np
 
 from fswmpc.loop import simulate
 from fswmpc.recipe import Recipe
-from fswmpc.scenarios import FIG29_HEAT_LOSS_RPM, FIG29_INTERFACE_S, FIG29_ONSET_S, SCENARIOS, Scenario
-from fswmpc.scenarios import _backing_plate as backing_plate
+from fswmpc.scenarios import (
+    FIG29_HEAT_LOSS_RPM,
+    FIG29_INTERFACE_S,
+    FIG29_ONSET_S,
+    SCENARIOS,
+    Scenario,
+    backing_plate,
+)
 
-from .common import ASSUMED, CALIBRATED, REPRODUCED, fmt, row
+from .common import CALIBRATED, REPRODUCED, fmt, row
 
 ONSETS_S = (0.5, 1.0, 1.8, 3.0, 4.0)
 LOSSES_RPM = (600.0, 900.0, 1150.0)
@@ -79,10 +85,12 @@ def fig29_section(recipe: Recipe, closed, open_loop) -> tuple[list[str], list[st
         f"about {span + fall.ramp:.0f} degC. The rest must come from elsewhere "
         "(a process gain above Table 1's away from the operating point, or differences between the two welds). "
         "The model cannot reproduce both Fig. 29 welds at once.",
-        f"* Fig. 29 without control: measured as the paper does (over copper against titanium: the titanium "
+        f"* Fig. 29 without control (**{CALIBRATED}**: the fall follows the calibrated loss): measured as the "
+        "paper does (over copper against titanium: the titanium "
         f"level just before the plate's onset to the copper minimum) the probe falls {fall.vs_titanium:.1f} degC: "
-        f"{fall.plate:.1f} degC of plate loss plus {fall.ramp:.1f} degC from the -3 mm ramp over the same "
-        f"stretch (lost force takes heat input with it through Kp_W: {m.Kp_T * m.Kp_W * m.K_F:.0f} degC per mm). "
+        f"{fall.plate:.1f} degC of plate loss (Kp_T x the calibrated loss at the minimum) plus {fall.ramp:.1f} degC "
+        f"from the -3 mm ramp over the same stretch ({REPRODUCED}: lost force takes heat input with it through "
+        f"Kp_W, {m.Kp_T * m.Kp_W * m.K_F:.0f} degC per mm). "
         f"Against the paper's 'over 80' that is {80.0 - fall.vs_titanium:.0f} degC short, by the limit above. "
         f"(From the start of the weld it is {fall.from_start:.1f} degC, but that adds the ramp's drift over "
         "titanium, which the paper's figure does not count.)",
@@ -90,16 +98,19 @@ def fig29_section(recipe: Recipe, closed, open_loop) -> tuple[list[str], list[st
         f"{mc.time_outside_T_s:.2f} s outside +-10 degC are **{CALIBRATED}** results: the plate's onset "
         f"({FIG29_ONSET_S:g} s to 85 % of its loss) was chosen so that the dip comes out near the paper's 27 degC "
         "(sweep in the calibration section); the time outside then follows (paper 1.7 s), no onset gives both. "
-        f"The spindle speed range {mc.rpm_cmd_min:.0f}-{mc.rpm_cmd_max:.0f} rpm follows from the {ASSUMED} "
-        f"operating point ({sc.op_rpm:.0f} rpm) and the calibrated loss ({FIG29_HEAT_LOSS_RPM:.0f} rpm): "
+        f"The spindle speed range {mc.rpm_cmd_min:.0f}-{mc.rpm_cmd_max:.0f} rpm is {CALIBRATED} too: it follows "
+        f"from the calibrated operating point ({sc.op_rpm:.0f} rpm) and the calibrated loss "
+        f"({FIG29_HEAT_LOSS_RPM:.0f} rpm): "
         f"at the end the integral loop has raised w* by {rpm_end - sc.op_rpm:.0f} rpm against a loss of "
         f"{loss_end:.0f} rpm there ({REPRODUCED}: a type-1 loop cancels a steady heat loss one for one).",
         f"* Why {sc.op_rpm:.0f} rpm and not the paper's 2000-2300 rpm: the paper gives no spindle speed for "
         f"Fig. 29. From 2000 rpm only {ops[2000.0]:.0f} degC of loss can be held off, which caps the "
-        f"uncontrolled fall (plate plus ramp) near {ops[2000.0] + fall.ramp:.0f} degC; "
-        f"{sc.op_rpm:.0f} rpm ({ASSUMED}: the insulating titanium plate needs less heat input than the "
-        "steel backing of the other welds) leaves the largest headroom and so comes closest to the paper's "
-        "80 degC. The 2000 rpm weld is in the calibration section's sweep.",
+        f"uncontrolled fall (plate plus ramp) near {ops[2000.0] + fall.ramp:.0f} degC. The operating point is "
+        f"therefore **{CALIBRATED}**: {sc.op_rpm:.0f} rpm, just above the {L.rpm_min:.0f} rpm limit, was chosen to "
+        "leave the largest headroom, so that the loss, and with it the uncontrolled fall, comes as close to the "
+        "paper's 80 degC as the spindle range allows (plausible, not sourced: the insulating titanium plate "
+        "needs less heat input than the steel backing of the other welds). The 2000 rpm weld is in the "
+        "calibration section's sweep.",
     ]
     sweep = [
         "Fig. 29 sweeps (paper: dip 27 degC, 1.7 s outside +-10 degC, fall >80 degC; shipped values in bold):",
@@ -118,11 +129,13 @@ def fig29_section(recipe: Recipe, closed, open_loop) -> tuple[list[str], list[st
     cases = [(o, FIG29_HEAT_LOSS_RPM, sc.op_rpm) for o in ONSETS_S]
     cases += [(FIG29_ONSET_S, loss, sc.op_rpm) for loss in LOSSES_RPM if loss != FIG29_HEAT_LOSS_RPM]
     cases += [(FIG29_ONSET_S, loss, 2000.0) for loss in (600.0, 850.0)]
+    shipped = (FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM, sc.op_rpm)
+    found: dict[tuple[float, float, float], tuple[float, float, float]] = {}  # (dip, time outside, fall)
     for onset, loss, op in cases:
         v = variant(onset, loss, op)
         r = simulate(recipe, v, "integral").metrics
         f = open_loop_fall(recipe, simulate(recipe, v.with_loops("none"), "integral"))
-        shipped = (onset, loss, op) == (FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM, sc.op_rpm)
+        found[(onset, loss, op)] = (r.max_abs_err_T, r.time_outside_T_s, f.vs_titanium)
         cells = [
             f"{onset:g}",
             f"{loss:.0f}",
@@ -132,6 +145,18 @@ def fig29_section(recipe: Recipe, closed, open_loop) -> tuple[list[str], list[st
             f"{r.rpm_cmd_min:.0f}-{r.rpm_cmd_max:.0f}",
             fmt(f.vs_titanium),
         ]
-        sweep.append(row(*(f"**{c}**" for c in cells)) if shipped else row(*cells))
-    sweep.append("")
+        sweep.append(row(*(f"**{c}**" for c in cells)) if (onset, loss, op) == shipped else row(*cells))
+    at_2000 = max((c for c in cases if c[2] == 2000.0), key=lambda c: c[1])
+    dips = [found[c][0] for c in cases if c[1:] == shipped[1:]]
+    outs = [found[c][1] for c in cases if c[1:] == shipped[1:]]
+    sweep += [
+        "",
+        f"The dip is set by the onset (the calibration knob: from {max(dips):.1f} degC at {min(ONSETS_S):g} s to "
+        f"{min(dips):.1f} degC at {max(ONSETS_S):g} s) and grows with the loss; the time outside +-10 degC moves "
+        f"the other way with the onset ({min(outs):.2f} to {max(outs):.2f} s), so no onset gives both the paper's "
+        "27 degC and 1.7 s. The uncontrolled fall follows the loss alone. From 2000 rpm the loss must stay below "
+        f"{L.rpm_max - 2000.0:.0f} rpm ({L.rpm_max:.0f} - 2000) to be held off; at {at_2000[1]:.0f} rpm the "
+        f"uncontrolled fall is {found[at_2000][2]:.1f} degC, far from the paper's 80.",
+        "",
+    ]
     return text, sweep

@@ -18,7 +18,7 @@ from fswmpc.analysis import (
 )
 from fswmpc.loop import simulate
 from fswmpc.plots import plot_closed_loop_bode, plot_loop_bode, plot_process_bode
-from fswmpc.recipe import Recipe
+from fswmpc.recipe import Recipe, load_recipe
 from fswmpc.scenarios import SCENARIOS
 
 from .common import ASSUMED, REPRODUCED, Figures, cnc_recipe, fmt, row
@@ -33,7 +33,7 @@ def margins_section(recipe: Recipe, figs: Figures) -> list[str]:
         loops["temperature"],
         T,
         figs.path("fig14"),
-        "Fig. 14: compensated open loop of the temperature control, Kc_T/s x eq. (7)",
+        "Fig. 14: compensated open loop of the temperature control, T/E_T = Kc_T/s × eq. (7)",
         "°C/°C",
         13,
         70,
@@ -42,7 +42,7 @@ def margins_section(recipe: Recipe, figs: Figures) -> list[str]:
         loops["force"],
         F,
         figs.path("fig17"),
-        "Fig. 17: compensated open loop of the force control, Kc_F/s x eq. (8)",
+        "Fig. 17: compensated open loop of the force control, F/E_F = Kc_F/s × eq. (8)",
         "N/N",
         7,
         84,
@@ -51,19 +51,19 @@ def margins_section(recipe: Recipe, figs: Figures) -> list[str]:
         loops["temperature"],
         T,
         figs.path("fig15"),
-        "Fig. 15: closed loop of the temperature control",
+        "Fig. 15: closed loop of the temperature control, T/T*",
         "°C/°C",
         0.2,
-        [(0.2, "Fig. 21; paper's simulation 0.74 / 83 deg"), (0.1, "Fig. 26; paper's simulation 44 deg")],
+        [(0.2, "Fig. 21", 0.74, 83.0), (0.1, "Fig. 26", None, 44.0)],
     )
     plot_closed_loop_bode(
         loops["force"],
         F,
         figs.path("fig18"),
-        "Fig. 18: closed loop of the force control",
+        "Fig. 18: closed loop of the force control, F/F*",
         "N/N",
         0.1,
-        [(0.1, "Fig. 26; paper's simulation 53 deg")],
+        [(0.1, "Fig. 26", None, 53.0)],
     )
     lines = [
         "## Frequency domain: the paper's controller (exact delays)",
@@ -150,7 +150,8 @@ def fig26_section(recipe: Recipe, sim_lag_T: float, sim_lag_F: float) -> list[st
         f"(simulated cell: {sim_lag_T:.1f} deg). The difference is the coupling the static decoupling leaves: "
         f"Khat_W z* acts at once while Kp_W F follows z* through eq. (8)'s dynamics and 0.3 s delay, so the "
         f"force sinusoid leaves a {coupling:.2f} degC residual in T, in quadrature with T*, which shifts the "
-        "fitted lag by about 2 deg. The paper's 44 deg is the single-loop value (Fig. 15).",
+        f"fitted lag by {alone.lag_deg - both.lag_deg:.1f} deg. The paper's 44 deg is the single-loop value "
+        "(Fig. 15).",
         f"* Fig. 26's force lag: Table 1 gives {F_lag.lag_deg:.1f} deg (simulated cell {sim_lag_F:.1f} deg), not "
         "the paper's 53 deg (Fig. 18). With Kp_Z = 0 the temperature loop does not reach the force, so this is "
         "the single force loop. Candidates for 53 deg: Td_F = "
@@ -181,7 +182,10 @@ def cnc_section() -> list[str]:
     sim = simulate(cnc, SCENARIOS["fig21"], "integral").metrics
     k40 = solve_for(lambda k: track(k, m.tau_T).lag_deg, 40.0, g.Kc_T, 10 * g.Kc_T)
     t40 = track(k40, m.tau_T) if k40 else None
-    gm0 = analyze_loop(integral_loops(m, g)["temperature"]).gain_margin_db
+    mill = analyze_loop(integral_loops(m, g)["temperature"])
+    gm0 = mill.gain_margin_db
+    robot_recipe = load_recipe()
+    robot = Tracking.of(closed_loop_response(integral_loops(robot_recipe.model, g)["temperature"], 0.2)[0])
     k_crit = g.Kc_T * 10 ** (gm0 / 20)  # the integral gain at the stability limit
     sup = max(track(k, m.tau_T).ratio for k in np.geomspace(g.Kc_T, 0.99 * k_crit, 80))
     K, tau = fsolve(lambda x: [track(*x).lag_deg - 40.0, track(*x).ratio - 1.3], [60.0, 0.5])
@@ -201,9 +205,10 @@ def cnc_section() -> list[str]:
         row("magnitude ratio", "~1.3", fmt(model.ratio, 2), fmt(sim.magnitude_ratio_T, 2), REPRODUCED),
         "",
         "With Table 1's thermal model and the paper's gain, cutting the delay to 85 ms does not give the "
-        "mill's numbers. The loop gain Kc_T Kp_T = 0.8 1/s puts the crossover near 0.13 Hz, below the "
-        "0.2 Hz command, whatever the delay; on the robot the 0.4 s delay makes the closed loop peak near "
-        "0.2 Hz, which is why the robot's ratio (0.74) is higher than the mill's (GM 25 dB, no peak). The "
+        f"mill's numbers. The loop gain Kc_T Kp_T = {g.Kc_T * m.Kp_T:g} 1/s puts the crossover near "
+        f"{mill.crossover_hz:.2f} Hz, below the 0.2 Hz command, whatever the delay; on the robot the "
+        f"{robot_recipe.model.Td_T:g} s delay lifts the closed loop's magnitude near 0.2 Hz, which is why the "
+        f"robot's ratio ({robot.ratio:.2f}) is higher than the mill's (GM {gm0:.0f} dB, no peak). The "
         "paper's mill figures need another thermal model or gain, which it does not give (its ref. [4]). "
         f"Raising Kc_T alone reaches a 40 deg lag at Kc_T = {fmt(k40, 0)} rpm/(degC s), with ratio "
         f"{fmt(t40.ratio if t40 else None, 2)}; no stable Kc_T (up to {k_crit:.0f}) gives a ratio above "

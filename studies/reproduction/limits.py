@@ -20,16 +20,21 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
     delays = [0.0, 0.0833, 0.1667, 0.25, 0.333]
     plot_force_bode(
         [m.replace(Td_F=d) for d in delays],
-        [f"delay {d:.3f} s" for d in delays],
+        [f"Td_F = {d:.3f} s" for d in delays],
         figs.path("fig31a"),
-        "Fig. 31a: F/z* for varying delay",
+        "Fig. 31a: F/z* for varying delay (the magnitude is the same for every delay)",
     )
     factors = [0.5, 1, 2, 5, 10]
+    stiff = [with_stiffness(m, k) for k in factors]
     plot_force_bode(
-        [with_stiffness(m, k) for k in factors],
-        [f"stiffness {k} x k" for k in factors],
+        stiff,
+        [
+            f"{k:g} k: K_F {v.K_F:.0f} N/mm, fn {v.fn_hz:.2f} Hz, zeta {v.zeta:.3f}"
+            for k, v in zip(factors, stiff, strict=True)
+        ],
         figs.path("fig31b"),
-        "Fig. 31b: F/z* for varying stiffness (lumped model)",
+        "Fig. 31b: F/z* for varying stiffness k (lumped 1-DOF model, mass and dampers fixed)",
+        legend_loc="upper right",
     )
     cm = crossover_map(m, MAP_DELAYS_S, MAP_FN_HZ)
     points = machine_points(recipe)
@@ -78,8 +83,9 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         f"At the robot's fn the map agrees with the paper in direction: the mill's stiffness at the robot's delay "
         f"gives {wc(fn_cnc, d_rob):.2f} Hz against {wc(fn_rob, d_rob):.2f} Hz. At the mill's fn it does not: "
         f"the map allows {wc(fn_cnc, d_cnc):.2f} Hz at {d_cnc:g} s but {wc(fn_cnc, d_rob):.2f} Hz at {d_rob:g} s, "
-        "more delay allowing a faster loop. The reason is the lightly damped resonance (zeta = 0.2, and "
-        "0.045 with the lumped scaling): the stability limit is set where the phase crosses -180 deg, and "
+        f"more delay allowing a faster loop. The reason is the lightly damped resonance (zeta = {m.zeta:g}, and "
+        f"{with_stiffness(m, (fn_cnc / fn_rob) ** 2).zeta:.3f} with the lumped scaling): the stability limit is "
+        "set where the phase crosses -180 deg, and "
         f"with {d_cnc:g} s of delay that crossing falls onto the resonance peak at fn, where |F/z*| is about "
         "1/(2 zeta) times higher, so the integral gain must stay low; with 0.3 s the crossing moves below the "
         "resonance, where the plant's gain is near K_F. The map is therefore ridged wherever the resonance's "

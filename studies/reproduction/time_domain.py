@@ -10,11 +10,65 @@ from fswmpc.recipe import Recipe
 from fswmpc.scenarios import SCENARIOS
 
 from .common import ASSUMED, CALIBRATED, REPRODUCED, Figures, fmt, row
-from .fig29 import fig29_section
+from .fig29 import fig29_section, open_loop_fall
 from .frequency import fig26_section
 
 #: Experiments the paper draws with and without control in one figure.
 OVERLAID = ("fig23a", "fig23b", "fig29")
+#: Fig. 20's ripple amplitudes (probe, shoulder degC; force N), inputs of the simulated cell.
+PAPER_RIPPLE = {"probe": 6.0, "shoulder": 3.0, "force": 750.0}
+#: The window the paper measures Fig. 29's time outside in [degC].
+FIG29_TOLERANCE_DEGC = 10.0
+#: What the paper reports for each experiment (its integral controller), for the figures' captions.
+PAPER_SAYS = {
+    "fig20": "ripple +-6 / +-3 degC, +-750 N (the cell's inputs), no step numbers",
+    "fig21": "lag ~90 deg (its simulation 83), ratio ~0.8 (0.74)",
+    "fig22": "time constant ~0.9 s, no overshoot, no steady-state error",
+    "fig23a": "no numbers",
+    "fig23b": "no numbers",
+    "fig25": "no numbers",
+    "fig26": "T lag ~60 deg (its simulation 44), F lag ~50 deg (53)",
+    "fig27": "no numbers",
+    "fig29": "dip 27 degC, 1.7 s outside +-10 degC, over 80 degC fall without control",
+    "corner": "no corner experiment",
+}
+
+
+def step_response_fig20(run) -> tuple[float, float]:
+    """(force rise N, temperature rise degC) of Fig. 20's 0.5 mm z* step, from the noise-free states."""
+    tr = run.trace
+    before, after = tr["t_s"] < 19.0, tr["t_s"] > 30.0
+    dF = tr["F_true_N"][after].mean() - tr["F_true_N"][before].mean()
+    dT = tr["T_true_degC"][after].mean() - tr["T_true_degC"][before].mean()
+    return float(dF), float(dT)
+
+
+def figure_notes(recipe: Recipe, runs: dict, open_loop: dict, force_only) -> dict[str, str]:
+    """Each figure's caption line: the model's numbers with the paper's beside them (or that it gives none)."""
+    m = {name: r.metrics for name, r in runs.items()}
+    dF, dT = step_response_fig20(runs["fig20"])
+    fall = open_loop_fall(recipe, open_loop["fig29"])
+    peak = force_only.trace["T_true_degC"].max()
+    notes = {
+        "fig20": f"fswmpc: the 0.5 mm step raises F by {dF:.0f} N and T by {dT:.1f} degC (Table 1: K_F, Kp_W Kp_T)",
+        "fig21": f"fswmpc: lag {m['fig21'].phase_lag_T_deg:.1f} deg, ratio {m['fig21'].magnitude_ratio_T:.2f}",
+        "fig22": f"fswmpc: time constant {m['fig22'].time_constant_F_s:.2f} s",
+        "fig25": f"fswmpc: largest errors {m['fig25'].max_abs_err_T:.1f} degC / {m['fig25'].max_abs_err_F:.0f} N, "
+        "at the set-point steps",
+        "fig26": f"fswmpc: T lag {m['fig26'].phase_lag_T_deg:.1f} deg, F lag {m['fig26'].phase_lag_F_deg:.1f} deg",
+        "fig27": f"fswmpc: largest errors {m['fig27'].max_abs_err_T:.1f} degC / {m['fig27'].max_abs_err_F:.0f} N",
+        "fig29": f"fswmpc: dip {m['fig29'].max_abs_err_T:.1f} degC and {m['fig29'].time_outside_T_s:.2f} s outside "
+        f"+-10 degC (both calibrated), no control falls {fall.vs_titanium:.0f} degC over Cu vs Ti",
+        "corner": f"fswmpc: force control only peaks at {peak:.0f} degC, past the {recipe.cell.solidus_degC:g} degC "
+        "solidus (outside the model); assumed heat build-up",
+    }
+    for name in ("fig23a", "fig23b"):
+        tr = open_loop[name].trace
+        notes[name] = (
+            f"fswmpc: without control F {tr['F_true_N'].min():.0f}-{tr['F_true_N'].max():.0f} N, T up to "
+            f"{tr['T_true_degC'].max():.0f} degC; with control largest force error {m[name].max_abs_err_F:.0f} N"
+        )
+    return {name: f"{text} | paper: {PAPER_SAYS[name]}" for name, text in notes.items()}
 
 
 def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[str]]:
@@ -22,18 +76,25 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
     runs = {name: simulate(recipe, sc, "integral") for name, sc in SCENARIOS.items()}
     open_loop = {name: simulate(recipe, SCENARIOS[name].with_loops("none"), "integral") for name in OVERLAID}
     force_only = simulate(recipe, SCENARIOS["corner"].with_loops("force"), "integral")
+    notes = figure_notes(recipe, runs, open_loop, force_only)
     for name, res in runs.items():
+        tol = FIG29_TOLERANCE_DEGC if name == "fig29" else None
         if name in OVERLAID:
-            plot_runs(
-                [open_loop[name], res], figs.path(name), title=f"{res.scenario.title}: no control vs with control"
-            )
+            title = f"{res.scenario.title}: no control vs the paper's controller"
+            plot_runs([open_loop[name], res], figs.path(name), title=title, note=notes[name], tolerance_degC=tol)
         elif name == "corner":
-            plot_runs([force_only, res], figs.path(name), title="Corner: force control only vs combined control")
+            title = "Corner: combined control vs force control only"
+            plot_runs([res, force_only], figs.path(name), title=title, note=notes[name])
         else:
-            plot_runs([res], figs.path(name))
-    plot_runs([runs["fig29"]], figs.path("fig29_with_control"), title="Fig. 29 with control: raw samples and shoulder")
-    paper_ripple = {"probe": 6.0, "shoulder": 3.0, "force": 750.0}
-    ripple = plot_ripple(runs["fig20"], figs.path("fig20_ripple"), 10.0, 0.5, paper_ripple)
+            plot_runs([res], figs.path(name), note=notes[name])
+    plot_runs(
+        [runs["fig29"]],
+        figs.path("fig29_with_control"),
+        title="Fig. 29 with control: raw samples and shoulder",
+        note=notes["fig29"],
+        tolerance_degC=FIG29_TOLERANCE_DEGC,
+    )
+    ripple = plot_ripple(runs["fig20"], figs.path("fig20_ripple"), 10.0, 0.5, PAPER_RIPPLE)
     m21, m26, m22, m29 = (runs[n].metrics for n in ("fig21", "fig26", "fig22", "fig29"))
     t22 = runs["fig22"].trace
     overshoot22 = max(0.0, t22["F_true_N"][(t22["t_s"] > 5) & (t22["t_s"] < 20)].max() - 4500.0)
@@ -84,7 +145,7 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
             "-",
             "1.7",
             fmt(m29.time_outside_T_s, 2),
-            f"follows from the {CALIBRATED} onset",
+            f"{CALIBRATED} (follows from the onset)",
         ),
         row(
             "Fig. 29, with control",
@@ -92,7 +153,7 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
             "-",
             "inside 1700-2900",
             f"{m29.rpm_cmd_min:.0f}-{m29.rpm_cmd_max:.0f}",
-            f"follows from {CALIBRATED} loss and {ASSUMED} start",
+            f"{CALIBRATED} (follows from the loss and the operating point)",
         ),
         "",
         f"* Fig. 22 ({REPRODUCED}): the model's integral force loop has a time constant of about "
@@ -105,16 +166,11 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         *fig26_section(recipe, m26.phase_lag_T_deg, m26.phase_lag_F_deg),
         *fig29_text,
     ]
-    for name in ("fig23a", "fig23b"):
-        mo, mc = open_loop[name].metrics, runs[name].metrics
-        lines.append(
-            f"* {SCENARIOS[name].title} ({REPRODUCED}, the ramp is the paper's input): largest force error "
-            f"{mo.max_abs_err_F:.0f} N without control, {mc.max_abs_err_F:.0f} N with the paper's controller "
-            f"(a type-1 loop keeps a constant lag behind a ramp: {mc.mean_abs_err_F_end:.0f} N over the last 10 s)."
-        )
+    lines += [fig23_line(recipe, name, open_loop[name], runs[name]) for name in ("fig23a", "fig23b")]
     lines += corner_lines(recipe, runs["corner"], force_only)
     lines += [
-        f"* Fig. 25 and Fig. 27: combined control holds both set-points (largest errors "
+        f"* Fig. 25 and Fig. 27 ({REPRODUCED}; the paper gives no numbers): combined control holds both "
+        "set-points (largest errors "
         f"{runs['fig25'].metrics.max_abs_err_T:.1f} degC / {runs['fig25'].metrics.max_abs_err_F:.0f} N and "
         f"{runs['fig27'].metrics.max_abs_err_T:.1f} degC / {runs['fig27'].metrics.max_abs_err_F:.0f} N, the largest "
         "at the set-point steps themselves).",
@@ -134,6 +190,37 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         lines.append(figs.link(name, sc.title))
     lines += [figs.link("fig29_with_control", "Fig. 29 with control, single run"), ""]
     return lines, sweep
+
+
+def fig23_line(recipe: Recipe, name: str, open_run, closed) -> str:
+    """Fig. 23's ramps: what the ramp alone gives, what the assumed softening adds, the type-1 loop's lag."""
+    sc, m, cell = SCENARIOS[name], recipe.model, recipe.cell
+    total_mm = sc.surface_mm.value(sc.duration_s)
+    rate_mm_s = (sc.surface_mm.value(20.0) - sc.surface_mm.value(10.0)) / 10.0
+    lag_N = abs(rate_mm_s) / recipe.controller("integral").Kc_F
+    tr = open_run.trace
+    mo, mc = open_run.metrics, closed.metrics
+    T_peak = float(tr["T_true_degC"].max())
+    if T_peak > cell.soften_onset_degC:
+        uncontrolled = (
+            f"without control the force first rises with the ramp to {tr['F_true_N'].max():.0f} N ({REPRODUCED}: "
+            f"K_F x the ramp), and the probe temperature climbs with it through Kp_W to {T_peak:.0f} degC, into "
+            f"the {ASSUMED} softening range (from {cell.soften_onset_degC:g} degC), where the force falls to "
+            f"{tr['F_true_N'].min():.0f} N. The largest error without control, {mo.max_abs_err_F:.0f} N, is "
+            f"therefore the {ASSUMED} softening's, not the ramp's (K_F x {abs(total_mm):g} mm = "
+            f"{m.K_F * abs(total_mm):.0f} N)"
+        )
+    else:
+        uncontrolled = (
+            f"largest force error without control {mo.max_abs_err_F:.0f} N ({REPRODUCED}: K_F x "
+            f"{abs(total_mm):g} mm = {m.K_F * abs(total_mm):.0f} N)"
+        )
+    return (
+        f"* {sc.title} (the ramp is the paper's input): {uncontrolled}; with the paper's controller "
+        f"{mc.max_abs_err_F:.0f} N ({REPRODUCED}: a type-1 loop lags a ramp by its rate over Kc_F, "
+        f"{abs(rate_mm_s):.3f} mm/s / Kc_F = {lag_N:.0f} N; simulated {mc.mean_abs_err_F_end:.0f} N over the "
+        "last 10 s)."
+    )
 
 
 def corner_lines(recipe: Recipe, combined, force_only) -> list[str]:

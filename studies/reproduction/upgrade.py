@@ -3,13 +3,29 @@
 from __future__ import annotations
 
 from fswmpc.loop import simulate
-from fswmpc.plots import plot_runs
+from fswmpc.plots import CONTROLLER_NAMES, plot_runs
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import SCENARIOS
 
 from .common import Figures, fmt, row
+from .time_domain import FIG29_TOLERANCE_DEGC, PAPER_SAYS
 
 COMPARED = ("fig21", "fig26", "fig23b", "fig29", "corner")
+
+
+def compare_note(name: str, runs: list) -> str:
+    """Caption line of a comparison: each controller's headline number, then what the paper reports."""
+    sc = SCENARIOS[name]
+    names = [CONTROLLER_NAMES[r.controller] for r in runs]
+    if sc.sine_hz:
+        head = "T lag / ratio: "
+        each = [f"{fmt(r.metrics.phase_lag_T_deg)} deg / {fmt(r.metrics.magnitude_ratio_T, 2)}" for r in runs]
+    elif sc.temperature_loop:
+        head, each = "largest T error: ", [f"{fmt(r.metrics.max_abs_err_T)} degC" for r in runs]
+    else:
+        head, each = "largest F error: ", [f"{fmt(r.metrics.max_abs_err_F, 0)} N" for r in runs]
+    listed = ", ".join(f"{n} {v}" for n, v in zip(names, each, strict=True))
+    return f"fswmpc, {head}{listed} | paper (integral): {PAPER_SAYS[name]}"
 
 
 def upgrade_section(recipe: Recipe, figs: Figures) -> list[str]:
@@ -36,7 +52,13 @@ def upgrade_section(recipe: Recipe, figs: Figures) -> list[str]:
     for name in COMPARED:
         sc = SCENARIOS[name]
         runs = [simulate(recipe, sc, c) for c in ("integral", "smith", "mpc")]
-        plot_runs(runs, figs.path(f"compare_{name}"), title=f"{sc.title}: three controllers")
+        plot_runs(
+            runs,
+            figs.path(f"compare_{name}"),
+            title=f"{sc.title}; three controllers",
+            note=compare_note(name, runs),
+            tolerance_degC=FIG29_TOLERANCE_DEGC if name == "fig29" else None,
+        )
         for r in runs:
             m = r.metrics
             lag = f"{fmt(m.phase_lag_T_deg)} / {fmt(m.magnitude_ratio_T, 2)}" if m.phase_lag_T_deg is not None else "-"
