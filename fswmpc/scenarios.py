@@ -94,11 +94,11 @@ T0, F0 = 550.0, 4000.0
 
 # fig29: titanium then copper backing plate. Heat loss (rpm-equivalent, so the
 # spindle range can compensate it: 1710 + 1150 rpm < 2900 rpm) as a function of
-# time: it starts 2 s (10 mm at 300 mm/min) before the interface, reaches 85 %
-# of its level within FIG29_ONSET_S, creeps to the full level towards the plate
-# centre and eases slightly towards the far end. Without control the probe
-# falls ~76 degC from the start of the weld (46 degC plate + 30 degC from the
-# -3 mm ramp, through Kp_W); see docs/reproduction.md for the calibration.
+# time, see backing_plate. FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM and the 1710 rpm
+# operating point are calibrated (chosen towards the paper's 27 degC dip and
+# >80 degC fall): without control the probe falls ~58 degC over copper against
+# titanium (46 degC plate + 11 degC from the -3 mm ramp, through Kp_W); see
+# docs/reproduction.md for the calibration and its sweeps.
 FIG29_INTERFACE_S = 24.0
 FIG29_ONSET_S = 1.8
 FIG29_HEAT_LOSS_RPM = 1150.0

@@ -76,7 +76,9 @@ def main() -> None:
         f"Every number is tagged: **{REPRODUCED}** -- derived from Table 1 and the paper's gains and inputs, "
         f"then compared with the paper; **{CALIBRATED}** -- follows from a free input that was chosen so that a "
         f"paper's figure comes out (the input and its target are named); **{ASSUMED}** -- an input the paper "
-        "does not give. The last section lists every calibrated and assumed input and how the results move with it.",
+        "does not give. Inputs the paper prints (ripple amplitudes, ramps, set-points) are marked 'from the "
+        "paper' and are never results. The last section lists every calibrated and assumed input and how the "
+        "results move with it.",
         "",
         *margins_section(recipe, figs),
         *cnc_section(),

@@ -190,6 +190,7 @@ def cnc_section() -> list[str]:
     sup = max(track(k, m.tau_T).ratio for k in np.geomspace(g.Kc_T, 0.99 * k_crit, 80))
     K, tau = fsolve(lambda x: [track(*x).lag_deg - 40.0, track(*x).ratio - 1.3], [60.0, 0.5])
     fit = track(K, tau)
+    mill_tag = f"{REPRODUCED} from {ASSUMED} inputs (differs)"
     gm_fit = analyze_loop(integral_loops(m.replace(tau_T=tau), dataclasses.replace(g, Kc_T=K))["temperature"])
     return [
         "## Section 5.2: the temperature loop on a CNC mill",
@@ -201,8 +202,8 @@ def cnc_section() -> list[str]:
         "",
         row("quantity", "paper (CNC mill)", "model, exact", "simulated cell", "tag"),
         row("---", "---", "---", "---", "---"),
-        row("phase lag at 0.2 Hz [deg]", "~40", fmt(model.lag_deg), fmt(sim.phase_lag_T_deg), REPRODUCED),
-        row("magnitude ratio", "~1.3", fmt(model.ratio, 2), fmt(sim.magnitude_ratio_T, 2), REPRODUCED),
+        row("phase lag at 0.2 Hz [deg]", "~40", fmt(model.lag_deg), fmt(sim.phase_lag_T_deg), mill_tag),
+        row("magnitude ratio", "~1.3", fmt(model.ratio, 2), fmt(sim.magnitude_ratio_T, 2), mill_tag),
         "",
         "With Table 1's thermal model and the paper's gain, cutting the delay to 85 ms does not give the "
         f"mill's numbers. The loop gain Kc_T Kp_T = {g.Kc_T * m.Kp_T:g} 1/s puts the crossover near "

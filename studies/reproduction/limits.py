@@ -67,7 +67,8 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         "lumped mechanics).",
         "",
         "The paper's reading of Fig. 32 -- stiffness limits the robot, delay limits a stiff machine -- tested "
-        "on the map (largest stable crossover [Hz]):",
+        f"on the map (largest stable crossover [Hz]; {REPRODUCED} from Table 1 at the listed fn and delay, the "
+        f"mill's fn {ASSUMED}; the lumped-scaling and zeta 0.7 columns are what-ifs the paper does not give):",
         "",
         row("case", "fn [Hz]", "delay [s]", "Table 1 (zeta 0.2)", "lumped scaling (zeta, tau_z with k)", "zeta 0.7"),
         row(*["---"] * 6),

@@ -182,7 +182,10 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         "",
         "Each figure: probe (and, for single runs, shoulder) interface temperature with the raw 333 Hz samples "
         "behind the revolution average, axial force with the raw 2500 Hz samples, and the two commands; "
-        "a loop that is open is labelled 'no control'; grey: the settling window excluded from the metrics.",
+        "a loop that is open is labelled 'no control' (named by its run where runs are overlaid) and has no "
+        "set-point line; under the title the model's numbers and the paper's; grey: the settling window "
+        "excluded from the metrics; Fig. 29 shades the paper's +-10 degC window, and a temperature axis that "
+        "reaches the 6061 solidus marks the region above it as outside the model.",
         "",
         figs.link("fig20_ripple", "Fig. 20 detail: ripple"),
     ]

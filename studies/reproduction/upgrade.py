@@ -35,7 +35,9 @@ def upgrade_section(recipe: Recipe, figs: Figures) -> list[str]:
         "Same simulated cell, same disturbances (the calibrated and assumed ones listed above included), "
         "same "
         "metrics (`fswmpc compare`). The paper names a Smith predictor as the way past its delay-limited "
-        "integral loops; the MPC also previews the set-point schedules and estimates drifting disturbances.",
+        "integral loops; the MPC also previews the set-point schedules and estimates drifting disturbances. "
+        "The paper has no such results, so nothing here is compared with it; the fig29 rows inherit the "
+        "calibrated plate and operating point, the corner rows the assumed heat build-up.",
         "",
         row(
             "scenario",
