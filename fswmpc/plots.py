@@ -222,7 +222,9 @@ def plot_runs(
         axT.axhspan(solidus, 10 * solidus, color="#d62728", alpha=0.05, lw=0, label="above solidus: outside the model")
     heading = pretty(title or sc.title)
     if note:
-        heading += "".join("\n" + textwrap.fill(part, 100) for part in pretty(note).split(" | "))
+        heading += "".join(
+            "\n" + textwrap.fill(part, 100, break_on_hyphens=False) for part in pretty(note).split(" | ")
+        )
     fig.suptitle(heading, fontsize=9)
     fig.get_layout_engine().execute(fig)  # panel sizes, so the legends can be measured against them
     open_T = single and not sc.temperature_loop
