@@ -38,7 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     one_blas_thread()
     recipe = load_recipe(args.recipe)
-    scenarios = scenario_list("all")
+    scenarios, skipped = scenario_list("all", recipe)
+    for name, why in skipped.items():
+        print(f"note: {name} left out: {why}")
     controllers = ("integral", "smith", "mpc")
     spec = SweepSpec(
         load_toml(recipe_path(args.recipe)), recipe.source, controllers, scenarios, args.samples, args.seed

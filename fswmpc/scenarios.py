@@ -85,6 +85,29 @@ class Scenario:
     def with_duration(self, duration_s: float) -> Scenario:
         return dataclasses.replace(self, duration_s=duration_s)
 
+    def misfit(self, recipe: Recipe) -> str:
+        """Why this experiment cannot be run on ``recipe``'s machine ("" if it can).
+
+        The scenarios are the paper's robot experiments, in absolute units: an operating point
+        or a z* program outside the recipe's ``[limits]``, or a surface change larger than the
+        whole z* range (which no controller could answer), make a scenario meaningless there
+        (e.g. the stiff CNC mill's 4-6 mm z* window against fig29's 3 mm ramp).
+        """
+        L = recipe.limits
+        op = self.operating_point(recipe)
+        if not L.rpm_min <= op.rpm <= L.rpm_max:
+            return f"its spindle speed {op.rpm:g} rpm is outside [limits] {L.rpm_min:g}-{L.rpm_max:g} rpm"
+        if not L.z_min_mm <= op.z_mm <= L.z_max_mm:
+            return f"its z* {op.z_mm:g} mm is outside [limits] {L.z_min_mm:g}-{L.z_max_mm:g} mm"
+        if self.z_program is not None:
+            zs = [v for _, v in self.z_program.points]
+            if min(zs) < L.z_min_mm or max(zs) > L.z_max_mm:
+                return f"its z* program ({min(zs):g}-{max(zs):g} mm) leaves [limits] {L.z_min_mm:g}-{L.z_max_mm:g} mm"
+        surface = max((abs(v) for _, v in self.surface_mm.points), default=0.0)
+        if surface > L.z_max_mm - L.z_min_mm:
+            return f"its {surface:g} mm surface change exceeds the whole z* range ({L.z_max_mm - L.z_min_mm:g} mm)"
+        return ""
+
     def position_mm(self, t_s: float) -> float:
         """Position along the weld traverse [mm]."""
         return self.travel_mm_min / 60.0 * t_s

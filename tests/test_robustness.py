@@ -158,3 +158,16 @@ def test_robustness_bad_arguments_are_one_line_errors(args, words, capsys):
     assert main(["robustness", *args]) == 2
     err = capsys.readouterr().err
     assert words in err and err.count("\n") == 1
+
+
+def test_scenarios_that_do_not_fit_the_machine_are_left_out_or_refused(capsys):
+    from fswmpc.commands.robustness import scenario_list
+
+    mill = load_recipe("cnc_mill")
+    names, skipped = scenario_list("all", mill)
+    assert set(names) == {"fig21", "fig22", "fig26", "corner"}
+    assert "surface change exceeds the whole z* range" in skipped["fig29"]
+    assert "outside [limits] 4-6 mm" in skipped["fig25"]
+    assert scenario_list("all", load_recipe())[1] == {}
+    assert main(["robustness", "--recipe", "cnc_mill", "--scenarios", "fig29", "--samples", "1"]) == 2
+    assert "fig29 does not fit cnc_mill.toml" in capsys.readouterr().err

@@ -18,7 +18,8 @@ def add_sweep_args(p, samples: int = DEFAULT_SAMPLES) -> None:
     p.add_argument(
         "--scenarios",
         default="all",
-        help="comma-separated scenarios, or all (default: every scenario with a closed loop; fig20 is open-loop)",
+        help="comma-separated scenarios, or all (default: every scenario with a closed loop that fits the "
+        "recipe's machine; fig20 is open-loop)",
     )
     p.add_argument("--samples", type=int, default=samples, help=f"plants drawn (default {samples})")
     p.add_argument("--seed", type=int, default=1, help="seed of the draws and their noise (default 1)")
@@ -47,11 +48,18 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def scenario_list(text: str) -> tuple[str, ...]:
-    from fswmpc.scenarios import SCENARIOS
+def scenario_list(text: str, recipe) -> tuple[tuple[str, ...], dict[str, str]]:
+    """The scenarios ``--scenarios`` names, and those ``all`` left out because they do not fit the recipe.
+
+    ``all``: every scenario with a closed loop that fits the recipe's machine
+    (:meth:`fswmpc.scenarios.Scenario.misfit`); a named one that does not fit is an error.
+    """
+    from fswmpc.scenarios import SCENARIOS, get_scenario
 
     if text.strip() == "all":
-        return tuple(name for name, sc in SCENARIOS.items() if sc.temperature_loop or sc.force_loop)
+        closed = [name for name, sc in SCENARIOS.items() if sc.temperature_loop or sc.force_loop]
+        skipped = {name: SCENARIOS[name].misfit(recipe) for name in closed if SCENARIOS[name].misfit(recipe)}
+        return tuple(name for name in closed if name not in skipped), skipped
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
         raise CLIError("--scenarios: give scenario names, e.g. fig22,fig29, or all")
@@ -59,9 +67,12 @@ def scenario_list(text: str) -> tuple[str, ...]:
     for n in names:
         if n not in known:
             raise CLIError(f"--scenarios: unknown scenario {n!r}; choose from: {', '.join(known)}, or all")
+        why = get_scenario(n, recipe).misfit(recipe)
+        if why:
+            raise CLIError(f"--scenarios: {n} does not fit {Path(recipe.source).name}: {why}")
     if len(set(names)) != len(names):
         raise CLIError(f"--scenarios: {text!r} names a scenario twice")
-    return tuple(names)
+    return tuple(names), {}
 
 
 def sweep_spec(args, controllers: tuple[str, ...], recipe=None):
@@ -82,7 +93,13 @@ def sweep_spec(args, controllers: tuple[str, ...], recipe=None):
         table = load_toml(recipe_path(args.recipe))
     else:
         table = recipe.raw
-    return SweepSpec(table, recipe.source, controllers, scenario_list(args.scenarios), args.samples, args.seed)
+    scenarios, skipped = scenario_list(args.scenarios, recipe)
+    if skipped and not args.json:
+        for name, why in skipped.items():
+            print(f"note: {name} left out: {why}", file=sys.stderr)
+    if not scenarios:
+        raise CLIError(f"--scenarios {args.scenarios}: no scenario fits {Path(recipe.source).name}")
+    return SweepSpec(table, recipe.source, controllers, scenarios, args.samples, args.seed)
 
 
 def run_with_progress(spec, args, label: str = "draws"):
