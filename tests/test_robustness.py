@@ -171,3 +171,52 @@ def test_scenarios_that_do_not_fit_the_machine_are_left_out_or_refused(capsys):
     assert scenario_list("all", load_recipe())[1] == {}
     assert main(["robustness", "--recipe", "cnc_mill", "--scenarios", "fig29", "--samples", "1"]) == 2
     assert "fig29 does not fit cnc_mill.toml" in capsys.readouterr().err
+
+
+def test_ctrl_c_on_a_local_pool_keeps_the_finished_draws(tmp_path):
+    """Ctrl-C reaches the whole process group (parent and workers): the parent keeps what finished."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out"
+    cmd = [
+        sys.executable,
+        "-m",
+        "fswmpc",
+        "robustness",
+        "--samples",
+        "200",
+        "--scenarios",
+        "fig22",
+        "--controllers",
+        "integral",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    try:
+        time.sleep(6.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130
+    data = json.loads((out / "sweep.json").read_text())
+    assert data["interrupted"] and 0 < data["draws_finished"] < 200
+    assert "(interrupted: the draws that finished)" in stdout
+    indices = [d["draw"] for d in data["draws"]]
+    assert indices == sorted(indices)

@@ -241,7 +241,7 @@ def _pool_results(spec: SweepSpec, indices: Iterable[int], n: int) -> Iterable[D
     # fork: workers start at once with fswmpc imported; every worker is created by the
     # submits below, before the caller's progress display can start a thread
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=one_blas_thread) as pool:
+    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=_worker_init) as pool:
         futures = [pool.submit(run_draw, spec, i) for i in indices]
         try:
             for fut in as_completed(futures):
@@ -249,6 +249,15 @@ def _pool_results(spec: SweepSpec, indices: Iterable[int], n: int) -> Iterable[D
         finally:
             for fut in futures:
                 fut.cancel()
+
+
+def _worker_init() -> None:
+    """A local worker: one BLAS thread, and Ctrl-C is the parent's to handle (it keeps what finished,
+    cancels what has not started and lets the running draws end)."""
+    import signal
+
+    one_blas_thread()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _dask_results(spec: SweepSpec, indices: Iterable[int], scheduler: str) -> Iterable[DrawResult]:
