@@ -33,7 +33,11 @@ def plot_sweep(result: SweepResult, summaries: list[ControllerSummary], path: st
     for ax, (metric, label, window) in zip(axes, panels, strict=True):
         for j, name in enumerate(names):
             data = [
-                [getattr(r, metric) for r in result.runs if r.controller == name and r.scenario == sc and not r.error]
+                [
+                    getattr(r, metric)
+                    for r in result.runs
+                    if r.controller == name and r.scenario == sc and not r.error and getattr(r, metric) > 0
+                ]  # 0: that loop is open in the scenario
                 for sc in scenarios
             ]
             pos = np.arange(len(scenarios)) + (j - (len(names) - 1) / 2) * width
