@@ -223,7 +223,7 @@ def plot_runs(
     heading = pretty(title or sc.title)
     if note:
         heading += "".join(
-            "\n" + textwrap.fill(part, 100, break_on_hyphens=False) for part in pretty(note).split(" | ")
+            "\n" + textwrap.fill(part, 120, break_on_hyphens=False) for part in pretty(note).split(" | ")
         )
     fig.suptitle(heading, fontsize=9)
     fig.get_layout_engine().execute(fig)  # panel sizes, so the legends can be measured against them
