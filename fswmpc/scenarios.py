@@ -85,6 +85,29 @@ class Scenario:
     def with_duration(self, duration_s: float) -> Scenario:
         return dataclasses.replace(self, duration_s=duration_s)
 
+    def misfit(self, recipe: Recipe) -> str:
+        """Why this experiment cannot be run on ``recipe``'s machine ("" if it can).
+
+        The scenarios are the paper's robot experiments, in absolute units: an operating point
+        or a z* program outside the recipe's ``[limits]``, or a surface change larger than the
+        whole z* range (which no controller could answer), make a scenario meaningless there
+        (e.g. the stiff CNC mill's 4-6 mm z* window against fig29's 3 mm ramp).
+        """
+        L = recipe.limits
+        op = self.operating_point(recipe)
+        if not L.rpm_min <= op.rpm <= L.rpm_max:
+            return f"its spindle speed {op.rpm:g} rpm is outside [limits] {L.rpm_min:g}-{L.rpm_max:g} rpm"
+        if not L.z_min_mm <= op.z_mm <= L.z_max_mm:
+            return f"its z* {op.z_mm:g} mm is outside [limits] {L.z_min_mm:g}-{L.z_max_mm:g} mm"
+        if self.z_program is not None:
+            zs = [v for _, v in self.z_program.points]
+            if min(zs) < L.z_min_mm or max(zs) > L.z_max_mm:
+                return f"its z* program ({min(zs):g}-{max(zs):g} mm) leaves [limits] {L.z_min_mm:g}-{L.z_max_mm:g} mm"
+        surface = max((abs(v) for _, v in self.surface_mm.points), default=0.0)
+        if surface > L.z_max_mm - L.z_min_mm:
+            return f"its {surface:g} mm surface change exceeds the whole z* range ({L.z_max_mm - L.z_min_mm:g} mm)"
+        return ""
+
     def position_mm(self, t_s: float) -> float:
         """Position along the weld traverse [mm]."""
         return self.travel_mm_min / 60.0 * t_s
@@ -94,17 +117,25 @@ T0, F0 = 550.0, 4000.0
 
 # fig29: titanium then copper backing plate. Heat loss (rpm-equivalent, so the
 # spindle range can compensate it: 1710 + 1150 rpm < 2900 rpm) as a function of
-# time: it starts 2 s (10 mm at 300 mm/min) before the interface, reaches 85 %
-# of its level within FIG29_ONSET_S, creeps to the full level towards the plate
-# centre and eases slightly towards the far end. Without control the probe
-# falls ~76 degC from the start of the weld (46 degC plate + 30 degC from the
-# -3 mm ramp, through Kp_W); see docs/reproduction.md for the calibration.
+# time, see backing_plate. FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM and the 1710 rpm
+# operating point are calibrated (chosen towards the paper's 27 degC dip and
+# >80 degC fall): without control the probe falls ~58 degC over copper against
+# titanium (46 degC plate + 11 degC from the -3 mm ramp, through Kp_W); see
+# docs/reproduction.md for the calibration and its sweeps.
 FIG29_INTERFACE_S = 24.0
 FIG29_ONSET_S = 1.8
 FIG29_HEAT_LOSS_RPM = 1150.0
 
 
-def _backing_plate(interface_s: float, onset_s: float, loss_rpm: float, end_s: float) -> Profile:
+def backing_plate(interface_s: float, onset_s: float, loss_rpm: float, end_s: float) -> Profile:
+    """Heat loss [rpm-equivalent, negative] of a weld crossing onto a conducting backing plate.
+
+    ``interface_s`` is when the tool is over the plates' interface; the loss starts 2 s (10 mm at
+    300 mm/min, the paper's Fig. 29) before it, reaches 85 % of ``loss_rpm`` within ``onset_s``
+    (the calibrated knob of fig29: it sets the dip with control), creeps to the full loss 10 s after
+    the interface and eases to 96 % by ``end_s``. Studies vary onset and loss through this helper so
+    that their variants keep the shape of the shipped fig29.
+    """
     t0 = interface_s - 2.0
     return Profile.ramp(
         (0.0, 0.0),
@@ -234,7 +265,7 @@ SCENARIOS: dict[str, Scenario] = {
             loops="both",
             T_ref=Profile.constant(T0),
             F_ref=Profile.constant(F0),
-            heat_rpm=_backing_plate(FIG29_INTERFACE_S, FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM, 40.0),
+            heat_rpm=backing_plate(FIG29_INTERFACE_S, FIG29_ONSET_S, FIG29_HEAT_LOSS_RPM, 40.0),
             surface_mm=_weld_ramp(-3.0, 170.0, 300.0),
             op_rpm=1710.0,
             travel_mm_min=300.0,

@@ -85,6 +85,11 @@ def load_recipe_arg(path: str | None):
     return load_recipe(path)
 
 
+def controller_for(name: str | None, recipe) -> str:
+    """The controller to run: ``--controller``, else the recipe's ``[weld] controller``, else the paper's."""
+    return name or recipe.weld.controller or "integral"
+
+
 def resolve_scenario(name: str, recipe):
     from fswmpc.scenarios import get_scenario
 
@@ -114,12 +119,31 @@ from fswmpc.commands import (  # noqa: E402
     cell,
     compare,
     identify,
+    learn,
     map_cmd,
     plan_steps,
     recipe_cmd,
     report,
+    robustness,
+    select_cmd,
     simulate,
+    tune,
     weld,
 )
 
-COMMAND_MODULES = [recipe_cmd, analyze, map_cmd, simulate, compare, plan_steps, identify, cell, weld, report]
+COMMAND_MODULES = [
+    recipe_cmd,
+    analyze,
+    map_cmd,
+    simulate,
+    compare,
+    robustness,
+    tune,
+    select_cmd,
+    plan_steps,
+    identify,
+    learn,
+    cell,
+    weld,
+    report,
+]

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from fswmpc.recipe.controllers import CONTROLLER_PARAMS, IntegralParams, MPCParams, SmithParams
+from fswmpc.recipe.feedforward import FeedforwardParams, check_feedforward
 from fswmpc.recipe.sections import (
     DEFAULT_RECIPE_NAME,
     MAX_DURATION_S,
@@ -54,6 +55,7 @@ __all__ = [
     "MAX_RPM",
     "MAX_Z_MM",
     "CellParams",
+    "FeedforwardParams",
     "IntegralParams",
     "Limits",
     "MPCParams",
@@ -65,6 +67,7 @@ __all__ = [
     "Uncertainty",
     "WeldParams",
     "default_recipe_path",
+    "recipe_description",
     "recipe_path",
     "recipe_summary",
     "shipped_recipes",
@@ -88,6 +91,7 @@ class Recipe:
     supervisor: SupervisorParams
     source: str
     raw: dict[str, Any] = dataclasses.field(repr=False, compare=False)
+    feedforward: FeedforwardParams | None = None  # [feedforward]: offsets by position along the seam
     #: how far the real plant may lie from ``model`` (robustness, tuning, selection)
     uncertainty: Uncertainty | None = dataclasses.field(default=None, repr=False, compare=False)
 
@@ -184,7 +188,10 @@ def _check_supervisor(
 
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     """Validate a parsed recipe table (see module docstring)."""
-    known = {"model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor", "uncertainty"}
+    known = {
+        *("model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"),
+        *("feedforward", "uncertainty"),
+    }
     for key in data:
         if key not in known:
             raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
@@ -257,8 +264,14 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
             "[weld] controller",
             f"{weld.controller!r} is not a controller; allowed: {', '.join(CONTROLLER_PARAMS)}",
         )
+    feedforward = None
+    if "feedforward" in data:
+        feedforward = build(FeedforwardParams, data["feedforward"], source, "feedforward")
+        check_feedforward(feedforward, limits, source)
     uncertainty = uncertainty_from_table(data.get("uncertainty"), model, source)
-    recipe = Recipe(model, op, limits, controllers, plant, cell, weld, supervisor, source, data, uncertainty)
+    recipe = Recipe(
+        model, op, limits, controllers, plant, cell, weld, supervisor, source, data, feedforward, uncertainty
+    )
     for params in controllers.values():  # cross-field checks of controller sections
         if hasattr(params, "check"):
             params.check(recipe, source)
@@ -286,15 +299,18 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     return recipe
 
 
-def recipe_summary(recipe: Recipe) -> str:
-    """One line: the file's first comment line (its description) and the numbers that set a cell apart."""
-    first = ""
+def recipe_description(recipe: Recipe) -> str:
+    """The recipe file's one-line description: its first comment line ("" if it has none)."""
     try:
         line = recipe_text(recipe.source).splitlines()[0]
-        if line.startswith("#"):
-            first = line.lstrip("# ").removeprefix("fswmpc recipe:").strip()
     except (ConfigError, IndexError):
-        pass
+        return ""
+    return line.lstrip("# ").removeprefix("fswmpc recipe:").strip() if line.startswith("#") else ""
+
+
+def recipe_summary(recipe: Recipe) -> str:
+    """One line: the recipe's description and the numbers that set a cell apart."""
+    first = recipe_description(recipe)
     m = recipe.model
     numbers = f"Td_T {m.Td_T:g} s, Td_F {m.Td_F:g} s, K_F {m.K_F:g} N/mm, fn {m.fn_hz:g} Hz"
     return f"{first} ({numbers})" if first else numbers

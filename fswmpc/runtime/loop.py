@@ -17,6 +17,7 @@ wall time since the previous command.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import traceback
@@ -127,6 +128,7 @@ class _Recorder:
             "torque_Nm": st.torque_Nm,
             "drive_rpm": st.drive_speed_rpm,
             "phase": st.phase,
+            "position_mm": st.position_mm,
             "tc_ok": meas.tc_ok,
             "force_ok": meas.force_ok,
             "state": state,
@@ -202,7 +204,8 @@ def run_weld(
     every logged period (e.g. the operator's live view; it must only store the row).
     ``supervise="observe"`` (the simulator's way) records what the supervisor would have done
     (``WeldResult.observed``) but never holds, degrades or stops the run, and the controller
-    has no step budget, so a simulation is the same on any machine.
+    has no step budget nor, inside it, a solver time budget (``Controller.wall_time_limits``), so a
+    simulation is the same on any machine.
     """
     if supervise not in ("enforce", "observe"):
         raise ValueError(f"supervise must be 'enforce' or 'observe', not {supervise!r}")
@@ -215,6 +218,9 @@ def run_weld(
     p = recipe.supervisor
     Ts = recipe.control_period_s
     budget = None if observing else p.step_budget_s
+    for c in (controller, shadow, switch_to):
+        if c is not None and observing:
+            c.wall_time_limits = False  # nor does the controller's own solver budget (machine-independent)
     loop = ControlLoop(controller, recipe, step_budget_s=budget, overrun_max=p.overrun_max)
     shadow_ = Shadow(shadow, p.step_budget_s, p.overrun_max) if shadow is not None else None
     if (switch_to is None) != (switch_at_s is None):
@@ -275,6 +281,8 @@ def run_weld(
                 break
             w0 = time.perf_counter()
             meas, st = io.measure(t), io.status()
+            if math.isfinite(st.position_mm):  # the robot's report: where the feedforward is read
+                meas = dataclasses.replace(meas, position_mm=st.position_mm)
             if observing:
                 if sup_live:
                     seen = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
@@ -326,6 +334,8 @@ def run_weld(
                     "solve_ms": math.nan if tick.result.solve_ms is None else tick.result.solve_ms,
                     "guard_acted": float(tick.guard_acted),
                     "fallback": float(step_status == "fallback" or bool(tick.degraded)),
+                    "rpm_ff": tick.result.terms.get("rpm_ff", math.nan),
+                    "z_ff_mm": tick.result.terms.get("z_ff_mm", math.nan),
                 }
             with exit_seq.lock:
                 if exit_seq.started:
