@@ -3,8 +3,8 @@
     python benchmarks/identify_speed.py [--timing MODE]
 
 The log comes from the independent 1 kHz cell of the tests
-(``tests/cell_logs.py``, the "mid" plant, ripple and noise), cut or padded
-to 90 s, written as one 500 Hz CSV; the command line is timed end to end
+(``tests/cell_logs.py``, the "mid" plant, ripple and noise, 46 speed and 16
+z* steps: 90 s), written as one 500 Hz CSV; the command line is timed end to end
 (reading, revolution averaging, fit, intervals), as a user runs it.
 Target: under 60 s.
 """
@@ -28,9 +28,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--timing", default="estimate")
     args = ap.parse_args()
-    sig = simulate_cell(PARAMETER_SETS["mid"], seed=1, n_rpm=16, n_z=16)
-    keep = sig["t"] <= 90.0
-    sig = {k: v[keep] for k, v in sig.items()}
+    sig = simulate_cell(PARAMETER_SETS["mid"], seed=1, n_rpm=46, n_z=16)  # 90 s, the z* train held to its end
     with tempfile.TemporaryDirectory() as tmp:
         path = write_uniform(sig, Path(tmp) / "raw_500hz.csv", rate_hz=500.0, seed=1)
         rows = sum(1 for _ in path.open()) - 1
