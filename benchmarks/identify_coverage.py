@@ -16,15 +16,11 @@ estimate), and the fit times.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-# Many small fits: one BLAS thread each is faster (and kinder to a shared machine); set before numpy loads.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
@@ -37,6 +33,7 @@ from fswmpc.identification.steptest import plan_steps, program_scenario  # noqa:
 from fswmpc.logformat import WeldLog  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import load_recipe, recipe_from_dict  # noqa: E402
+from fswmpc.threads import one_blas_thread  # noqa: E402
 
 SIM_SETS = {"sim_table1": {}, "sim_thermal": PLANTS["thermal"]}
 
@@ -60,6 +57,7 @@ def main() -> None:
     ap.add_argument("--timing", default="estimate")
     ap.add_argument("--only", default="", help="comma-separated set names")
     args = ap.parse_args()
+    one_blas_thread()  # many small fits, as the command line runs them
     base = load_recipe()
     program = plan_steps(base).program
     sets = [*PARAMETER_SETS, *SIM_SETS]

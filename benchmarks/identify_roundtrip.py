@@ -31,6 +31,7 @@ from fswmpc.identification.steptest import plan_steps, program_scenario  # noqa:
 from fswmpc.logformat import WeldLog  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import load_recipe, recipe_from_dict  # noqa: E402
+from fswmpc.threads import one_blas_thread  # noqa: E402
 
 PLANTS = {**ROUND_TRIP_PLANTS, "table1": {}}
 
@@ -102,5 +103,6 @@ def main(seeds: int) -> None:
 
 
 if __name__ == "__main__":
+    one_blas_thread()  # as the command line runs identify
     n = int(next((a for a in sys.argv[1:] if a.isdigit()), 5))
     cells(n) if "--cells" in sys.argv else main(n)
