@@ -85,7 +85,10 @@ def main() -> None:
                     values[p].append(fit.estimates[p].value)
                     halves[p].append(0.5 * (hi - lo))
             table[name] = {p: 100.0 * hits[p] / args.seeds for p in PARAM_NAMES}
-            ratio[name] = {p: float(np.mean(halves[p]) / max(np.std(values[p]), 1e-300)) for p in PARAM_NAMES}
+            ratio[name] = {
+                p: float(np.mean(halves[p]) / np.std(values[p])) if args.seeds > 1 else float("nan")
+                for p in PARAM_NAMES
+            }
             print(f"{name}: {args.seeds} seeds, fit {min(times):.1f}-{max(times):.1f} s", flush=True)
     print(f"\ncoverage of the 95 % intervals [%], {args.seeds} seeds per set, --timing {args.timing}")
     print(f"{'param':<7}" + "".join(f"{s:>13}" for s in table))
