@@ -16,7 +16,7 @@ from fswmpc.analysis import analyze_paper_controller
 from fswmpc.cli import main
 from fswmpc.identification import PARAM_NAMES, identify, load_log
 from fswmpc.recipe import load_recipe, recipe_from_dict
-from fswmpc.recipe.uncertainty import _field_bounds
+from fswmpc.recipe.uncertainty import field_bounds
 
 RELATIVE = ("Kp_T", "tau_T", "Kp_W", "K_F", "tau_z", "fn_hz")  # 10 %
 #: (set, log form, timing): every set, both forms, both timings that assume nothing of the cell
@@ -84,7 +84,7 @@ def test_cli_multirate_json_out_uncertainty(tmp_path, capsys):
         spread = fitted.uncertainty[name]
         lo, hi = doc["model"][name]["ci95"]
         assert spread.dist == "normal" and spread.source.startswith("identified: ")
-        floor = _field_bounds(name)[0]
+        floor = field_bounds(name)[0]
         want_lo = lo if floor is None else max(lo, floor)  # cut at the key's own bound (tau_z >= 0)
         assert (spread.lo, spread.hi) == pytest.approx((want_lo, hi), rel=1e-4, abs=1e-12)
         assert spread.lo <= getattr(fitted.model, name) <= spread.hi

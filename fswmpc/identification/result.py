@@ -122,13 +122,13 @@ class Identification:
         Each interval is widened to contain the rounded [model] value and cut at
         the key's own bounds (a time constant below 0 is no plant).
         """
-        from fswmpc.recipe.uncertainty import _field_bounds
+        from fswmpc.recipe.uncertainty import field_bounds
 
         model = self.model_table(digits)
         out = {}
         for name in PARAM_NAMES:
             e = self.estimates[name]
-            lo_b, hi_b = _field_bounds(name)
+            lo_b, hi_b = field_bounds(name)
             lo, hi = _round(e.ci95[0], digits), _round(e.ci95[1], digits)
             if lo_b is not None:
                 lo = max(lo, lo_b)

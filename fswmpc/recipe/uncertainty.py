@@ -104,7 +104,7 @@ class Spread:
         centre = 0.5 * (self.lo + self.hi)
         a = centre - NORMAL_TRUNCATION_SIGMA * self.sigma
         b = centre + NORMAL_TRUNCATION_SIGMA * self.sigma
-        lo_bound, hi_bound = _field_bounds(self.key)
+        lo_bound, hi_bound = field_bounds(self.key)
         eps = 1e-9 * max(1.0, abs(centre))
         if lo_bound is not None:
             a = max(a, lo_bound + eps)
@@ -180,7 +180,7 @@ class Uncertainty:
         return {key: self.spreads[key].table() for key in MODEL_KEYS}
 
 
-def _field_bounds(key: str) -> tuple[float | None, float | None]:
+def field_bounds(key: str) -> tuple[float | None, float | None]:
     meta = next(f.metadata for f in dataclasses.fields(ModelParams) if f.name == key)
     lo = meta.get("gt") if meta.get("gt") is not None else meta.get("ge")
     hi = meta.get("lt") if meta.get("lt") is not None else meta.get("le")
