@@ -27,9 +27,14 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-COLORS = {"integral": "#1f77b4", "smith": "#2ca02c", "mpc": "#d62728", "none": "#7f7f7f"}
+COLORS = {"integral": "#1f77b4", "smith": "#2ca02c", "mpc": "#d62728", "mpc_robust": "#9467bd", "none": "#7f7f7f"}
 #: Legend names of the controllers, as a reader of the paper knows them.
-CONTROLLER_NAMES = {"integral": "integral (paper)", "smith": "Smith predictor", "mpc": "delay-aware MPC"}
+CONTROLLER_NAMES = {
+    "integral": "integral (paper)",
+    "smith": "Smith predictor",
+    "mpc": "delay-aware MPC",
+    "mpc_robust": "multi-stage MPC",
+}
 LOOP_NAMES = {"temperature": "temperature loop only", "force": "force loop only", "both": "both loops"}
 NO_CONTROL = "no control"
 SHOULDER_COLOR = "#ff7f0e"

@@ -100,6 +100,10 @@ def _coerce(value: Any, tp: Any, source: str, where: str) -> Any:
         return [_coerce(v, inner, source, f"{where}[{i}]") for i, v in enumerate(value)]
     if origin is tuple:
         args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:  # tuple[X, ...]: a list of any length, kept hashable
+            if not isinstance(value, list | tuple):
+                raise ConfigError(source, where, f"expected a list, got {brief(value)}")
+            return tuple(_coerce(v, args[0], source, f"{where}[{i}]") for i, v in enumerate(value))
         if not isinstance(value, list | tuple) or len(value) != len(args):
             raise ConfigError(source, where, f"expected a list of {len(args)} values, got {brief(value)}")
         return tuple(_coerce(v, a, source, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))

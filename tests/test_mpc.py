@@ -84,7 +84,7 @@ def test_prediction_in_the_qp_matches_the_model(loops):
     checked = 0
     for i, kind in enumerate(qp.kinds):
         if kind.startswith("ceil"):
-            o, j = (int(t) for t in kind[4:].split(":"))
+            o, j = (int(t) for t in kind[4:].split(":")[:2])
             assert p[lay.y_hi][o] - hi[i] == pytest.approx(y_pred[j, o], rel=1e-9, abs=1e-9)
             checked += 1
     assert checked > 20

@@ -23,12 +23,12 @@ def register(sub) -> None:
 def run(args) -> int:
     import tomli_w
 
-    from fswmpc.robustness.selection import explain, select
+    from fswmpc.robustness.selection import CONTROLLERS, explain, select
     from fswmpc.robustness.summary import json_safe
 
     check_output_path(args.out, "--out", (".toml",))
     recipe = load_recipe_arg(args.recipe)
-    base = sweep_spec(args, ("integral", "smith", "mpc"), recipe)  # validates the sweep's arguments
+    base = sweep_spec(args, CONTROLLERS, recipe)  # validates the sweep's arguments
 
     def run_spec(spec):
         return run_with_progress(spec, args)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fswmpc.controllers.base import Controller, Plan, StepResult
 from fswmpc.controllers.integral import IntegralController
-from fswmpc.controllers.mpc import MPCController
+from fswmpc.controllers.mpc import MPCController, RobustMPCController
 from fswmpc.controllers.smith import SmithPredictor
 from fswmpc.recipe import Recipe
 
@@ -12,6 +12,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
     IntegralController.name: IntegralController,
     SmithPredictor.name: SmithPredictor,
     MPCController.name: MPCController,
+    RobustMPCController.name: RobustMPCController,
 }
 
 

@@ -1,5 +1,5 @@
 """The controllers' sections of a recipe: ``[controller.integral]``, ``[controller.smith]``,
-``[controller.mpc]``."""
+``[controller.mpc]``, ``[controller.mpc_robust]``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,11 @@ from typing import TYPE_CHECKING, ClassVar
 
 from fswmpc.recipe.sections import MAX_HORIZON_PERIODS, _require
 from fswmpc.schema import ConfigError, spec
+
+#: ``[controller.mpc] robust``: the nominal MPC, or the multi-stage (scenario tree) one.
+ROBUST_CHOICES = ("off", "multistage")
+#: At most 2^5 = 32 scenarios: beyond, the QP no longer fits a 20 Hz step.
+MAX_ROBUST_KEYS = 5
 
 if TYPE_CHECKING:
     from fswmpc.recipe import Recipe
@@ -70,7 +75,14 @@ class MPCParams:
     Output ceilings are soft (one slack per output in units of its scale,
     quadratic penalty: a linear one would dominate the QP's scaling and slow
     OSQP down tenfold); bounds and rate limits of the commands are hard.
+
+    ``robust = "multistage"`` predicts for several plants of the recipe's
+    ``[uncertainty]`` at once (the corners over ``robust_keys``, plus the nominal with
+    weight ``robust_nominal_weight``), shares the moves over ``robust_horizon_s`` and
+    minimises the expected cost (see :mod:`fswmpc.controllers.mpc`).
     """
+
+    section: ClassVar[str] = "mpc"
 
     horizon_s: float = spec(
         2.0,
@@ -142,14 +154,35 @@ class MPCParams:
         gt=0,
         le=1000,
     )
+    robust: str = spec(
+        "off",
+        doc="'multistage': predict for the [uncertainty] corners over robust_keys too (scenario tree)",
+        choices=ROBUST_CHOICES,
+    )
+    robust_keys: tuple[str, ...] = spec(
+        ("Kp_T", "K_F", "fn_hz"),
+        doc="[model] keys whose [uncertainty] interval ends make the scenarios (2^n corners)",
+    )
+    robust_nominal_weight: float = spec(
+        1.0,
+        doc="weight of the nominal [model] in the expected cost, relative to one corner (0: no nominal scenario)",
+        ge=0,
+    )
+    robust_horizon_s: float = spec(
+        0.0,
+        unit="s",
+        doc="moves starting within this time are shared by every scenario (always at least the first)",
+        ge=0,
+    )
 
     def check(self, recipe: Recipe, source: str) -> None:
+        self._check_robust(recipe, source)
         Ts = recipe.control_period_s
         longest = max(recipe.model.Td_T, recipe.model.Td_F)
         if self.horizon_s < longest + 10 * Ts:
             raise ConfigError(
                 source,
-                "[controller.mpc] horizon_s",
+                f"[controller.{self.section}] horizon_s",
                 f"{self.horizon_s} s leaves too little beyond the longer delay ({longest} s); "
                 f"give at least {longest + 10 * Ts:.2f} s",
             )
@@ -157,30 +190,80 @@ class MPCParams:
         if steps > MAX_HORIZON_PERIODS:
             raise ConfigError(
                 source,
-                "[controller.mpc] horizon_s",
+                f"[controller.{self.section}] horizon_s",
                 f"{self.horizon_s:g} s is {steps} control periods at [cell] control_rate_hz = "
                 f"{recipe.cell.control_rate_hz:g}; allowed: at most {MAX_HORIZON_PERIODS} periods "
                 f"({MAX_HORIZON_PERIODS * Ts:g} s)",
             )
         if self.move_blocks > steps:
-            raise ConfigError(source, "[controller.mpc] move_blocks", f"at most the horizon's {steps} periods")
+            raise ConfigError(
+                source, f"[controller.{self.section}] move_blocks", f"at most the horizon's {steps} periods"
+            )
         op = recipe.operating_point
         if self.T_ceiling_degC <= op.T_degC:
             raise ConfigError(
                 source,
-                "[controller.mpc] T_ceiling_degC",
+                f"[controller.{self.section}] T_ceiling_degC",
                 f"must lie above the operating point ({op.T_degC} degC)",
             )
         if self.F_ceiling_N <= op.F_N:
             raise ConfigError(
                 source,
-                "[controller.mpc] F_ceiling_N",
+                f"[controller.{self.section}] F_ceiling_N",
                 f"must lie above the operating point ({op.F_N} N)",
             )
+
+    def _check_robust(self, recipe: Recipe, source: str) -> None:
+        from fswmpc.recipe.uncertainty import MODEL_KEYS
+
+        where = f"[controller.{self.section}]"
+        for i, key in enumerate(self.robust_keys):
+            if key not in MODEL_KEYS:
+                raise ConfigError(
+                    source,
+                    f"{where} robust_keys[{i}]",
+                    f"{key!r} is not a [model] key; allowed: {', '.join(MODEL_KEYS)}",
+                )
+        if len(set(self.robust_keys)) != len(self.robust_keys):
+            raise ConfigError(source, f"{where} robust_keys", "a key is listed twice")
+        if len(self.robust_keys) > MAX_ROBUST_KEYS:
+            raise ConfigError(
+                source,
+                f"{where} robust_keys",
+                f"{len(self.robust_keys)} keys make {2 ** len(self.robust_keys)} scenarios; "
+                f"allowed: at most {MAX_ROBUST_KEYS} keys ({2**MAX_ROBUST_KEYS} scenarios)",
+            )
+        if self.robust != "off" and self.formulation != "condensed":
+            raise ConfigError(
+                source,
+                f"{where} formulation",
+                f"{self.formulation!r} with robust = {self.robust!r}: the multi-stage MPC is condensed only; "
+                "give formulation = 'condensed'",
+            )
+        if self.robust_horizon_s > self.horizon_s:
+            raise ConfigError(
+                source,
+                f"{where} robust_horizon_s",
+                f"{self.robust_horizon_s:g} s exceeds horizon_s ({self.horizon_s:g} s); allowed: 0 .. horizon_s",
+            )
+
+
+@dataclass(frozen=True)
+class RobustMPCParams(MPCParams):
+    """The multi-stage MPC (``fswmpc.controllers.mpc``): the MPC's settings, robust by default."""
+
+    section: ClassVar[str] = "mpc_robust"
+
+    robust: str = spec(
+        "multistage",
+        doc="'multistage': predict for the [uncertainty] corners over robust_keys too (scenario tree)",
+        choices=ROBUST_CHOICES,
+    )
 
 
 CONTROLLER_PARAMS: dict[str, type] = {
     "integral": IntegralParams,
     "smith": SmithParams,
     "mpc": MPCParams,
+    "mpc_robust": RobustMPCParams,
 }

@@ -96,14 +96,20 @@ def _integral_matrix(recipe: Recipe, name: str, plant: ModelParams, loops: tuple
     return Acl
 
 
-def _mpc_matrix(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool]) -> np.ndarray:
-    """Plant + Kalman filter + the MPC's unconstrained law (the QP's first move, linear in its parameters)."""
-    from fswmpc.controllers.mpc import build_observer_gain, build_qp
+def _mpc_matrix(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool], name: str = "mpc") -> np.ndarray:
+    """Plant + Kalman filter(s) + the MPC's unconstrained law (the QP's first move, linear in its parameters).
+
+    The multi-stage MPC (``mpc_robust``, or ``robust = "multistage"``) has one filter per scenario,
+    each driven by the measured outputs and the command sent: all of them are states of the loop.
+    """
+    from fswmpc.controllers.mpc import build_qp, scenario_set
+    from fswmpc.controllers.mpc.scenarios import scenario_observer_gains
 
     Ts = recipe.control_period_s
-    prm = recipe.controller("mpc")
-    qp = build_qp(recipe.model, prm, recipe.limits, Ts, *loops)
-    aug, K = build_observer_gain(recipe.model, prm, Ts)
+    prm = recipe.controller(name)
+    sc = scenario_set(recipe, prm)
+    qp = build_qp(recipe.model, prm, recipe.limits, Ts, *loops, sc if len(sc) > 1 else None)
+    gains = scenario_observer_gains(sc.plants, prm, Ts)
     P = qp.P.toarray()
     P = P + np.triu(P, 1).T
     Mq = qp.M[: qp.n] if isinstance(qp.M, np.ndarray) else qp.M[: qp.n].toarray()
@@ -115,17 +121,27 @@ def _mpc_matrix(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool]) ->
             Fx[ch] = G[qp.first[ch]][lay.xa] * qp.scale[ch]
             Fu[ch] = G[qp.first[ch]][lay.u_prev] * qp.scale[ch]
     pm = _discrete(plant, Ts)
-    npl, na = pm.nx, aug.nx
-    Xp, Xh = K @ pm.C, np.eye(na) - K @ aug.C  # corrected estimate = Xp x_plant + Xh x_prior
-    Up, Uh, Uu = Fx @ Xp, Fx @ Xh, np.eye(2) + Fu  # command = Up x + Uh xh + Uu u_prev
-    N = npl + na + 2
+    npl, na, S = pm.nx, gains[0][0].nx, len(gains)
+    N = npl + S * na + 2
+    ip, iu = slice(0, npl), slice(npl + S * na, N)
+    ih = [slice(npl + s * na, npl + (s + 1) * na) for s in range(S)]
+    # corrected estimate s = Xp_s x_plant + Xh_s x_prior_s; command = Up x + sum Uh_s xh_s + Uu u_prev
+    Xp = [K @ pm.C for _, K in gains]
+    Xh = [np.eye(na) - K @ aug.C for aug, K in gains]
+    Fs = [Fx[:, lay.xa_of(s)] for s in range(S)]
+    Up = sum(F @ X for F, X in zip(Fs, Xp, strict=True))
+    Uh = [F @ X for F, X in zip(Fs, Xh, strict=True)]
+    Uu = np.eye(2) + Fu
     A = np.zeros((N, N))
-    ip, ih, iu = slice(0, npl), slice(npl, npl + na), slice(npl + na, N)
-    A[ip, ip], A[ip, ih], A[ip, iu] = pm.A + pm.B @ Up, pm.B @ Uh, pm.B @ Uu
-    A[ih, ip] = aug.A @ Xp + aug.B @ Up
-    A[ih, ih] = aug.A @ Xh + aug.B @ Uh
-    A[ih, iu] = aug.B @ Uu
-    A[iu, ip], A[iu, ih], A[iu, iu] = Up, Uh, Uu
+    A[ip, ip], A[ip, iu] = pm.A + pm.B @ Up, pm.B @ Uu
+    A[iu, ip], A[iu, iu] = Up, Uu
+    for s, (aug, _) in enumerate(gains):
+        A[ip, ih[s]] = pm.B @ Uh[s]
+        A[iu, ih[s]] = Uh[s]
+        A[ih[s], ip] = aug.A @ Xp[s] + aug.B @ Up
+        A[ih[s], iu] = aug.B @ Uu
+        for r in range(S):
+            A[ih[s], ih[r]] = aug.B @ Uh[r] + (aug.A @ Xh[s] if r == s else 0.0)
     return A
 
 
@@ -137,8 +153,8 @@ def closed_loop_eigenvalues(
         return np.zeros(0)
     if controller in ("integral", "smith"):
         A = _integral_matrix(recipe, controller, plant, loops)
-    elif controller == "mpc":
-        A = _mpc_matrix(recipe, plant, loops)
+    elif controller in ("mpc", "mpc_robust"):
+        A = _mpc_matrix(recipe, plant, loops, controller)
     else:
         raise KeyError(f"no linear law for controller {controller!r}")
     ev = np.linalg.eigvals(A)

@@ -9,7 +9,7 @@ import numpy as np
 from fswmpc.robustness.summary import ControllerSummary
 from fswmpc.robustness.sweep import SweepResult
 
-COLOURS = {"integral": "tab:blue", "smith": "tab:orange", "mpc": "tab:green"}
+COLOURS = {"integral": "tab:blue", "smith": "tab:orange", "mpc": "tab:green", "mpc_robust": "tab:purple"}
 
 
 def plot_sweep(result: SweepResult, summaries: list[ControllerSummary], path: str | Path) -> None:

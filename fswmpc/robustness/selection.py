@@ -20,7 +20,8 @@ from fswmpc.recipe import Recipe, recipe_from_dict
 from fswmpc.robustness.summary import ControllerSummary, ranking, summarize
 from fswmpc.robustness.sweep import SweepResult, SweepSpec
 
-CONTROLLERS = ("integral", "smith", "mpc")
+#: ``mpc_robust`` (the multi-stage MPC) runs with its own section as written: no tuning search of its own.
+CONTROLLERS = ("integral", "smith", "mpc", "mpc_robust")
 
 
 @dataclass

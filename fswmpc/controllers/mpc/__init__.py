@@ -1,0 +1,103 @@
+"""Delay-aware model-predictive control of temperature and force (CasADi + OSQP).
+
+Prediction model: the recipe's coupled model at the control period
+(:func:`fswmpc.models.discrete.discretize`, Table 1's whole-cell delays as
+delay-line states: 17 states at 0.05 s), augmented with drifting input
+disturbances and estimated by a stationary Kalman filter
+(:mod:`fswmpc.controllers.observer`). Because the delays are states, the
+optimiser knows that a command only shows up 0.3-0.4 s later, and because
+the set-point schedules are known ahead (``Plan.T_ref``/``F_ref``), it moves
+early enough for the measurement to meet the future set-point on time.
+
+The problem solved every period. Outputs are predicted ``horizon_s`` ahead
+(Ny = 40 samples); the commands are free over the samples a command can
+still show in (Ny minus the longer delay), as per-period moves du = S v,
+constant within blocks of growing length (``move_blocks``), with S = rate
+limit x Ts so that the hard rate limits are the unit box |v| <= 1:
+
+    min  sum_j wT ((T_j - T*_j)/T_sc)^2 + wF ((F_j - F*_j)/F_sc)^2
+         + sum_j w_rpm ((dw_j - dw_ref_j)/(rpm_rate Ts))^2 + w_z ((dz_j - dz_ref_j)/(z_rate Ts))^2
+         + w_slack (s_T^2 + s_F^2)
+    s.t. |v_j| <= 1                                      (hard rate limits)
+         u_min <= u_prev + sum_i<=j du_i <= u_max         (hard bounds, at block ends)
+         T_j <= T_ceil + T_sc s_T,  F_j <= F_ceil + F_sc s_F,  s >= 0   (soft ceilings)
+
+The reference moves du_ref are what a static inverse of the model would do
+to follow the previewed set-points (spread over ``ref_smoothing_s``), plus
+-Ts x the estimated disturbance slopes, plus the moves of the recipe's
+``[feedforward]`` over the horizon. Following the preview and ramps is
+therefore almost free (no lag on fig21, no lasting error after a ramp), and
+the move weights damp only feedback corrections: that is what keeps the loop
+stable for plants +-30 % in gain, +-25 % in delay, +-30 % in natural
+frequency (``benchmarks/mismatch_sweep.py``). The previewed set-points are
+clamped to the ceilings, so the optimiser never aims where the slack must
+pay; ceiling rows nothing can change any more (inside the delay) are left
+out. An open loop's command is a parameter of the problem (its program,
+bounded and rate limited); its output has neither weight nor ceiling.
+
+Feedforward (``Plan.feedforward``, offsets by position along the seam) is a
+known future input: its values at the positions the tool will reach over
+the horizon are parameters. The commands the QP chooses are the whole
+commands sent; the model is driven by them less the feedforward (it
+compensates a disturbance the model does not have, and the observer keeps
+estimating only what the feedforward leaves), and following the
+feedforward's moves is free. So the optimiser starts a feedforward move
+early where the rate limits or bounds would otherwise delay it.
+
+CasADi writes the problem once, symbolically, and yields the constant
+Hessian and constraint matrix and the affine maps from the parameters
+(estimate, last command, preview, programs, bounds) to the vectors q, l, u.
+OSQP is set up once per weld; each step only evaluates those maps (numpy)
+and calls ``update(q=, l=, u=)`` and a warm-started ``solve``. Condensed
+(moves only) and sparse (moves, commands and states) forms are both
+available and solve the same problem; the condensed one is the default: on
+this problem it needs ~20 OSQP iterations of a few microseconds, the sparse
+one thousands of ten times dearer ones (``benchmarks/mpc_step_time.py``).
+
+Safe answer: if OSQP does not return "solved" (iteration or time limit,
+numerical trouble) or the step overruns ``time_budget_ms`` (live only: a simulation
+has no wall-time limit, ``Controller.wall_time_limits``), the step falls
+back to the paper's integral law, which is kept aligned with the applied
+commands every step so the switch is bumpless; the step is reported with
+status "fallback" and the solver's status. Commands always pass the
+recipe's limiter, so bounds and rate limits hold exactly whatever the solver
+returned.
+
+Multi-stage (robust) MPC, ``robust = "multistage"`` (``[controller.mpc_robust]``,
+or ``[controller.mpc] robust``): the scenario-tree idea of do-mpc's robust MPC,
+written as one QP. Scenarios (:mod:`fswmpc.controllers.mpc.scenarios`): the
+corners of the recipe's ``[uncertainty]`` over ``robust_keys`` (2^n plants) and
+the nominal ``[model]``, all in one state layout sized for the longest delays,
+each with its own Kalman filter. Every scenario predicts its outputs from its own
+estimate; the move blocks that start within ``robust_horizon_s`` (at least the
+first, the one that is sent) are shared by all, the later ones are each
+scenario's own (it may still react to what it will see: the tree's branches).
+The cost is the expected one, sum_s w_s J_s, with w_s = ``robust_nominal_weight``
+for the nominal and 1 for each corner, normalised; the worst case max_s J_s of
+quadratic costs is a second-order-cone problem, not a QP, and OSQP cannot solve
+it. Bounds and rate limits hold for every scenario's moves; every scenario has
+its own ceiling slacks at the full ``weight_slack``, so a ceiling is as firm on
+each scenario plant as on the nominal. The QP grows linearly with the scenario
+count: ``benchmarks/mpc_step_time.py --scenarios 1,4,8,16`` measures it,
+``benchmarks/dompc_compare.py`` solves the same problem with do-mpc (IPOPT) and
+``studies/robust_mpc_corners.py`` checks it against the paper's controller on
+every corner plant.
+"""
+
+from fswmpc.controllers.mpc.controller import SOLVED, MPCController, RobustMPCController, build_observer_gain
+from fswmpc.controllers.mpc.qp import ParamLayout, QPData, build_qp, move_block_lengths, reach_table
+from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_set
+
+__all__ = [
+    "SOLVED",
+    "MPCController",
+    "ParamLayout",
+    "QPData",
+    "RobustMPCController",
+    "ScenarioSet",
+    "build_observer_gain",
+    "build_qp",
+    "move_block_lengths",
+    "reach_table",
+    "scenario_set",
+]

@@ -1,0 +1,328 @@
+"""The MPC controller: observer(s), preview, OSQP set up once per weld, warm-started steps, fallback."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import osqp
+
+from fswmpc.controllers.base import Controller, StepResult
+from fswmpc.controllers.integral import DecoupledIntegral
+from fswmpc.controllers.mpc.qp import QPData, build_qp
+from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_observer_gains, scenario_set
+from fswmpc.controllers.observer import AugmentedModel, DisturbanceObserver
+from fswmpc.limits import LimitFlags
+from fswmpc.measurement import Measurement
+from fswmpc.recipe import ModelParams, MPCParams, Recipe
+from fswmpc.signals import Profile
+
+#: OSQP status that counts as a usable answer.
+SOLVED = "solved"
+
+
+def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tuple[AugmentedModel, np.ndarray]:
+    """Augmented model and stationary Kalman gain (solved once per model and tuning)."""
+    return scenario_observer_gains((model,), params, Ts)[0]
+
+
+class _Preview:
+    """A profile sampled on the control grid, evaluated in chunks (no per-step Profile calls)."""
+
+    CHUNK = 400
+
+    def __init__(
+        self,
+        profile: Profile,
+        t0: float,
+        Ts: float,
+        length: int,
+        offset: float = 0.0,
+        ceiling: float = np.inf,
+    ):
+        self.profile = profile
+        self.t0 = t0
+        self.Ts = Ts
+        self.length = length
+        self.offset = offset
+        self.ceiling = ceiling
+        self.base = 0
+        self.values = np.empty(0)
+        self._fill(0)
+
+    def _fill(self, k: int) -> None:
+        self.base = k
+        t = self.t0 + self.Ts * np.arange(k, k + self.CHUNK + self.length)
+        self.values = np.minimum(self.profile(t), self.ceiling) - self.offset
+
+    def window(self, k: int) -> np.ndarray:
+        """Values at grid indices k .. k+length-1."""
+        i = k - self.base
+        if i < 0 or i + self.length > len(self.values):
+            self._fill(k)
+            i = 0
+        return self.values[i : i + self.length]
+
+
+class MPCController(Controller):
+    """Delay-aware MPC with disturbance observer and reference preview, ``[controller.mpc]``.
+
+    With ``robust = "multistage"`` it is the multi-stage MPC over the recipe's
+    ``[uncertainty]`` (one observer and one prediction per scenario, see the package docstring).
+    """
+
+    name = "mpc"
+
+    def __init__(self, recipe: Recipe, params: MPCParams | None = None):
+        super().__init__(recipe)
+        self.params = params or recipe.controller(self.name)
+        self.scenarios: ScenarioSet = scenario_set(recipe, self.params)
+        gains = scenario_observer_gains(self.scenarios.plants, self.params, self.Ts)
+        self.observers = [DisturbanceObserver(aug, K) for aug, K in gains]
+        self.aug = gains[0][0]
+        self.obs = self.observers[0]  # the first scenario's (the nominal's when it is one): reported
+        self.Ny = int(round(self.params.horizon_s / self.Ts))
+        self.fallback_law = DecoupledIntegral(recipe.controller("integral"), self.Ts)
+        # Derive the QPs of every loop configuration now (cached per process), so
+        # that start() -- when the weld is already running -- only sets OSQP up.
+        for loops in ((True, True), (True, False), (False, True)):
+            self._build(*loops)
+        self.qp: QPData | None = None
+        self.solver: osqp.OSQP | None = None
+        self.closed = (True, True)
+        self.u0 = np.zeros(2)  # (rpm, mm) at start: origin of the command deviations
+        self.y0 = np.zeros(2)  # (degC, N) at start: origin of the output deviations
+        self._y = np.zeros(2)
+        self._u = np.zeros(2)
+        self._cmd = np.zeros(2)
+        self._p = np.zeros(0)
+        self._vec = np.zeros(0)
+        self._traj = (np.zeros(0), np.zeros(0))
+        self._ff_ahead = np.arange(self.Ny) * self.Ts  # s ahead of now of each feedforward value
+        self._k = 0
+        self.t0 = 0.0
+        self.ceilings = np.zeros(2)  # (degC in the regulated channel, N)
+
+    def _build(self, temperature_loop: bool, force_loop: bool) -> QPData:
+        sc = self.scenarios if len(self.scenarios) > 1 else None
+        return build_qp(self.recipe.model, self.params, self.recipe.limits, self.Ts, temperature_loop, force_loop, sc)
+
+    # ------------------------------------------------------------------ start
+    def _start(self, t_s: float, meas: Measurement) -> None:
+        plan = self.plan
+        prm, L = self.params, self.recipe.limits
+        Ts, Ny = self.Ts, self.Ny
+        self.u0[:] = self.own_last  # origin of the model's input (commands less feedforward)
+        self.y0[:] = (plan.temperature(meas), meas.F_N)
+        self.t0 = t_s
+        self._k = 0
+        for obs in self.observers:
+            obs.reset()
+        self._predict_pending = False
+        self.fallback_law.start(*self.own_last)
+        self.closed = (plan.temperature_loop, plan.force_loop)
+        self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
+        self.hi_dev = np.array([L.rpm_max, L.z_max_mm]) - self.u0
+        self.step_max = np.array([L.rpm_rate, L.z_rate]) * Ts
+        # The ceiling is a probe temperature; the loop may regulate the shoulder
+        # (Plan.feedback), which moves with the probe at its own offset.
+        T_ceiling = prm.T_ceiling_degC + self.y0[0] - meas.T_probe_degC
+        self.ceilings = np.array([T_ceiling, prm.F_ceiling_N])
+        # set-points for the outputs y(k+1 .. k+Ny), never above the ceilings (the
+        # optimiser should not aim where the slack must pay); programs for u(k ..)
+        self.ref = (
+            _Preview(plan.T_ref, t_s + Ts, Ts, Ny, self.y0[0], T_ceiling),
+            _Preview(plan.F_ref, t_s + Ts, Ts, Ny, self.y0[1], prm.F_ceiling_N),
+        )
+        if not any(self.closed):
+            self.qp, self.solver = None, None
+            self.prog = tuple(
+                _Preview(pr, t_s, Ts, 1, u0) for pr, u0 in zip((plan.rpm_program, plan.z_program), self.u0, strict=True)
+            )
+            return
+        qp = self._build(*self.closed)
+        self.qp = qp
+        lay = qp.layout
+        self.prog = tuple(
+            _Preview(pr, t_s, Ts, lay.Nu, u0)
+            for pr, u0 in zip((plan.rpm_program, plan.z_program), self.u0, strict=True)
+        )
+        self._traj = (np.zeros(lay.Nu), np.zeros(lay.Nu))
+        self._p = np.zeros(lay.size)
+        self._p[lay.u_lo] = self.lo_dev
+        self._p[lay.u_hi] = self.hi_dev
+        self._p[lay.y_hi] = self.ceilings - self.y0
+        self._vec = np.zeros(len(qp.c))
+        self._n, self._m = qp.n, qp.m
+        self._fill_vectors(np.array(self.ff_last), self._fwd_preview(t_s, meas))
+        n, m = self._n, self._m
+        solver = osqp.OSQP()
+        solver.setup(
+            qp.P,
+            self._vec[:n].copy(),
+            qp.A,
+            self._vec[n : n + m].copy(),
+            self._vec[n + m :].copy(),
+            verbose=False,
+            eps_abs=prm.eps_abs,
+            eps_rel=prm.eps_rel,
+            max_iter=prm.max_iter,
+            polishing=False,
+            warm_starting=True,
+            adaptive_rho=True,
+            adaptive_rho_interval=25,
+            check_termination=5,
+            time_limit=prm.time_budget_ms * 1e-3 if self.wall_time_limits else 1e10,  # OSQP default: none
+        )
+        self.solver = solver
+
+    # ------------------------------------------------------------------ step
+    def _program(self, ch: int, u_prev: float) -> np.ndarray:
+        """An open loop's commands over the move horizon: its program, bounded and rate limited."""
+        target = self.prog[ch].window(self._k)
+        lo, hi, d = self.lo_dev[ch], self.hi_dev[ch], self.step_max[ch]
+        out = self._traj[ch]
+        u = u_prev
+        for j in range(len(target)):
+            u = min(max(min(max(target[j], lo), hi), u - d), u + d)
+            out[j] = u
+        return out
+
+    def _fwd_preview(self, t_s: float, meas: Measurement) -> tuple[np.ndarray, np.ndarray] | None:
+        """The feedforward (rpm, mm) at the positions of now .. Ny-1 periods ahead (None: no table)."""
+        plan = self.plan
+        if plan.feedforward is None:
+            return None
+        pos = plan.position(t_s, meas) + plan.travel_mm_s * self._ff_ahead
+        rpm, z = plan.feedforward.along(pos)
+        return (rpm if plan.temperature_loop else 0.0 * rpm), (z if plan.force_loop else 0.0 * z)
+
+    def _fill_vectors(self, u_prev: np.ndarray, fwd: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """[q; l; u] = M p + c for the current estimate, last command, preview, programs, feedforward."""
+        qp = self.qp
+        lay = qp.layout
+        p = self._p
+        k = self._k
+        for i, obs in enumerate(self.observers):
+            p[lay.xa_of(i)] = obs.x
+        p[lay.u_prev] = u_prev
+        if fwd is not None:
+            for ch in (0, 1):
+                sl = p[lay.fwd(ch)]
+                sl[0] = self.ff_last[ch]
+                sl[1:] = fwd[ch]
+        p[lay.r_T] = self.ref[0].window(k)
+        p[lay.r_F] = self.ref[1].window(k)
+        for ch in (0, 1):
+            if not self.closed[ch]:
+                p[lay.program(ch)] = self._program(ch, u_prev[ch])
+        vec = self._vec
+        vec[:] = qp.M @ p
+        vec += qp.c
+        n, m = self._n, self._m
+        vec[n + qp.l_inf] = -np.inf
+        vec[n + m + qp.u_inf] = np.inf
+
+    def _follow(self, rpm: float, z_mm: float) -> None:
+        self.fallback_law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)
+
+    def step(self, t_s: float, meas: Measurement) -> StepResult:
+        plan = self.plan
+        self._k = k = int(round((t_s - self.t0) / self.Ts))
+        y = self._y
+        y[0] = plan.temperature(meas) - self.y0[0]
+        y[1] = meas.F_N - self.y0[1]
+        valid = None if (meas.tc_ok and meas.force_ok) else np.array([meas.tc_ok, meas.force_ok])
+        u_prev = self._u
+        u_prev[0] = self.rpm_last - self.u0[0]
+        u_prev[1] = self.z_last - self.u0[1]
+        for obs in self.observers:
+            if self._predict_pending:  # the observer takes the last command applied (own, or followed)
+                obs.predict(u_prev - self.ff_last)  # less the feedforward, as the prediction model
+            obs.correct(y, valid)
+        xa = self.obs.x
+        fwd = self._fwd_preview(t_s, meas)
+        ff_now = (0.0, 0.0) if fwd is None else (float(fwd[0][0]), float(fwd[1][0]))
+        status = "ok"
+        solve_ms = iterations = solver_status = None
+        slack = (0.0, 0.0)
+        at_rate = [False, False]
+        cmd = self._cmd
+        if self.solver is None:  # both loops open: follow the programs
+            cmd[0] = self.prog[0].window(k)[0]
+            cmd[1] = self.prog[1].window(k)[0]
+        else:
+            qp = self.qp
+            t0 = time.perf_counter()
+            self._fill_vectors(u_prev, fwd)
+            n, m = self._n, self._m
+            vec = self._vec
+            self.solver.update(q=vec[:n], l=vec[n : n + m], u=vec[n + m :])
+            res = self.solver.solve(raise_error=False)
+            solve_ms = (time.perf_counter() - t0) * 1e3
+            info = res.info
+            iterations, solver_status = int(info.iter), str(info.status)
+            x = res.x
+            in_time = solve_ms <= self.params.time_budget_ms or not self.wall_time_limits
+            ok = solver_status == SOLVED and in_time and bool(np.all(np.isfinite(x)))
+            if ok:
+                for ch in (0, 1):
+                    i = qp.first[ch]
+                    if i is None:
+                        cmd[ch] = self._traj[ch][0]
+                        continue
+                    d = self.step_max[ch]
+                    du = qp.scale[ch] * x[i]
+                    at_rate[ch] = abs(du) >= d * (1.0 - 1e-6)
+                    cmd[ch] = u_prev[ch] + min(max(du, -d), d)
+                slack = (  # the largest over the scenarios
+                    float(x[qp.slack[:, 0]].max()) * self.params.T_scale_degC,
+                    float(x[qp.slack[:, 1]].max()) * self.params.F_scale_N,
+                )
+            else:
+                status = "fallback"
+        if status == "fallback":
+            law = self.fallback_law
+            e_T = plan.T_ref.value(t_s) - plan.temperature(meas)
+            e_F = plan.F_ref.value(t_s) - meas.F_N
+            law.integrate(e_T if plan.temperature_loop else None, e_F if plan.force_loop else None)
+            rpm, z = law.command(
+                None if plan.temperature_loop else self.u0[0] + self.prog[0].window(k)[0],
+                None if plan.force_loop else self.u0[1] + self.prog[1].window(k)[0],
+            )
+        else:  # the QP's command is the whole command: its own part is it less the feedforward
+            rpm, z = self.u0[0] + cmd[0] - ff_now[0], self.u0[1] + cmd[1] - ff_now[1]
+        rpm, z, flags = self._limit(rpm, z, ff_now)
+        self.fallback_law.track(*self.own_last, plan.temperature_loop, plan.force_loop)
+        self._predict_pending = True  # predicted at the next step, with what was applied
+        if at_rate[0] or at_rate[1]:
+            flags = LimitFlags(
+                flags.rpm_bound,
+                flags.rpm_rate or at_rate[0],
+                flags.z_bound,
+                flags.z_rate or at_rate[1],
+            )
+        if status == "ok" and flags.any:
+            status = "limited"
+        lvl, slp = self.aug.level.start, self.aug.slope.start
+        terms = {
+            "d_heat_rpm": float(xa[lvl]),
+            "d_surface_mm": float(xa[lvl + 1]),
+            "s_heat_rpm_s": float(xa[slp]),
+            "s_surface_mm_s": float(xa[slp + 1]),
+            "slack_T_degC": slack[0],
+            "slack_F_N": slack[1],
+        }
+        return self.with_feedforward(
+            StepResult(rpm, z, status, flags, terms, solve_ms, iterations, solver_status), ff_now
+        )
+
+
+class RobustMPCController(MPCController):
+    """The multi-stage MPC, ``[controller.mpc_robust]`` (``robust = "multistage"`` by default).
+
+    A controller of its own, so that ``compare``, ``robustness`` and ``select`` run it
+    beside the nominal MPC from one recipe, each with its own section.
+    """
+
+    name = "mpc_robust"

@@ -1,0 +1,367 @@
+"""QP of the MPC: written once with CasADi, its matrices and parameter maps extracted for OSQP."""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from fswmpc.controllers.mpc.scenarios import ScenarioSet, nominal_set, scenario_models
+from fswmpc.controllers.observer import AugmentedModel, augment_input_disturbances
+from fswmpc.models.discrete import discretize
+from fswmpc.recipe import Limits, ModelParams, MPCParams
+
+
+def move_block_lengths(steps: int, moves: int) -> tuple[int, ...]:
+    """Lengths of ``moves`` blocks covering ``steps`` periods, short first, growing later.
+
+    Within a block the move (rate) is constant, so every period still obeys
+    the rate limit. ``moves == 0`` or ``moves >= steps`` gives one move per period.
+    """
+    if moves <= 0 or moves >= steps:
+        return (1,) * steps
+    expo = math.log(steps) / math.log(moves) if moves > 1 else 1.0
+    ends = []
+    last = 0
+    for i in range(1, moves + 1):
+        e = int(round(steps * (i / moves) ** expo))
+        e = max(e, last + 1)
+        e = min(e, steps - (moves - i))
+        ends.append(e)
+        last = e
+    ends[-1] = steps
+    return tuple(b - a for a, b in zip([0, *ends[:-1]], ends, strict=True))
+
+
+@dataclass(frozen=True)
+class ParamLayout:
+    """Where each group sits in the parameter vector p of the QP maps.
+
+    p = [x_a (estimates: one per scenario, each of nxa / scenarios states), u_prev (2),
+    T* (Ny), F* (Ny), w program (Nu), z program (Nu), u_lo (2), u_hi (2), y_hi (2),
+    w feedforward (Ny + 1), z feedforward (Ny + 1)], all deviations from the values at
+    start; a feedforward's first value is the one inside u_prev.
+    """
+
+    nxa: int
+    Ny: int
+    Nu: int
+    scenarios: int = 1
+
+    def _at(self, i: int, n: int) -> slice:
+        return slice(i, i + n)
+
+    def xa_of(self, s: int) -> slice:
+        """The estimate of scenario ``s``."""
+        n = self.nxa // self.scenarios
+        return self._at(s * n, n)
+
+    @property
+    def xa(self) -> slice:
+        return self._at(0, self.nxa)
+
+    @property
+    def u_prev(self) -> slice:
+        return self._at(self.nxa, 2)
+
+    @property
+    def r_T(self) -> slice:
+        return self._at(self.nxa + 2, self.Ny)
+
+    @property
+    def r_F(self) -> slice:
+        return self._at(self.nxa + 2 + self.Ny, self.Ny)
+
+    def program(self, ch: int) -> slice:
+        return self._at(self.nxa + 2 + 2 * self.Ny + ch * self.Nu, self.Nu)
+
+    @property
+    def u_lo(self) -> slice:
+        return self._at(self.nxa + 2 + 2 * self.Ny + 2 * self.Nu, 2)
+
+    @property
+    def u_hi(self) -> slice:
+        return self._at(self.nxa + 4 + 2 * self.Ny + 2 * self.Nu, 2)
+
+    @property
+    def y_hi(self) -> slice:
+        return self._at(self.nxa + 6 + 2 * self.Ny + 2 * self.Nu, 2)
+
+    def fwd(self, ch: int) -> slice:
+        return self._at(self.nxa + 8 + 2 * self.Ny + 2 * self.Nu + ch * (self.Ny + 1), self.Ny + 1)
+
+    @property
+    def size(self) -> int:
+        return self.nxa + 10 + 4 * self.Ny + 2 * self.Nu
+
+
+@dataclass(frozen=True)
+class QPData:
+    """A QP in OSQP form whose vectors are affine in the parameters: [q; l; u] = M p + c."""
+
+    P: sp.csc_matrix  # upper triangle
+    A: sp.csc_matrix
+    M: np.ndarray | sp.csr_matrix
+    c: np.ndarray
+    l_inf: np.ndarray  # rows of l that are -inf
+    u_inf: np.ndarray  # rows of u that are +inf
+    first: tuple[int | None, int | None]  # index of the first move (w, z) if that loop is closed
+    slack: np.ndarray  # indices of (s_T, s_F), one row per scenario
+    blocks: tuple[int, ...]
+    layout: ParamLayout
+    scale: np.ndarray  # (rpm, mm) per unit move (= the rate limit over one period)
+    formulation: str
+    kinds: tuple[str, ...]  # what each constraint row is: rate0/1, bound0/1, ceil<o>:<j>:<s>, slack, eq
+    scenarios: ScenarioSet
+    shared_blocks: int  # move blocks every scenario shares (the robust horizon)
+
+    @property
+    def n(self) -> int:
+        return self.P.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.A.shape[0]
+
+
+def _dm(a: np.ndarray) -> ca.DM:
+    return ca.DM(sp.csc_matrix(a))
+
+
+def _to_scipy(d: ca.DM) -> sp.csc_matrix:
+    d = ca.DM(d)
+    rows, cols = d.sparsity().get_triplet()
+    return sp.csc_matrix((np.asarray(d.nonzeros(), float), (rows, cols)), shape=d.shape)
+
+
+def reach_table(aug: AugmentedModel, steps: int) -> np.ndarray:
+    """reach[ch, out, j]: does command ``ch`` sent now change output ``out`` j+1 samples ahead?
+
+    Output j+1 samples ahead sees the command u(k) iff C A^i B != 0 for some
+    i <= j; the leading False entries are the delay.
+    """
+    nu, ny = aug.B.shape[1], aug.C.shape[0]
+    reach = np.zeros((nu, ny, steps), bool)
+    AiB = aug.B.copy()
+    tol = 1e-12 * max(1.0, float(np.abs(aug.C).max()))
+    for i in range(steps):
+        hit = (np.abs(aug.C @ AiB) > tol).T  # (nu, ny)
+        reach[:, :, i] = hit | (reach[:, :, i - 1] if i else False)
+        AiB = aug.A @ AiB
+    return reach
+
+
+def shared_block_count(blocks: tuple[int, ...], robust_horizon_s: float, Ts: float) -> int:
+    """Move blocks that start within ``robust_horizon_s``: shared by every scenario (at least the first)."""
+    starts = np.cumsum((0, *blocks[:-1])) * Ts
+    return max(1, int(np.count_nonzero(starts < robust_horizon_s - 1e-9)))
+
+
+@functools.lru_cache(maxsize=16)
+def build_qp(
+    model: ModelParams,
+    params: MPCParams,
+    limits: Limits,
+    Ts: float,
+    temperature_loop: bool,
+    force_loop: bool,
+    scenarios: ScenarioSet | None = None,
+) -> QPData:
+    """Write the MPC problem with CasADi and extract its matrices and parameter maps (once).
+
+    Outputs are predicted over ``horizon_s`` (Ny samples); commands are free
+    over the first Ny - (longest delay of ``model``) samples, since a later command can no
+    longer be seen inside the horizon, and continue at the disturbance-following
+    rate after that. The decision variables are the moves (per-period command
+    changes), constant within a move block, in units of the rate limit over
+    one period, so the hard rate limits are unit boxes. (Commands at block
+    ends as variables condition the Hessian better, but a rate limit active
+    over many periods then becomes a chain of difference constraints that
+    OSQP resolves slowly.) An open loop's command is a parameter: its
+    rate-limited program.
+
+    With ``scenarios`` (multi-stage), the outputs are predicted for every scenario
+    plant from its own estimate; the move blocks inside ``robust_horizon_s`` are
+    shared, the later ones are each scenario's own; the cost is the scenarios'
+    weighted sum (the expected cost); bounds and rate limits hold for every
+    scenario's moves and every scenario has its own ceiling slacks, penalised
+    at the full ``weight_slack`` whatever the scenario's weight.
+    """
+    if not (temperature_loop or force_loop):
+        raise ValueError("no closed loop: nothing to optimise")
+    sc = scenarios if scenarios is not None else nominal_set(model)
+    augs = scenario_models(sc.plants, Ts)
+    S, nxs = len(augs), augs[0].nx
+    Ny = int(round(params.horizon_s / Ts))
+    reaches = [reach_table(a, Ny) for a in augs]
+    for reach in reaches:
+        if not reach.any(axis=0)[:, -1].all():
+            raise ValueError(f"a horizon of {Ny} samples does not reach beyond the delays")
+    seen_nom = reach_table(augment_input_disturbances(discretize(model, Ts)), Ny).any(axis=0)
+    dead = int(max(np.argmax(seen_nom[o]) for o in range(seen_nom.shape[0])))
+    Nu = Ny - dead
+    blocks = move_block_lengths(Nu, params.move_blocks)
+    nb = len(blocks)
+    n_sh = nb if S == 1 else min(nb, shared_block_count(blocks, params.robust_horizon_s, Ts))
+    sparse = params.formulation == "sparse"
+    if sparse and S > 1:
+        raise ValueError("the multi-stage MPC is written in the condensed form only")
+    lay = ParamLayout(S * nxs, Ny, Nu, S)
+    scale = np.array([limits.rpm_rate * Ts, limits.z_rate * Ts])
+    closed = (temperature_loop, force_loop)
+    w_out = (params.weight_T if temperature_loop else 0.0, params.weight_F if force_loop else 0.0)
+    w_move = (params.weight_move_rpm, params.weight_move_z)
+    y_sc = (params.T_scale_degC, params.F_scale_N)
+
+    p = ca.SX.sym("p", lay.size)
+    u_prev = p[lay.u_prev]
+    refs = (p[lay.r_T], p[lay.r_F])
+    u_lo, u_hi, y_hi = p[lay.u_lo], p[lay.u_hi], p[lay.y_hi]
+    fwd = [p[lay.fwd(ch)] for ch in (0, 1)]  # feedforward at the last command, then now .. Ny-1
+    slacks = [ca.SX.sym(f"s{i}", 2) for i in range(S)]
+    shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
+    own = [
+        [ca.SX.sym(f"v{ch}_{i}", nb - n_sh) if closed[ch] and nb > n_sh else None for ch in (0, 1)] for i in range(S)
+    ]
+    rows: list[tuple[ca.SX, ca.SX | None, ca.SX | None, str]] = []  # (g, lo, hi, kind)
+    J = 0
+    h = int(round(params.ref_smoothing_s / (2 * Ts)))
+    du_fwd = [ca.vertcat(fwd[0][j + 1] - fwd[0][j], fwd[1][j + 1] - fwd[1][j]) for j in range(Ny)]
+    extra: list[ca.SX] = []
+    for i, (aug, reach, wgt) in enumerate(zip(augs, reaches, sc.weights, strict=True)):
+        xa0 = p[lay.xa_of(i)]
+        ff = -Ts * xa0[aug.slope.start : aug.slope.stop]  # moves that follow the disturbance ramp
+        seen = reach.any(axis=0)  # (out, j) reached by some command
+        A, B, C = _dm(aug.A), _dm(aug.B), _dm(aug.C)
+        s = slacks[i]
+        # Reference moves: what a static inverse of the model would do to follow the
+        # previewed set-points (each aligned with its output's delay) and the estimated
+        # disturbance drift. Moves are penalised relative to these, so following the
+        # preview costs little while feedback corrections are damped by the move
+        # weights: robustness to model mismatch without giving up tracking.
+        nxp = aug.nx_plant
+        G0 = aug.C[:, :nxp] @ np.linalg.solve(np.eye(nxp) - aug.A[:nxp, :nxp], aug.B[:nxp])
+        lag = [int(np.argmax(seen[o])) for o in (0, 1)]
+
+        def u_ref(j: int, G0=G0, lag=lag) -> ca.SX:
+            """Commands that hold the set-points reached j samples after now, statically."""
+            r = [refs[o][min(max(j + lag[o], 0), Ny - 1)] for o in (0, 1)]
+            other = [p[lay.program(ch)][min(max(j, 0), Nu - 1)] if j >= 0 else u_prev[ch] for ch in (0, 1)]
+            if closed[0] and closed[1]:
+                return ca.mtimes(ca.DM(np.linalg.inv(G0)), ca.vertcat(*r))
+            if closed[0]:
+                return ca.vertcat((r[0] - G0[0, 1] * other[1]) / G0[0, 0], 0)
+            return ca.vertcat(0, (r[1] - G0[1, 0] * other[0]) / G0[1, 1])
+
+        # Spread over a centred window, so a set-point step asks for a ramp, not a jump.
+        du_ref = [(u_ref(j + h) - u_ref(j - h - 1)) / (2 * h + 1) + ff + du_fwd[j] for j in range(Nu)]
+        # command trajectories u_c(j), j = 0..Ny-1, as expressions
+        traj: list[list[ca.SX]] = [[], []]
+        for ch in (0, 1):
+            if not closed[ch]:
+                prog = p[lay.program(ch)]
+                traj[ch] = [prog[min(j, Nu - 1)] for j in range(Ny)]
+                continue
+            prev = u_prev[ch]
+            for b, L in enumerate(blocks):
+                v = shared[ch][b] if b < n_sh else own[i][ch][b - n_sh]
+                du = scale[ch] * v
+                end = prev + L * du
+                if b >= n_sh or i == 0:  # a shared block's rows once
+                    rows.append((v, ca.SX(-1.0), ca.SX(1.0), f"rate{ch}"))
+                    rows.append((end, u_lo[ch], u_hi[ch], f"bound{ch}"))  # at block ends: linear in between
+                for step in range(L):
+                    traj[ch].append(prev + (step + 1) * du)
+                    J += wgt * w_move[ch] * ((du - du_ref[len(traj[ch]) - 1][ch]) / scale[ch]) ** 2
+                prev = end
+            for k in range(Ny - Nu):
+                traj[ch].append(prev + (k + 1) * ff[ch] + fwd[ch][Nu + k + 1] - fwd[ch][Nu])
+
+        if sparse:
+            U = ca.SX.sym("U", 2, Ny)
+            X = ca.SX.sym("X", aug.nx, Ny)
+            extra = [ca.vec(U), ca.vec(X)]
+        x = xa0
+        for j in range(Ny):
+            u = ca.vertcat(traj[0][j] - fwd[0][j + 1], traj[1][j] - fwd[1][j + 1])  # the model's input
+            if sparse:
+                rows.append((U[:, j] - u, ca.SX.zeros(2), ca.SX.zeros(2), "eq"))
+                zeros = ca.SX.zeros(aug.nx)
+                rows.append((X[:, j] - ca.mtimes(A, x) - ca.mtimes(B, U[:, j]), zeros, zeros, "eq"))
+                x = X[:, j]
+            else:
+                x = ca.mtimes(A, x) + ca.mtimes(B, u)
+            y = ca.mtimes(C, x)
+            for o in (0, 1):
+                J += wgt * w_out[o] * ((y[o] - refs[o][j]) / y_sc[o]) ** 2
+                if closed[o]:  # rows no free command can change are dropped below
+                    rows.append((y[o] - y_sc[o] * s[o] - y_hi[o], None, ca.SX(0.0), f"ceil{o}:{j}:{i}"))
+        J += params.weight_slack * ca.sumsqr(s)
+        rows.append((s, ca.SX.zeros(2), None, "slack"))
+
+    free = [v for v in shared if v is not None] + [v for vs in own for v in vs if v is not None]
+    w = ca.vertcat(*free, *slacks, *extra)
+    g = ca.vertcat(*[r[0] for r in rows])
+    kinds: list[str] = []
+    lo_parts, hi_parts, lo_inf, hi_inf = [], [], [], []
+    for gi, lo, hi, kind in rows:
+        k = gi.numel()
+        kinds += [kind] * k
+        lo_parts.append(ca.SX.zeros(k) if lo is None else (lo * ca.SX.ones(k) if lo.numel() == 1 else lo))
+        hi_parts.append(ca.SX.zeros(k) if hi is None else (hi * ca.SX.ones(k) if hi.numel() == 1 else hi))
+        lo_inf += [lo is None] * k
+        hi_inf += [hi is None] * k
+    lo_e, hi_e = ca.vertcat(*lo_parts), ca.vertcat(*hi_parts)
+
+    # Extraction: J is quadratic in w, g affine in w, everything affine in p.
+    H, grad = ca.hessian(J, w)
+    w0 = ca.DM.zeros(w.numel())
+    q_e = ca.substitute(grad, w, w0)
+    g0 = ca.substitute(g, w, w0)
+    Ag = ca.jacobian(g, w)
+    vec = ca.vertcat(q_e, lo_e - g0, hi_e - g0)
+    f = ca.Function("mpc_qp", [p], [H, Ag, ca.jacobian(vec, p), vec])
+    H_v, A_v, M_v, c_v = f(ca.DM.zeros(lay.size))
+    P = sp.triu(_to_scipy(H_v), format="csc")
+    Amat = _to_scipy(A_v).tocsr()
+    Mmat = _to_scipy(M_v).toarray()
+    cvec = np.asarray(c_v, float).ravel()
+
+    # Ceiling rows that no free command can change (inside the delay) are
+    # dropped: they would only inflate the slack with violations nobody can
+    # prevent. A ceiling acts only through its own loop: a temperature ceiling
+    # enforced with z* alone (force-only weld) fights the force loop and, on a
+    # plant off the model, drives it into oscillation (benchmarks/mismatch_sweep.py).
+    keep = np.ones(len(kinds), bool)
+    for r, kind in enumerate(kinds):
+        if kind.startswith("ceil"):
+            o, j, i = (int(t) for t in kind[4:].split(":"))
+            keep[r] = any(closed[ch] and reaches[i][ch, o, j] for ch in (0, 1))
+    m_all, nw = len(kinds), w.numel()
+    Amat = Amat[keep]
+    sel = np.concatenate([np.arange(nw), nw + np.flatnonzero(keep), nw + m_all + np.flatnonzero(keep)])
+    Mmat, cvec = Mmat[sel], cvec[sel]
+    density = np.count_nonzero(Mmat) / Mmat.size
+    n_free = sum(v.numel() for v in free)
+    first = (0 if closed[0] else None, (n_sh if closed[0] else 0) if closed[1] else None)
+    return QPData(
+        P=P,
+        A=sp.csc_matrix(Amat),
+        M=Mmat if density > 0.25 else sp.csr_matrix(Mmat),
+        c=cvec,
+        l_inf=np.flatnonzero(np.array(lo_inf)[keep]),
+        u_inf=np.flatnonzero(np.array(hi_inf)[keep]),
+        first=first,
+        slack=n_free + np.arange(2 * S).reshape(S, 2),
+        blocks=blocks,
+        layout=lay,
+        scale=scale,
+        formulation=params.formulation,
+        kinds=tuple(k for k, kept in zip(kinds, keep, strict=True) if kept),
+        scenarios=sc,
+        shared_blocks=n_sh,
+    )
