@@ -13,18 +13,23 @@ exceeded a rate limit before it was clipped (relative to the limit), which
 shows that the tolerance keeps the rate limits exact.
 
 Variants (``--formulation``, ``--move-blocks``) measure the alternatives the
-defaults were chosen from. Other processes on the machine distort timings:
-the 1-minute load average is printed, and ``--repeat`` runs each variant
+defaults were chosen from. ``--scenarios 1,4,8,16`` measures the multi-stage MPC
+(``robust = "multistage"``) with that many scenarios: the corners of the recipe's
+``[uncertainty]`` over the first log2(n) of Kp_T, K_F, fn_hz, Td_F (no nominal
+scenario, so the count is exact; 1 = the multi-stage code path with one plant).
+Other processes on the machine distort timings: the 1-minute load average is printed, and ``--repeat`` runs each variant
 several times (the best run is the least disturbed one).
 
     python benchmarks/mpc_step_time.py
     python benchmarks/mpc_step_time.py --formulation condensed,sparse --duration 10
+    python benchmarks/mpc_step_time.py --scenarios 1,4,8,16 --repeat 1
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import sys
 from pathlib import Path
@@ -38,9 +43,12 @@ from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import load_recipe  # noqa: E402
 from fswmpc.scenarios import get_scenario  # noqa: E402
 
+#: keys whose corners make the multi-stage variants' scenarios, in this order
+SCENARIO_KEYS = ("Kp_T", "K_F", "fn_hz", "Td_F")
+
 
 def measure(recipe, scenario, params) -> dict:
-    ctrl = MPCController(recipe, params)
+    ctrl = MPCController(recipe, params)  # robust = 'multistage' in params: the multi-stage MPC
     iters: list[int] = []
     excess: list[float] = []
     step = ctrl.step
@@ -78,15 +86,12 @@ def fmt(a: np.ndarray) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument(
-        "--scenario", default="fig26", help="scenario (default fig26: both loops always busy)"
-    )
+    ap.add_argument("--scenario", default="fig26", help="scenario (default fig26: both loops always busy)")
     ap.add_argument("--duration", type=float, default=60.0, help="closed-loop seconds (default 60)")
     ap.add_argument("--formulation", default="condensed", help="comma list: condensed,sparse")
-    ap.add_argument(
-        "--move-blocks", default=None, help="comma list of move_blocks values (default: recipe)"
-    )
+    ap.add_argument("--move-blocks", default=None, help="comma list of move_blocks values (default: recipe)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per variant (default 3)")
+    ap.add_argument("--scenarios", default=None, help="comma list of multi-stage scenario counts (powers of 2, <= 16)")
     ap.add_argument("--recipe", help="recipe TOML (default: the paper's)")
     args = ap.parse_args(argv)
 
@@ -96,11 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         sc = dataclasses.replace(sc, settle_s=0.0)
     sc = sc.with_duration(args.duration)
     base = recipe.controller("mpc")
-    blocks = (
-        [base.move_blocks]
-        if args.move_blocks is None
-        else [int(b) for b in args.move_blocks.split(",")]
-    )
+    blocks = [base.move_blocks] if args.move_blocks is None else [int(b) for b in args.move_blocks.split(",")]
     steps = int(round(sc.duration_s / recipe.control_period_s))
     load = os.getloadavg()[0]
     print(
@@ -108,28 +109,32 @@ def main(argv: list[str] | None = None) -> int:
         f"horizon {base.horizon_s:g} s, eps {base.eps_abs:g}/{base.eps_rel:g}; "
         f"load average {load:.2f} on {os.cpu_count()} cores"
     )
-    head = "step ms p50     p99     max  solve ms p50     p99     max  iter p50 p99 max"
-    print(f"{'variant':<24} {'run':>3}  {head} fallb viol rate excess")
+    variants = []
     for form in args.formulation.split(","):
         for mb in blocks:
             prm = dataclasses.replace(base, formulation=form, move_blocks=mb)
             if form == "sparse":  # far slower: give it room instead of measuring fallbacks
-                prm = dataclasses.replace(
-                    prm, max_iter=max(prm.max_iter, 4000), time_budget_ms=1000.0
-                )
-            for i in range(args.repeat):
-                m = measure(recipe, sc, prm)
-                it = m["iters"]
-                its = (
-                    f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}"
-                    if len(it)
-                    else "-"
-                )
-                name = f"{form} blocks={mb}"
-                print(
-                    f"{name:<24} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
-                    f" {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
-                )
+                prm = dataclasses.replace(prm, max_iter=max(prm.max_iter, 4000), time_budget_ms=1000.0)
+            variants.append((f"{form} blocks={mb}", prm))
+    for count in [] if args.scenarios is None else [int(c) for c in args.scenarios.split(",")]:
+        n_keys = int(round(math.log2(count)))
+        if 2**n_keys != count or n_keys > len(SCENARIO_KEYS):
+            ap.error(f"--scenarios: {count} is not one of 1, 2, 4, 8, 16")
+        prm = dataclasses.replace(
+            base, robust="multistage", robust_keys=SCENARIO_KEYS[:n_keys], robust_nominal_weight=0.0
+        )
+        variants.append((f"multistage S={count}", prm))
+    head = "step ms p50     p99     max  solve ms p50     p99     max  iter p50 p99 max"
+    print(f"{'variant':<24} {'run':>3}  {head} fallb viol rate excess")
+    for name, prm in variants:
+        for i in range(args.repeat):
+            m = measure(recipe, sc, prm)
+            it = m["iters"]
+            its = f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}" if len(it) else "-"
+            print(
+                f"{name:<24} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
+                f" {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
+            )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 
