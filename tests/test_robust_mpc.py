@@ -1,0 +1,171 @@
+"""Multi-stage MPC: scenarios, the shared state layout, the QP's structure, the closed loop."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fswmpc.controllers import CONTROLLERS, make_controller
+from fswmpc.controllers.mpc import build_qp, scenario_set
+from fswmpc.controllers.mpc.scenarios import nominal_set, pad_delay_lines, scenario_models
+from fswmpc.loop import simulate
+from fswmpc.models.discrete import discretize
+from fswmpc.recipe import MPCParams
+from fswmpc.robustness.linear import linear_verdict
+from fswmpc.scenarios import SCENARIOS
+from fswmpc.schema import ConfigError
+from tests.closed_loop_runs import paper_recipe, recipe_with
+from tests.test_mpc import qp_vectors, random_parameters
+
+#: a small tree (3 scenarios) keeps the tests quick: the nominal and K_F at +-40 %
+SMALL = {"robust_keys": ["K_F"]}
+WIDE = {"K_F": {"rel": 0.4}, "Kp_T": {"rel": 0.5}, "Td_F": {"rel": 0.25}}
+
+
+def small_recipe(**ctrl):
+    return recipe_with(uncertainty=WIDE, controller={"mpc_robust": {**SMALL, **ctrl}})
+
+
+def step_response(dm, steps: int) -> np.ndarray:
+    x = np.zeros(dm.nx)
+    out = []
+    for k in range(steps):
+        u = np.array([1.0, 0.5]) if k < 10 else np.array([0.0, -0.2])
+        x = dm.A @ x + dm.B @ u
+        out.append(dm.C @ x)
+    return np.array(out)
+
+
+def test_padded_delay_lines_keep_the_input_output_behaviour():
+    r = paper_recipe()
+    dm = discretize(r.model, r.control_period_s)
+    n_T = sum(n.startswith("uT_in[") for n in dm.state_names)
+    n_F = sum(n.startswith("uF_in[") for n in dm.state_names)
+    padded = pad_delay_lines(dm, n_T + 3, n_F + 5)
+    assert padded.nx == dm.nx + 8
+    np.testing.assert_allclose(step_response(padded, 60), step_response(dm, 60), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="shorten"):
+        pad_delay_lines(dm, n_T - 1, n_F)
+
+
+def test_plants_with_different_delays_share_one_layout():
+    r = paper_recipe()
+    plants = (r.model, r.model.replace(Td_T=0.55, Td_F=0.2))
+    a, b = scenario_models(plants, r.control_period_s)
+    # the second plant's temperature line (Td_T 0.55 s) and the nominal's force line (Td_F 0.3 s:
+    # 2 samples more than 0.2 s), plus the 4 disturbance states
+    assert a.nx == b.nx == discretize(plants[1], r.control_period_s).nx + 2 + 4
+    assert a.state_names == b.state_names
+
+
+def test_scenarios_are_the_corners_and_the_weighted_nominal():
+    r = small_recipe(robust_keys=["K_F", "Kp_T", "Kp_Z"], robust_nominal_weight=2.0)
+    sc = scenario_set(r, r.controller("mpc_robust"))
+    # Kp_Z has no spread (abs 0): no corners of its own
+    assert sc.labels == ("nominal", "K_F- Kp_T-", "K_F+ Kp_T-", "K_F- Kp_T+", "K_F+ Kp_T+")
+    assert sc.weights == pytest.approx((2 / 6, 1 / 6, 1 / 6, 1 / 6, 1 / 6))
+    assert sorted({p.K_F for p in sc.plants[1:]}) == pytest.approx([300.0, 700.0])
+    r0 = small_recipe(robust_nominal_weight=0.0)
+    assert scenario_set(r0, r0.controller("mpc_robust")).labels == ("K_F-", "K_F+")
+    assert scenario_set(r0, r0.controller("mpc")).labels == ("nominal",)  # robust = "off"
+
+
+def test_one_scenario_is_the_nominal_qp():
+    r = paper_recipe()
+    args = (r.model, r.controller("mpc"), r.limits, r.control_period_s, True, True)
+    a, b = build_qp(*args), build_qp(*args, nominal_set(r.model))
+    assert (a.P != b.P).nnz == 0 and (a.A != b.A).nnz == 0
+    dense = [m.toarray() if hasattr(m, "toarray") else m for m in (a.M, b.M)]
+    np.testing.assert_array_equal(*dense)
+    np.testing.assert_array_equal(a.c, b.c)
+
+
+@pytest.mark.parametrize("robust_horizon_s", [0.0, 0.3, 2.0])
+def test_moves_are_shared_within_the_robust_horizon(robust_horizon_s):
+    r = small_recipe(robust_horizon_s=robust_horizon_s)
+    prm = r.controller("mpc_robust")
+    sc = scenario_set(r, prm)
+    qp = build_qp(r.model, prm, r.limits, r.control_period_s, True, True, sc)
+    nb, S = len(qp.blocks), len(sc)
+    starts = np.cumsum((0, *qp.blocks[:-1])) * r.control_period_s
+    shared = max(1, int(np.sum(starts < robust_horizon_s - 1e-9)))
+    assert qp.shared_blocks == shared
+    assert qp.n == 2 * shared + 2 * S * (nb - shared) + 2 * S  # moves of both channels + slacks
+    assert qp.kinds.count("rate0") == shared + S * (nb - shared)
+    assert qp.slack.shape == (S, 2)
+
+
+def test_each_scenario_predicts_with_its_own_model_and_estimate():
+    r = small_recipe(robust_keys=["K_F", "Td_F"])
+    prm, Ts = r.controller("mpc_robust"), r.control_period_s
+    sc = scenario_set(r, prm)
+    qp = build_qp(r.model, prm, r.limits, Ts, True, True, sc)
+    p = random_parameters(qp, np.random.default_rng(5))
+    _, _, hi = qp_vectors(qp, p)
+    lay = qp.layout
+    checked = 0
+    for s, aug in enumerate(scenario_models(sc.plants, Ts)):
+        x = p[lay.xa_of(s)].copy()
+        ff = -Ts * x[aug.slope]
+        y = []
+        for j in range(lay.Ny):  # zero moves: hold u_prev, then drift with this scenario's slope
+            x = aug.A @ x + aug.B @ (p[lay.u_prev] + max(0, j - lay.Nu + 1) * ff)
+            y.append(aug.C @ x)
+        for i, kind in enumerate(qp.kinds):
+            if kind.startswith("ceil") and kind.endswith(f":{s}"):
+                o, j, _ = (int(t) for t in kind[4:].split(":"))
+                assert p[lay.y_hi][o] - hi[i] == pytest.approx(y[j][o], rel=1e-9, abs=1e-9)
+                checked += 1
+    assert checked > 20 * len(sc)
+
+
+@pytest.mark.parametrize(
+    "table,where",
+    [
+        ({"robust": "tube"}, r"\[controller.mpc_robust\] robust"),
+        ({"robust_keys": ["Kp_X"]}, r"\[controller.mpc_robust\] robust_keys\[0\].*not a \[model\] key"),
+        ({"robust_keys": ["K_F", "K_F"]}, r"\[controller.mpc_robust\] robust_keys.*twice"),
+        (
+            {"robust_keys": ["K_F", "Kp_T", "fn_hz", "Td_T", "Td_F", "zeta"]},
+            r"\[controller.mpc_robust\] robust_keys.*at most 5",
+        ),
+        ({"formulation": "sparse"}, r"\[controller.mpc_robust\] formulation.*condensed"),
+        ({"robust_horizon_s": 3.0}, r"\[controller.mpc_robust\] robust_horizon_s"),
+        ({"robust_nominal_weight": -1.0}, r"\[controller.mpc_robust\] robust_nominal_weight"),
+        ({"horizon_s": 0.5}, r"\[controller.mpc_robust\] horizon_s"),
+    ],
+)
+def test_bad_robust_section_is_a_config_error(table, where):
+    with pytest.raises(ConfigError, match=where):
+        recipe_with(controller={"mpc_robust": table})
+
+
+def test_robust_is_off_for_mpc_and_on_for_mpc_robust():
+    r = paper_recipe()
+    assert r.controller("mpc").robust == "off"
+    robust = dataclasses.asdict(r.controller("mpc_robust"))
+    assert robust.pop("robust") == "multistage"
+    assert robust == {k: v for k, v in dataclasses.asdict(MPCParams()).items() if k != "robust"}
+    assert "mpc_robust" in CONTROLLERS
+    with pytest.raises(ConfigError, match=r"\[controller.mpc\] formulation"):
+        recipe_with(controller={"mpc": {"robust": "multistage", "formulation": "sparse"}})
+
+
+def test_robust_mpc_on_the_nominal_plant_tracks_like_the_mpc():
+    r = small_recipe()
+    sc = SCENARIOS["fig25"].with_duration(12.0)
+    nominal = simulate(r, sc, "mpc").metrics
+    robust = simulate(r, sc, make_controller("mpc_robust", r)).metrics
+    assert robust.fallback_steps == 0 and robust.limit_violations == 0
+    assert robust.iae_T <= 1.5 * nominal.iae_T
+    assert robust.iae_F <= 1.5 * nominal.iae_F
+
+
+def test_linear_closed_loop_covers_every_scenario_observer():
+    r = small_recipe()
+    v = linear_verdict(r, "mpc_robust", r.model)
+    assert v.stable and v.damping > 0.05
+    # the robust law differs from the nominal one (the corners pull the first move)
+    assert v != linear_verdict(r, "mpc", r.model)
