@@ -223,6 +223,26 @@ class MPCController(Controller):
         vec[n + qp.l_inf] = -np.inf
         vec[n + m + qp.u_inf] = np.inf
 
+    def _solve(self) -> tuple[np.ndarray | None, tuple[float, float], int, str]:
+        """The QP for the vectors just filled: (first moves (rpm, mm) or None if unusable,
+        the largest ceiling slacks (degC, N), iterations, solver status)."""
+        qp = self.qp
+        n, m = self._n, self._m
+        vec = self._vec
+        self.solver.update(q=vec[:n], l=vec[n : n + m], u=vec[n + m :])
+        res = self.solver.solve(raise_error=False)
+        info = res.info
+        iterations, solver_status = int(info.iter), str(info.status)
+        x = res.x
+        if solver_status != SOLVED or not np.all(np.isfinite(x)):
+            return None, (0.0, 0.0), iterations, solver_status
+        first = np.array([0.0 if i is None else qp.scale[ch] * x[i] for ch, i in enumerate(qp.first)])
+        slack = (  # the largest over the scenarios
+            float(x[qp.slack[:, 0]].max()) * self.params.T_scale_degC,
+            float(x[qp.slack[:, 1]].max()) * self.params.F_scale_N,
+        )
+        return first, slack, iterations, solver_status
+
     def _follow(self, rpm: float, z_mm: float) -> None:
         self.fallback_law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)
 
@@ -252,33 +272,19 @@ class MPCController(Controller):
             cmd[0] = self.prog[0].window(k)[0]
             cmd[1] = self.prog[1].window(k)[0]
         else:
-            qp = self.qp
             t0 = time.perf_counter()
             self._fill_vectors(u_prev, fwd)
-            n, m = self._n, self._m
-            vec = self._vec
-            self.solver.update(q=vec[:n], l=vec[n : n + m], u=vec[n + m :])
-            res = self.solver.solve(raise_error=False)
+            first, slack, iterations, solver_status = self._solve()
             solve_ms = (time.perf_counter() - t0) * 1e3
-            info = res.info
-            iterations, solver_status = int(info.iter), str(info.status)
-            x = res.x
             in_time = solve_ms <= self.params.time_budget_ms or not self.wall_time_limits
-            ok = solver_status == SOLVED and in_time and bool(np.all(np.isfinite(x)))
-            if ok:
+            if first is not None and in_time:
                 for ch in (0, 1):
-                    i = qp.first[ch]
-                    if i is None:
+                    if not self.closed[ch]:
                         cmd[ch] = self._traj[ch][0]
                         continue
                     d = self.step_max[ch]
-                    du = qp.scale[ch] * x[i]
-                    at_rate[ch] = abs(du) >= d * (1.0 - 1e-6)
-                    cmd[ch] = u_prev[ch] + min(max(du, -d), d)
-                slack = (  # the largest over the scenarios
-                    float(x[qp.slack[:, 0]].max()) * self.params.T_scale_degC,
-                    float(x[qp.slack[:, 1]].max()) * self.params.F_scale_N,
-                )
+                    at_rate[ch] = abs(first[ch]) >= d * (1.0 - 1e-6)
+                    cmd[ch] = u_prev[ch] + min(max(first[ch], -d), d)
             else:
                 status = "fallback"
         if status == "fallback":
