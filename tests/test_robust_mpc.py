@@ -92,7 +92,7 @@ def test_moves_are_shared_within_the_robust_horizon(robust_horizon_s):
     starts = np.cumsum((0, *qp.blocks[:-1])) * r.control_period_s
     shared = max(1, int(np.sum(starts < robust_horizon_s - 1e-9)))
     assert qp.shared_blocks == shared
-    assert qp.n == 2 * shared + 2 * S * (nb - shared) + 2 * S  # moves of both channels + slacks
+    assert qp.n == 2 * shared + 2 * S * (nb - shared) + 4 * S  # moves of both channels + ceiling and band slacks
     assert qp.kinds.count("rate0") == shared + S * (nb - shared)
     assert qp.slack.shape == (S, 2)
 
@@ -146,8 +146,10 @@ def test_robust_is_off_for_mpc_and_on_for_mpc_robust():
     r = paper_recipe()
     assert r.controller("mpc").robust == "off"
     robust = dataclasses.asdict(r.controller("mpc_robust"))
-    assert robust.pop("robust") == "multistage"
-    assert robust == {k: v for k, v in dataclasses.asdict(MPCParams()).items() if k != "robust"}
+    nominal = dataclasses.asdict(MPCParams())
+    differ = {k for k in robust if robust[k] != nominal[k]}
+    assert differ == {"robust", "eps_abs", "eps_rel", "max_iter"}  # as documented
+    assert robust["robust"] == "multistage"
     assert "mpc_robust" in CONTROLLERS
     with pytest.raises(ConfigError, match=r"\[controller.mpc\] formulation"):
         recipe_with(controller={"mpc": {"robust": "multistage", "formulation": "sparse"}})

@@ -174,6 +174,12 @@ class MPCParams:
         doc="moves starting within this time are shared by every scenario (always at least the first)",
         ge=0,
     )
+    robust_band_T_degC: float = spec(
+        2.0, unit="degC", doc="soft band: no scenario's temperature beyond [now, set-point] by more", ge=0
+    )
+    robust_band_F_N: float = spec(
+        50.0, unit="N", doc="soft band: no scenario's force beyond [now, set-point] by more", ge=0
+    )
 
     def check(self, recipe: Recipe, source: str) -> None:
         self._check_robust(recipe, source)
@@ -250,7 +256,13 @@ class MPCParams:
 
 @dataclass(frozen=True)
 class RobustMPCParams(MPCParams):
-    """The multi-stage MPC (``fswmpc.controllers.mpc``): the MPC's settings, robust by default."""
+    """The multi-stage MPC (``fswmpc.controllers.mpc``): the MPC's settings, robust by default.
+
+    Besides ``robust``, only the solver's defaults differ from ``[controller.mpc]``: the tree's
+    QP (ceilings and bands per scenario) needs more OSQP iterations, so the tolerances are
+    1e-4 (a thousandth of a rate limit per move, still far inside the limiter's exactness)
+    and the iteration limit 4000.
+    """
 
     section: ClassVar[str] = "mpc_robust"
 
@@ -259,6 +271,9 @@ class RobustMPCParams(MPCParams):
         doc="'multistage': predict for the [uncertainty] corners over robust_keys too (scenario tree)",
         choices=ROBUST_CHOICES,
     )
+    eps_abs: float = spec(1e-4, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
+    eps_rel: float = spec(1e-4, doc="OSQP relative tolerance", gt=0, le=1e-2)
+    max_iter: int = spec(4000, doc="OSQP iteration limit per step (the tree's QP is larger)", ge=10, le=100000)
 
 
 CONTROLLER_PARAMS: dict[str, type] = {

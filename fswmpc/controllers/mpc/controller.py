@@ -102,6 +102,7 @@ class MPCController(Controller):
         self._k = 0
         self.t0 = 0.0
         self.ceilings = np.zeros(2)  # (degC in the regulated channel, N)
+        self._band_margins = (self.params.robust_band_T_degC, self.params.robust_band_F_N)
 
     def _build(self, temperature_loop: bool, force_loop: bool) -> QPData:
         sc = self.scenarios if len(self.scenarios) > 1 else None
@@ -213,6 +214,8 @@ class MPCController(Controller):
                 sl[1:] = fwd[ch]
         p[lay.r_T] = self.ref[0].window(k)
         p[lay.r_F] = self.ref[1].window(k)
+        if lay.bands:
+            self._fill_bands(p, lay)
         for ch in (0, 1):
             if not self.closed[ch]:
                 p[lay.program(ch)] = self._program(ch, u_prev[ch])
@@ -242,6 +245,21 @@ class MPCController(Controller):
             float(x[qp.slack[:, 1]].max()) * self.params.F_scale_N,
         )
         return first, slack, iterations, solver_status
+
+    def _fill_bands(self, p: np.ndarray, lay) -> None:
+        """Multi-stage: each output's band over the horizon, between the output measured now and the
+        set-points reached within the reference smoothing window ahead (a ramp that starts before a
+        step stays inside), widened by the band margins."""
+        h = int(round(self.params.ref_smoothing_s / (2 * self.Ts)))
+        for o, (r, margin) in enumerate(zip((p[lay.r_T], p[lay.r_F]), self._band_margins, strict=True)):
+            lo, hi = p[lay.band(o, 0)], p[lay.band(o, 1)]
+            np.minimum(r, self._y[o], out=lo)
+            np.maximum(r, self._y[o], out=hi)
+            for i in range(1, min(h, len(r) - 1) + 1):
+                np.minimum(lo[:-i], r[i:], out=lo[:-i])
+                np.maximum(hi[:-i], r[i:], out=hi[:-i])
+            lo -= margin
+            hi += margin
 
     def _follow(self, rpm: float, z_mm: float) -> None:
         self.fallback_law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)

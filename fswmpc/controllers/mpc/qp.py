@@ -43,14 +43,16 @@ class ParamLayout:
 
     p = [x_a (estimates: one per scenario, each of nxa / scenarios states), u_prev (2),
     T* (Ny), F* (Ny), w program (Nu), z program (Nu), u_lo (2), u_hi (2), y_hi (2),
-    w feedforward (Ny + 1), z feedforward (Ny + 1)], all deviations from the values at
-    start; a feedforward's first value is the one inside u_prev.
+    w feedforward (Ny + 1), z feedforward (Ny + 1), and with several scenarios the bands
+    (T low, T high, F low, F high; Ny each)], all deviations from the values at start; a
+    feedforward's first value is the one inside u_prev.
     """
 
     nxa: int
     Ny: int
     Nu: int
     scenarios: int = 1
+    bands: bool = False
 
     def _at(self, i: int, n: int) -> slice:
         return slice(i, i + n)
@@ -94,9 +96,15 @@ class ParamLayout:
     def fwd(self, ch: int) -> slice:
         return self._at(self.nxa + 8 + 2 * self.Ny + 2 * self.Nu + ch * (self.Ny + 1), self.Ny + 1)
 
+    def band(self, o: int, side: int) -> slice:
+        """Multi-stage only: the band output ``o`` must stay below (side 1) or above (side 0) over the horizon."""
+        if not self.bands:
+            raise IndexError("this layout has no bands (one scenario)")
+        return self._at(self.nxa + 10 + 4 * self.Ny + 2 * self.Nu + (2 * o + side) * self.Ny, self.Ny)
+
     @property
     def size(self) -> int:
-        return self.nxa + 10 + 4 * self.Ny + 2 * self.Nu
+        return self.nxa + 10 + 4 * self.Ny + 2 * self.Nu + (4 * self.Ny if self.bands else 0)
 
 
 @dataclass(frozen=True)
@@ -210,7 +218,7 @@ def build_qp(
     sparse = params.formulation == "sparse"
     if sparse and S > 1:
         raise ValueError("the multi-stage MPC is written in the condensed form only")
-    lay = ParamLayout(S * nxs, Ny, Nu, S)
+    lay = ParamLayout(S * nxs, Ny, Nu, S, bands=S > 1)
     scale = np.array([limits.rpm_rate * Ts, limits.z_rate * Ts])
     closed = (temperature_loop, force_loop)
     w_out = (params.weight_T if temperature_loop else 0.0, params.weight_F if force_loop else 0.0)
@@ -223,6 +231,8 @@ def build_qp(
     u_lo, u_hi, y_hi = p[lay.u_lo], p[lay.u_hi], p[lay.y_hi]
     fwd = [p[lay.fwd(ch)] for ch in (0, 1)]  # feedforward at the last command, then now .. Ny-1
     slacks = [ca.SX.sym(f"s{i}", 2) for i in range(S)]
+    # multi-stage: no scenario's output may leave the band between now and the set-point (soft)
+    s_over = [ca.SX.sym(f"so{i}", 2) for i in range(S)] if lay.bands else []
     shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
     own = [
         [ca.SX.sym(f"v{ch}_{i}", nb - n_sh) if closed[ch] and nb > n_sh else None for ch in (0, 1)] for i in range(S)
@@ -300,11 +310,18 @@ def build_qp(
                 J += wgt * w_out[o] * ((y[o] - refs[o][j]) / y_sc[o]) ** 2
                 if closed[o]:  # rows no free command can change are dropped below
                     rows.append((y[o] - y_sc[o] * s[o] - y_hi[o], None, ca.SX(0.0), f"ceil{o}:{j}:{i}"))
+                    if lay.bands:
+                        lo_b, hi_b = p[lay.band(o, 0)][j], p[lay.band(o, 1)][j]
+                        rows.append((y[o] - y_sc[o] * s_over[i][o] - hi_b, None, ca.SX(0.0), f"over{o}:{j}:{i}"))
+                        rows.append((y[o] + y_sc[o] * s_over[i][o] - lo_b, ca.SX(0.0), None, f"undr{o}:{j}:{i}"))
         J += params.weight_slack * ca.sumsqr(s)
         rows.append((s, ca.SX.zeros(2), None, "slack"))
+        if lay.bands:
+            J += params.weight_slack * ca.sumsqr(s_over[i])
+            rows.append((s_over[i], ca.SX.zeros(2), None, "slack"))
 
     free = [v for v in shared if v is not None] + [v for vs in own for v in vs if v is not None]
-    w = ca.vertcat(*free, *slacks, *extra)
+    w = ca.vertcat(*free, *slacks, *s_over, *extra)
     g = ca.vertcat(*[r[0] for r in rows])
     kinds: list[str] = []
     lo_parts, hi_parts, lo_inf, hi_inf = [], [], [], []
@@ -338,7 +355,7 @@ def build_qp(
     # plant off the model, drives it into oscillation (benchmarks/mismatch_sweep.py).
     keep = np.ones(len(kinds), bool)
     for r, kind in enumerate(kinds):
-        if kind.startswith("ceil"):
+        if kind.startswith(("ceil", "over", "undr")):
             o, j, i = (int(t) for t in kind[4:].split(":"))
             keep[r] = any(closed[ch] and reaches[i][ch, o, j] for ch in (0, 1))
     m_all, nw = len(kinds), w.numel()
