@@ -120,8 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         n_keys = int(round(math.log2(count)))
         if 2**n_keys != count or n_keys > len(SCENARIO_KEYS):
             ap.error(f"--scenarios: {count} is not one of 1, 2, 4, 8, 16")
-        prm = dataclasses.replace(
-            base, robust="multistage", robust_keys=SCENARIO_KEYS[:n_keys], robust_nominal_weight=0.0
+        prm = dataclasses.replace(  # [controller.mpc_robust]: its solver settings
+            recipe.controller("mpc_robust"), robust_keys=SCENARIO_KEYS[:n_keys], robust_nominal_weight=0.0
         )
         variants.append((f"multistage S={count}", prm))
     head = "step ms p50     p99     max  solve ms p50     p99     max  iter p50 p99 max"

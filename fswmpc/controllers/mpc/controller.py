@@ -249,7 +249,7 @@ class MPCController(Controller):
     def _fill_bands(self, p: np.ndarray, lay) -> None:
         """Multi-stage: each output's band over the horizon, between the output measured now and the
         set-points reached within the reference smoothing window ahead (a ramp that starts before a
-        step stays inside), widened by the band margins."""
+        step stays inside), widened by the band margins; its upper edge is capped at the ceiling."""
         h = int(round(self.params.ref_smoothing_s / (2 * self.Ts)))
         for o, (r, margin) in enumerate(zip((p[lay.r_T], p[lay.r_F]), self._band_margins, strict=True)):
             lo, hi = p[lay.band(o, 0)], p[lay.band(o, 1)]
@@ -260,6 +260,7 @@ class MPCController(Controller):
                 np.maximum(hi[:-i], r[i:], out=hi[:-i])
             lo -= margin
             hi += margin
+            np.minimum(hi, p[lay.y_hi][o], out=hi)  # the ceiling caps the band (one row for both)
 
     def _follow(self, rpm: float, z_mm: float) -> None:
         self.fallback_law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)

@@ -231,7 +231,8 @@ def build_qp(
     u_lo, u_hi, y_hi = p[lay.u_lo], p[lay.u_hi], p[lay.y_hi]
     fwd = [p[lay.fwd(ch)] for ch in (0, 1)]  # feedforward at the last command, then now .. Ny-1
     slacks = [ca.SX.sym(f"s{i}", 2) for i in range(S)]
-    # multi-stage: no scenario's output may leave the band between now and the set-point (soft)
+    # multi-stage: no scenario's output may leave the band between now and the set-points (soft);
+    # the band's upper edge shares the ceiling's row and slack, the lower edge has its own
     s_over = [ca.SX.sym(f"so{i}", 2) for i in range(S)] if lay.bands else []
     shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
     own = [
@@ -309,10 +310,11 @@ def build_qp(
             for o in (0, 1):
                 J += wgt * w_out[o] * ((y[o] - refs[o][j]) / y_sc[o]) ** 2
                 if closed[o]:  # rows no free command can change are dropped below
-                    rows.append((y[o] - y_sc[o] * s[o] - y_hi[o], None, ca.SX(0.0), f"ceil{o}:{j}:{i}"))
+                    # multi-stage: the band's upper edge, already capped at the ceiling, in the same row
+                    hi_j = p[lay.band(o, 1)][j] if lay.bands else y_hi[o]
+                    rows.append((y[o] - y_sc[o] * s[o] - hi_j, None, ca.SX(0.0), f"ceil{o}:{j}:{i}"))
                     if lay.bands:
-                        lo_b, hi_b = p[lay.band(o, 0)][j], p[lay.band(o, 1)][j]
-                        rows.append((y[o] - y_sc[o] * s_over[i][o] - hi_b, None, ca.SX(0.0), f"over{o}:{j}:{i}"))
+                        lo_b = p[lay.band(o, 0)][j]
                         rows.append((y[o] + y_sc[o] * s_over[i][o] - lo_b, ca.SX(0.0), None, f"undr{o}:{j}:{i}"))
         J += params.weight_slack * ca.sumsqr(s)
         rows.append((s, ca.SX.zeros(2), None, "slack"))
@@ -355,7 +357,7 @@ def build_qp(
     # plant off the model, drives it into oscillation (benchmarks/mismatch_sweep.py).
     keep = np.ones(len(kinds), bool)
     for r, kind in enumerate(kinds):
-        if kind.startswith(("ceil", "over", "undr")):
+        if kind.startswith(("ceil", "undr")):
             o, j, i = (int(t) for t in kind[4:].split(":"))
             keep[r] = any(closed[ch] and reaches[i][ch, o, j] for ch in (0, 1))
     m_all, nw = len(kinds), w.numel()
