@@ -102,9 +102,13 @@ def test_each_scenario_predicts_with_its_own_model_and_estimate():
     prm, Ts = r.controller("mpc_robust"), r.control_period_s
     sc = scenario_set(r, prm)
     qp = build_qp(r.model, prm, r.limits, Ts, True, True, sc)
-    p = random_parameters(qp, np.random.default_rng(5))
-    _, _, hi = qp_vectors(qp, p)
+    rng = np.random.default_rng(5)
+    p = random_parameters(qp, rng)
     lay = qp.layout
+    for o, scale in ((0, 10.0), (1, 300.0)):
+        p[lay.band(o, 0)] = -scale * rng.random(lay.Ny)
+        p[lay.band(o, 1)] = scale * rng.random(lay.Ny)
+    _, lo, hi = qp_vectors(qp, p)
     checked = 0
     for s, aug in enumerate(scenario_models(sc.plants, Ts)):
         x = p[lay.xa_of(s)].copy()
@@ -114,11 +118,15 @@ def test_each_scenario_predicts_with_its_own_model_and_estimate():
             x = aug.A @ x + aug.B @ (p[lay.u_prev] + max(0, j - lay.Nu + 1) * ff)
             y.append(aug.C @ x)
         for i, kind in enumerate(qp.kinds):
-            if kind.startswith("ceil") and kind.endswith(f":{s}"):
+            if kind.startswith(("ceil", "undr")) and kind.endswith(f":{s}"):
                 o, j, _ = (int(t) for t in kind[4:].split(":"))
-                assert p[lay.y_hi][o] - hi[i] == pytest.approx(y[j][o], rel=1e-9, abs=1e-9)
+                # the band's upper edge (capped at the ceiling when the step fills it) and its lower edge
+                bound, side = (
+                    (p[lay.band(o, 1)][j], hi[i]) if kind.startswith("ceil") else (p[lay.band(o, 0)][j], lo[i])
+                )
+                assert bound - side == pytest.approx(y[j][o], rel=1e-9, abs=1e-9)
                 checked += 1
-    assert checked > 20 * len(sc)
+    assert checked > 40 * len(sc)
 
 
 @pytest.mark.parametrize(
