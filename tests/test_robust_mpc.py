@@ -179,3 +179,26 @@ def test_linear_closed_loop_covers_every_scenario_observer():
     assert v.stable and v.damping > 0.05
     # the robust law differs from the nominal one (the corners pull the first move)
     assert v != linear_verdict(r, "mpc", r.model)
+
+
+def test_bands_lie_between_the_output_now_and_the_set_points_ahead():
+    r = small_recipe()
+    ctrl = make_controller("mpc_robust", r)
+    lay = build_qp(r.model, ctrl.params, r.limits, r.control_period_s, True, True, ctrl.scenarios).layout
+    p = np.zeros(lay.size)
+    Ny = lay.Ny
+    p[lay.r_F] = np.where(np.arange(Ny) >= 10, 500.0, 0.0)  # a force step 11 samples ahead
+    p[lay.r_T] = -5.0
+    p[lay.y_hi] = [20.0, 450.0]
+    ctrl._y[:] = (1.0, 30.0)
+    ctrl._fill_bands(p, lay)
+    h = round(ctrl.params.ref_smoothing_s / (2 * r.control_period_s))
+    mT, mF = ctrl.params.robust_band_T_degC, ctrl.params.robust_band_F_N
+    np.testing.assert_allclose(p[lay.band(0, 0)], -5.0 - mT)
+    np.testing.assert_allclose(p[lay.band(0, 1)], 1.0 + mT)
+    lo_F, hi_F = p[lay.band(1, 0)], p[lay.band(1, 1)]
+    np.testing.assert_allclose(lo_F[:10], 0.0 - mF)  # the set-point before the step is the lower
+    np.testing.assert_allclose(lo_F[10:], 30.0 - mF)  # after it, the output now
+    # the upper edge follows the step h samples early (the reference ramp), capped at the ceiling
+    np.testing.assert_allclose(hi_F[: 10 - h], 30.0 + mF)
+    np.testing.assert_allclose(hi_F[10 - h :], 450.0)

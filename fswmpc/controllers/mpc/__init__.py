@@ -77,7 +77,15 @@ for the nominal and 1 for each corner, normalised; the worst case max_s J_s of
 quadratic costs is a second-order-cone problem, not a QP, and OSQP cannot solve
 it. Bounds and rate limits hold for every scenario's moves; every scenario has
 its own ceiling slacks at the full ``weight_slack``, so a ceiling is as firm on
-each scenario plant as on the nominal. The QP grows linearly with the scenario
+each scenario plant as on the nominal. The expected cost alone is not
+cautious: the mean of the scenarios' static inverses asks for a larger move
+than the nominal (1/K_F is convex), and on the stiff, hot corner a force step
+then overshoots, the heat reaches the softening and the loop runs away. So
+every scenario's closed outputs also keep a soft band: over the horizon, between
+the output measured now and the set-points ahead (within ``ref_smoothing_s``,
+so a ramp started before a step stays inside), widened by
+``robust_band_T_degC``/``robust_band_F_N``; no scenario may overshoot. Its upper
+edge is capped at the ceiling and shares the ceiling's row and slack. The QP grows linearly with the scenario
 count: ``benchmarks/mpc_step_time.py --scenarios 1,4,8,16`` measures it,
 ``benchmarks/dompc_compare.py`` solves the same problem with do-mpc (IPOPT) and
 ``studies/robust_mpc_corners.py`` checks it against the paper's controller on
