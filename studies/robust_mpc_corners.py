@@ -12,7 +12,8 @@ scenario with each controller, and the acceptance of the robust MPC is checked:
 
 Prints one row per plant and scenario and the verdicts; ``--csv`` writes the rows.
 
-    python studies/robust_mpc_corners.py                         # 32 plants x 10 scenarios, ~15 min
+    python studies/robust_mpc_corners.py                         # 33 plants x 10 scenarios, ~50 min
+    python studies/robust_mpc_corners.py --delays-together       # 17 plants, ~15 min
     python studies/robust_mpc_corners.py --scenarios fig22,fig25 # a subset
 """
 
@@ -42,10 +43,13 @@ CONTROLLERS = ("integral", "mpc", "mpc_robust")
 FIELDS = ("max_abs_err_T", "max_abs_err_F", "fallback_steps", "limit_violations", "iae_T", "iae_F")
 
 
-def corner_plants(model) -> dict[str, dict[str, float]]:
-    """'nominal' and the 32 corners as [plant] tables, labelled like ``Kp_T+ K_F- ...``."""
+def corner_plants(model, delays_together: bool = False) -> dict[str, dict[str, float]]:
+    """'nominal' and the 32 corners (16 with both delays at the same end) as [plant] tables,
+    labelled like ``Kp_T+ K_F- ...``."""
     out = {"nominal": {}}
     for signs in itertools.product((-1, 1), repeat=len(SPREADS)):
+        if delays_together and signs[3] != signs[4]:
+            continue
         label = " ".join(f"{k}{'+' if s > 0 else '-'}" for k, s in zip(SPREADS, signs, strict=True))
         out[label] = {k: getattr(model, k) * (1 + s * h) for (k, h), s in zip(SPREADS.items(), signs, strict=True)}
     return out
@@ -58,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--mpc-robust", default="", help="overrides of [controller.mpc_robust], e.g. 'robust_horizon_s=0.5'"
     )
+    ap.add_argument("--delays-together", action="store_true", help="both delays at the same end: 16 corners")
     ap.add_argument("--csv", help="write the rows here")
     args = ap.parse_args(argv)
 
@@ -74,8 +79,10 @@ def main(argv: list[str] | None = None) -> int:
     controllers = args.controllers.split(",")
     rows = []
     t0 = time.perf_counter()
-    print(f"load average {os.getloadavg()[0]:.2f}; {len(scenarios)} scenarios x 33 plants x {controllers}")
-    for label, plant in corner_plants(model).items():
+    n_plants = 17 if args.delays_together else 33
+    print(f"load average {os.getloadavg()[0]:.2f}; {len(scenarios)} scenarios x {n_plants} plants x {controllers}")
+    plants = corner_plants(model, args.delays_together)
+    for label, plant in plants.items():
         recipe = recipe_from_dict({**base, "plant": plant}, f"study [plant] {label}")
         for name in scenarios:
             sc = SCENARIOS[name]

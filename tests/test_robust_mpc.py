@@ -156,7 +156,7 @@ def test_robust_is_off_for_mpc_and_on_for_mpc_robust():
     robust = dataclasses.asdict(r.controller("mpc_robust"))
     nominal = dataclasses.asdict(MPCParams())
     differ = {k for k in robust if robust[k] != nominal[k]}
-    assert differ == {"robust", "eps_abs", "eps_rel", "max_iter"}  # as documented
+    assert differ == {"robust", "weight_slack", "eps_abs", "eps_rel", "max_iter"}  # as documented
     assert robust["robust"] == "multistage"
     assert "mpc_robust" in CONTROLLERS
     with pytest.raises(ConfigError, match=r"\[controller.mpc\] formulation"):

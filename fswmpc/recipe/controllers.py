@@ -258,10 +258,11 @@ class MPCParams:
 class RobustMPCParams(MPCParams):
     """The multi-stage MPC (``fswmpc.controllers.mpc``): the MPC's settings, robust by default.
 
-    Besides ``robust``, only the solver's defaults differ from ``[controller.mpc]``: the tree's
-    QP (ceilings and bands per scenario) needs more OSQP iterations, so the tolerances are
-    1e-4 (a thousandth of a rate limit per move, still far inside the limiter's exactness)
-    and the iteration limit 4000.
+    Besides ``robust``, the defaults that differ from ``[controller.mpc]`` are the QP's
+    conditioning: with ceilings and bands in every scenario at ``weight_slack`` = 1000, OSQP
+    needs thousands of iterations on the soft corner plants and falls back; at 100 it
+    converges (``studies/robust_mpc_corners.py``). The tolerances are 1e-4 (a ten-thousandth
+    of a rate limit per move) and the iteration limit 4000.
     """
 
     section: ClassVar[str] = "mpc_robust"
@@ -270,6 +271,9 @@ class RobustMPCParams(MPCParams):
         "multistage",
         doc="'multistage': predict for the [uncertainty] corners over robust_keys too (scenario tree)",
         choices=ROBUST_CHOICES,
+    )
+    weight_slack: float = spec(
+        100.0, doc="penalty of a ceiling or band violation of one scale (quadratic), per scenario", gt=0
     )
     eps_abs: float = spec(1e-4, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
     eps_rel: float = spec(1e-4, doc="OSQP relative tolerance", gt=0, le=1e-2)
