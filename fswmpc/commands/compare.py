@@ -47,6 +47,12 @@ COLUMNS = (
 )
 
 
+#: What compare runs when --controllers is not given: the paper's controller and its two upgrades.
+#: The multi-stage MPC (mpc_robust) runs when named: it does not yet meet its robustness targets
+#: (docs/robust_mpc.md).
+DEFAULT_CONTROLLERS = "integral,smith,mpc"
+
+
 def register(sub) -> None:
     from fswmpc.controllers import controller_names
     from fswmpc.scenarios import scenario_names
@@ -64,8 +70,8 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--controllers",
-        default=",".join(controller_names()),
-        help=f"comma-separated list (default: {','.join(controller_names())})",
+        default=DEFAULT_CONTROLLERS,
+        help=f"comma-separated list of {', '.join(controller_names())} (default: {DEFAULT_CONTROLLERS})",
     )
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--seed", type=int, help="sensor noise seed >= 0 (default: the recipe's [cell] seed)")

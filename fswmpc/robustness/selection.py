@@ -20,8 +20,9 @@ from fswmpc.recipe import Recipe, recipe_from_dict
 from fswmpc.robustness.summary import ControllerSummary, ranking, summarize
 from fswmpc.robustness.sweep import SweepResult, SweepSpec
 
-#: ``mpc_robust`` (the multi-stage MPC) runs with its own section as written: no tuning search of its own.
-CONTROLLERS = ("integral", "smith", "mpc", "mpc_robust")
+#: The controllers select tunes and ranks. The multi-stage MPC (``mpc_robust``) is left out until it
+#: meets its robustness targets (docs/robust_mpc.md); ``fswmpc robustness --controllers`` runs it.
+CONTROLLERS = ("integral", "smith", "mpc")
 
 
 @dataclass
