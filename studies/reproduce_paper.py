@@ -62,8 +62,6 @@ def main() -> None:
     start = time.perf_counter()
     out = Path(args.out)
     figs = Figures(out)
-    for old in figs.dir.glob("*.png"):
-        old.unlink()
     recipe = load_recipe()
     time_lines, fig29_sweep = time_domain_section(recipe, figs)
     lines = [
@@ -89,7 +87,12 @@ def main() -> None:
         *upgrade_section(recipe, figs),
     ]
     (out / "reproduction.md").write_text("\n".join(lines) + "\n")
-    n = len(list(figs.dir.glob("*.png")))
+    # figures an earlier run of this study wrote and this one did not (other studies' figures share the
+    # folder: studies/learning.py writes learning_*.png)
+    for old in figs.dir.glob("*.png"):
+        if old.name not in figs.written and not old.name.startswith("learning_"):
+            old.unlink()
+    n = len(figs.written)
     print(f"wrote {out / 'reproduction.md'} and {n} figures in {figs.dir} in {time.perf_counter() - start:.1f} s")
 
 

@@ -35,8 +35,10 @@ class Figures:
         self.dir = out / rel
         self.rel = rel
         self.dir.mkdir(parents=True, exist_ok=True)
+        self.written: set[str] = set()
 
     def path(self, name: str) -> str:
+        self.written.add(f"{name}.png")
         return str(self.dir / f"{name}.png")
 
     def link(self, name: str, caption: str) -> str:
