@@ -207,7 +207,7 @@ def test_ctrl_c_on_a_local_pool_keeps_the_finished_draws(tmp_path):
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
-        time.sleep(6.0)
+        time.sleep(4.0)  # imports and a few draws of 0.3 s
         os.killpg(proc.pid, signal.SIGINT)
         stdout, _ = proc.communicate(timeout=60)
     finally:

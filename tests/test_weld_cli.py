@@ -274,6 +274,15 @@ def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path):
 
     master, slave = os.openpty()
     env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "120", "TERM": "xterm"}
+    # the quiet weld runs beside the one on the terminal (each has its own virtual cell)
+    quiet_cmd = [sys.executable, "-m", "fswmpc", "weld", "--duration", "3", "--quiet", "--log", str(tmp_path / "b.csv")]
+    quiet_p = subprocess.Popen(
+        quiet_cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     p = subprocess.Popen(
         [sys.executable, "-m", "fswmpc", "weld", "--duration", "3", "--log", str(tmp_path / "a.csv")],
         stdin=slave,
@@ -298,16 +307,10 @@ def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path):
     finally:
         p.wait(timeout=60)
         os.close(master)
+        quiet_out, _ = quiet_p.communicate(timeout=60)
     text = out.decode(errors="replace")
     assert p.returncode == 0 and "supervisor" in text and "last event" in text and "weld completed" in text
-    quiet = subprocess.run(
-        [sys.executable, "-m", "fswmpc", "weld", "--duration", "3", "--quiet", "--log", str(tmp_path / "b.csv")],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    assert quiet.returncode == 0 and "last event" not in quiet.stdout + quiet.stderr
+    assert quiet_p.returncode == 0 and "last event" not in quiet_out
 
 
 def test_a_cell_that_cannot_be_opened_is_one_line_and_no_weld(tmp_path):
