@@ -57,9 +57,15 @@ def scenario_list(text: str, recipe) -> tuple[tuple[str, ...], dict[str, str]]:
     from fswmpc.scenarios import SCENARIOS, get_scenario
 
     if text.strip() == "all":
-        closed = [name for name, sc in SCENARIOS.items() if sc.temperature_loop or sc.force_loop]
-        skipped = {name: SCENARIOS[name].misfit(recipe) for name in closed if SCENARIOS[name].misfit(recipe)}
-        return tuple(name for name in closed if name not in skipped), skipped
+        fits, skipped = [], {}
+        for name, sc in SCENARIOS.items():
+            if sc.temperature_loop or sc.force_loop:
+                why = sc.misfit(recipe)
+                if why:
+                    skipped[name] = why
+                else:
+                    fits.append(name)
+        return tuple(fits), skipped
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
         raise CLIError("--scenarios: give scenario names, e.g. fig22,fig29, or all")

@@ -21,8 +21,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    import tomli_w
-
+    from fswmpc.recipe import write_derived_recipe
     from fswmpc.robustness.selection import CONTROLLERS, explain, select
     from fswmpc.robustness.summary import json_safe
 
@@ -40,15 +39,8 @@ def run(args) -> int:
     if sel.result.interrupted:
         raise CLIError("interrupted before the sweep finished: nothing chosen")
     if args.out:
-        from pathlib import Path
-
-        from fswmpc.recipe import recipe_description
-
-        head = (
-            f"# fswmpc recipe: {recipe_description(recipe)}; chosen: {sel.chosen} "
-            f"(fswmpc select, {base.samples} draws, seed {base.seed})\n# from {recipe.source}\n\n"
-        )
-        Path(args.out).write_text(head + tomli_w.dumps(sel.recipe_table))
+        why = f"chosen: {sel.chosen} (fswmpc select, {base.samples} draws, seed {base.seed})"
+        write_derived_recipe(args.out, sel.recipe_table, recipe, why)
     if args.json:
         print_json(
             json_safe(

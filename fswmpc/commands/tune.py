@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from fswmpc.commands import CLIError, check_output_path, load_recipe_arg, print_json
 
@@ -45,15 +44,10 @@ def check_margins(gm_db: float | None, pm_deg: float | None) -> tuple[float, flo
 
 
 def write_recipe(recipe, controller: str, changes: dict, path: str, why: str) -> None:
-    import tomli_w
-
-    from fswmpc.recipe import recipe_description, recipe_from_dict
+    from fswmpc.recipe import write_derived_recipe
     from fswmpc.robustness.tuning import tuned_recipe_table
 
-    table = tuned_recipe_table(recipe.raw, controller, changes)
-    recipe_from_dict(table, path)  # the written recipe is valid
-    head = f"# fswmpc recipe: {recipe_description(recipe)}; {why}\n# from {recipe.source}\n\n"
-    Path(path).write_text(head + tomli_w.dumps(table))
+    write_derived_recipe(path, tuned_recipe_table(recipe.raw, controller, changes), recipe, why)
 
 
 def _gains_text(tunings: dict, controller: str) -> str:

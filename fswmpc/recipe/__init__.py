@@ -70,6 +70,7 @@ __all__ = [
     "recipe_description",
     "recipe_path",
     "recipe_summary",
+    "write_derived_recipe",
     "shipped_recipes",
     "load_recipe",
     "recipe_from_dict",
@@ -314,6 +315,16 @@ def recipe_summary(recipe: Recipe) -> str:
     m = recipe.model
     numbers = f"Td_T {m.Td_T:g} s, Td_F {m.Td_F:g} s, K_F {m.K_F:g} N/mm, fn {m.fn_hz:g} Hz"
     return f"{first} ({numbers})" if first else numbers
+
+
+def write_derived_recipe(path: str | Path, table: dict[str, Any], base: Recipe, why: str) -> None:
+    """Write ``table`` (validated first) as a recipe derived from ``base``: its description and ``why``
+    as the first line (``fswmpc recipe list`` reads it), ``base``'s file on the second."""
+    import tomli_w
+
+    recipe_from_dict(table, str(path))  # what is written is a valid recipe
+    head = f"# fswmpc recipe: {recipe_description(base)}; {why}\n# from {base.source}\n\n"
+    Path(path).write_text(head + tomli_w.dumps(table))
 
 
 def _data_dir() -> Path:

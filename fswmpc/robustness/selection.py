@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from fswmpc.recipe import Recipe, recipe_from_dict
+from fswmpc.recipe import Recipe
 from fswmpc.robustness.summary import ControllerSummary, ranking, summarize
 from fswmpc.robustness.sweep import SweepResult, SweepSpec
 
@@ -71,7 +71,6 @@ def select(
     summaries = summarize(result)
     ranked = ranking(summaries)
     table = {**table, "weld": {**table.get("weld", {}), "controller": ranked[0].controller}}
-    recipe_from_dict(table, recipe.source)  # what is written is a valid recipe
     return Selection(table, tuned, evidence, result, summaries, ranked)
 
 

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from fswmpc.recipe.uncertainty import MODEL_KEYS
 from fswmpc.robustness.sweep import RUN_METRICS, RunRecord, SweepResult, SweepSpec, plant_recipe
 
 #: How many worst draws per controller are kept (and written as recipes with --out).
@@ -160,7 +161,7 @@ def draw_recipe_text(spec: SweepSpec, index: int, why: str, scenario: str = "all
 
     recipe = plant_recipe(spec.recipe(), spec, index)
     table = {k: v for k, v in spec.recipe_table.items()}
-    table["plant"] = {k: getattr(recipe.plant, k) for k in _model_keys()}
+    table["plant"] = {k: getattr(recipe.plant, k) for k in MODEL_KEYS}
     table["cell"] = {**spec.recipe_table.get("cell", {}), "seed": recipe.cell.seed}
     head = [
         f"# fswmpc recipe: draw {index} of a robustness sweep of {spec.source} (seed {spec.seed}): {why}",
@@ -169,12 +170,6 @@ def draw_recipe_text(spec: SweepSpec, index: int, why: str, scenario: str = "all
         "",
     ]
     return "\n".join(head) + tomli_w.dumps(table)
-
-
-def _model_keys() -> tuple[str, ...]:
-    from fswmpc.recipe.uncertainty import MODEL_KEYS
-
-    return MODEL_KEYS
 
 
 def write_worst_draws(result: SweepResult, summaries: list[ControllerSummary], out_dir: Path) -> list[Path]:

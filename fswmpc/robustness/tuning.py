@@ -121,8 +121,9 @@ def robust_plants(recipe: Recipe, loop: str) -> list[ModelParams]:
     return [recipe.model, *u.corners(keys), *u.draws(ROBUST_DRAWS, seed=0)]
 
 
-def with_gain(recipe: Recipe, controller: str, key: str, value: float) -> Recipe:
-    params = dataclasses.replace(recipe.controller(controller), **{key: value})
+def with_settings(recipe: Recipe, controller: str, **settings: Any) -> Recipe:
+    """``recipe`` with ``[controller.NAME]`` changed by ``settings`` (the model and the rest kept)."""
+    params = dataclasses.replace(recipe.controller(controller), **settings)
     return dataclasses.replace(recipe, controllers={**recipe.controllers, controller: params})
 
 
@@ -166,7 +167,8 @@ def _stable(recipe: Recipe, controller: str, loop: str, Kc: float, plant: ModelP
     from fswmpc.robustness.linear import linear_verdict
 
     loops = (loop == "temperature", loop == "force")
-    return linear_verdict(with_gain(recipe, controller, LOOP_KEYS[loop][0], Kc), controller, plant, loops).stable
+    tuned = with_settings(recipe, controller, **{LOOP_KEYS[loop][0]: Kc})
+    return linear_verdict(tuned, controller, plant, loops).stable
 
 
 #: Upper end of the search, as a multiple of the recipe's gain.
@@ -249,12 +251,13 @@ def tune_gains(
         if robust:
             # margins on every plant first (fast); the closed-loop check at the gain found, and only
             # where it fails a search with the check (margins on a stable open loop imply stability)
-            for plant in robust_plants(recipe, loop)[1:]:
+            plants = robust_plants(recipe, loop)
+            for plant in plants[1:]:
                 if not _failure(recipe, controller, loop, best, plant, gm_db, pm_deg, False):
                     continue  # this plant takes at least the gain found so far
                 best, binding = largest_gain(recipe, controller, loop, plant, gm_db, pm_deg, start=best)
                 where = plant
-            for plant in robust_plants(recipe, loop):
+            for plant in plants:
                 if not _stable(recipe, controller, loop, best, plant):
                     best, binding = largest_gain(recipe, controller, loop, plant, gm_db, pm_deg, True, best)
                     where = plant
@@ -308,9 +311,7 @@ def screen_mpc(recipe: Recipe, settings: dict[str, float]) -> MPCCandidate:
     """Stage 1: the candidate's linear closed loop on the nominal plant and every corner."""
     from fswmpc.robustness.linear import linear_verdict
 
-    r = dataclasses.replace(
-        recipe, controllers={**recipe.controllers, "mpc": dataclasses.replace(recipe.controller("mpc"), **settings)}
-    )
+    r = with_settings(recipe, "mpc", **settings)
     keys = tuple(k for k in ("Kp_T", "K_F", "fn_hz", "Td_T", "Td_F", "zeta") if not recipe.uncertainty[k].fixed)
     verdicts = [linear_verdict(r, "mpc", p) for p in [recipe.model, *recipe.uncertainty.corners(keys)]]
     return MPCCandidate(settings, max(v.radius for v in verdicts), min(v.damping for v in verdicts))
