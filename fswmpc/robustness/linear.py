@@ -51,11 +51,18 @@ def _discrete(model: ModelParams, Ts: float) -> DiscreteModel:
     return discretize(model, Ts)
 
 
-def _decoupling(gains) -> np.ndarray:
-    """(dw, dz) = M (u_T, u_F): the static decoupling of the integral law, both loops closed."""
-    Kw, Kz = gains.Khat_W, gains.Khat_Z
-    den = 1.0 - Kw * Kz
-    return np.array([[1.0 / den, -Kw / den], [-Kz / den, 1.0 + Kz * Kw / den]])
+def _decoupling(gains, loops: tuple[bool, bool]) -> np.ndarray:
+    """(dw, dz) = M (u_T, u_F): the integral law's own command map (its static decoupling; an open
+    loop's command held at its program, a constant, so no deviation), read off the law itself."""
+    from fswmpc.controllers.integral import DecoupledIntegral
+
+    law = DecoupledIntegral(gains, 1.0)
+    law.start(0.0, 0.0)
+    M = np.zeros((2, 2))
+    for j in (0, 1):
+        law.u_T, law.u_F = float(j == 0), float(j == 1)
+        M[:, j] = law.command(None if loops[0] else 0.0, None if loops[1] else 0.0)
+    return M
 
 
 def _integral_matrix(recipe: Recipe, name: str, plant: ModelParams, loops: tuple[bool, bool]) -> np.ndarray:
@@ -65,11 +72,7 @@ def _integral_matrix(recipe: Recipe, name: str, plant: ModelParams, loops: tuple
     Ts = recipe.control_period_s
     gains = recipe.controller(name)
     G = Ts * np.diag([gains.Kc_T if loops[0] else 0.0, gains.Kc_F if loops[1] else 0.0])
-    Mdec = _decoupling(gains)
-    if not loops[1]:  # z* held at its program (a constant: no deviation), w* = u_T
-        Mdec = np.array([[1.0, 0.0], [0.0, 0.0]])
-    if not loops[0]:  # w* held, z* = u_F
-        Mdec = np.array([[0.0, 0.0], [0.0, 1.0]])
+    Mdec = _decoupling(gains, loops)
     pm = _discrete(plant, Ts)
     blocks = [(pm.A, pm.B, -pm.C)]  # (A, B, contribution to the error e = r - y_corrected)
     if name == "smith":
