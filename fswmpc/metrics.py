@@ -2,7 +2,10 @@
 
 Errors are set-point minus the measured (revolution-averaged) signal the
 controller regulates, taken over the closed-loop traverse after the
-scenario's ``settle_s``. Limit counts are taken from the recorded command
+scenario's ``settle_s``. A period without a valid measurement (a stale sensor
+the supervisor held on: NaN in the trace) is left out of that loop's error
+figures and counted in ``invalid_periods``, so one held period never turns a
+weld's metrics into "n/a". Limit counts are taken from the recorded command
 trace of the whole run, never from a limiter's own flags.
 """
 
@@ -39,6 +42,7 @@ class Metrics:
     z_cmd_max_mm: float
     rpm_cmd_min: float
     rpm_cmd_max: float
+    invalid_periods: int = 0  # periods after settle_s without a valid T or F (left out of the errors)
     phase_lag_T_deg: float | None = None
     magnitude_ratio_T: float | None = None
     phase_lag_F_deg: float | None = None
@@ -108,8 +112,8 @@ def window_figures(tr) -> WindowFigures:
         if not closed:
             peaks.append(0.0)
             continue
-        counted = win & ~_grace_mask(t, ref, 0.5 * band, weld.window_grace_s)
         err = np.abs(ref - y)
+        counted = win & np.isfinite(err) & ~_grace_mask(t, ref, 0.5 * band, weld.window_grace_s)
         out |= (err > band) & counted
         peaks.append(float(np.max(err[counted])) if counted.any() else 0.0)
     return WindowFigures(float(np.count_nonzero(out) * Ts), *peaks)
@@ -128,6 +132,16 @@ def actuator_effort(tr) -> float:
     return float(moves / (2.0 * duration))
 
 
+def _loop_error(ref: np.ndarray, y: np.ndarray, win: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(|set-point - measurement|, the periods in ``win`` where it is valid)."""
+    err = np.abs(ref - y)
+    return err, win & np.isfinite(err)
+
+
+def _peak(err: np.ndarray, valid: np.ndarray) -> float:
+    return float(np.max(err[valid])) if valid.any() else math.nan
+
+
 def compute_metrics(run) -> Metrics:
     """Metrics of a :class:`fswmpc.trace.Trace` (or of a result that carries one as ``trace``)."""
     tr = run if hasattr(run, "scenario") and not hasattr(run, "trace") else run.trace
@@ -136,32 +150,33 @@ def compute_metrics(run) -> Metrics:
     Ts = recipe.control_period_s
     t = tr["t_s"]
     win = t >= sc.settle_s
-    e_T = tr["T_ref_degC"] - tr["T_degC"]
-    e_F = tr["F_ref_N"] - tr["F_N"]
+    e_T, ok_T = _loop_error(tr["T_ref_degC"], tr["T_degC"], win)
+    e_F, ok_F = _loop_error(tr["F_ref_N"], tr["F_N"], win)
     end = t >= t[-1] - END_WINDOW_S + 0.5 * Ts
+    end_F = end & np.isfinite(e_F)
     kw = {}
     if sc.sine_hz:
-        tw = t[win]
         if sc.temperature_loop and sc.T_ref.sine is not None:
             kw["phase_lag_T_deg"], kw["magnitude_ratio_T"] = phase_lag_and_ratio(
-                tw, tr["T_ref_degC"][win], tr["T_degC"][win], sc.sine_hz
+                t[ok_T], tr["T_ref_degC"][ok_T], tr["T_degC"][ok_T], sc.sine_hz
             )
         if sc.force_loop and sc.F_ref.sine is not None:
             kw["phase_lag_F_deg"], kw["magnitude_ratio_F"] = phase_lag_and_ratio(
-                tw, tr["F_ref_N"][win], tr["F_N"][win], sc.sine_hz
+                t[ok_F], tr["F_ref_N"][ok_F], tr["F_N"][ok_F], sc.sine_hz
             )
     if sc.force_loop and sc.F_ref.sine is None:
-        taus = step_time_constants(t, tr["F_N"], tr["F_ref_N"], min_step=100.0)
+        ok = np.isfinite(tr["F_N"])
+        taus = step_time_constants(t[ok], tr["F_N"][ok], tr["F_ref_N"][ok], min_step=100.0)
         if taus:
             kw["time_constant_F_s"] = float(np.mean(taus))
     return Metrics(
-        iae_T=float(np.sum(np.abs(e_T[win])) * Ts),
-        iae_F=float(np.sum(np.abs(e_F[win])) * Ts),
-        max_abs_err_T=float(np.max(np.abs(e_T[win]))),
-        max_abs_err_F=float(np.max(np.abs(e_F[win]))),
-        time_outside_T_s=float(np.count_nonzero(np.abs(e_T[win]) > T_BAND_DEGC) * Ts),
-        time_outside_F_s=float(np.count_nonzero(np.abs(e_F[win]) > F_BAND_N) * Ts),
-        mean_abs_err_F_end=float(np.mean(np.abs(e_F[end]))),
+        iae_T=float(np.sum(e_T[ok_T]) * Ts),
+        iae_F=float(np.sum(e_F[ok_F]) * Ts),
+        max_abs_err_T=_peak(e_T, ok_T),
+        max_abs_err_F=_peak(e_F, ok_F),
+        time_outside_T_s=float(np.count_nonzero(e_T[ok_T] > T_BAND_DEGC) * Ts),
+        time_outside_F_s=float(np.count_nonzero(e_F[ok_F] > F_BAND_N) * Ts),
+        mean_abs_err_F_end=float(np.mean(e_F[end_F])) if end_F.any() else math.nan,
         limit_hits=count_limit_hits(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts),
         limit_violations=count_violations(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts, tr.get("t_cmd_s")),
         guard_interventions=int(np.sum(tr["guard_acted"])),
@@ -169,5 +184,6 @@ def compute_metrics(run) -> Metrics:
         z_cmd_max_mm=float(np.max(tr["z_cmd_mm"])),
         rpm_cmd_min=float(np.min(tr["rpm_cmd"])),
         rpm_cmd_max=float(np.max(tr["rpm_cmd"])),
+        invalid_periods=int(np.count_nonzero(win & ~(ok_T & ok_F))),
         **kw,
     )
