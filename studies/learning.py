@@ -22,8 +22,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from fswmpc.learning.floor import misalignment_floor_degC  # noqa: E402
 from fswmpc.learning.plots import plot_convergence  # noqa: E402
-from fswmpc.learning.repeat import repeat_welds  # noqa: E402
+from fswmpc.learning.repeat import Variation, repeat_welds, varied, with_feedforward  # noqa: E402
+from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import default_recipe_path, recipe_from_dict  # noqa: E402
 from fswmpc.scenarios import SCENARIOS  # noqa: E402
 from fswmpc.schema import load_toml  # noqa: E402
@@ -104,44 +106,135 @@ def convergence_tables(n: int, out: list[str], figs: Path, quick: bool) -> None:
         out += ["", f"![convergence, {sc_name}](figures/{png.name})", ""]
 
 
+def _ci95(x: np.ndarray) -> str:
+    """Mean +- the half-width of its 95 % interval (t, n - 1)."""
+    from scipy import stats
+
+    half = stats.t.ppf(0.975, len(x) - 1) * float(np.std(x, ddof=1)) / np.sqrt(len(x))
+    return f"{np.mean(x):+.4f} +- {half:.4f}"
+
+
+def per_seed(errors: np.ndarray) -> np.ndarray:
+    """Each seed's mean rise of the error per weld, (last - first) / changes: consecutive rises share
+    a weld, so the seeds, not the rises, are the independent samples."""
+    return (errors[:, -1] - errors[:, 0]) / (errors.shape[1] - 1)
+
+
 def seed_study(n: int, seeds: int, out: list[str]) -> None:
-    """20 seeds of fig29: dips per weld, growth of the error from weld to weld against the noise."""
+    """``seeds`` series of fig29: dips per weld against the floor, growth of the error from weld to
+    weld against the same count of weld-to-weld changes with one table and no learning."""
     base = recipe_with_plant({})
     corners = plants(base.model)
     sc = SCENARIOS["fig29"]
+    k = min(5, n - 1)  # weld 6: after five learned welds
     out += [
-        "| plant | controller | dip of weld 1 [degC] | dip of weld 6: median / max over seeds [degC] "
-        "| largest rise of the error, weld to weld (learned welds) | weld-to-weld noise of the error "
-        "(std, same table) | seeds where learning stopped | violations |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"| plant | controller | dip of weld 1 [degC] | dip of weld {k + 1}: median / max [degC] "
+        f"| seeds with weld {k + 1} <= 3 degC | seeds whose jitter puts the floor above 3 degC "
+        "| largest rise, learned welds | largest rise, one table without learning "
+        "| mean rise per weld, learned welds (95 %) | mean rise, one table (95 %) "
+        "| seeds where learning stopped | violations |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for plant_name, c in (("on model", "mpc"), ("on model", "integral"), ("worst", "mpc")):
         recipe = recipe_with_plant(corners[plant_name])
-        dips, errs, stopped, viol = [], [], 0, 0
+        dips, errs, fixed, floors, stopped, viol = [], [], [], [], 0, 0
         for s in range(1, seeds + 1):
             res = repeat_welds(recipe, sc, c, n, seed=1000 * s, keep_traces=False)
             dips.append([it.metrics.max_abs_err_T for it in res.iterations])
             errs.append([it.error for it in res.iterations])
+            floors.append(misalignment_floor_degC(sc, recipe, res.iterations[k].variation.jitter_mm))
             stopped += any(it.stopped for it in res.iterations)
             viol += sum(it.metrics.limit_violations for it in res.iterations)
-        d, e = np.array(dips), np.array(errs)
-        # weld-to-weld noise: the same (last) table welded again under other variations, no learning
-        final = res.feedforward
-        from fswmpc.learning.repeat import with_feedforward
-
-        again = repeat_welds(with_feedforward(recipe, final), sc, c, 8, learning=False, seed=99, keep_traces=False)
-        noise = float(np.std([it.error for it in again.iterations]))
-        rise = float(np.max(np.diff(e[:, 1:], axis=1)))
-        k = min(5, n - 1)  # weld 6: after five learned welds
+            # the null: the same count of welds with this seed's last table, under new variations, no learning
+            again = repeat_welds(
+                with_feedforward(recipe, res.feedforward),
+                sc,
+                c,
+                n - 1,
+                learning=False,
+                seed=1000 * s + 500,
+                keep_traces=False,
+            )
+            fixed.append([it.error for it in again.iterations])
+            viol += sum(it.metrics.limit_violations for it in again.iterations)
+        d, e, f0 = np.array(dips), np.array(errs), np.array(fixed)
+        learned_rises = np.diff(e[:, 1:], axis=1).ravel()
+        fixed_rises = np.diff(f0, axis=1).ravel()
+        fl = np.array(floors)
         out.append(
             f"| {plant_name} | {c} | {np.median(d[:, 0]):.1f} | {np.median(d[:, k]):.2f} / {np.max(d[:, k]):.2f} "
-            f"| {rise:+.4f} | {noise:.4f} | {stopped} of {seeds} | {viol} |"
+            f"| {np.count_nonzero(d[:, k] <= 3.0)} of {seeds} | {np.count_nonzero(fl > 3.0)} of {seeds} "
+            f"| {learned_rises.max():+.4f} | {fixed_rises.max():+.4f} "
+            f"| {_ci95(per_seed(e[:, 1:]))} | {_ci95(per_seed(f0))} | {stopped} of {seeds} | {viol} |"
         )
-        print(f"  seeds {plant_name} {c}: weld {k + 1} dips median {np.median(d[:, k]):.2f} max {d[:, k].max():.2f}")
+        print(
+            f"  seeds {plant_name} {c}: weld {k + 1} dips median {np.median(d[:, k]):.2f} max {d[:, k].max():.2f}; "
+            f"rises learned {learned_rises.max():+.4f} fixed {fixed_rises.max():+.4f}",
+            flush=True,
+        )
         mean = d.mean(axis=0)
         out_mean = ", ".join(f"{v:.2f}" for v in mean)
         out_max = ", ".join(f"{v:.2f}" for v in d.max(axis=0))
         _PER_WELD.append(f"| {plant_name} | {c} | {out_mean} | {out_max} |")
+        if plant_name == "on model":
+            _DIP_VS_FLOOR.append((c, d[:, k], fl))
+
+
+def floor_study(out: list[str]) -> None:
+    """A table learned with the part in place (no jitter), welded with the part shifted."""
+    recipe = recipe_with_plant({})
+    sc = SCENARIOS["fig29"]
+    shifts = (0.0, 0.25, 0.5, 0.75, 1.0)
+    tables = {}
+    for c in CONTROLLERS:
+        res = repeat_welds(recipe, sc, c, 5, jitter_mm=0.0, plate_degC=0.0, seed=7, keep_traces=False)
+        tables[c] = with_feedforward(recipe, res.feedforward)
+    out += [
+        "| shift [mm] | floor [degC] | " + " | ".join(f"{c} [degC]" for c in CONTROLLERS) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in CONTROLLERS) + " |",
+    ]
+    for d in shifts:
+        floor = max(misalignment_floor_degC(sc, recipe, d), misalignment_floor_degC(sc, recipe, -d))
+        cells = []
+        for c in CONTROLLERS:
+            dips = [
+                simulate(tables[c], varied(sc, recipe, Variation(11, sign * d, 0.0)), c, seed=11).metrics.max_abs_err_T
+                for sign in ((1.0,) if d == 0 else (1.0, -1.0))
+            ]
+            cells.append(f"{max(dips):.2f}")
+        out.append(f"| {d:g} | {floor:.2f} | " + " | ".join(cells) + " |")
+        print(f"  floor {d:g} mm: {floor:.2f}; " + ", ".join(cells), flush=True)
+
+
+_DIP_VS_FLOOR: list[tuple[str, np.ndarray, np.ndarray]] = []
+
+
+def plot_dip_vs_floor(png: Path) -> None:
+    """Dip of the sixth weld against the floor its jitter sets, per seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 4.0), constrained_layout=True)
+    top = 0.0
+    for (c, dip, fl), marker in zip(_DIP_VS_FLOOR, ("o", "s"), strict=False):
+        ax.scatter(fl, dip, marker=marker, label=f"{c}, weld 6", alpha=0.8)
+        top = max(top, float(dip.max()), float(fl.max()))
+    top = 1.1 * top
+    ax.plot([0, top], [0, top], "k-", lw=0.8, label="dip = floor")
+    ax.axhline(3.0, color="tab:red", ls="--", lw=0.8, label="3 degC")
+    ax.set(
+        xlim=(0, top),
+        ylim=(0, top),
+        xlabel="floor set by the weld's jitter [degC]",
+        ylabel="largest |T* - T| of weld 6 [degC]",
+        title="fig29: learned welds against the jitter floor",
+    )
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.savefig(png, dpi=150)
+    plt.close(fig)
 
 
 _PER_WELD: list[str] = []
@@ -204,10 +297,17 @@ row did not beat the best by 5 %, or at once when a weld is three times worse th
 stopped table stays until `fswmpc learn --restart`.
 
 **What learning cannot know**: the part's position jitter. The table is read by the position the
-robot reports, the disturbance sits up to +-1 mm off it from weld to weld; at the copper plate's
-steepest slope (about 590 rpm-equivalent per second, 24 degC/s through Kp_T) 1 mm at 5 mm/s is
-0.2 s, i.e. up to about 5 degC of residual heat-input error the feedback must catch behind the
-delay. That, not the learning, sets the dips of the learned welds below.
+robot reports; the disturbance sits up to +-1 mm off it from weld to weld. A table that cancels the
+disturbance where it was learned leaves, on a weld whose part sits s mm further on, the residual
+heat input h(t - s/v) - h(t). No controller can answer it before it shows in the temperature
+(after Td_T) and its answer shows another Td_T later, so until 2 Td_T after the residual begins the
+temperature error is the plant's open-loop response to it: a lower bound of the dip for any causal
+controller with that table (`fswmpc.learning.floor.misalignment_floor_degC`). For fig29 it is
+{floor_half:.2f} degC at 0.5 mm and {floor_one:.2f} degC at 1 mm (the plate's first ramp,
+{slope:.0f} rpm-equivalent per second, times Kp_T, times 0.2 s). So **3 degC cannot be reached on
+a weld whose part sits more than {reach:.2f} mm off** (a uniform +-1 mm jitter does that on
+{share:.0%} of welds), whatever the table and the controller; the measured dips below sit on or
+above that floor.
 
 ## Convergence per controller, on the model and off it
 
@@ -216,17 +316,31 @@ One seed, {n} welds per series; the plants are the mismatch corners of `tests/te
 
 """
 
+FLOOR = """
+## The floor: a table learned in place, welded with the part shifted
+
+Each controller learns fig29 over 5 welds with the part in place (no jitter, no plate offset),
+then welds with that table and the part shifted by +-s mm (the larger dip of the two signs). The
+floor is the bound of the section above, for the larger of the two signs.
+
+"""
+
 SEEDS = """
 ## {seeds} seeds of fig29
 
-Each seed is a series of {n} welds with its own variations. "Dip of weld 6" is the largest
-|T* - T| after five learned welds. "Largest rise" is the largest increase of the normalised error
-from one learned weld to the next over all seeds; the weld-to-weld noise is the standard deviation
-of the error of the same table welded eight more times under other variations (no learning).
-The rise of the error from one weld to the next is a difference of two noisy errors (its
-spread is about 1.4 times the noise) and the largest over all seeds and welds is taken, so a few
-noise widths are expected where nothing got worse; the noise itself is mostly the position jitter,
-which no table can know (see above).
+Each seed is a series of {n} welds with its own variations. "Dip of weld {n}" is the largest
+|T* - T| after {n_learned} learned welds. "Seeds whose jitter puts the floor above 3 degC" counts the
+seeds whose last weld has its part more than {reach:.2f} mm off the place the disturbance has
+on average (the floor for a table learned there; a table learned from jittered welds sits off it
+as well, which only adds).
+
+Growth of the error: the error of a learned weld differs from the last one's by the weld-to-weld
+variation even when nothing got worse. The fair comparison is the same count of weld-to-weld
+changes where nothing can get worse: each seed's last table welded {n1} more times under new
+variations, without learning. "Largest rise" is the largest increase of the normalised error from
+one weld to the next over all seeds ({ntr} changes each, learned welds 2 to {n} against the
+table's {n1} welds); "mean rise" is each seed's mean rise per weld (last less first, over the
+changes), averaged over the seeds, with its 95 % interval (Student t over the seeds).
 
 """
 
@@ -239,10 +353,29 @@ def main() -> None:
     t0 = time.time()
     figs = ROOT / "docs" / "figures"
     figs.mkdir(parents=True, exist_ok=True)
-    out = [INTRO.format(when=time.strftime("%Y-%m-%d"), n=n, seeds=seeds)]
+    recipe, sc = recipe_with_plant({}), SCENARIOS["fig29"]
+    floor_one = misalignment_floor_degC(sc, recipe, 1.0)
+    reach = 3.0 / floor_one  # the floor is linear in the shift on the plate's first ramp
+    out = [
+        INTRO.format(
+            when=time.strftime("%Y-%m-%d"),
+            n=n,
+            seeds=seeds,
+            floor_half=misalignment_floor_degC(sc, recipe, 0.5),
+            floor_one=floor_one,
+            slope=floor_one / (recipe.plant.Kp_T * 1.0 / (sc.travel_mm_min / 60.0)),
+            reach=reach,
+            share=1.0 - reach,
+        )
+    ]
     convergence_tables(n, out, figs, args.quick)
-    out.append(SEEDS.format(seeds=seeds, n=n))
+    out.append(FLOOR)
+    floor_study(out)
+    out.append(SEEDS.format(seeds=seeds, n=n, n_learned=n - 1, n1=n - 1, ntr=seeds * (n - 2), reach=reach))
     seed_study(n, seeds, out)
+    png = figs / "learning_dip_vs_floor.png"
+    plot_dip_vs_floor(png)
+    out += ["", f"![dip against the floor](figures/{png.name})"]
     out += [
         "",
         "Mean and largest dip [degC] per weld over the seeds:",

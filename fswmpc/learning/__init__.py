@@ -6,6 +6,8 @@
 * :mod:`fswmpc.learning.ilc` -- the update (norm-optimal, a QP solved with OSQP) and the stopping rule.
 * :mod:`fswmpc.learning.repeat` -- the same part welded N times in simulation, with weld-to-weld
   variation, learning between welds.
+* :mod:`fswmpc.learning.floor` -- the error a part that sits off its place leaves under any table
+  read by position (a lower bound for every controller).
 * :mod:`fswmpc.learning.plots` -- the convergence figure.
 
 The table itself is the recipe's ``[feedforward]`` (:mod:`fswmpc.recipe.feedforward`); every
