@@ -33,3 +33,14 @@ def test_no_controller_beats_the_floor_with_a_table_learned_in_place():
         assert floor > 2.0 * in_place  # the table works where it was learned; the shift is what is left
         dip = simulate(table, varied(sc, recipe, Variation(11, shift, 0.0)), c, seed=11).metrics.max_abs_err_T
         assert dip >= floor, (c, shift, dip, floor)
+
+
+def test_repeat_reports_each_welds_floor(capsys):
+    import json
+
+    from fswmpc.cli import main
+
+    assert main(["simulate", "--scenario", "fig29", "--repeat", "1", "--json"]) == 0
+    it = json.loads(capsys.readouterr().out)["iterations"][0]
+    floor = misalignment_floor_degC(SCENARIOS["fig29"], load_recipe(), it["variation"]["jitter_mm"])
+    assert it["floor_degC"] == pytest.approx(floor) and it["floor_degC"] > 0

@@ -119,15 +119,19 @@ def _repeat(args) -> int:
     what = "learning between welds" if args.learn else "no learning"
     print(f"{sc.title}  [controller: {res.controller}, {args.repeat} welds, {what}]")
     print(
-        f"  {'weld':>4} {'jitter mm':>9} {'plate degC':>10} {'max|eT| degC':>12} {'max|eF| N':>9} "
-        f"{'iae_T':>7} {'error':>7} {'viol':>4}"
+        f"  {'weld':>4} {'jitter mm':>9} {'plate degC':>10} {'max|eT| degC':>12} {'floor degC':>10} "
+        f"{'max|eF| N':>9} {'iae_T':>7} {'error':>7} {'viol':>4}"
     )
     for it in res.iterations:
         m, v = it.metrics, it.variation
         print(
             f"  {it.index + 1:>4} {v.jitter_mm:>+9.2f} {v.plate_degC:>+10.2f} {m.max_abs_err_T:>12.2f} "
-            f"{m.max_abs_err_F:>9.0f} {m.iae_T:>7.2f} {it.error:>7.4f} {m.limit_violations:>4}"
+            f"{it.floor_degC:>10.2f} {m.max_abs_err_F:>9.0f} {m.iae_T:>7.2f} {it.error:>7.4f} {m.limit_violations:>4}"
         )
+    print(
+        "  floor: the max|eT| that no controller can go below with a table learned for the part in place,"
+        " when it sits 'jitter' off (fswmpc.learning.floor)"
+    )
     stop = next((it for it in res.iterations if it.stopped), None)
     if stop is not None:
         print(f"  after weld {stop.index + 1}: {stop.message}")

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fswmpc.learning.floor import misalignment_floor_degC
 from fswmpc.learning.ilc import LearningParams, learn
 from fswmpc.learning.record import WeldRecord, record_from_trace, weld_error
 from fswmpc.loop import simulate
@@ -93,6 +94,7 @@ class Iteration:
     metrics: Metrics
     error: float  # normalised RMS error (the stopping rule's measure)
     feedforward: FeedforwardParams | None  # the table this weld was made with
+    floor_degC: float = 0.0  # least max |T* - T| a table learned in place leaves for this weld's jitter
     learned: bool = False  # the table was updated after this weld
     stopped: bool = False  # learning had stopped after this weld
     message: str = ""
@@ -104,6 +106,7 @@ class Iteration:
             "variation": self.variation.as_dict(),
             "metrics": self.metrics.as_dict(),
             "error": self.error,
+            "floor_degC": self.floor_degC,
             "learned": self.learned,
             "stopped": self.stopped,
             "message": self.message,
@@ -161,7 +164,8 @@ def repeat_welds(
             with_feedforward(recipe, ff), varied(scenario, recipe, v), controller, seed=v.seed, feedback=feedback
         )
         rec: WeldRecord = record_from_trace(res.trace, f"weld {i}")
-        it = Iteration(i, v, res.metrics, weld_error(rec), ff, trace=res.trace if keep_traces else None)
+        floor = misalignment_floor_degC(scenario, recipe, v.jitter_mm)
+        it = Iteration(i, v, res.metrics, weld_error(rec), ff, floor, trace=res.trace if keep_traces else None)
         records = [*records[-(memory - 1) :], rec] if memory > 1 else [rec]
         if learning:
             step = learn(ff, records, recipe, params)
