@@ -20,7 +20,8 @@ from fswmpc.analysis import (
     solve_for,
 )
 from fswmpc.loop import simulate
-from fswmpc.plots import plot_crossover_map, plot_runs
+from fswmpc.plots.crossover_map import plot_crossover_map
+from fswmpc.plots.runs import plot_runs
 from fswmpc.recipe import default_recipe_path, load_recipe
 from fswmpc.scenarios import FIG29_HEAT_LOSS_RPM, FIG29_INTERFACE_S, FIG29_ONSET_S, SCENARIOS, backing_plate
 

@@ -186,7 +186,7 @@ def run(args) -> int:
         results = [simulate(recipe, sc, c, seed=args.seed, feedback=args.feedback) for c in controllers]
         path = None
         if args.plot:
-            from fswmpc.plots import plot_runs
+            from fswmpc.plots.runs import plot_runs
 
             path = plot_path(args.plot, sc.name, many)
             plot_runs(results, path)

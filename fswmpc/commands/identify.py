@@ -109,7 +109,7 @@ def run(args) -> int:
         ]
         Path(args.out).write_text("\n".join(header) + recipe_text(table))
     if args.plot:
-        from fswmpc.plots import plot_identification
+        from fswmpc.plots.identification import plot_identification
 
         plot_identification(result, args.plot)
     if args.json:

@@ -65,7 +65,7 @@ def run(args) -> int:
     recipe = load_recipe_arg(args.recipe)
     m = crossover_map(recipe.model, delays, fns)
     if args.plot:
-        from fswmpc.plots import plot_crossover_map
+        from fswmpc.plots.crossover_map import plot_crossover_map
 
         plot_crossover_map(m, machine_points(recipe), args.plot)
     if args.json:

@@ -159,7 +159,7 @@ def run(args) -> int:
     except FileExistsError as exc:  # LogExists: logs are never overwritten
         raise CLIError(f"--log {args.log}: {exc.strerror}") from None
     if args.plot:
-        from fswmpc.plots import plot_runs
+        from fswmpc.plots.runs import plot_runs
 
         plot_runs([res], args.plot)
     if args.json:

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fswmpc.plots import _color  # noqa: E402
+from fswmpc.plots.style import series_color as _color  # noqa: E402
 
 
 def _label(res, many_scenarios: bool) -> str:

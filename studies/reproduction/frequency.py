@@ -17,7 +17,7 @@ from fswmpc.analysis import (
     solve_for,
 )
 from fswmpc.loop import simulate
-from fswmpc.plots import plot_closed_loop_bode, plot_loop_bode, plot_process_bode
+from fswmpc.plots.bode import plot_closed_loop_bode, plot_loop_bode, plot_process_bode
 from fswmpc.recipe import Recipe, load_recipe
 from fswmpc.scenarios import SCENARIOS
 

@@ -6,7 +6,8 @@ import numpy as np
 
 from fswmpc.analysis import crossover_map, machine_points, max_stable_crossover
 from fswmpc.models.mechanics import with_stiffness
-from fswmpc.plots import plot_crossover_map, plot_force_bode
+from fswmpc.plots.bode import plot_force_bode
+from fswmpc.plots.crossover_map import plot_crossover_map
 from fswmpc.recipe import Recipe
 
 from .common import ASSUMED, REPRODUCED, Figures, fmt, row

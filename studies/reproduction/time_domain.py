@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from fswmpc.loop import simulate
-from fswmpc.plots import plot_ripple, plot_runs
+from fswmpc.plots.ripple import plot_ripple
+from fswmpc.plots.runs import plot_runs
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import SCENARIOS
 

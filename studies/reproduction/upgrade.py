@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from fswmpc.loop import simulate
-from fswmpc.plots import CONTROLLER_NAMES, plot_runs
+from fswmpc.plots.runs import plot_runs
+from fswmpc.plots.style import CONTROLLER_NAMES
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import SCENARIOS
 
