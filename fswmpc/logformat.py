@@ -11,6 +11,14 @@ after it (spindle speed in rpm, vertical tool position z* in mm, absolute
 values). Rows are sampled at one constant rate without gaps; lines starting
 with ``#`` are comments. :func:`read_log` checks all of this and names the
 file, the line and the column of anything it cannot use.
+
+:class:`LogTable` is the one CSV reader of every log fswmpc reads: this
+format, the cell logs of :mod:`fswmpc.identification.logs` (multi-rate, empty
+cells, several files) and a live weld's rows (:func:`fswmpc.runtime.log.read_log_rows`).
+It skips blank lines and ``#`` comments, takes the first row as the header,
+leaves out the exit/end rows of a live weld, and reports unreadable CSV, a
+duplicate or missing column and a cell that is no number with the file, the
+line and the column.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import csv
 import io
 import math
 from array import array
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,6 +63,123 @@ MAX_LOG_BYTES = 64 * 2**20
 MIN_ROWS = 10
 #: Largest relative deviation of a sample interval from the log's period.
 PERIOD_RTOL = 0.2
+
+
+class LogTable:
+    """One CSV log file's header and rows, read once, with errors that name the file, line and column.
+
+    Blank lines and lines whose first cell starts with ``#`` are skipped; the first other row is
+    the header (names stripped; ``header_line`` 0 and no names for a file without one). Rows are
+    read lazily by :meth:`rows`; a CSV error (an over-long field, a broken quote) becomes a
+    :class:`LogFormatError` naming its line. Line numbers are the file's physical lines.
+    """
+
+    def __init__(self, text: str, source: str):
+        self.source = source
+        self._rows = self._scan(text)
+        self.header_line, header = next(self._rows, (0, []))
+        self.names = [h.strip() for h in header]
+        self._index: dict[str, int] = {}
+        for i, name in enumerate(self.names):
+            self._index.setdefault(name, i)
+        #: Exit-sequence and end rows of a live weld left out by :meth:`rows` so far.
+        self.end_rows = 0
+
+    @classmethod
+    def read(cls, path: str | Path, expected: str) -> LogTable:
+        """The table of the log file at ``path``; LogFormatError for a file that cannot be read or is
+        empty (``expected`` says which header was expected, e.g. the required columns)."""
+        text = read_user_file(path, "CSV", MAX_LOG_BYTES, error=LogFormatError)
+        table = cls(text, str(Path(path)))
+        if not table.header_line:
+            raise LogFormatError(table.source, "header", f"empty file; expected a CSV header with {expected}")
+        return table
+
+    def _scan(self, text: str) -> Iterator[tuple[int, list[str]]]:
+        reader = csv.reader(io.StringIO(text, newline=""))
+        try:
+            for row in reader:
+                if row and not row[0].lstrip().startswith("#"):
+                    yield reader.line_num, row
+        except csv.Error as exc:
+            if "field larger" in str(exc):
+                problem = (
+                    f"a field is longer than {csv.field_size_limit() // 1024} kB (the CSV field limit); not a log?"
+                )
+            else:
+                problem = f"not readable as CSV ({exc})"
+            raise LogFormatError(self.source, f"line {max(reader.line_num, 1)}", problem) from None
+
+    def rows(self, periods_only: bool = True) -> Iterator[tuple[int, list[str]]]:
+        """(line, fields) of every data row after the header; with ``periods_only`` the rows whose
+        ``action`` is exit or end (a live weld's exit sequence, not control periods) are left out
+        and counted in :attr:`end_rows`."""
+        action = self._index.get("action") if periods_only else None
+        for line, row in self._rows:
+            if action is not None and action < len(row) and row[action].strip() in NON_PERIOD_ROWS:
+                self.end_rows += 1
+                continue
+            yield line, row
+
+    def header_error(self, problem: str) -> LogFormatError:
+        """A LogFormatError about the header, naming its line."""
+        return LogFormatError(self.source, f"header (line {self.header_line})", problem)
+
+    def check_unique(self, columns: Sequence[str]) -> None:
+        """LogFormatError for the first of ``columns`` that the header names twice."""
+        seen: set[str] = set()
+        for name in self.names:
+            if name in seen and name in columns:
+                raise self.header_error(f"column {name} appears twice")
+            seen.add(name)
+
+    def check_required(self, required: Sequence[str], hint: str = "") -> None:
+        """LogFormatError listing the ``required`` columns the header lacks and the names it has."""
+        missing = [c for c in required if c not in self._index]
+        if missing:
+            names = self.names
+            found = ", ".join(brief(n, 30) if len(n) > 30 else n for n in names[:20]) or "nothing"
+            raise self.header_error(
+                f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+                f"required: {', '.join(required)} (found: {found}{', ...' if len(names) > 20 else ''}){hint}"
+            )
+
+    def check_fields(self, fields: list[str], line: int, fewer_ok: bool = False) -> None:
+        """LogFormatError for a row with more fields than the header (or fewer, unless ``fewer_ok``)."""
+        n = len(self.names)
+        if len(fields) > n or (len(fields) < n and not fewer_ok):
+            fix = "" if fewer_ok else "; every row needs all columns"
+            raise LogFormatError(self.source, f"line {line}", f"{len(fields)} fields but the header has {n}{fix}")
+
+    def index(self, column: str) -> int | None:
+        """The field index of ``column`` (its first place in the header), None if absent."""
+        return self._index.get(column)
+
+    def number(
+        self, fields: list[str], line: int, column: str, fix: str, required: bool = False, finite: bool = True
+    ) -> float | None:
+        """The number in ``column`` of the row ``fields`` read at ``line``; None where the cell is empty
+        (or missing at the row's end) unless ``required``. LogFormatError naming the file, line and
+        column, ending in ``fix``, for text that is no number, and for NaN or inf if ``finite``."""
+        i = self._index[column]
+        text = fields[i].strip() if i < len(fields) else ""
+        if not text and not required:
+            return None
+        try:
+            value = float(text)
+        except ValueError:
+            value = None
+        if value is None or (finite and not math.isfinite(value)):
+            raise LogFormatError(
+                self.source, f"line {line}, column {column}", f"{brief(text)} is not a finite number; {fix}"
+            )
+        return value
+
+
+def check_row_count(source: str, rows: int) -> None:
+    """LogFormatError for a log of fewer than ``MIN_ROWS`` data rows."""
+    if rows < MIN_ROWS:
+        raise LogFormatError(source, "rows", f"only {rows} data rows; a log needs at least {MIN_ROWS}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,65 +235,27 @@ def read_log(path: str | Path) -> WeldLog:
     over the CSV field limit, are reported with the file (and line) like any
     other problem of the log.
     """
-    path = Path(path)
-    source = str(path)
-    reader = csv.reader(io.StringIO(read_user_file(path, "CSV", MAX_LOG_BYTES, error=LogFormatError), newline=""))
-    header_line, names = 0, []
-    action_col: int | None = None
-    wanted: list[str] = []
-    index: dict[str, int] = {}
+    table = LogTable.read(path, ", ".join(PUBLIC_COLUMNS))
+    source = table.source
+    table.check_unique(PUBLIC_COLUMNS)
+    table.check_required(REQUIRED_COLUMNS)
+    wanted = [c for c in PUBLIC_COLUMNS if table.index(c) is not None]
     lines = array("q")  # line number of each data row
-    data: dict[str, array] = {}
+    data = {c: array("d") for c in wanted}
     first_error: LogFormatError | None = None  # reported after the row count, like a short log
-    try:
-        for row in reader:
-            if not row or row[0].lstrip().startswith("#"):
-                continue
-            line = reader.line_num
-            if not header_line:
-                header_line, names = line, [h.strip() for h in row]
-                wanted, index = _check_header(source, header_line, names)
-                data = {c: array("d") for c in wanted}
-                action_col = names.index("action") if "action" in names else None
-                continue
-            if action_col is not None and action_col < len(row) and row[action_col].strip() in NON_PERIOD_ROWS:
-                continue  # a live weld's exit-sequence and end rows: not control periods
-            lines.append(line)
-            if first_error is not None:
-                continue
-            if len(row) != len(names):
-                first_error = LogFormatError(
-                    source,
-                    f"line {line}",
-                    f"{len(row)} fields but the header has {len(names)}; every row needs all columns",
-                )
-                continue
+    for line, row in table.rows():
+        lines.append(line)
+        if first_error is not None:
+            continue
+        try:
+            table.check_fields(row, line)
             for c in wanted:
-                text = row[index[c]].strip()
-                optional = c in OPTIONAL_COLUMNS
-                try:
-                    value = float(text) if text or not optional else math.nan
-                except ValueError:
-                    value = None
-                if value is None or (not optional and not math.isfinite(value)):
-                    first_error = LogFormatError(
-                        source,
-                        f"line {line}, column {c}",
-                        f"{brief(text)} is not a finite number; every row needs a value here",
-                    )
-                    break
-                data[c].append(value)
-    except csv.Error as exc:
-        if "field larger" in str(exc):
-            limit_kb = csv.field_size_limit() // 1024
-            problem = f"a field is longer than {limit_kb} kB (the CSV field limit); not a weld log?"
-        else:
-            problem = f"not readable as CSV ({exc})"
-        raise LogFormatError(source, f"line {max(reader.line_num, 1)}", problem) from None
-    if not header_line:
-        raise LogFormatError(source, "header", f"empty file; expected a CSV header with {', '.join(PUBLIC_COLUMNS)}")
-    if len(lines) < MIN_ROWS:
-        raise LogFormatError(source, "rows", f"only {len(lines)} data rows; a log needs at least {MIN_ROWS}")
+                required = c not in OPTIONAL_COLUMNS
+                value = table.number(row, line, c, "every row needs a value here", required, finite=required)
+                data[c].append(math.nan if value is None else value)
+        except LogFormatError as exc:
+            first_error = exc
+    check_row_count(source, len(lines))
     if first_error is not None:
         raise first_error
     cols = {c: np.frombuffer(data[c], dtype=float).copy() for c in wanted}
@@ -199,26 +287,6 @@ def read_log(path: str | Path) -> WeldLog:
         F_N=cols["F_N"],
         T_shoulder_degC=cols.get("T_shoulder_degC"),
     )
-
-
-def _check_header(source: str, line: int, names: list[str]) -> tuple[list[str], dict[str, int]]:
-    """The public columns present and their indices; LogFormatError for a duplicate or missing one."""
-    seen: set[str] = set()
-    for name in names:
-        if name in seen and name in PUBLIC_COLUMNS:
-            raise LogFormatError(source, f"header (line {line})", f"column {name} appears twice")
-        seen.add(name)
-    missing = [c for c in REQUIRED_COLUMNS if c not in names]
-    if missing:
-        found = ", ".join(brief(n, 30) if len(n) > 30 else n for n in names[:20]) or "nothing"
-        raise LogFormatError(
-            source,
-            f"header (line {line})",
-            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
-            f"required: {', '.join(REQUIRED_COLUMNS)} (found: {found}{', ...' if len(names) > 20 else ''})",
-        )
-    wanted = [c for c in PUBLIC_COLUMNS if c in names]
-    return wanted, {c: names.index(c) for c in wanted}
 
 
 def write_log(log: WeldLog, path: str | Path) -> None:

@@ -15,12 +15,12 @@ line of each sample). Nothing is dropped silently: rows without any sample
 and the exit/end rows of fswmpc's own weld logs are skipped and counted in
 :attr:`CellLog.skipped`; a time that does not increase, NaN or inf, and a
 value that is no number are errors that name the file, line and column.
+Each file is read by :class:`fswmpc.logformat.LogTable`, the one CSV reader
+of every log (header, comments, cells, errors).
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from array import array
 from collections.abc import Sequence
@@ -29,14 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fswmpc.logformat import (
-    MAX_LOG_BYTES,
-    MIN_ROWS,
-    NON_PERIOD_ROWS,
-    REQUIRED_COLUMNS,
-    LogFormatError,
-)
-from fswmpc.schema import brief, read_user_file
+from fswmpc.logformat import REQUIRED_COLUMNS, LogFormatError, LogTable, check_row_count
 
 #: Measured streams a log may hold (``rpm_actual``, ``torque_Nm`` optional, as is the shoulder).
 MEASURED = ("T_probe_degC", "T_shoulder_degC", "F_N", "rpm_actual", "torque_Nm")
@@ -108,8 +101,7 @@ def read_cell_log(paths: str | Path | Sequence[str | Path]) -> CellLog:
                 )
             streams[col] = s
     source = " + ".join(str(p) for p in paths)
-    if rows < MIN_ROWS:
-        raise LogFormatError(source, "rows", f"only {rows} data rows; a log needs at least {MIN_ROWS}")
+    check_row_count(source, rows)
     missing = [c for c in REQUIRED_COLUMNS if c != "t_s" and c not in streams]
     if missing:
         raise LogFormatError(
@@ -122,70 +114,42 @@ def read_cell_log(paths: str | Path | Sequence[str | Path]) -> CellLog:
 
 
 def _read_file(path: Path, single: bool) -> tuple[dict[str, Stream], int, dict[str, int]]:
-    source = str(path)
-    text = read_user_file(path, "CSV", MAX_LOG_BYTES, error=LogFormatError)
-    reader = csv.reader(io.StringIO(text, newline=""))
-    names: list[str] = []
-    header_line = 0
-    cols: dict[str, int] = {}
-    action_col: int | None = None
-    t_col = 0
-    times: dict[str, array] = {}
-    values: dict[str, array] = {}
-    lines: dict[str, array] = {}
+    table = LogTable.read(path, "t_s and the log's columns")
+    source = table.source
+    cols = _header(table, single)
+    times = {c: array("d") for c in cols}
+    values = {c: array("d") for c in cols}
+    lines = {c: array("q") for c in cols}
     skipped = dict.fromkeys(SKIP_REASONS, 0)
     rows = 0
     t_prev, line_prev = -math.inf, 0
-    try:
-        for row in reader:
-            if not row or row[0].lstrip().startswith("#"):
+    for line, row in table.rows():
+        rows += 1
+        table.check_fields(row, line, fewer_ok=True)
+        t = table.number(row, line, "t_s", _CELL_FIX)
+        if t is None:
+            raise LogFormatError(source, f"line {line}, column t_s", "empty; every row needs a time")
+        if not t > t_prev:
+            what = "repeats" if t == t_prev else "goes back from"
+            raise LogFormatError(
+                source,
+                f"line {line}, column t_s",
+                f"{t:g} {what} {t_prev:g} s of line {line_prev}; time must increase row by row "
+                "(sort the log by time, or drop the repeated row)",
+            )
+        t_prev, line_prev = t, line
+        any_value = False
+        for c in cols:
+            v = table.number(row, line, c, _CELL_FIX)
+            if v is None:
                 continue
-            line = reader.line_num
-            if not header_line:
-                header_line, names = line, [h.strip() for h in row]
-                cols = _header(source, line, names, single)
-                t_col = names.index("t_s")
-                action_col = names.index("action") if "action" in names else None
-                for c in cols:
-                    times[c], values[c], lines[c] = array("d"), array("d"), array("q")
-                continue
-            if action_col is not None and action_col < len(row) and row[action_col].strip() in NON_PERIOD_ROWS:
-                skipped["weld_log_end"] += 1
-                continue
-            rows += 1
-            if len(row) > len(names):
-                raise LogFormatError(source, f"line {line}", f"{len(row)} fields but the header has {len(names)}")
-            t = _number(row, t_col, source, line, "t_s")
-            if t is None:
-                raise LogFormatError(source, f"line {line}, column t_s", "empty; every row needs a time")
-            if not t > t_prev:
-                what = "repeats" if t == t_prev else "goes back from"
-                raise LogFormatError(
-                    source,
-                    f"line {line}, column t_s",
-                    f"{t:g} {what} {t_prev:g} s of line {line_prev}; time must increase row by row "
-                    "(sort the log by time, or drop the repeated row)",
-                )
-            t_prev, line_prev = t, line
-            any_value = False
-            for c, i in cols.items():
-                v = _number(row, i, source, line, c)
-                if v is None:
-                    continue
-                any_value = True
-                times[c].append(t)
-                values[c].append(v)
-                lines[c].append(line)
-            if not any_value:
-                skipped["no_sample"] += 1
-    except csv.Error as exc:
-        if "field larger" in str(exc):
-            problem = f"a field is longer than {csv.field_size_limit() // 1024} kB (the CSV field limit); not a log?"
-        else:
-            problem = f"not readable as CSV ({exc})"
-        raise LogFormatError(source, f"line {max(reader.line_num, 1)}", problem) from None
-    if not header_line:
-        raise LogFormatError(source, "header", "empty file; expected a CSV header with t_s and the log's columns")
+            any_value = True
+            times[c].append(t)
+            values[c].append(v)
+            lines[c].append(line)
+        if not any_value:
+            skipped["no_sample"] += 1
+    skipped["weld_log_end"] = table.end_rows
     streams = {}
     for c in cols:
         if len(times[c]) == 0:
@@ -200,44 +164,18 @@ def _read_file(path: Path, single: bool) -> tuple[dict[str, Stream], int, dict[s
     return streams, rows, skipped
 
 
-def _header(source: str, line: int, names: list[str], single: bool) -> dict[str, int]:
-    """Known columns and their indices; errors for a duplicate, no t_s, or nothing known."""
-    for c in {*KNOWN, "t_s"}:
-        if names.count(c) > 1:
-            raise LogFormatError(source, f"header (line {line})", f"column {c} appears twice")
-    if "t_s" not in names:
-        raise LogFormatError(source, f"header (line {line})", "missing column t_s (time in seconds)")
-    cols = {c: names.index(c) for c in KNOWN if c in names}
-    missing = [c for c in REQUIRED_COLUMNS if c not in names]
-    if single and missing:
-        found = ", ".join(brief(n, 30) if len(n) > 30 else n for n in names[:20])
-        raise LogFormatError(
-            source,
-            f"header (line {line})",
-            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; required: "
-            f"{', '.join(REQUIRED_COLUMNS)} (found: {found}); streams in separate files: give them "
-            "as FILE+FILE",
-        )
+#: How to mend a cell that is no number in a multi-rate log.
+_CELL_FIX = "leave the cell empty where the stream has no sample"
+
+
+def _header(table: LogTable, single: bool) -> list[str]:
+    """The known columns present; errors for a duplicate, no t_s, or nothing known."""
+    table.check_unique((*KNOWN, "t_s"))
+    if table.index("t_s") is None:
+        raise table.header_error("missing column t_s (time in seconds)")
+    if single:
+        table.check_required(REQUIRED_COLUMNS, hint="; streams in separate files: give them as FILE+FILE")
+    cols = [c for c in KNOWN if table.index(c) is not None]
     if not cols:
-        raise LogFormatError(
-            source, f"header (line {line})", f"no known column besides t_s (known: {', '.join(KNOWN)})"
-        )
+        raise table.header_error(f"no known column besides t_s (known: {', '.join(KNOWN)})")
     return cols
-
-
-def _number(row: list[str], i: int, source: str, line: int, column: str) -> float | None:
-    """The cell's value, None if empty; LogFormatError for text, NaN or inf."""
-    text = row[i].strip() if i < len(row) else ""
-    if not text:
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        v = None
-    if v is None or not math.isfinite(v):
-        raise LogFormatError(
-            source,
-            f"line {line}, column {column}",
-            f"{brief(text)} is not a finite number; leave the cell empty where the stream has no sample",
-        )
-    return v

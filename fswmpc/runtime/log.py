@@ -21,7 +21,7 @@ import os
 import threading
 from pathlib import Path
 
-from fswmpc.logformat import EXTRA_COLUMNS, NON_PERIOD_ROWS, PUBLIC_COLUMNS
+from fswmpc.logformat import EXTRA_COLUMNS, NON_PERIOD_ROWS, PUBLIC_COLUMNS, LogTable
 
 RUNTIME_COLUMNS = (
     "T_degC",  # the regulated temperature (probe or shoulder thermocouple, --feedback)
@@ -123,13 +123,24 @@ class WeldLogWriter:
         self.close()
 
 
-def read_log_rows(path: str | Path) -> tuple[list[dict[str, str]], bool]:
-    """Every whole row of a weld log, as text, and whether a last row cut short by a crash was left out."""
+def read_log_rows(path: str | Path) -> tuple[list[dict[str, str | None]], bool]:
+    """Every whole row of a weld log, as text by column, and whether a last row cut short by a crash was left out.
+
+    Read leniently (bytes that are not UTF-8 are replaced, no size limit), since the log of a weld
+    that crashed must still be reported; the header and the rows are read as every log is
+    (:class:`~fswmpc.logformat.LogTable`: ``#`` comments skipped). Cells a short row lacks are None.
+    """
     text = Path(path).read_text(encoding="utf-8", errors="replace")
     cut = bool(text) and not text.endswith("\n")
     if cut:
         text = text[: text.rfind("\n") + 1]
-    return list(csv.DictReader(text.splitlines())), cut
+    table = LogTable(text, str(path))
+    rows = []
+    for _, fields in table.rows(periods_only=False):
+        row: dict[str, str | None] = dict.fromkeys(table.names)
+        row.update(zip(table.names, fields, strict=False))  # fields past the header's are left out
+        rows.append(row)
+    return rows, cut
 
 
 def is_period(row: dict) -> bool:
