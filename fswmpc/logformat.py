@@ -115,6 +115,9 @@ class LogTable:
         ``action`` is exit or end (a live weld's exit sequence, not control periods) are left out
         and counted in :attr:`end_rows`."""
         action = self._index.get("action") if periods_only else None
+        if action is None:
+            yield from self._rows
+            return
         for line, row in self._rows:
             if action is not None and action < len(row) and row[action].strip() in NON_PERIOD_ROWS:
                 self.end_rows += 1

@@ -135,11 +135,11 @@ def read_log_rows(path: str | Path) -> tuple[list[dict[str, str | None]], bool]:
     if cut:
         text = text[: text.rfind("\n") + 1]
     table = LogTable(text, str(path))
-    rows = []
+    names, n = table.names, len(table.names)
+    rows: list[dict[str, str | None]] = []
     for _, fields in table.rows(periods_only=False):
-        row: dict[str, str | None] = dict.fromkeys(table.names)
-        row.update(zip(table.names, fields, strict=False))  # fields past the header's are left out
-        rows.append(row)
+        cells: list[str | None] = fields if len(fields) >= n else [*fields, *[None] * (n - len(fields))]
+        rows.append(dict(zip(names, cells, strict=False)))  # fields past the header's are left out
     return rows, cut
 
 
