@@ -120,16 +120,17 @@ def per_seed(errors: np.ndarray) -> np.ndarray:
     return (errors[:, -1] - errors[:, 0]) / (errors.shape[1] - 1)
 
 
-def seed_study(n: int, seeds: int, out: list[str]) -> None:
+def seed_study(n: int, seeds: int, reach: float, out: list[str]) -> None:
     """``seeds`` series of fig29: dips per weld against the floor, growth of the error from weld to
     weld against the same count of weld-to-weld changes with one table and no learning."""
     base = recipe_with_plant({})
     corners = plants(base.model)
     sc = SCENARIOS["fig29"]
     k = min(5, n - 1)  # weld 6: after five learned welds
+    verdicts: list[str] = []
     out += [
         f"| plant | controller | dip of weld 1 [degC] | dip of weld {k + 1}: median / max [degC] "
-        f"| seeds with weld {k + 1} <= 3 degC | seeds whose jitter puts the floor above 3 degC "
+        f"| seeds with weld {k + 1} <= 3 degC | seeds with the part > {reach:.2f} mm off on weld {k + 1} "
         "| largest rise, learned welds | largest rise, one table without learning "
         "| mean rise per weld, learned welds (95 %) | mean rise, one table (95 %) "
         "| seeds where learning stopped | violations |",
@@ -137,12 +138,12 @@ def seed_study(n: int, seeds: int, out: list[str]) -> None:
     ]
     for plant_name, c in (("on model", "mpc"), ("on model", "integral"), ("worst", "mpc")):
         recipe = recipe_with_plant(corners[plant_name])
-        dips, errs, fixed, floors, stopped, viol = [], [], [], [], 0, 0
+        dips, errs, fixed, shifts, stopped, viol = [], [], [], [], 0, 0
         for s in range(1, seeds + 1):
             res = repeat_welds(recipe, sc, c, n, seed=1000 * s, keep_traces=False)
             dips.append([it.metrics.max_abs_err_T for it in res.iterations])
             errs.append([it.error for it in res.iterations])
-            floors.append(misalignment_floor_degC(sc, recipe, res.iterations[k].variation.jitter_mm))
+            shifts.append(res.iterations[k].variation.jitter_mm)
             stopped += any(it.stopped for it in res.iterations)
             viol += sum(it.metrics.limit_violations for it in res.iterations)
             # the null: the same count of welds with this seed's last table, under new variations, no learning
@@ -160,10 +161,10 @@ def seed_study(n: int, seeds: int, out: list[str]) -> None:
         d, e, f0 = np.array(dips), np.array(errs), np.array(fixed)
         learned_rises = np.diff(e[:, 1:], axis=1).ravel()
         fixed_rises = np.diff(f0, axis=1).ravel()
-        fl = np.array(floors)
+        off = np.abs(np.array(shifts))
         out.append(
             f"| {plant_name} | {c} | {np.median(d[:, 0]):.1f} | {np.median(d[:, k]):.2f} / {np.max(d[:, k]):.2f} "
-            f"| {np.count_nonzero(d[:, k] <= 3.0)} of {seeds} | {np.count_nonzero(fl > 3.0)} of {seeds} "
+            f"| {np.count_nonzero(d[:, k] <= 3.0)} of {seeds} | {np.count_nonzero(off > reach)} of {seeds} "
             f"| {learned_rises.max():+.4f} | {fixed_rises.max():+.4f} "
             f"| {_ci95(per_seed(e[:, 1:]))} | {_ci95(per_seed(f0))} | {stopped} of {seeds} | {viol} |"
         )
@@ -177,7 +178,16 @@ def seed_study(n: int, seeds: int, out: list[str]) -> None:
         out_max = ", ".join(f"{v:.2f}" for v in d.max(axis=0))
         _PER_WELD.append(f"| {plant_name} | {c} | {out_mean} | {out_max} |")
         if plant_name == "on model":
-            _DIP_VS_FLOOR.append((c, d[:, k], fl))
+            _DIP_VS_FLOOR.append((c, d[:, k], np.array(shifts)))
+        within = learned_rises.max() <= fixed_rises.max()
+        verdicts.append(
+            f"* {c}, {plant_name}: the largest rise between learned welds ({learned_rises.max():+.4f}) is "
+            + ("at most" if within else "**above**")
+            + f" the largest between welds of one table without learning ({fixed_rises.max():+.4f}); "
+            + f"learning stopped itself in {stopped} of {seeds} seeds."
+        )
+
+    out += ["", *verdicts]
 
 
 def floor_study(out: list[str]) -> None:
@@ -209,29 +219,32 @@ def floor_study(out: list[str]) -> None:
 _DIP_VS_FLOOR: list[tuple[str, np.ndarray, np.ndarray]] = []
 
 
-def plot_dip_vs_floor(png: Path) -> None:
-    """Dip of the sixth weld against the floor its jitter sets, per seed."""
+def plot_dip_vs_floor(png: Path, recipe, scenario) -> None:
+    """Dip of the last weld of each seed against its part's shift, with the floor of a table learned in place."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.2, 4.0), constrained_layout=True)
-    top = 0.0
-    for (c, dip, fl), marker in zip(_DIP_VS_FLOOR, ("o", "s"), strict=False):
-        ax.scatter(fl, dip, marker=marker, label=f"{c}, weld 6", alpha=0.8)
-        top = max(top, float(dip.max()), float(fl.max()))
-    top = 1.1 * top
-    ax.plot([0, top], [0, top], "k-", lw=0.8, label="dip = floor")
-    ax.axhline(3.0, color="tab:red", ls="--", lw=0.8, label="3 degC")
+    from fswmpc.plots.style import series_color
+
+    fig, ax = plt.subplots(figsize=(5.6, 4.0), constrained_layout=True)
+    x = np.linspace(-1.0, 1.0, 81)
+    floor = [misalignment_floor_degC(scenario, recipe, v) for v in x]
+    ax.plot(x, floor, "k-", lw=1.0, label="floor, table learned in place")
+    ax.axhline(3.0, color="0.4", ls="--", lw=0.8, label="3 degC")
+    top = 3.5
+    for i, ((c, dip, shift), marker) in enumerate(zip(_DIP_VS_FLOOR, ("o", "s"), strict=False)):
+        ax.scatter(shift, dip, marker=marker, color=series_color(c, i), label=f"{c}, weld 6 of each seed", alpha=0.8)
+        top = max(top, float(dip.max()))
     ax.set(
-        xlim=(0, top),
-        ylim=(0, top),
-        xlabel="floor set by the weld's jitter [degC]",
-        ylabel="largest |T* - T| of weld 6 [degC]",
-        title="fig29: learned welds against the jitter floor",
+        xlim=(-1.05, 1.05),
+        ylim=(0, 1.15 * top),
+        xlabel="the part's shift on that weld [mm]",
+        ylabel="largest |T* - T| [degC]",
+        title="fig29 after five learned welds",
     )
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="upper center", fontsize=8, ncol=2)
     ax.grid(alpha=0.3)
     fig.savefig(png, dpi=150)
     plt.close(fig)
@@ -329,10 +342,12 @@ SEEDS = """
 ## {seeds} seeds of fig29
 
 Each seed is a series of {n} welds with its own variations. "Dip of weld {n}" is the largest
-|T* - T| after {n_learned} learned welds. "Seeds whose jitter puts the floor above 3 degC" counts the
-seeds whose last weld has its part more than {reach:.2f} mm off the place the disturbance has
-on average (the floor for a table learned there; a table learned from jittered welds sits off it
-as well, which only adds).
+|T* - T| after {n_learned} learned welds. A table learned from jittered welds sits where their
+disturbances were on average, not where this weld's is; wherever it sits, the weld's own shift is
+uniform over +-1 mm, so at least {share:.0%} of welds have their part more than {reach:.2f} mm
+from the table's place, where no controller gets below 3 degC (the floor above). {seeds} last welds all
+at or below 3 degC therefore happen with a chance of at most {all20:.1%}. The column "part more
+than {reach:.2f} mm off" counts the seeds whose last weld is that far from the average place.
 
 Growth of the error: the error of a learned weld differs from the last one's by the weld-to-weld
 variation even when nothing got worse. The fair comparison is the same count of weld-to-weld
@@ -371,10 +386,21 @@ def main() -> None:
     convergence_tables(n, out, figs, args.quick)
     out.append(FLOOR)
     floor_study(out)
-    out.append(SEEDS.format(seeds=seeds, n=n, n_learned=n - 1, n1=n - 1, ntr=seeds * (n - 2), reach=reach))
-    seed_study(n, seeds, out)
+    out.append(
+        SEEDS.format(
+            seeds=seeds,
+            n=n,
+            n_learned=n - 1,
+            n1=n - 1,
+            share=1.0 - reach,
+            all20=reach**seeds,
+            ntr=seeds * (n - 2),
+            reach=reach,
+        )
+    )
+    seed_study(n, seeds, reach, out)
     png = figs / "learning_dip_vs_floor.png"
-    plot_dip_vs_floor(png)
+    plot_dip_vs_floor(png, recipe, sc)
     out += ["", f"![dip against the floor](figures/{png.name})"]
     out += [
         "",

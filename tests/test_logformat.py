@@ -10,9 +10,7 @@ from fswmpc.logformat import REQUIRED_COLUMNS, LogFormatError, WeldLog, read_log
 
 def _log(n: int = 40) -> WeldLog:
     t = np.arange(n) * 0.05
-    return WeldLog(
-        "x", t, 2000 + 0 * t, 10.5 + 0 * t, 550 + np.sin(t), 4000 + 10 * np.cos(t), 525 + np.sin(t)
-    )
+    return WeldLog("x", t, 2000 + 0 * t, 10.5 + 0 * t, 550 + np.sin(t), 4000 + 10 * np.cos(t), 525 + np.sin(t))
 
 
 def _write(path, header: list[str], rows: list[list[str]]) -> None:
@@ -31,12 +29,8 @@ def test_round_trip_and_columns(tmp_path):
 def test_any_order_extra_columns_comments_and_no_shoulder(tmp_path):
     path = tmp_path / "b.csv"
     header = ["F_N", "status", "t_s", "z_cmd_mm", "T_probe_degC", "rpm_cmd"]
-    rows = [
-        [str(4000 + k), "ok", f"{0.05 * k:.2f}", "10.5", str(550 + k), "2000"] for k in range(12)
-    ]
-    path.write_text(
-        "# a comment line\n" + ",".join(header) + "\n" + "\n".join(",".join(r) for r in rows)
-    )
+    rows = [[str(4000 + k), "ok", f"{0.05 * k:.2f}", "10.5", str(550 + k), "2000"] for k in range(12)]
+    path.write_text("# a comment line\n" + ",".join(header) + "\n" + "\n".join(",".join(r) for r in rows))
     log = read_log(path)
     assert log.T_shoulder_degC is None
     assert log.F_N[3] == 4003 and log.T_probe_degC[3] == 553 and log.rpm_cmd[0] == 2000
@@ -90,3 +84,21 @@ def test_missing_file_and_short_log(tmp_path):
     _write(path, list(REQUIRED_COLUMNS), [["0", "1", "1", "1", "1"]])
     with pytest.raises(LogFormatError, match="at least"):
         read_log(path)
+
+
+def test_weld_rows_read_as_every_log_comments_names_and_csv_errors(tmp_path):
+    """A live weld's rows (report, replay, Trace.from_log) go through the one reader of every log."""
+    from fswmpc.runtime.log import read_log_rows
+
+    p = tmp_path / "weld.csv"
+    p.write_text("# fswmpc weld log\n t_s , rpm_cmd,action\n0.05,1700,control\n# a note\n0.10,1710\n")
+    rows, cut = read_log_rows(p)
+    assert not cut
+    assert rows == [
+        {"t_s": "0.05", "rpm_cmd": "1700", "action": "control"},
+        {"t_s": "0.10", "rpm_cmd": "1710", "action": None},  # a short row's missing cell
+    ]
+    p.write_text("t_s,rpm_cmd\n0.05,1700\n0.10," + "9" * 200_000 + "\n")
+    with pytest.raises(LogFormatError) as e:
+        read_log_rows(p)
+    assert str(p) in str(e.value) and "line 3" in str(e.value)
