@@ -312,15 +312,15 @@ stopped table stays until `fswmpc learn --restart`.
 **What learning cannot know**: the part's position jitter. The table is read by the position the
 robot reports; the disturbance sits up to +-1 mm off it from weld to weld. A table that cancels the
 disturbance where it was learned leaves, on a weld whose part sits s mm further on, the residual
-heat input h(t - s/v) - h(t). No controller can answer it before it shows in the temperature
-(after Td_T) and its answer shows another Td_T later, so until 2 Td_T after the residual begins the
-temperature error is the plant's open-loop response to it: a lower bound of the dip for any causal
-controller with that table (`fswmpc.learning.floor.misalignment_floor_degC`). For fig29 it is
+heat input h(t - s/v) - h(t). A controller learns of it only from the measured temperature, and
+its answer reaches the measurement one whole-cell delay Td_T later, so the error that follows the
+first Td_T of the residual is the plant's open-loop response to it: a lower bound of the dip for
+any causal controller with that table (`fswmpc.learning.floor.misalignment_floor_degC`). For fig29 it is
 {floor_half:.2f} degC at 0.5 mm and {floor_one:.2f} degC at 1 mm (the plate's first ramp,
 {slope:.0f} rpm-equivalent per second, times Kp_T, times 0.2 s). So **3 degC cannot be reached on
 a weld whose part sits more than {reach:.2f} mm off** (a uniform +-1 mm jitter does that on
-{share:.0%} of welds), whatever the table and the controller; the measured dips below sit on or
-above that floor.
+{share:.0%} of welds), whatever the table and the controller. With the table learned in place, every
+controller's measured dip sits above the floor (the floor table below).
 
 ## Convergence per controller, on the model and off it
 

@@ -3,11 +3,14 @@
 A table learned for the disturbance at its usual place along the seam meets, on a weld where the
 part sits ``shift_mm`` further on, the residual heat input r(t) = h(t - s) - h(t) (h the
 scenario's heat-input disturbance in rpm-equivalent, s the shift in seam time). Whatever the
-controller does, the first of that residual shows in the measured temperature only after Td_T,
-and a correction decided then shows after another Td_T: until 2 Td_T after the residual begins,
-the temperature error is the plant's open-loop response to it (gain Kp_T, lag tau_T, delay Td_T)
-over its first Td_T. Its peak is a lower bound of the weld's largest temperature error for any
-causal controller with that table, :func:`misalignment_floor_degC`.
+controller does, it learns of the residual only from the measured temperature (the table is the
+same on both welds and tells nothing), and a correction it decides then reaches the measurement
+one whole-cell delay Td_T later (however Td_T splits into actuation and sensing): so the measured
+error that follows the first Td_T of the residual is the plant's open-loop response to it (gain
+Kp_T, lag tau_T), whatever the controller. Its peak is a lower bound of the weld's largest
+temperature error for any causal controller with a table that cancels the disturbance where it
+was learned (sensor noise aside), :func:`misalignment_floor_degC`; ``tests/test_learning_floor.py``
+checks it against the simulated cell.
 """
 
 from __future__ import annotations
