@@ -276,7 +276,9 @@ MPC dips about 11 degC on fig29 -- but a cell that has welded the part knows whe
   acknowledgements, logged as `position_mm` beside `rpm_ff` and `z_ff_mm`), in simulation the
   travel speed times the time on the traverse.
 * **Learning between welds**: `fswmpc learn LOG [LOG ...] --recipe R --out R2` updates the table
-  from the last welds' logs; `fswmpc simulate --scenario S --repeat N --learn [--json] [--plot PNG]`
+  from the last welds' logs (the newest must have been welded with R: its logged feedforward is
+  compared with R's table at the logged positions, and a log welded with another table is refused);
+  `fswmpc simulate --scenario S --repeat N --learn [--json] [--plot PNG]`
   welds the same part N times in simulation with weld-to-weld variation, learning between welds.
 
 ## The learning law, and why

@@ -47,7 +47,10 @@ def run(args) -> int:
     except ValueError as exc:
         raise CLIError(f"--{str(exc).split()[1].replace('_', '-')}: {exc}") from None
     try:
-        records = [record_from_log(path, recipe, scenario) for path in args.logs]
+        # the last log was welded with --recipe (its table is the one the stopping rule scores);
+        # earlier ones may have had earlier tables: the update reads each weld's whole command
+        last = len(args.logs) - 1
+        records = [record_from_log(p, recipe, scenario, check_table=i == last) for i, p in enumerate(args.logs)]
         step = learn(recipe.feedforward, records, recipe, params, restart=args.restart)
     except LearningError as exc:
         raise CLIError(str(exc)) from None

@@ -69,9 +69,16 @@ def record_from_trace(trace: Trace, source: str = "") -> WeldRecord:
 LOG_COLUMNS = ("t_s", "rpm_cmd", "z_cmd_mm", "T_ref_degC", "F_ref_N", "F_N")
 
 
-def record_from_log(path: str | Path, recipe, scenario=None) -> WeldRecord:
+#: Allowance (rpm, mm) of :func:`table_mismatch` for a log made with the recipe's table: the log's
+#: rounding, plus 1 % of the table's range (added where it is used).
+TABLE_TOL = (1.0, 0.005)
+
+
+def record_from_log(path: str | Path, recipe, scenario=None, check_table: bool = False) -> WeldRecord:
     """A weld log as a record. Its scenario (closed loops, settling window) comes from the run
-    manifest beside it (``fswmpc weld``), else from ``scenario`` (a ``fswmpc simulate --log``)."""
+    manifest beside it (``fswmpc weld``), else from ``scenario`` (a ``fswmpc simulate --log``).
+    ``check_table``: refuse a log whose logged feedforward is not the recipe's table
+    (:func:`table_mismatch`), i.e. one welded with another recipe than the one given."""
     from fswmpc.logformat import LogFormatError
     from fswmpc.runtime.manifest import ManifestError, manifest_path, read_manifest, scenario_of
 
@@ -99,7 +106,50 @@ def record_from_log(path: str | Path, recipe, scenario=None) -> WeldRecord:
         raise LearningError(f"{path}: {trace.n} control periods; too short to learn from")
     if "T_degC" not in trace:
         trace = Trace({**trace, "T_degC": trace["T_probe_degC"]}, scenario, recipe)
+    if check_table:
+        off = table_mismatch(trace, recipe)
+        ff = recipe.feedforward
+        span = np.ptp(ff.rpm) if ff is not None else 0.0, np.ptp(ff.z_mm) if ff is not None else 0.0
+        if off is not None and (off[0] > TABLE_TOL[0] + 0.01 * span[0] or off[1] > TABLE_TOL[1] + 0.01 * span[1]):
+            raise LearningError(
+                f"{path}: its feedforward (rpm_ff, z_ff_mm) lies up to {off[0]:.1f} rpm / {off[1]:.3f} mm from "
+                f"the [feedforward] of {recipe.source} at the logged positions: this weld was made with another "
+                "table; pass --recipe the recipe it was welded with (the one the last fswmpc learn wrote)"
+            )
     return record_from_trace(trace, str(path))
+
+
+def table_mismatch(trace: Trace, recipe) -> tuple[float, float] | None:
+    """How far (rpm, mm) the feedforward a weld logged (``rpm_ff``, ``z_ff_mm``) lies from the
+    recipe's ``[feedforward]`` read at the logged positions: 0 where the recipe's table is the one
+    the weld was made with. The controllers move the feedforward at most at the rate limits (the
+    integral and Smith laws) or apply it as it is (the MPC), so each period is compared with the
+    nearer of the two. None for a log without these columns (written before they were logged).
+    """
+    if not all(c in trace for c in ("rpm_ff", "z_ff_mm", "position_mm")):
+        return None
+    sc, L, Ts = trace.scenario, recipe.limits, recipe.control_period_s
+    ff = recipe.feedforward
+    pos = np.asarray(trace["position_mm"], float)
+    logged = (np.asarray(trace["rpm_ff"], float), np.asarray(trace["z_ff_mm"], float))
+    ok = np.isfinite(pos) & np.isfinite(logged[0]) & np.isfinite(logged[1])
+    if not ok.any():
+        return None
+    pos_ok = pos[ok]
+    table = ff.along(pos_ok) if ff is not None else (np.zeros(len(pos_ok)), np.zeros(len(pos_ok)))
+    out = []
+    for closed, raw, got, step in zip(
+        (sc.temperature_loop, sc.force_loop), table, logged, (L.rpm_rate * Ts, L.z_rate * Ts), strict=True
+    ):
+        raw = np.asarray(raw, float) if closed else np.zeros(len(pos_ok))
+        ramp = np.empty_like(raw)
+        last = 0.0
+        for i, v in enumerate(raw):
+            last += min(max(v - last, -step), step)
+            ramp[i] = last
+        got = got[ok]
+        out.append(float(np.max(np.minimum(np.abs(got - raw), np.abs(got - ramp)))))
+    return out[0], out[1]
 
 
 def weld_error(rec: WeldRecord) -> float:
