@@ -92,9 +92,12 @@ def test_moves_are_shared_within_the_robust_horizon(robust_horizon_s):
     starts = np.cumsum((0, *qp.blocks[:-1])) * r.control_period_s
     shared = max(1, int(np.sum(starts < robust_horizon_s - 1e-9)))
     assert qp.shared_blocks == shared
-    assert qp.n == 2 * shared + 2 * S * (nb - shared) + 4 * S  # moves of both channels + ceiling and band slacks
+    soft = [k for k in qp.kinds if k.startswith(("ceil", "undr"))]
+    assert qp.n == 2 * shared + 2 * S * (nb - shared) + len(soft)  # moves of both channels + a slack per soft row
     assert qp.kinds.count("rate0") == shared + S * (nb - shared)
-    assert qp.slack.shape == (S, 2)
+    assert "slack" not in qp.kinds  # s >= 0 holds at the optimum: no degenerate rows
+    assert len(qp.slack[0]) == sum(k.startswith("ceil0") for k in soft)
+    assert len(qp.slack[1]) == sum(k.startswith("ceil1") for k in soft)
 
 
 def test_each_scenario_predicts_with_its_own_model_and_estimate():

@@ -177,6 +177,9 @@ class MPCParams:
     robust_band_T_degC: float = spec(
         2.0, unit="degC", doc="soft band: no scenario's temperature beyond [now, set-point] by more", ge=0
     )
+    robust_band_stride: int = spec(
+        1, doc="multi-stage: ceiling and band rows every this many samples of the horizon (and at its end)", ge=1
+    )
     robust_band_F_N: float = spec(
         50.0, unit="N", doc="soft band: no scenario's force beyond [now, set-point] by more", ge=0
     )

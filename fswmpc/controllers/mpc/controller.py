@@ -241,8 +241,8 @@ class MPCController(Controller):
             return None, (0.0, 0.0), iterations, solver_status
         first = np.array([0.0 if i is None else qp.scale[ch] * x[i] for ch, i in enumerate(qp.first)])
         slack = (  # the largest over the scenarios
-            float(x[qp.slack[:, 0]].max()) * self.params.T_scale_degC,
-            float(x[qp.slack[:, 1]].max()) * self.params.F_scale_N,
+            float(x[qp.slack[0]].max(initial=0.0)) * self.params.T_scale_degC,
+            float(x[qp.slack[1]].max(initial=0.0)) * self.params.F_scale_N,
         )
         return first, slack, iterations, solver_status
 

@@ -118,7 +118,7 @@ class QPData:
     l_inf: np.ndarray  # rows of l that are -inf
     u_inf: np.ndarray  # rows of u that are +inf
     first: tuple[int | None, int | None]  # index of the first move (w, z) if that loop is closed
-    slack: np.ndarray  # indices of (s_T, s_F), one row per scenario
+    slack: tuple[np.ndarray, np.ndarray]  # indices of the ceiling slacks of T and of F
     blocks: tuple[int, ...]
     layout: ParamLayout
     scale: np.ndarray  # (rpm, mm) per unit move (= the rate limit over one period)
@@ -167,6 +167,15 @@ def shared_block_count(blocks: tuple[int, ...], robust_horizon_s: float, Ts: flo
     """Move blocks that start within ``robust_horizon_s``: shared by every scenario (at least the first)."""
     starts = np.cumsum((0, *blocks[:-1])) * Ts
     return max(1, int(np.count_nonzero(starts < robust_horizon_s - 1e-9)))
+
+
+def _ceiling_slacks(n_free: int, scenarios: int, row_slack_out: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the slacks of the T and F ceiling rows (after the free moves)."""
+    if not row_slack_out:  # one (s_T, s_F) per scenario
+        idx = n_free + np.arange(2 * scenarios).reshape(scenarios, 2)
+        return idx[:, 0], idx[:, 1]
+    out = np.array(row_slack_out)
+    return n_free + np.flatnonzero(out == 0), n_free + np.flatnonzero(out == 1)
 
 
 @functools.lru_cache(maxsize=16)
@@ -230,10 +239,10 @@ def build_qp(
     refs = (p[lay.r_T], p[lay.r_F])
     u_lo, u_hi, y_hi = p[lay.u_lo], p[lay.u_hi], p[lay.y_hi]
     fwd = [p[lay.fwd(ch)] for ch in (0, 1)]  # feedforward at the last command, then now .. Ny-1
-    slacks = [ca.SX.sym(f"s{i}", 2) for i in range(S)]
-    # multi-stage: no scenario's output may leave the band between now and the set-points (soft);
-    # the band's upper edge shares the ceiling's row and slack, the lower edge has its own
-    s_over = [ca.SX.sym(f"so{i}", 2) for i in range(S)] if lay.bands else []
+    # the nominal: one slack per output for all its ceiling rows; multi-stage: one per soft row (below)
+    slacks = [ca.SX.sym(f"s{i}", 2) for i in range(S)] if not lay.bands else []
+    row_slacks: list[ca.SX] = []
+    row_slack_out: list[int] = []  # output of each row slack of a ceiling row (-1: a band's lower edge)
     shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
     own = [
         [ca.SX.sym(f"v{ch}_{i}", nb - n_sh) if closed[ch] and nb > n_sh else None for ch in (0, 1)] for i in range(S)
@@ -248,7 +257,7 @@ def build_qp(
         ff = -Ts * xa0[aug.slope.start : aug.slope.stop]  # moves that follow the disturbance ramp
         seen = reach.any(axis=0)  # (out, j) reached by some command
         A, B, C = _dm(aug.A), _dm(aug.B), _dm(aug.C)
-        s = slacks[i]
+        s = slacks[i] if not lay.bands else None
         # Reference moves: what a static inverse of the model would do to follow the
         # previewed set-points (each aligned with its output's delay) and the estimated
         # disturbance drift. Moves are penalised relative to these, so following the
@@ -309,21 +318,30 @@ def build_qp(
             y = ca.mtimes(C, x)
             for o in (0, 1):
                 J += wgt * w_out[o] * ((y[o] - refs[o][j]) / y_sc[o]) ** 2
-                if closed[o]:  # rows no free command can change are dropped below
-                    # multi-stage: the band's upper edge, already capped at the ceiling, in the same row
-                    hi_j = p[lay.band(o, 1)][j] if lay.bands else y_hi[o]
-                    rows.append((y[o] - y_sc[o] * s[o] - hi_j, None, ca.SX(0.0), f"ceil{o}:{j}:{i}"))
-                    if lay.bands:
-                        lo_b = p[lay.band(o, 0)][j]
-                        rows.append((y[o] + y_sc[o] * s_over[i][o] - lo_b, ca.SX(0.0), None, f"undr{o}:{j}:{i}"))
-        J += params.weight_slack * ca.sumsqr(s)
-        rows.append((s, ca.SX.zeros(2), None, "slack"))
-        if lay.bands:
-            J += params.weight_slack * ca.sumsqr(s_over[i])
-            rows.append((s_over[i], ca.SX.zeros(2), None, "slack"))
+                if not closed[o]:
+                    continue
+                if not lay.bands:  # rows no free command can change are dropped below
+                    rows.append((y[o] - y_sc[o] * s[o] - y_hi[o], None, ca.SX(0.0), f"ceil{o}:{j}:{i}"))
+                elif any(closed[ch] and reach[ch, o, j] for ch in (0, 1)) and (
+                    (j - lag[o]) % params.robust_band_stride == 0 or j == Ny - 1
+                ):
+                    # multi-stage: the band's upper edge, already capped at the ceiling, in the ceiling's
+                    # row; each soft row its own slack (see the docstring)
+                    for side, kind in ((1, "ceil"), (0, "undr")):
+                        sj = ca.SX.sym(f"s{kind}{o}_{j}_{i}")
+                        row_slacks.append(sj)
+                        row_slack_out.append(o if side else -1)
+                        edge = y[o] + (-1 if side else 1) * y_sc[o] * sj - p[lay.band(o, side)][j]
+                        lim = (None, ca.SX(0.0)) if side else (ca.SX(0.0), None)
+                        rows.append((edge, *lim, f"{kind}{o}:{j}:{i}"))
+        if not lay.bands:
+            J += params.weight_slack * ca.sumsqr(s)
+            rows.append((s, ca.SX.zeros(2), None, "slack"))
+    if row_slacks:
+        J += params.weight_slack * ca.sumsqr(ca.vertcat(*row_slacks))
 
     free = [v for v in shared if v is not None] + [v for vs in own for v in vs if v is not None]
-    w = ca.vertcat(*free, *slacks, *s_over, *extra)
+    w = ca.vertcat(*free, *slacks, *row_slacks, *extra)
     g = ca.vertcat(*[r[0] for r in rows])
     kinds: list[str] = []
     lo_parts, hi_parts, lo_inf, hi_inf = [], [], [], []
@@ -375,7 +393,7 @@ def build_qp(
         l_inf=np.flatnonzero(np.array(lo_inf)[keep]),
         u_inf=np.flatnonzero(np.array(hi_inf)[keep]),
         first=first,
-        slack=n_free + np.arange(2 * S).reshape(S, 2),
+        slack=_ceiling_slacks(n_free, S, row_slack_out),
         blocks=blocks,
         layout=lay,
         scale=scale,
