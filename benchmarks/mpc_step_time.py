@@ -16,7 +16,9 @@ Variants (``--formulation``, ``--move-blocks``) measure the alternatives the
 defaults were chosen from. ``--scenarios 1,4,8,16`` measures the multi-stage MPC
 (``robust = "multistage"``) with that many scenarios: the corners of the recipe's
 ``[uncertainty]`` over the first log2(n) of Kp_T, K_F, fn_hz, Td_F (no nominal
-scenario, so the count is exact; 1 = the multi-stage code path with one plant).
+scenario, so the count is exact; 1 = the multi-stage code path with one plant), with
+``[controller.mpc_robust]``'s solver settings; ``--band-stride 1,3`` compares soft rows
+on every sample against every 3rd.
 Other processes on the machine distort timings: the 1-minute load average is printed, and ``--repeat`` runs each variant
 several times (the best run is the least disturbed one).
 
@@ -92,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--move-blocks", default=None, help="comma list of move_blocks values (default: recipe)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per variant (default 3)")
     ap.add_argument("--scenarios", default=None, help="comma list of multi-stage scenario counts (powers of 2, <= 16)")
+    ap.add_argument(
+        "--band-stride", default=None, help="comma list of robust_band_stride values (default: [controller.mpc_robust])"
+    )
     ap.add_argument("--recipe", help="recipe TOML (default: the paper's)")
     args = ap.parse_args(argv)
 
@@ -106,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     load = os.getloadavg()[0]
     print(
         f"MPC per-step time, {sc.name} for {sc.duration_s:g} s ({steps} steps), "
-        f"horizon {base.horizon_s:g} s, eps {base.eps_abs:g}/{base.eps_rel:g}; "
+        f"horizon {base.horizon_s:g} s, eps {base.eps_abs:g}/{base.eps_rel:g} "
+        f"(mpc_robust {recipe.controller('mpc_robust').eps_abs:g}); "
         f"load average {load:.2f} on {os.cpu_count()} cores"
     )
     variants = []
@@ -120,19 +126,22 @@ def main(argv: list[str] | None = None) -> int:
         n_keys = int(round(math.log2(count)))
         if 2**n_keys != count or n_keys > len(SCENARIO_KEYS):
             ap.error(f"--scenarios: {count} is not one of 1, 2, 4, 8, 16")
-        prm = dataclasses.replace(  # [controller.mpc_robust]: its solver settings
-            recipe.controller("mpc_robust"), robust_keys=SCENARIO_KEYS[:n_keys], robust_nominal_weight=0.0
-        )
-        variants.append((f"multistage S={count}", prm))
+        robust = recipe.controller("mpc_robust")  # its solver settings
+        strides = [robust.robust_band_stride] if args.band_stride is None else args.band_stride.split(",")
+        for stride in strides:
+            prm = dataclasses.replace(
+                robust, robust_keys=SCENARIO_KEYS[:n_keys], robust_nominal_weight=0.0, robust_band_stride=int(stride)
+            )
+            variants.append((f"multistage S={count} rows/{stride}", prm))
     head = "step ms p50     p99     max  solve ms p50     p99     max  iter p50 p99 max"
-    print(f"{'variant':<24} {'run':>3}  {head} fallb viol rate excess")
+    print(f"{'variant':<28} {'run':>3}  {head} fallb viol rate excess")
     for name, prm in variants:
         for i in range(args.repeat):
             m = measure(recipe, sc, prm)
             it = m["iters"]
             its = f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}" if len(it) else "-"
             print(
-                f"{name:<24} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
+                f"{name:<28} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
                 f" {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
             )
     print(f"load average after: {os.getloadavg()[0]:.2f}")

@@ -63,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         "--mpc-robust", default="", help="overrides of [controller.mpc_robust], e.g. 'robust_horizon_s=0.5'"
     )
     ap.add_argument("--delays-together", action="store_true", help="both delays at the same end: 16 corners")
+    ap.add_argument("--plants", help="only these plants, ';'-separated labels ('nominal', 'Kp_T+ K_F+ ...')")
     ap.add_argument("--csv", help="write the rows here")
     args = ap.parse_args(argv)
 
@@ -79,9 +80,14 @@ def main(argv: list[str] | None = None) -> int:
     controllers = args.controllers.split(",")
     rows = []
     t0 = time.perf_counter()
-    n_plants = 17 if args.delays_together else 33
-    print(f"load average {os.getloadavg()[0]:.2f}; {len(scenarios)} scenarios x {n_plants} plants x {controllers}")
     plants = corner_plants(model, args.delays_together)
+    if args.plants:
+        wanted = [w.strip() for w in args.plants.split(";")]
+        unknown = [w for w in wanted if w not in plants]
+        if unknown:
+            ap.error(f"--plants: {unknown} unknown; allowed: {'; '.join(plants)}")
+        plants = {w: plants[w] for w in wanted}
+    print(f"load average {os.getloadavg()[0]:.2f}; {len(scenarios)} scenarios x {len(plants)} plants x {controllers}")
     for label, plant in plants.items():
         recipe = recipe_from_dict({**base, "plant": plant}, f"study [plant] {label}")
         for name in scenarios:

@@ -82,9 +82,9 @@ def test_one_scenario_is_the_nominal_qp():
     np.testing.assert_array_equal(a.c, b.c)
 
 
-@pytest.mark.parametrize("robust_horizon_s", [0.0, 0.3, 2.0])
-def test_moves_are_shared_within_the_robust_horizon(robust_horizon_s):
-    r = small_recipe(robust_horizon_s=robust_horizon_s)
+@pytest.mark.parametrize("robust_horizon_s,robust_slack", [(0.0, "horizon"), (0.3, "row"), (2.0, "horizon")])
+def test_moves_are_shared_within_the_robust_horizon(robust_horizon_s, robust_slack):
+    r = small_recipe(robust_horizon_s=robust_horizon_s, robust_slack=robust_slack)
     prm = r.controller("mpc_robust")
     sc = scenario_set(r, prm)
     qp = build_qp(r.model, prm, r.limits, r.control_period_s, True, True, sc)
@@ -93,11 +93,31 @@ def test_moves_are_shared_within_the_robust_horizon(robust_horizon_s):
     shared = max(1, int(np.sum(starts < robust_horizon_s - 1e-9)))
     assert qp.shared_blocks == shared
     soft = [k for k in qp.kinds if k.startswith(("ceil", "undr"))]
-    assert qp.n == 2 * shared + 2 * S * (nb - shared) + len(soft)  # moves of both channels + a slack per soft row
+    # slacks: one per soft row, or one per scenario, output and edge (upper: ceiling and band)
+    n_slack = len(soft) if robust_slack == "row" else 4 * S
+    assert qp.n == 2 * shared + 2 * S * (nb - shared) + n_slack  # moves of both channels + slacks
     assert qp.kinds.count("rate0") == shared + S * (nb - shared)
-    assert "slack" not in qp.kinds  # s >= 0 holds at the optimum: no degenerate rows
-    assert len(qp.slack[0]) == sum(k.startswith("ceil0") for k in soft)
-    assert len(qp.slack[1]) == sum(k.startswith("ceil1") for k in soft)
+    assert "slack" not in qp.kinds  # s >= 0 holds at the optimum: no rows that only make active sets degenerate
+    for o in (0, 1):
+        assert len(qp.slack[o]) == (sum(k.startswith(f"ceil{o}") for k in soft) if robust_slack == "row" else S)
+
+
+def test_soft_rows_every_stride_th_sample_from_the_first_reachable_and_at_the_end():
+    r = small_recipe()
+    prm, Ts = r.controller("mpc_robust"), r.control_period_s
+    sc = scenario_set(r, prm)
+    rows = {}
+    for stride in (1, 3):
+        qp = build_qp(r.model, dataclasses.replace(prm, robust_band_stride=stride), r.limits, Ts, True, True, sc)
+        rows[stride] = {tuple(int(t) for t in k[4:].split(":")) for k in qp.kinds if k.startswith("ceil")}
+        assert {k[4:] for k in qp.kinds if k.startswith("undr")} == {k[4:] for k in qp.kinds if k.startswith("ceil")}
+    Ny = qp.layout.Ny
+    for o in (0, 1):
+        for s in range(len(sc)):
+            every = sorted(j for oo, j, ss in rows[1] if (oo, ss) == (o, s))
+            thinned = sorted(j for oo, j, ss in rows[3] if (oo, ss) == (o, s))
+            assert every == list(range(every[0], Ny))  # from the first sample a command reaches
+            assert thinned == sorted({*every[::3], Ny - 1})
 
 
 def test_each_scenario_predicts_with_its_own_model_and_estimate():
@@ -159,7 +179,15 @@ def test_robust_is_off_for_mpc_and_on_for_mpc_robust():
     robust = dataclasses.asdict(r.controller("mpc_robust"))
     nominal = dataclasses.asdict(MPCParams())
     differ = {k for k in robust if robust[k] != nominal[k]}
-    assert differ == {"robust", "weight_slack", "eps_abs", "eps_rel", "max_iter"}  # as documented
+    assert differ == {  # as documented
+        "robust",
+        "weight_slack",
+        "eps_abs",
+        "eps_rel",
+        "max_iter",
+        "robust_nominal_weight",
+        "robust_band_stride",
+    }
     assert robust["robust"] == "multistage"
     assert "mpc_robust" in CONTROLLERS
     with pytest.raises(ConfigError, match=r"\[controller.mpc\] formulation"):

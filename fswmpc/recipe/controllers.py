@@ -177,6 +177,11 @@ class MPCParams:
     robust_band_T_degC: float = spec(
         2.0, unit="degC", doc="soft band: no scenario's temperature beyond [now, set-point] by more", ge=0
     )
+    robust_slack: str = spec(
+        "horizon",
+        doc="multi-stage: a slack per soft row ('row'), or one per scenario, output and edge over the horizon",
+        choices=("row", "horizon"),
+    )
     robust_band_stride: int = spec(
         1, doc="multi-stage: ceiling and band rows every this many samples of the horizon (and at its end)", ge=1
     )
@@ -261,11 +266,17 @@ class MPCParams:
 class RobustMPCParams(MPCParams):
     """The multi-stage MPC (``fswmpc.controllers.mpc``): the MPC's settings, robust by default.
 
-    Besides ``robust``, the defaults that differ from ``[controller.mpc]`` are the QP's
-    conditioning: with ceilings and bands in every scenario at ``weight_slack`` = 1000, OSQP
-    needs thousands of iterations on the soft corner plants and falls back; at 100 it
-    converges (``studies/robust_mpc_corners.py``). The tolerances are 1e-4 (a ten-thousandth
-    of a rate limit per move) and the iteration limit 4000.
+    Besides ``robust``, the defaults that differ from ``[controller.mpc]``:
+    ``robust_nominal_weight`` = 30: the nominal plant carries 30 of the expected cost's
+    38 (8 corners) parts. The corners' tracking terms pull the shared first move towards a
+    compromise between gains +-50 % apart, and on the nominal plant that cost 2.7-4.5x the
+    nominal MPC's temperature IAE on fig21 and fig26 at equal weights; at 30 it stays
+    within 1.4x on every scenario, while every corner keeps its ceiling and band rows at the
+    full ``weight_slack``. ``weight_slack`` = 100 (at 1000 OSQP needs thousands of
+    iterations on the soft corner plants). The tolerances are 1e-3 (a
+    thousandth of a rate limit per move; the first move is clipped to the rate limit
+    anyway), the iteration limit 4000, and the soft rows every 3rd sample
+    (``robust_band_stride``): the per-step p99 at 8 scenarios goes with the row count.
     """
 
     section: ClassVar[str] = "mpc_robust"
@@ -278,9 +289,17 @@ class RobustMPCParams(MPCParams):
     weight_slack: float = spec(
         100.0, doc="penalty of a ceiling or band violation of one scale (quadratic), per scenario", gt=0
     )
-    eps_abs: float = spec(1e-4, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
-    eps_rel: float = spec(1e-4, doc="OSQP relative tolerance", gt=0, le=1e-2)
+    eps_abs: float = spec(1e-3, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
+    eps_rel: float = spec(1e-3, doc="OSQP relative tolerance", gt=0, le=1e-2)
     max_iter: int = spec(4000, doc="OSQP iteration limit per step (the tree's QP is larger)", ge=10, le=100000)
+    robust_nominal_weight: float = spec(
+        30.0,
+        doc="weight of the nominal [model] in the expected cost, relative to one corner (0: no nominal scenario)",
+        ge=0,
+    )
+    robust_band_stride: int = spec(
+        3, doc="multi-stage: ceiling and band rows every this many samples of the horizon (and at its end)", ge=1
+    )
 
 
 CONTROLLER_PARAMS: dict[str, type] = {

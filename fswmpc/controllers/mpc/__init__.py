@@ -73,11 +73,22 @@ estimate; the move blocks that start within ``robust_horizon_s`` (at least the
 first, the one that is sent) are shared by all, the later ones are each
 scenario's own (it may still react to what it will see: the tree's branches).
 The cost is the expected one, sum_s w_s J_s, with w_s = ``robust_nominal_weight``
-for the nominal and 1 for each corner, normalised; the worst case max_s J_s of
-quadratic costs is a second-order-cone problem, not a QP, and OSQP cannot solve
-it. Bounds and rate limits hold for every scenario's moves; every scenario has
-its own ceiling slacks at the full ``weight_slack``, so a ceiling is as firm on
-each scenario plant as on the nominal. The expected cost alone is not
+(30 in ``[controller.mpc_robust]``) for the nominal and 1 for each corner,
+normalised: the corners' tracking terms would otherwise pull the shared move to a
+compromise that tracks no plant well (on the nominal plant up to 4.5x the nominal
+MPC's IAE at equal weights). The worst case max_s J_s of quadratic costs is a
+second-order-cone problem, not a QP, and OSQP cannot solve it. Bounds and rate
+limits hold for every scenario's moves; every scenario's soft rows are penalised at
+the full ``weight_slack`` whatever its weight, so a ceiling is as firm on each
+scenario plant as on the nominal. Slacks (``robust_slack``): by default one per
+scenario, output and band edge over the horizon, as the nominal MPC's ceiling
+slack (the largest violation pays); or one per soft row (every violation pays: on
+the stiff, hot corners this pushed harder into the softening and ran away on 11 of
+170 corner (plant, scenario) pairs against 2, ``docs/robust_mpc.md``). No s >= 0 rows: a slack never goes
+negative at the optimum, and those rows made every active soft row degenerate for
+OSQP. The soft rows sit on every ``robust_band_stride``-th sample of the horizon
+(3 in ``[controller.mpc_robust]``, and its last): the outputs are smooth on that
+scale, and OSQP's iterations go with the row count. The expected cost alone is not
 cautious: the mean of the scenarios' static inverses asks for a larger move
 than the nominal (1/K_F is convex), and on the stiff, hot corner a force step
 then overshoots, the heat reaches the softening and the loop runs away. So

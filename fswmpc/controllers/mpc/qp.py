@@ -205,8 +205,12 @@ def build_qp(
     plant from its own estimate; the move blocks inside ``robust_horizon_s`` are
     shared, the later ones are each scenario's own; the cost is the scenarios'
     weighted sum (the expected cost); bounds and rate limits hold for every
-    scenario's moves and every scenario has its own ceiling slacks, penalised
-    at the full ``weight_slack`` whatever the scenario's weight.
+    scenario's moves and every scenario has its own slacks (``robust_slack``: one per
+    output and band edge over the horizon, or one per soft row), penalised at the full
+    ``weight_slack`` whatever the scenario's weight, without s >= 0 rows (a slack is
+    never negative at the optimum; the rows only made OSQP's active sets degenerate).
+    Soft rows sit on every ``robust_band_stride``-th sample from the first one a command
+    reaches, and on the last.
     """
     if not (temperature_loop or force_loop):
         raise ValueError("no closed loop: nothing to optimise")
@@ -239,9 +243,10 @@ def build_qp(
     refs = (p[lay.r_T], p[lay.r_F])
     u_lo, u_hi, y_hi = p[lay.u_lo], p[lay.u_hi], p[lay.y_hi]
     fwd = [p[lay.fwd(ch)] for ch in (0, 1)]  # feedforward at the last command, then now .. Ny-1
-    # the nominal: one slack per output for all its ceiling rows; multi-stage: one per soft row (below)
+    # the nominal: one slack per output for all its ceiling rows; multi-stage: see soft_slack below
     slacks = [ca.SX.sym(f"s{i}", 2) for i in range(S)] if not lay.bands else []
     row_slacks: list[ca.SX] = []
+    soft_slack: dict[tuple[int, ...], ca.SX] = {}  # (scenario, output, side[, sample]): its slack
     row_slack_out: list[int] = []  # output of each row slack of a ceiling row (-1: a band's lower edge)
     shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
     own = [
@@ -326,11 +331,14 @@ def build_qp(
                     (j - lag[o]) % params.robust_band_stride == 0 or j == Ny - 1
                 ):
                     # multi-stage: the band's upper edge, already capped at the ceiling, in the ceiling's
-                    # row; each soft row its own slack (see the docstring)
+                    # row; slacks per robust_slack (see the docstring)
                     for side, kind in ((1, "ceil"), (0, "undr")):
-                        sj = ca.SX.sym(f"s{kind}{o}_{j}_{i}")
-                        row_slacks.append(sj)
-                        row_slack_out.append(o if side else -1)
+                        key = (i, o, side) if params.robust_slack == "horizon" else (i, o, side, j)
+                        if key not in soft_slack:
+                            soft_slack[key] = ca.SX.sym(f"s{kind}{o}_{j}_{i}")
+                            row_slacks.append(soft_slack[key])
+                            row_slack_out.append(o if side else -1)
+                        sj = soft_slack[key]
                         edge = y[o] + (-1 if side else 1) * y_sc[o] * sj - p[lay.band(o, side)][j]
                         lim = (None, ca.SX(0.0)) if side else (ca.SX(0.0), None)
                         rows.append((edge, *lim, f"{kind}{o}:{j}:{i}"))
