@@ -10,8 +10,9 @@ printed side by side. do-mpc is an optional benchmark extra (``pip install -e '.
 without it this script says so and exits.
 
 What the do-mpc problem is (its standard form; the differences are the formulation's,
-not the solver's): the tree branches at the first step (``n_robust = 1``, fswmpc's
-``robust_horizon_s = 0``); one move per period (no move blocking); the moves are
+not the solver's): the tree branches at the first step (``n_robust = 1``; fswmpc's
+``[controller.mpc_robust]`` shares the moves of its ``robust_horizon_s``, 0.3 s); one move
+per period (no move blocking); the moves are
 penalised as such (``rterm``), without fswmpc's reference moves; the tree's root is one
 state, the first scenario's estimate (do-mpc's scenarios share their initial state);
 the ceilings are do-mpc soft constraints (linear penalty). Both loops must be closed

@@ -187,6 +187,8 @@ def test_robust_is_off_for_mpc_and_on_for_mpc_robust():
         "max_iter",
         "robust_nominal_weight",
         "robust_band_stride",
+        "robust_horizon_s",
+        "robust_band_T_degC",
     }
     assert robust["robust"] == "multistage"
     assert "mpc_robust" in CONTROLLERS

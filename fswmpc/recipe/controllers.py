@@ -14,6 +14,35 @@ ROBUST_CHOICES = ("off", "multistage")
 #: At most 2^5 = 32 scenarios: beyond, the QP no longer fits a 20 Hz step.
 MAX_ROBUST_KEYS = 5
 
+
+# The multi-stage settings both MPC sections declare (with their own defaults).
+def _nominal_weight(default: float):
+    return spec(
+        default,
+        doc="weight of the nominal [model] in the expected cost, relative to one corner (0: no nominal scenario)",
+        ge=0,
+    )
+
+
+def _robust_horizon(default: float):
+    return spec(
+        default,
+        unit="s",
+        doc="moves starting within this time are shared by every scenario (always at least the first)",
+        ge=0,
+    )
+
+
+def _band_T(default: float):
+    return spec(default, unit="degC", doc="soft band: no scenario's temperature beyond [now, set-point] by more", ge=0)
+
+
+def _band_stride(default: int):
+    return spec(
+        default, doc="multi-stage: ceiling and band rows every this many samples of the horizon (and at its end)", ge=1
+    )
+
+
 if TYPE_CHECKING:
     from fswmpc.recipe import Recipe
 
@@ -163,28 +192,15 @@ class MPCParams:
         ("Kp_T", "K_F", "fn_hz"),
         doc="[model] keys whose [uncertainty] interval ends make the scenarios (2^n corners)",
     )
-    robust_nominal_weight: float = spec(
-        1.0,
-        doc="weight of the nominal [model] in the expected cost, relative to one corner (0: no nominal scenario)",
-        ge=0,
-    )
-    robust_horizon_s: float = spec(
-        0.0,
-        unit="s",
-        doc="moves starting within this time are shared by every scenario (always at least the first)",
-        ge=0,
-    )
-    robust_band_T_degC: float = spec(
-        2.0, unit="degC", doc="soft band: no scenario's temperature beyond [now, set-point] by more", ge=0
-    )
+    robust_nominal_weight: float = _nominal_weight(1.0)
+    robust_horizon_s: float = _robust_horizon(0.0)
+    robust_band_T_degC: float = _band_T(2.0)
     robust_slack: str = spec(
         "horizon",
         doc="multi-stage: a slack per soft row ('row'), or one per scenario, output and edge over the horizon",
         choices=("row", "horizon"),
     )
-    robust_band_stride: int = spec(
-        1, doc="multi-stage: ceiling and band rows every this many samples of the horizon (and at its end)", ge=1
-    )
+    robust_band_stride: int = _band_stride(1)
     robust_band_F_N: float = spec(
         50.0, unit="N", doc="soft band: no scenario's force beyond [now, set-point] by more", ge=0
     )
@@ -277,6 +293,11 @@ class RobustMPCParams(MPCParams):
     thousandth of a rate limit per move; the first move is clipped to the rate limit
     anyway), the iteration limit 4000, and the soft rows every 3rd sample
     (``robust_band_stride``): the per-step p99 at 8 scenarios goes with the row count.
+    ``robust_horizon_s`` = 0.3 (the moves of the first 0.3 s shared: with only the first
+    shared, the stiff, hot corners ran away on 2 of 170 corner (plant, scenario) pairs,
+    with 0.3 s on none) and ``robust_band_T_degC`` = 6 (at 2, the shared moves lag a
+    temperature sinusoid: 1.6x the nominal MPC's IAE on fig21; at 6, 1.24x).
+    See ``docs/robust_mpc.md``.
     """
 
     section: ClassVar[str] = "mpc_robust"
@@ -292,14 +313,10 @@ class RobustMPCParams(MPCParams):
     eps_abs: float = spec(1e-3, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
     eps_rel: float = spec(1e-3, doc="OSQP relative tolerance", gt=0, le=1e-2)
     max_iter: int = spec(4000, doc="OSQP iteration limit per step (the tree's QP is larger)", ge=10, le=100000)
-    robust_nominal_weight: float = spec(
-        30.0,
-        doc="weight of the nominal [model] in the expected cost, relative to one corner (0: no nominal scenario)",
-        ge=0,
-    )
-    robust_band_stride: int = spec(
-        3, doc="multi-stage: ceiling and band rows every this many samples of the horizon (and at its end)", ge=1
-    )
+    robust_nominal_weight: float = _nominal_weight(30.0)
+    robust_horizon_s: float = _robust_horizon(0.3)
+    robust_band_T_degC: float = _band_T(6.0)
+    robust_band_stride: int = _band_stride(3)
 
 
 CONTROLLER_PARAMS: dict[str, type] = {

@@ -84,7 +84,8 @@ scenario plant as on the nominal. Slacks (``robust_slack``): by default one per
 scenario, output and band edge over the horizon, as the nominal MPC's ceiling
 slack (the largest violation pays); or one per soft row (every violation pays: on
 the stiff, hot corners this pushed harder into the softening and ran away on 11 of
-170 corner (plant, scenario) pairs against 2, ``docs/robust_mpc.md``). No s >= 0 rows: a slack never goes
+170 corner (plant, scenario) pairs against 2, both with ``robust_horizon_s`` = 0,
+``docs/robust_mpc.md``). No s >= 0 rows: a slack never goes
 negative at the optimum, and those rows made every active soft row degenerate for
 OSQP. The soft rows sit on every ``robust_band_stride``-th sample of the horizon
 (3 in ``[controller.mpc_robust]``, and its last): the outputs are smooth on that
