@@ -1,12 +1,16 @@
-"""Every row of the safety table, through the virtual cell: real pseudo-terminals, a real Modbus server.
+"""The rows of the safety table that need a real port, through the virtual cell: real pseudo-terminals,
+a real Modbus server.
 
 Each weld runs the real drivers, supervisor, exit sequence and log against a
 virtual cell with one injected fault, on the wall clock. The welds are short
-and run three at a time (a module fixture), so the whole table takes a few
-tens of seconds. Every test asserts the response and its timing, that every
+and run three at a time (a module fixture), so the whole table takes about
+twenty seconds. Every test asserts the response and its timing, that every
 command stayed inside the limits and the rate limits per wall second, that
 the exit sequence ran (tool retracted, then spindle stopped, as the emulated
-robot saw it) and that the log shows the event and the end.
+robot saw it) and that the log shows the event and the end. The rows whose
+response needs no port (an operator stop, an exception in the loop, a
+failing, slow or late controller) are shown in virtual time in
+``tests/test_runtime.py``, as the table says.
 """
 
 from __future__ import annotations
@@ -36,8 +40,11 @@ from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.safety import RULES
 from fswmpc.scenarios import get_scenario
 
+_CELLS_AT_ONCE = 3  # welds side by side: one process, its threads share one core (the GIL)
 APPROACH_S = 0.8  # PLUNGE before the traverse: time to open the drivers and tare
-FAST_EXIT = {"retract_rate_mm_s": 20.0, "spindle_stop_rate_rpm_s": 5000.0, "exit_margin_s": 1.0}
+# the exit as fast as the recipe allows (10 mm out in 0.2 s, 2000 rpm to 0 in 0.1 s): the order
+# and the confirmations are what the tests look at, not the ramps
+FAST_EXIT = {"retract_rate_mm_s": 50.0, "spindle_stop_rate_rpm_s": 20000.0, "exit_margin_s": 1.0}
 
 
 @dataclass
@@ -75,19 +82,23 @@ def _run(w: Weld, recipe_data: dict, tmp: str) -> Weld:
     sc = get_scenario(w.scenario, recipe)
     sc = sc.with_duration(w.duration_s) if w.duration_s > sc.settle_s else sc
     cfg = load_cell_config()
-    # three cells stream at once on a 2-core machine: a 20 ms gap in the 2500 Hz force stream is load,
-    # not a fault (the shipped stale_after_s); 60 ms still catches every fault injected here
+    # three cells stream at once on a 2-core machine, in this one process: a 20 ms gap in the 2500 Hz
+    # force stream is load, not a fault (the shipped stale_after_s); 60 ms still catches every fault
+    # injected here. The link timeouts get the same allowance, and stay above stale_after_s as the cell
+    # file requires: the emulated sensors stop whenever this process does (a garbage collection, a
+    # loaded machine), and a 0.25 s pause of all three cells at the tare read as a lost force link
+    # (shipped 0.05 s) and aborted the weld (S01). Every fault here is longer than 0.15 s or a flag.
     cfg = dataclasses.replace(
         cfg,
         spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3),
-        force=dataclasses.replace(cfg.force, stale_after_s=0.06),
-        thermocouples=dataclasses.replace(cfg.thermocouples, stale_after_s=0.08),
+        force=dataclasses.replace(cfg.force, stale_after_s=0.06, link_timeout_s=0.15),
+        thermocouples=dataclasses.replace(cfg.thermocouples, stale_after_s=0.08, link_timeout_s=0.2),
     )
     opts = VirtualOptions(
         approach_s=APPROACH_S,
         traverse_s=w.traverse_s or w.duration_s + 3.0,
-        retract_rate_mm_s=20.0,  # the robot program's own safe stop, as fast as the host's here
-        spindle_stop_rate_rpm_s=5000.0,
+        retract_rate_mm_s=FAST_EXIT["retract_rate_mm_s"],  # the robot program's own safe stop, as the host's
+        spindle_stop_rate_rpm_s=FAST_EXIT["spindle_stop_rate_rpm_s"],
     )
     path = os.path.join(tmp, f"weld-{id(w)}.csv")
     stop = StopRequest()
@@ -159,20 +170,6 @@ class _Scripted(Controller):
         raise NotImplementedError
 
 
-class _Raising(_Scripted):
-    name = "raising"
-
-    def misbehave(self):
-        raise RuntimeError("scripted controller failure")
-
-
-class _Slow(_Scripted):
-    name = "slow"
-
-    def misbehave(self):
-        time.sleep(self.recipe.supervisor.step_budget_s * 1.4)
-
-
 class _Stalling(_Scripted):
     name = "stalling"
     once = True
@@ -182,26 +179,10 @@ class _Stalling(_Scripted):
         time.sleep(1.5)  # the loop stops beating
 
 
-class _Late(_Scripted):
-    name = "late"
-    once = True
-
-    def misbehave(self):
-        time.sleep(0.23)  # one late period (below the watchdog time)
-
-
 def _wait_for(w: Weld, delay: float) -> None:
     """Until ``delay`` seconds into the traverse."""
     while time.monotonic() < w.t0_cell + delay:
         time.sleep(0.01)
-
-
-def _stop_after(delay):
-    def during(vcell, drivers, stop, w):
-        _wait_for(w, delay)
-        stop.request("operator stop (SIGTERM)")
-
-    return during
 
 
 def _hang_up_robot_after(delay):
@@ -214,7 +195,6 @@ def _hang_up_robot_after(delay):
 
 WELDS = {
     "S01": Weld(cell_faults="trip:spindle"),
-    "S02": Weld(duration_s=4.0, during=_stop_after(1.2)),
     "S03": Weld(duration_s=2.0),
     "S05": Weld(duration_s=4.0, controller=_Stalling),
     "R01": Weld(duration_s=4.0, during=_hang_up_robot_after(1.2)),
@@ -230,20 +210,17 @@ WELDS = {
     "P01": Weld(duration_s=4.0, faults="spike:force@1.2+1,value=30000"),
     "P02": Weld(duration_s=4.0, faults="spike:force@1.2+2,value=-3600"),
     "P03": Weld(duration_s=4.0, faults="freeze:probe@1.2,value=580"),  # the probe reads 580 degC
-    "P04": Weld(duration_s=4.0, faults="freeze:probe@1.2+0.3,value=570"),  # 570 degC for 0.3 s
-    "P05": Weld(duration_s=4.0, faults="spike:force@1.2+0.12,value=2000"),
+    "P04": Weld(duration_s=2.5, faults="freeze:probe@1.2+0.3,value=570"),  # 570 degC for 0.3 s
+    "P05": Weld(duration_s=2.5, faults="spike:force@1.2+0.12,value=2000"),
     "P06": Weld(duration_s=4.0, faults="tc_open:probe@1.2"),
     "P07": Weld(duration_s=6.0, faults=";".join(f"drop:force@{1.0 + 0.6 * i:.1f}+0.4" for i in range(7))),
-    "C01": Weld(duration_s=3.0, controller=_Raising),
-    "C02": Weld(duration_s=3.0, controller=_Slow),
-    "C03": Weld(duration_s=3.0, controller=_Late),
 }
 
 
 @pytest.fixture(scope="module")
 def welds(recipe_data, tmp_path_factory):
     tmp = str(tmp_path_factory.mktemp("safety"))
-    with ThreadPoolExecutor(max_workers=3) as pool:
+    with ThreadPoolExecutor(max_workers=_CELLS_AT_ONCE) as pool:
         futures = {k: pool.submit(_run, w, recipe_data, tmp) for k, w in WELDS.items()}
         return {k: f.result() for k, f in futures.items()}
 
@@ -311,8 +288,15 @@ def _assert_aborted(w: Weld, code: str, within_s: tuple[float, float] | None = N
 
 
 def test_every_rule_has_its_test_here():
-    names = {r.test for r in RULES}
-    missing = [n for n in names if n not in globals()]
+    """Each row names a test here (through the virtual cell) or ``module::name`` (in virtual time)."""
+    import importlib
+
+    missing = []
+    for r in RULES:
+        module, _, name = r.test.rpartition("::")
+        where = vars(importlib.import_module(module.removesuffix(".py"))) if module else globals()
+        if not callable(where.get(name)):
+            missing.append(r.code)
     assert not missing
 
 
@@ -320,14 +304,6 @@ def test_startup_check_keeps_the_cell_disarmed(welds):
     w = welds["S01"]
     assert w.result.status == "aborted" and w.result.reason.startswith("S01") and "tripped" in w.result.reason
     assert w.result.ticks == 0 and not w.robot.received  # the loops never closed: no CMD reached the robot
-    _assert_exit(w)
-
-
-def test_operator_stop_runs_the_exit_sequence(welds):
-    w = welds["S02"]
-    assert w.result.status == "interrupted" and w.result.exit_code == 130 and "S02" in w.result.reason
-    assert 1.2 - 0.06 <= _tt(w, _periods(w)[-1]["t_s"]) <= 1.2 + 0.06  # at the next period
-    _assert_commands_safe(w)
     _assert_exit(w)
 
 
@@ -339,33 +315,6 @@ def test_completed_weld_retracts_then_stops_the_spindle(welds):
     _assert_exit(w)
     ret = [e for e in w.robot.exit_log if e[1] == "RET"][0]
     assert ret[2][0] == pytest.approx(w.recipe.supervisor.z_clear_mm)
-
-
-def test_exception_in_the_loop_aborts_with_the_exit_sequence(tmp_path):
-    """A driver call that raises inside the loop (a bug); the log's own failure, a real short
-    write, is shown in test_runtime."""
-    w = Weld(duration_s=3.0)
-
-    def during(vcell, drivers, stop, weld):
-        _wait_for(weld, 1.0)
-
-        def boom(*a, **k):
-            raise ZeroDivisionError("bug in a driver")
-
-        drivers.send = boom
-
-    w.during = during
-    import tomllib
-
-    from fswmpc.recipe import default_recipe_path
-
-    with default_recipe_path().open("rb") as fh:
-        data = tomllib.load(fh)
-    _run(w, data, str(tmp_path))
-    assert w.result.status == "aborted" and w.result.reason.startswith("S04") and "bug in a driver" in w.result.reason
-    assert "Traceback" in w.result.error
-    _assert_commands_safe(w)
-    _assert_exit(w)
 
 
 def test_stalled_loop_is_stopped_by_the_watchdog(welds):
@@ -522,35 +471,6 @@ def test_flapping_force_signal_aborts(welds):
     _assert_exit(w)
 
 
-def test_raising_controller_degrades_to_the_paper_controller(welds):
-    w = welds["C01"]
-    assert w.result.status == "completed"
-    taken = [r for r in _periods(w) if r["fallback"] == "1"]
-    assert taken and any("C01" in r["event"] for r in _periods(w))
-    _assert_commands_safe(w)
-    _assert_exit(w)
-
-
-def test_slow_controller_degrades_to_the_paper_controller(welds):
-    w = welds["C02"]
-    assert w.result.status == "completed"
-    assert any("C02" in r["event"] for r in _periods(w))
-    _assert_commands_safe(w)
-    _assert_exit(w)
-
-
-def test_late_period_is_skipped_not_burst(welds):
-    w = welds["C03"]
-    assert w.result.status == "completed" and w.result.overruns >= 1 and w.result.skipped >= 4
-    t = np.array([float(r["t_s"]) for r in _periods(w)])
-    Ts = w.recipe.control_period_s
-    late = int(np.argmax(np.diff(t)))  # the late period, then the grid again: no catch-up burst
-    assert np.diff(t)[late] >= 0.23 and np.all(np.diff(t)[late + 1 : late + 4] >= 0.5 * Ts)
-    assert len(t) <= round(w.duration_s / Ts) - w.result.skipped + 1
-    _assert_commands_safe(w)
-    _assert_exit(w)
-
-
 # ----------------------------------------------------------------------------- property: random faults
 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
@@ -591,21 +511,23 @@ def _fault_spec(draw) -> str:
     return ";".join(parts)
 
 
-@settings(max_examples=5, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-@given(
-    spec=_fault_spec(),
-    scenario=st.sampled_from(["fig20", "fig22", "fig25", "recipe"]),
-    controller=st.sampled_from(["integral", "smith"]),
-)
-def test_random_faults_through_the_virtual_cell_stay_in_limits_and_end_safely(
-    recipe_data, tmp_path_factory, spec, scenario, controller
-):
-    w = _run(
-        Weld(faults=spec, duration_s=3.0, scenario=scenario, controller=controller),
-        recipe_data,
-        str(tmp_path_factory.mktemp("prop")),
-    )
-    assert w.result.status in ("completed", "aborted"), (spec, w.result.reason)
-    _assert_commands_safe(w)
-    # the tool came out before the spindle stopped -- by the host's exit sequence or the robot's own stop
-    _assert_exit(w, host_confirms=False, ramp_down=w.result.exit_steps[1].name == "ramp_down")
+@st.composite
+def _random_weld(draw) -> Weld:
+    scenario = draw(st.sampled_from(["fig20", "fig22", "fig25", "recipe"]))
+    controller = draw(st.sampled_from(["integral", "smith"]))
+    return Weld(faults=draw(_fault_spec()), duration_s=3.0, scenario=scenario, controller=controller)
+
+
+# each example is three faulted welds side by side (as the table's welds run): 3 examples, 9 welds,
+# each with 1-3 of the 15 fault kinds, drawn over 4 scenarios and 2 controllers
+@settings(max_examples=3, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+@given(welds=st.lists(_random_weld(), min_size=_CELLS_AT_ONCE, max_size=_CELLS_AT_ONCE))
+def test_random_faults_through_the_virtual_cell_stay_in_limits_and_end_safely(recipe_data, tmp_path_factory, welds):
+    tmp = str(tmp_path_factory.mktemp("prop"))
+    with ThreadPoolExecutor(max_workers=_CELLS_AT_ONCE) as pool:
+        done = list(pool.map(lambda w: _run(w, recipe_data, tmp), welds))
+    for w in done:
+        assert w.result.status in ("completed", "aborted"), (w.faults, w.result.reason)
+        _assert_commands_safe(w)
+        # the tool came out before the spindle stopped -- by the host's exit sequence or the robot's own stop
+        _assert_exit(w, host_confirms=False, ramp_down=w.result.exit_steps[1].name == "ramp_down")

@@ -13,7 +13,11 @@
   (a 2500 Hz stream cannot wait for the control loop), decodes, stamps and
   buffers the frames, and supervises the link: no valid frame for
   ``link_timeout_s`` raises :class:`LinkLost` on every read until frames come
-  back (each episode counted); a failed port raises it until reopened.
+  back (each episode counted); a failed port raises it until reopened. The
+  silence is the one the reader thread saw at the port: when the host itself
+  stalled (a garbage collection, a loaded machine) and the reader has not
+  looked since, the frames may be waiting unread; that is a stale reading
+  (``stale_after_s``), not a lost link.
 """
 
 from __future__ import annotations
@@ -190,7 +194,8 @@ class StreamDriver:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._failure: LinkLost | None = None
-        self._last_rx = 0.0
+        self._last_rx = 0.0  # when the reader last got a valid frame
+        self._last_look = 0.0  # when the reader last looked at the port
         self._opened_at = 0.0
         self._silent = False
         self._decoder = self._make_decoder()
@@ -211,7 +216,7 @@ class StreamDriver:
         self._failure = None
         self._silent = False
         self._port = open_serial(self.config)
-        self._opened_at = self._last_rx = time.monotonic()
+        self._opened_at = self._last_rx = self._last_look = time.monotonic()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
         self._thread.start()
@@ -260,6 +265,7 @@ class StreamDriver:
                     self._silent = False
                     self._ingest(frames, t)
                     self._last_rx = t
+            self._last_look = t
             if not self._silent and t - self._last_rx > timeout:
                 self._silent = True
                 self._stats.link_losses += 1
@@ -270,9 +276,12 @@ class StreamDriver:
             raise self._failure
         if self._port is None:
             raise LinkLost(f"{self.name}: not open")
+        if self._thread is None or not self._thread.is_alive():
+            raise LinkLost(f"{self.name}: the reader of {self.config.port!r} stopped")
         now = time.monotonic() if now is None else now
         silent_s = now - self._last_rx
-        if silent_s > self.config.link_timeout_s:
+        # silent as the reader saw it: not past its last look at the port (see module docstring)
+        if silent_s > self.config.link_timeout_s and self._last_look - self._last_rx > self.config.link_timeout_s:
             raise LinkLost(
                 f"{self.name}: no valid frame for {silent_s:.3f} s (link timeout {self.config.link_timeout_s} s)"
             )

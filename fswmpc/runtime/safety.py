@@ -31,7 +31,9 @@ class Rule:
     condition: str
     response: str
     timing: str
-    test: str  # test function in tests/test_safety_cell.py that shows the row through the virtual cell
+    # the test that shows the row: a function of tests/test_safety_cell.py (through the virtual cell),
+    # or ``test_runtime.py::name`` for a response that needs no real port (in virtual time)
+    test: str
 
 
 RULES: tuple[Rule, ...] = (
@@ -48,7 +50,7 @@ RULES: tuple[Rule, ...] = (
         "operator stop: SIGINT (Ctrl-C), SIGTERM, or a stop request",
         "exit",
         "at the next control period (<= 1 period)",
-        "test_operator_stop_runs_the_exit_sequence",
+        "test_runtime.py::test_operator_stop_runs_the_exit_sequence",
     ),
     Rule(
         "S03",
@@ -62,7 +64,7 @@ RULES: tuple[Rule, ...] = (
         "exception in the loop, a driver or the log (anything not covered below)",
         "abort",
         "at once",
-        "test_exception_in_the_loop_aborts_with_the_exit_sequence",
+        "test_runtime.py::test_exception_in_a_driver_aborts_with_the_exit_sequence",
     ),
     Rule(
         "S05",
@@ -189,21 +191,21 @@ RULES: tuple[Rule, ...] = (
         "the controller raises or returns a non-finite command",
         "degrade",
         "the same period: the paper's integral controller takes over bumplessly; abort if it fails too",
-        "test_raising_controller_degrades_to_the_paper_controller",
+        "test_runtime.py::test_failing_controller_degrades_to_the_paper_controller_bumplessly",
     ),
     Rule(
         "C02",
         "the controller overruns step_budget_s (30 ms) overrun_max (3) times in a row",
         "degrade",
         "at the overrun_max-th overrun: the paper's integral controller takes over bumplessly",
-        "test_slow_controller_degrades_to_the_paper_controller",
+        "test_runtime.py::test_failing_controller_degrades_to_the_paper_controller_bumplessly",
     ),
     Rule(
         "C03",
         "a control period starts late (the machine stalled)",
         "degrade",
         "missed periods are skipped, never caught up; every command is rate-limited per wall second",
-        "test_late_period_is_skipped_not_burst",
+        "test_runtime.py::test_late_period_is_skipped_not_burst",
     ),
 )
 

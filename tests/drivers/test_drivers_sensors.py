@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -27,9 +28,7 @@ def test_thermocouple_averages_match_the_plant(make_cell):
     assert r.probe.ok and r.shoulder.ok and 8 <= r.n_samples <= 13
     op = cell.sim.op
     assert r.probe_degC == pytest.approx(op.T_degC, abs=2.5)  # ripple 6 degC, noise 0.5 degC
-    assert r.shoulder_degC == pytest.approx(
-        op.T_degC + cell.recipe.cell.shoulder_offset_degC, abs=2.5
-    )
+    assert r.shoulder_degC == pytest.approx(op.T_degC + cell.recipe.cell.shoulder_offset_degC, abs=2.5)
     assert st.frames >= 80 and st.bad_frames == 0 and st.missed_frames == 0 and st.late_frames == 0
     assert time.monotonic() - r.t_s < 0.1  # stamped on the monotonic clock
 
@@ -173,6 +172,28 @@ def test_force_frame_faults(make_cell, wait_until):
         assert wait_until(lambda: _ok(lambda: fs.read(RPM)), timeout_s=1.0)
         # (a loaded machine may stall the 2500 Hz stream past its 50 ms timeout once more)
         assert fs.stats.link_losses >= 1
+
+
+def test_a_stalled_host_is_a_stale_reading_not_a_lost_link(make_cell):
+    """The host process stops for 0.25 s (as in a garbage collection): the reader has not looked at
+    the port since, so the silence is the host's, not the link's. (The virtual ADC lives in this
+    process and stopped too, so once the reader looks it may rightly count that silence.)"""
+    cell = make_cell()
+    with Dynamometer(cell.cell_config().force) as fs:
+        time.sleep(0.1)
+        assert fs.read(RPM).ok
+        interval = sys.getswitchinterval()
+        sys.setswitchinterval(5.0)  # no other thread runs until this one blocks
+        try:
+            t_end = time.monotonic() + 0.25
+            while time.monotonic() < t_end:
+                pass
+            r = fs.read(RPM)  # 5x the link timeout since the last frame was read
+        finally:
+            sys.setswitchinterval(interval)
+        assert r.axial.state == "stale" and not r.ok
+        time.sleep(0.1)
+        assert fs.read(RPM).ok
 
 
 def _raises(fn, exc) -> bool:
