@@ -79,6 +79,15 @@ def test_recipe_show_prints_the_paper_recipe(capsys):
     assert code == 0 and "Kp_T = 0.04" in out and "[limits]" in out
 
 
+def _cli_error(capsys, args) -> tuple[int, str]:
+    """Exit code and stderr of ``fswmpc ARGS`` run in this process (argparse's own errors exit)."""
+    try:
+        code = main(list(args))
+    except SystemExit as exc:
+        code = exc.code
+    return code, capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     ("args", "text"),
     [
@@ -90,21 +99,28 @@ def test_recipe_show_prints_the_paper_recipe(capsys):
         (["simulate"], "required"),
     ],
 )
-def test_bad_arguments_one_line_error(args, text):
-    proc = subprocess.run([sys.executable, "-m", "fswmpc", *args], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and text in lines[0], proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_bad_arguments_one_line_error(capsys, args, text):
+    code, err = _cli_error(capsys, args)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and text in lines[0], err
+    assert "Traceback" not in err
 
 
-def test_bad_recipe_value_reported(tmp_path):
+def test_the_program_exits_2_with_one_line_on_a_bad_argument():
+    """``python -m fswmpc`` itself: the exit code and the one line reach the shell (the entry point)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "fswmpc", "simulate", "--scenario", "fig99"], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and "unknown scenario 'fig99'" in proc.stderr, proc.stderr
+
+
+def test_bad_recipe_value_reported(capsys, tmp_path):
     from fswmpc.recipe import recipe_text
 
     bad = tmp_path / "bad.toml"
     bad.write_text(recipe_text().replace("Td_T = 0.4", "Td_T = -0.4"))
-    proc = subprocess.run(
-        [sys.executable, "-m", "fswmpc", "analyze", "--recipe", str(bad)], capture_output=True, text=True
-    )
-    assert proc.returncode == 2
-    assert "[model] Td_T" in proc.stderr and "bad.toml" in proc.stderr
+    code, err = _cli_error(capsys, ["analyze", "--recipe", str(bad)])
+    assert code == 2
+    assert "[model] Td_T" in err and "bad.toml" in err
