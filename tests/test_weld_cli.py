@@ -1,7 +1,11 @@
 """``fswmpc weld`` and ``fswmpc cell`` as programs: every way a weld ends prints a summary, never a traceback.
 
 The welds run as real subprocesses against their own virtual cells, started
-together (a module fixture) so the whole file takes about one weld's time.
+together (a module fixture) so the whole file takes about two welds' time. They
+weld with the paper's recipe but the fastest exit it allows (``FAST_EXIT``: the
+exit's 4 s of ramps at the shipped rates are shown elsewhere, the order and the
+confirmations here), except the README's fault example, run as the README gives it.
+Commands that start no weld run in this process (``fswmpc.cli.main``).
 """
 
 from __future__ import annotations
@@ -18,6 +22,33 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+FAST_EXIT = {
+    "retract_rate_mm_s = 5.0": "retract_rate_mm_s = 50.0",
+    "spindle_stop_rate_rpm_s = 1000.0": "spindle_stop_rate_rpm_s = 20000.0",
+}
+
+
+@pytest.fixture(scope="module")
+def fast_exit(tmp_path_factory) -> str:
+    """The paper's recipe file with the fastest exit it allows."""
+    from fswmpc.recipe import recipe_text
+
+    text = recipe_text()
+    for old, new in FAST_EXIT.items():
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path_factory.mktemp("recipe") / "fast-exit.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def _cli(capsys, *args: str) -> tuple[int, str, str]:
+    """``fswmpc ARGS`` in this process: exit code, stdout, stderr."""
+    from fswmpc.cli import main
+
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
 def _popen(*args: str) -> subprocess.Popen:
@@ -33,28 +64,30 @@ def _rows(path: Path) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, fast_exit):
     tmp = tmp_path_factory.mktemp("weld-cli")
+    fast = ["--recipe", fast_exit]
     specs = {
-        "main": ["weld", "--duration", "6", "--json", "--faults", "tc_open:probe@4+0.25"],
+        "main": ["weld", *fast, "--duration", "6", "--json", "--faults", "tc_open:probe@4+0.25"],
         "faulted": ["weld", "--duration", "8", "--faults", "delay:robot@4,delay=0.2"],  # the README's example
-        "sigint": ["weld", "--duration", "20"],
-        "sigterm": ["weld", "--duration", "20", "--json"],
-        "short": ["weld", "--duration", "2"],
-        "kill": ["weld", "--duration", "20"],
+        "sigint": ["weld", *fast, "--duration", "20"],
+        "sigterm": ["weld", *fast, "--duration", "20", "--json"],
+        "short": ["weld", *fast, "--duration", "2"],
+        "kill": ["weld", *fast, "--duration", "20"],
         "shadow": [
             "weld",
+            *fast,
             "--scenario",
             "fig29",
             "--duration",
-            "8",
+            "6",
             "--json",
             "--shadow",
             "mpc",
             "--switch-to",
             "smith",
             "--switch-at",
-            "6",
+            "4",
         ],
     }
     out = {}
@@ -93,16 +126,10 @@ def test_main_job_completes_holds_a_short_fault_and_logs_every_period(runs):
     assert rows[-1]["action"] == "end" and rows[-1]["event"].startswith("completed")
 
 
-def test_a_weld_log_is_never_overwritten(runs):
+def test_a_weld_log_is_never_overwritten(runs, capsys):
     _, _, _, log = runs["main"]
-    proc = subprocess.run(
-        [sys.executable, "-m", "fswmpc", "weld", "--duration", "6", "--log", str(log)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    assert proc.returncode == 2 and "never overwritten" in proc.stderr and proc.stderr.count("\n") == 1
+    code, _, err = _cli(capsys, "weld", "--duration", "6", "--log", str(log))
+    assert code == 2 and "never overwritten" in err and err.count("\n") == 1
 
 
 def test_readme_fault_example_ends_as_documented(runs):
@@ -171,9 +198,9 @@ def test_shadow_mpc_on_a_live_fig29_weld_is_the_offline_mpc_and_the_hand_over_is
     z_s = np.array([float(r["z_shadow_mm"]) for r in rows])
     assert np.max(np.abs(again.rpm_cmd[ok] - rpm_s[ok])) < 0.5
     assert np.max(np.abs(again.z_cmd_mm[ok] - z_s[ok])) < 1e-3
-    # hand-over at 6 s: logged, bumpless (within one period's rate limit), smith from then on
+    # hand-over at 4 s: logged, bumpless (within one period's rate limit), smith from then on
     k = next(i for i, r in enumerate(rows) if "hand-over integral -> smith" in r["event"])
-    assert abs(float(rows[k]["t_s"]) - 6.0) < 0.06
+    assert abs(float(rows[k]["t_s"]) - 4.0) < 0.06
     assert {r["controller"] for r in rows[k:]} == {"smith"}
     L, Ts = recipe.limits, recipe.control_period_s
     for a, b in ((k - 1, k), (k, k + 1)):
@@ -181,21 +208,10 @@ def test_shadow_mpc_on_a_live_fig29_weld_is_the_offline_mpc_and_the_hand_over_is
         assert abs(float(rows[b]["z_cmd_mm"]) - float(rows[a]["z_cmd_mm"])) <= L.z_rate * Ts + 1e-5
 
 
-def _report(*args: str) -> tuple[int, str, str]:
-    p = subprocess.run(
-        [sys.executable, "-m", "fswmpc", "report", *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    return p.returncode, p.stdout, p.stderr
-
-
-def test_report_gives_the_welds_own_metrics(runs, tmp_path):
+def test_report_gives_the_welds_own_metrics(runs, tmp_path, capsys):
     code, stdout, _, log = runs["main"]
     weld = json.loads(stdout)
-    rc, out, err = _report(str(log), "--json", "--plot", str(tmp_path / "r.png"))
+    rc, out, err = _cli(capsys, "report", str(log), "--json", "--plot", str(tmp_path / "r.png"))
     assert rc == 0, err
     rep = json.loads(out)
     assert rep["ended"].startswith("completed") and rep["periods"] == weld["ticks"]
@@ -207,11 +223,11 @@ def test_report_gives_the_welds_own_metrics(runs, tmp_path):
     assert rep["manifest"]["versions"]["fswmpc"] and rep["manifest"]["exit_code"] == 0
 
 
-def test_report_reads_a_log_killed_mid_weld_up_to_its_last_period(runs):
+def test_report_reads_a_log_killed_mid_weld_up_to_its_last_period(runs, capsys):
     code, _, _, log = runs["kill"]
     assert code == -signal.SIGKILL
     whole = [line for line in log.read_text().splitlines(keepends=True) if line.endswith("\n")]
-    rc, out, err = _report(str(log), "--json")
+    rc, out, err = _cli(capsys, "report", str(log), "--json")
     assert rc == 0, err
     rep = json.loads(out)
     assert rep["ended"].startswith("no end row")
@@ -219,17 +235,11 @@ def test_report_reads_a_log_killed_mid_weld_up_to_its_last_period(runs):
     assert rep["manifest"]["status"] is None  # the manifest of a weld that never ended says so
 
 
-def test_simulate_like_reruns_a_weld_with_its_settings(runs):
+def test_simulate_like_reruns_a_weld_with_its_settings(runs, capsys):
     _, stdout, _, log = runs["main"]
-    p = subprocess.run(
-        [sys.executable, "-m", "fswmpc", "simulate", "--like", str(log), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    assert p.returncode == 0, p.stderr
-    sim = json.loads(p.stdout)
+    code, out, err = _cli(capsys, "simulate", "--like", str(log), "--json")
+    assert code == 0, err
+    sim = json.loads(out)
     assert sim["controller"] == "integral" and sim["scenario"] == "recipe"
     assert sim["metrics"]["limit_violations"] == 0
 
@@ -268,14 +278,15 @@ def test_live_view_renders_the_period_without_drawing_in_the_loop():
         assert piece in text, piece
 
 
-def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path):
+def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path, fast_exit):
     import pty  # noqa: F401  (a real pseudo-terminal as the operator's terminal)
     import select
 
     master, slave = os.openpty()
     env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "120", "TERM": "xterm"}
     # the quiet weld runs beside the one on the terminal (each has its own virtual cell)
-    quiet_cmd = [sys.executable, "-m", "fswmpc", "weld", "--duration", "3", "--quiet", "--log", str(tmp_path / "b.csv")]
+    weld = [sys.executable, "-m", "fswmpc", "weld", "--recipe", fast_exit, "--duration", "3"]
+    quiet_cmd = [*weld, "--quiet", "--log", str(tmp_path / "b.csv")]
     quiet_p = subprocess.Popen(
         quiet_cmd,
         stdout=subprocess.PIPE,
@@ -284,7 +295,7 @@ def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path):
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     p = subprocess.Popen(
-        [sys.executable, "-m", "fswmpc", "weld", "--duration", "3", "--log", str(tmp_path / "a.csv")],
+        [*weld, "--log", str(tmp_path / "a.csv")],
         stdin=slave,
         stdout=slave,
         stderr=slave,
@@ -313,18 +324,12 @@ def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path):
     assert quiet_p.returncode == 0 and "last event" not in quiet_out
 
 
-def test_a_cell_that_cannot_be_opened_is_one_line_and_no_weld(tmp_path):
+def test_a_cell_that_cannot_be_opened_is_one_line_and_no_weld(tmp_path, capsys):
     """The shipped cell file points at ports that do not exist here: nothing moves, one line, exit 2."""
     from fswmpc.drivers.config import default_cell_path
 
     log = tmp_path / "w.csv"
-    p = subprocess.run(
-        [sys.executable, "-m", "fswmpc", "weld", "--config", str(default_cell_path()), "--log", str(log)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "weld not started" in p.stderr, p.stderr
+    code, _, err = _cli(capsys, "weld", "--config", str(default_cell_path()), "--log", str(log))
+    assert code == 2 and err.count("\n") == 1 and "weld not started" in err, err
     manifest = json.loads((tmp_path / "w.manifest.json").read_text())
     assert manifest["status"] == "not started"

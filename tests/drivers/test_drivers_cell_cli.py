@@ -49,9 +49,7 @@ def test_cell_prints_endpoints_serves_and_stops_cleanly(sig):
     try:
         ep = _endpoints(proc)
         assert list(ep) == ["robot", "spindle", "thermocouples", "force"]
-        assert re.fullmatch(r"/dev/pts/\d+", ep["robot"]) and re.fullmatch(
-            r"127\.0\.0\.1:\d+", ep["spindle"]
-        )
+        assert re.fullmatch(r"/dev/pts/\d+", ep["robot"]) and re.fullmatch(r"127\.0\.0\.1:\d+", ep["spindle"])
         host, port = ep["spindle"].split(":")
         cfg = load_cell_config().with_endpoints(
             robot=ep["robot"],
@@ -87,8 +85,10 @@ def _probe_state(tc: ThermocoupleReceiver, timeout_s: float = 2.0) -> str:
             time.sleep(0.05)
 
 
-def test_bad_fault_spec_is_one_line_exit_2():
-    proc = _start("--faults", "tc_open:force")
-    out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 2 and out == ""
+def test_bad_fault_spec_is_one_line_exit_2(capsys):
+    from fswmpc.cli import main
+
+    code = main(["cell", "--faults", "tc_open:force"])  # in this process: nothing is started
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
     assert err.count("\n") == 1 and "--faults" in err and "probe, shoulder" in err

@@ -10,9 +10,17 @@ import pytest
 from fswmpc.controllers import make_controller
 from fswmpc.drivers.runner import DriverCell
 from fswmpc.loop import plan_for
+from fswmpc.recipe import recipe_from_dict
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.loop import run_weld
 from fswmpc.scenarios import get_scenario
+
+
+@pytest.fixture(scope="module")
+def recipe(recipe_data):
+    """The paper's recipe with the fastest exit it allows (the exit's ramps are not what is shown here)."""
+    sup = {**recipe_data.get("supervisor", {}), "retract_rate_mm_s": 50.0, "spindle_stop_rate_rpm_s": 20000.0}
+    return recipe_from_dict({**recipe_data, "supervisor": sup}, "<fast exit>")
 
 
 def test_integral_controller_closes_both_loops_through_the_drivers(make_cell, recipe, tmp_path):
