@@ -243,6 +243,7 @@ def test_live_virtual_weld_reads_the_table_by_the_robots_reported_position(tmp_p
     table = _ff([0.0, 100.0, 130.0], [0.0, 0.0, 90.0])  # 3 rpm per mm beyond 100 mm
     data = load_toml(_paper_path())
     data["feedforward"] = table
+    data["supervisor"].update(retract_rate_mm_s=50.0, spindle_stop_rate_rpm_s=20000.0)  # a quick exit
     recipe = recipe_from_dict(data, "<live test>")
     sc = SCENARIOS["fig25"].with_duration(4.0)
     opts = VirtualOptions(approach_s=0.8, traverse_s=5.0, start_mm=start_mm)
