@@ -103,10 +103,11 @@ def test_the_command_takes_the_scheduler_address(cluster, capsys):
 def test_select_chooses_the_same_with_and_without_the_cluster(cluster, tmp_path, capsys, monkeypatch):
     from fswmpc.robustness import tuning
 
-    # one MPC candidate (the whole grid is the same search, only longer)
+    # one MPC candidate and one draw per sweep (the whole grid and more draws are the same search,
+    # only longer; that the draws spread over both workers is the sweep test's)
     monkeypatch.setattr(tuning, "MPC_GRID", tuning.MPC_GRID[8:9])
     monkeypatch.setattr(tuning, "MPC_FINALISTS", 1)
-    args = ["select", "--samples", "2", "--scenarios", "fig23a", "--json"]
+    args = ["select", "--samples", "1", "--scenarios", "fig23a", "--json"]
     assert main([*args, "--scheduler", cluster, "--out", str(tmp_path / "remote.toml")]) == 0
     remote = json.loads(capsys.readouterr().out)
     assert main([*args, "--workers", "1", "--out", str(tmp_path / "local.toml")]) == 0

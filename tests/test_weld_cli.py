@@ -16,6 +16,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -63,17 +64,59 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+class _Job:
+    """One ``fswmpc`` program of the fixture: stdout and stderr to files, or all three on a pseudo-terminal."""
+
+    def __init__(self, key: str, args: list[str], tmp: Path, tty: bool = False):
+        self.key, self.log = key, tmp / f"{key}.csv"
+        self.signalled = False
+        cmd = [sys.executable, "-m", "fswmpc", *args, "--log", str(self.log)]
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        self.tty_out = bytearray()
+        self.reader = None
+        if tty:  # a real pseudo-terminal as the operator's terminal, drained as the view draws
+            env.update(COLUMNS="120", TERM="xterm")
+            master, slave = os.openpty()
+            self.proc = subprocess.Popen(cmd, stdin=slave, stdout=slave, stderr=slave, env=env)
+            os.close(slave)
+            self.reader = threading.Thread(target=self._drain, args=(master,), daemon=True)
+            self.reader.start()
+            return
+        self.out_path, self.err_path = tmp / f"{key}.out", tmp / f"{key}.err"
+        with self.out_path.open("w") as out, self.err_path.open("w") as err:
+            self.proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env)
+
+    def _drain(self, master: int) -> None:
+        try:
+            while True:
+                try:
+                    chunk = os.read(master, 65536)
+                except OSError:  # the program ended: the terminal hung up
+                    return
+                if not chunk:
+                    return
+                self.tty_out += chunk
+        finally:
+            os.close(master)
+
+    def result(self) -> tuple[int, str, str, Path]:
+        if self.reader is not None:
+            self.reader.join(timeout=10)
+            return self.proc.returncode, self.tty_out.decode(errors="replace"), "", self.log
+        return self.proc.returncode, self.out_path.read_text(), self.err_path.read_text(), self.log
+
+
+#: Signals sent once the weld's log has its first periods (during the traverse).
+_SIGNALS = {"sigint": signal.SIGINT, "sigterm": signal.SIGTERM, "kill": signal.SIGKILL}
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, fast_exit):
     tmp = tmp_path_factory.mktemp("weld-cli")
     fast = ["--recipe", fast_exit]
-    specs = {
-        "main": ["weld", *fast, "--duration", "6", "--json", "--faults", "tc_open:probe@4+0.25"],
+    specs = {  # longest first
         "faulted": ["weld", "--duration", "8", "--faults", "delay:robot@4,delay=0.2"],  # the README's example
-        "sigint": ["weld", *fast, "--duration", "20"],
-        "sigterm": ["weld", *fast, "--duration", "20", "--json"],
-        "short": ["weld", *fast, "--duration", "2"],
-        "kill": ["weld", *fast, "--duration", "20"],
+        "main": ["weld", *fast, "--duration", "6", "--json", "--faults", "tc_open:probe@4+0.25"],
         "shadow": [
             "weld",
             *fast,
@@ -89,25 +132,35 @@ def runs(tmp_path_factory, fast_exit):
             "--switch-at",
             "4",
         ],
+        "short": ["weld", *fast, "--duration", "2", "--quiet"],
+        "tty": ["weld", *fast, "--duration", "3"],  # on a terminal: the live view
+        "sigint": ["weld", *fast, "--duration", "20"],
+        "sigterm": ["weld", *fast, "--duration", "20", "--json"],
+        "kill": ["weld", *fast, "--duration", "20"],
     }
-    out = {}
-    # two waves of at most four welds: each runs its own virtual cell, and a 2-core machine
-    # shared by seven of them starves their sensor streams (holds and aborts that are load)
-    waves = (("main", "faulted", "shadow", "short"), ("sigint", "sigterm", "kill"))
-    for wave in waves:
-        procs = {k: (_popen(*specs[k], "--log", str(tmp / f"{k}.csv")), tmp / f"{k}.csv") for k in wave}
-        # the signals go in during the traverse: once the log has its first periods
-        for key, sig in (("sigint", signal.SIGINT), ("sigterm", signal.SIGTERM), ("kill", signal.SIGKILL)):
-            if key not in procs:
-                continue
-            proc, log = procs[key]
-            deadline = time.monotonic() + 60.0
-            while time.monotonic() < deadline and (not log.exists() or log.read_text().count("\n") < 20):
-                time.sleep(0.05)
-            proc.send_signal(sig)
-        for k, (p, log) in procs.items():
-            stdout, stderr = p.communicate(timeout=120)
-            out[k] = (p.returncode, stdout, stderr, log)
+    # at most four welds at once, the next starting as one ends: each runs its own virtual cell, and
+    # a 2-core machine shared by seven of them starves their sensor streams (holds and aborts that are load)
+    waiting, running, out = list(specs), [], {}
+    deadline = time.monotonic() + 240.0
+    try:
+        while waiting or running:
+            assert time.monotonic() < deadline, f"welds still running: {[j.key for j in running]}"
+            while waiting and len(running) < 4:
+                key = waiting.pop(0)
+                running.append(_Job(key, specs[key], tmp, tty=key == "tty"))
+            for job in list(running):
+                sig = _SIGNALS.get(job.key)
+                if sig and not job.signalled and job.log.exists() and job.log.read_text().count("\n") >= 20:
+                    job.proc.send_signal(sig)
+                    job.signalled = True
+                if job.proc.poll() is not None:
+                    running.remove(job)
+                    out[job.key] = job.result()
+            time.sleep(0.05)
+    finally:
+        for job in running:
+            job.proc.kill()
+            job.proc.wait()
     return out
 
 
@@ -278,50 +331,11 @@ def test_live_view_renders_the_period_without_drawing_in_the_loop():
         assert piece in text, piece
 
 
-def test_live_view_is_on_a_terminal_and_off_with_json(tmp_path, fast_exit):
-    import pty  # noqa: F401  (a real pseudo-terminal as the operator's terminal)
-    import select
-
-    master, slave = os.openpty()
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "120", "TERM": "xterm"}
-    # the quiet weld runs beside the one on the terminal (each has its own virtual cell)
-    weld = [sys.executable, "-m", "fswmpc", "weld", "--recipe", fast_exit, "--duration", "3"]
-    quiet_cmd = [*weld, "--quiet", "--log", str(tmp_path / "b.csv")]
-    quiet_p = subprocess.Popen(
-        quiet_cmd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    p = subprocess.Popen(
-        [*weld, "--log", str(tmp_path / "a.csv")],
-        stdin=slave,
-        stdout=slave,
-        stderr=slave,
-        env=env,
-    )
-    os.close(slave)
-    out = b""
-    try:
-        while True:
-            r, _, _ = select.select([master], [], [], 60)
-            if not r:
-                break
-            try:
-                chunk = os.read(master, 65536)
-            except OSError:
-                break
-            if not chunk:
-                break
-            out += chunk
-    finally:
-        p.wait(timeout=60)
-        os.close(master)
-        quiet_out, _ = quiet_p.communicate(timeout=60)
-    text = out.decode(errors="replace")
-    assert p.returncode == 0 and "supervisor" in text and "last event" in text and "weld completed" in text
-    assert quiet_p.returncode == 0 and "last event" not in quiet_out
+def test_live_view_is_on_a_terminal_and_off_with_json(runs):
+    code, text, _, _ = runs["tty"]  # on a real pseudo-terminal
+    assert code == 0 and "supervisor" in text and "last event" in text and "weld completed" in text
+    code, quiet_out, _, _ = runs["short"]  # --quiet, output to a file
+    assert code == 0 and "last event" not in quiet_out and "weld completed" in quiet_out
 
 
 def test_a_cell_that_cannot_be_opened_is_one_line_and_no_weld(tmp_path, capsys):
