@@ -3,7 +3,7 @@ a real Modbus server.
 
 Each weld runs the real drivers, supervisor, exit sequence and log against a
 virtual cell with one injected fault, on the wall clock. The welds are short
-and run three at a time (a module fixture), so the whole table takes about
+and run four at a time (a module fixture), so the whole table takes about
 twenty seconds. Every test asserts the response and its timing, that every
 command stayed inside the limits and the rate limits per wall second, that
 the exit sequence ran (tool retracted, then spindle stopped, as the emulated
@@ -40,7 +40,7 @@ from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.safety import RULES
 from fswmpc.scenarios import get_scenario
 
-_CELLS_AT_ONCE = 3  # welds side by side: one process, its threads share one core (the GIL)
+_CELLS_AT_ONCE = 4  # welds side by side: one process, its threads share one core (the GIL)
 APPROACH_S = 0.8  # PLUNGE before the traverse: time to open the drivers and tare
 # the exit as fast as the recipe allows (10 mm out in 0.2 s, 2000 rpm to 0 in 0.1 s): the order
 # and the confirmations are what the tests look at, not the ramps
@@ -82,12 +82,12 @@ def _run(w: Weld, recipe_data: dict, tmp: str) -> Weld:
     sc = get_scenario(w.scenario, recipe)
     sc = sc.with_duration(w.duration_s) if w.duration_s > sc.settle_s else sc
     cfg = load_cell_config()
-    # three cells stream at once on a 2-core machine, in this one process: a 20 ms gap in the 2500 Hz
+    # four cells stream at once on a 2-core machine, in this one process: a 20 ms gap in the 2500 Hz
     # force stream is load, not a fault (the shipped stale_after_s); 60 ms still catches every fault
     # injected here. The link timeouts get the same allowance, and stay above stale_after_s as the cell
     # file requires: the emulated sensors stop whenever this process does (a garbage collection, a
-    # loaded machine), and a 0.25 s pause of all three cells at the tare read as a lost force link
-    # (shipped 0.05 s) and aborted the weld (S01). Every fault here is longer than 0.15 s or a flag.
+    # loaded machine), and a 0.25 s pause of all the cells at the tare read as a lost force link
+    # (shipped 0.05 s) and aborted the weld (S01). The table's stream faults last 0.4 s or are flags.
     cfg = dataclasses.replace(
         cfg,
         spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3),
@@ -518,7 +518,7 @@ def _random_weld(draw) -> Weld:
     return Weld(faults=draw(_fault_spec()), duration_s=3.0, scenario=scenario, controller=controller)
 
 
-# each example is three faulted welds side by side (as the table's welds run): 3 examples, 9 welds,
+# each example is four faulted welds side by side (as the table's welds run): 3 examples, 12 welds,
 # each with 1-3 of the 15 fault kinds, drawn over 4 scenarios and 2 controllers
 @settings(max_examples=3, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 @given(welds=st.lists(_random_weld(), min_size=_CELLS_AT_ONCE, max_size=_CELLS_AT_ONCE))
