@@ -133,20 +133,24 @@ def runs(tmp_path_factory, fast_exit):
             "4",
         ],
         "short": ["weld", *fast, "--duration", "2", "--quiet"],
-        "tty": ["weld", *fast, "--duration", "3"],  # on a terminal: the live view
         "sigint": ["weld", *fast, "--duration", "20"],
+        "tty": ["weld", *fast, "--duration", "3"],  # on a terminal: the live view
         "sigterm": ["weld", *fast, "--duration", "20", "--json"],
         "kill": ["weld", *fast, "--duration", "20"],
     }
     # at most four welds at once, the next starting as one ends: each runs its own virtual cell, and
-    # a 2-core machine shared by seven of them starves their sensor streams (holds and aborts that are load)
+    # a 2-core machine shared by seven of them starves their sensor streams (holds and aborts that are
+    # load). The terminal weld draws its live view as well: it waits until the MPC shadow weld and the
+    # main job have ended.
+    after = {"tty": ("main", "shadow")}
     waiting, running, out = list(specs), [], {}
     deadline = time.monotonic() + 240.0
     try:
         while waiting or running:
             assert time.monotonic() < deadline, f"welds still running: {[j.key for j in running]}"
-            while waiting and len(running) < 4:
-                key = waiting.pop(0)
+            ready = [k for k in waiting if all(d in out for d in after.get(k, ()))]
+            for key in ready[: 4 - len(running)]:
+                waiting.remove(key)
                 running.append(_Job(key, specs[key], tmp, tty=key == "tty"))
             for job in list(running):
                 sig = _SIGNALS.get(job.key)
@@ -332,8 +336,9 @@ def test_live_view_renders_the_period_without_drawing_in_the_loop():
 
 
 def test_live_view_is_on_a_terminal_and_off_with_json(runs):
-    code, text, _, _ = runs["tty"]  # on a real pseudo-terminal
-    assert code == 0 and "supervisor" in text and "last event" in text and "weld completed" in text
+    code, text, _, log = runs["tty"]  # on a real pseudo-terminal
+    assert code == 0, _rows(log)[-1]["event"]
+    assert "supervisor" in text and "last event" in text and "weld completed" in text
     code, quiet_out, _, _ = runs["short"]  # --quiet, output to a file
     assert code == 0 and "last event" not in quiet_out and "weld completed" in quiet_out
 
