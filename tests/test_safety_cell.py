@@ -518,10 +518,10 @@ def _random_weld(draw) -> Weld:
     return Weld(faults=draw(_fault_spec()), duration_s=3.0, scenario=scenario, controller=controller)
 
 
-# each example is four faulted welds side by side (as the table's welds run): 3 examples, 12 welds,
-# each with 1-3 of the 15 fault kinds, drawn over 4 scenarios and 2 controllers
+# each example is four differently faulted welds side by side (as the table's welds run): 3 examples,
+# 12 welds, each with 1-3 of the 15 fault kinds, drawn over 4 scenarios and 2 controllers
 @settings(max_examples=3, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-@given(welds=st.lists(_random_weld(), min_size=_CELLS_AT_ONCE, max_size=_CELLS_AT_ONCE))
+@given(welds=st.lists(_random_weld(), min_size=_CELLS_AT_ONCE, max_size=_CELLS_AT_ONCE, unique_by=lambda w: w.faults))
 def test_random_faults_through_the_virtual_cell_stay_in_limits_and_end_safely(recipe_data, tmp_path_factory, welds):
     tmp = str(tmp_path_factory.mktemp("prop"))
     with ThreadPoolExecutor(max_workers=_CELLS_AT_ONCE) as pool:
