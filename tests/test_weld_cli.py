@@ -132,9 +132,9 @@ def runs(tmp_path_factory, fast_exit):
             "--switch-at",
             "4",
         ],
-        "short": ["weld", *fast, "--duration", "2", "--quiet"],
-        "sigint": ["weld", *fast, "--duration", "20"],
-        "tty": ["weld", *fast, "--duration", "3"],  # on a terminal: the live view
+        "sigint": ["weld", *fast, "--duration", "20", "--quiet"],
+        # on a terminal: the live view; shorter than the settling window (5 s): no metrics
+        "tty": ["weld", *fast, "--duration", "3"],
         "sigterm": ["weld", *fast, "--duration", "20", "--json"],
         "kill": ["weld", *fast, "--duration", "20"],
     }
@@ -213,9 +213,9 @@ def test_a_signal_stops_the_weld_through_the_exit_sequence(runs, which):
 
 
 def test_a_weld_shorter_than_the_settling_window_says_so(runs):
-    code, stdout, stderr, _ = runs["short"]
-    assert code == 0 and "Traceback" not in stderr, stderr
-    assert "no metrics" in stdout and "weld completed" in stdout
+    code, text, _, _ = runs["tty"]  # stdout and stderr on the terminal
+    assert code == 0 and "Traceback" not in text, text
+    assert "no metrics" in text and "weld completed" in text
 
 
 def test_cell_survives_two_quick_signals_with_the_readme_faults():
@@ -339,8 +339,8 @@ def test_live_view_is_on_a_terminal_and_off_with_json(runs):
     code, text, _, log = runs["tty"]  # on a real pseudo-terminal
     assert code == 0, _rows(log)[-1]["event"]
     assert "supervisor" in text and "last event" in text and "weld completed" in text
-    code, quiet_out, _, _ = runs["short"]  # --quiet, output to a file
-    assert code == 0 and "last event" not in quiet_out and "weld completed" in quiet_out
+    code, quiet_out, _, _ = runs["sigint"]  # --quiet, output to a file
+    assert code == 130 and "last event" not in quiet_out and quiet_out.startswith("weld interrupted")
 
 
 def test_a_cell_that_cannot_be_opened_is_one_line_and_no_weld(tmp_path, capsys):
