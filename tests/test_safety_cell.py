@@ -3,7 +3,7 @@ a real Modbus server.
 
 Each weld runs the real drivers, supervisor, exit sequence and log against a
 virtual cell with one injected fault, on the wall clock. The welds are short
-and run four at a time (a module fixture), so the whole table takes about
+and run three at a time, started 0.4 s apart (a module fixture), so the whole table takes about
 twenty seconds. Every test asserts the response and its timing, that every
 command stayed inside the limits and the rate limits per wall second, that
 the exit sequence ran (tool retracted, then spindle stopped, as the emulated
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 import os
 import threading
 import time
@@ -40,7 +41,12 @@ from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.safety import RULES
 from fswmpc.scenarios import get_scenario
 
-_CELLS_AT_ONCE = 4  # welds side by side: one process, its threads share one core (the GIL)
+_CELLS_AT_ONCE = 3  # welds side by side: one process, its threads share one core (the GIL)
+# cell starts at least this far apart: opening a cell and its drivers and the tare are the busiest
+# 0.5 s of a weld, and on a loaded machine two of them at once starve the other cells' streams
+STAGGER_S = 0.4
+_last_start = [-math.inf]
+_start_lock = threading.Lock()
 APPROACH_S = 0.8  # PLUNGE before the traverse: time to open the drivers and tare
 # the exit as fast as the recipe allows (10 mm out in 0.2 s, 2000 rpm to 0 in 0.1 s): the order
 # and the confirmations are what the tests look at, not the ramps
@@ -82,17 +88,18 @@ def _run(w: Weld, recipe_data: dict, tmp: str) -> Weld:
     sc = get_scenario(w.scenario, recipe)
     sc = sc.with_duration(w.duration_s) if w.duration_s > sc.settle_s else sc
     cfg = load_cell_config()
-    # four cells stream at once on a 2-core machine, in this one process: a 20 ms gap in the 2500 Hz
-    # force stream is load, not a fault (the shipped stale_after_s); 60 ms still catches every fault
-    # injected here. The link timeouts get the same allowance, and stay above stale_after_s as the cell
-    # file requires: the emulated sensors stop whenever this process does (a garbage collection, a
-    # loaded machine), and a 0.25 s pause of all the cells at the tare read as a lost force link
-    # (shipped 0.05 s) and aborted the weld (S01). The table's stream faults last 0.4 s or are flags.
+    # three cells stream at once on a 2-core machine, in this one process, and the emulated sensors
+    # stop whenever this process does (a garbage collection, a loaded machine): a gap of several
+    # 20 ms periods in the 2500 Hz force stream is load, not a fault (the shipped stale_after_s is
+    # 20 ms). 100 ms still catches every fault injected here (the table's stream faults last 0.4 s
+    # or are flags). The link timeouts get the same allowance and stay above stale_after_s, as the
+    # cell file requires: at the shipped 50 ms a 0.25 s pause of all the cells during the tare read
+    # as a lost force link and aborted the weld (S01).
     cfg = dataclasses.replace(
         cfg,
         spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3),
-        force=dataclasses.replace(cfg.force, stale_after_s=0.06, link_timeout_s=0.15),
-        thermocouples=dataclasses.replace(cfg.thermocouples, stale_after_s=0.08, link_timeout_s=0.2),
+        force=dataclasses.replace(cfg.force, stale_after_s=0.1, link_timeout_s=0.2),
+        thermocouples=dataclasses.replace(cfg.thermocouples, stale_after_s=0.12, link_timeout_s=0.25),
     )
     opts = VirtualOptions(
         approach_s=APPROACH_S,
@@ -104,6 +111,9 @@ def _run(w: Weld, recipe_data: dict, tmp: str) -> Weld:
     stop = StopRequest()
     ctrl = make_controller(w.controller, recipe) if isinstance(w.controller, str) else w.controller(recipe)
     w.ctrl = ctrl
+    with _start_lock:
+        time.sleep(max(0.0, _last_start[0] + STAGGER_S - time.monotonic()))
+        _last_start[0] = time.monotonic()
     with VirtualCell(recipe, sc, cfg, faults=_faults(w), options=opts) as vcell:
         w.cell_t0 = vcell.t0
         w.t0_cell = vcell.t0 + APPROACH_S
@@ -310,7 +320,8 @@ def test_startup_check_keeps_the_cell_disarmed(welds):
 def test_completed_weld_retracts_then_stops_the_spindle(welds):
     w = welds["S03"]
     assert w.result.status == "completed" and w.result.exit_code == 0 and w.result.hold_ticks == 0
-    assert len(_periods(w)) == w.result.ticks >= 38
+    # every period logged; a period the loaded machine made late is skipped and counted (C03), never lost
+    assert len(_periods(w)) == w.result.ticks and w.result.ticks + w.result.skipped >= 38
     _assert_commands_safe(w)
     _assert_exit(w)
     ret = [e for e in w.robot.exit_log if e[1] == "RET"][0]
@@ -518,8 +529,8 @@ def _random_weld(draw) -> Weld:
     return Weld(faults=draw(_fault_spec()), duration_s=3.0, scenario=scenario, controller=controller)
 
 
-# each example is four differently faulted welds side by side (as the table's welds run): 3 examples,
-# 12 welds, each with 1-3 of the 15 fault kinds, drawn over 4 scenarios and 2 controllers
+# each example is three differently faulted welds side by side (as the table's welds run): 3 examples,
+# 9 welds, each with 1-3 of the 15 fault kinds, drawn over 4 scenarios and 2 controllers
 @settings(max_examples=3, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 @given(welds=st.lists(_random_weld(), min_size=_CELLS_AT_ONCE, max_size=_CELLS_AT_ONCE, unique_by=lambda w: w.faults))
 def test_random_faults_through_the_virtual_cell_stay_in_limits_and_end_safely(recipe_data, tmp_path_factory, welds):
