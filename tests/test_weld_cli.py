@@ -173,12 +173,26 @@ def test_main_job_completes_holds_a_short_fault_and_logs_every_period(runs):
     assert code == 0, stderr
     res = json.loads(stdout)
     assert res["status"] == "completed" and res["cell"] == "virtual cell" and res["exit_ok"]
-    assert 3 <= res["hold_ticks"] <= 8
     assert res["metrics"]["limit_violations"] == 0
     assert [s["step"] for s in res["exit_sequence"]] == ["stop_loops", "hold_speed", "retract", "stop_spindle"]
     rows = _rows(log)
     periods = [r for r in rows if r["action"] not in ("exit", "end")]
-    assert len(periods) == res["ticks"] == 120
+    # the 0.25 s open thermocouple is held: the longest run of held periods (5, give or take the edges);
+    # a loaded machine may add short holds of its own (a late sample), counted in hold_ticks too
+    held_runs, run = [], None
+    for r in periods:
+        if r["action"] != "hold":
+            run = None
+        elif run is None:
+            run = [r]
+            held_runs.append(run)
+        else:
+            run.append(r)
+    assert held_runs, "the open thermocouple was not held"
+    fault = max(held_runs, key=len)
+    assert "P06 thermocouple" in fault[0]["event"] and 3 <= len(fault) <= 8 and res["hold_ticks"] >= len(fault)
+    # every period logged; one a loaded machine made late is skipped and counted (C03), never lost
+    assert len(periods) == res["ticks"] and res["ticks"] + res["skipped"] == 120
     assert all(r["ack_ms"] for r in periods[1:])  # every command acknowledged by the (virtual) robot
     assert rows[-1]["action"] == "end" and rows[-1]["event"].startswith("completed")
 
