@@ -9,11 +9,14 @@ exp(-j w Td); nothing here is a Pade stand-in unless its name says ``pade``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from fswmpc.recipe import ModelParams
+
+if TYPE_CHECKING:  # python-control costs about 1 s to import: only where a transfer function is asked for
+    import control
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,8 @@ class Factors:
 
     def tf(self) -> control.TransferFunction:
         """The delay-free rational part as a python-control transfer function."""
+        import control
+
         s = control.tf("s")
         g = control.tf([self.gain], [1.0])
         for _ in range(self.integrators):
@@ -81,6 +86,8 @@ class Factors:
 
     def pade_tf(self, order: int) -> control.TransferFunction:
         """Rational part times an order-``order`` Pade approximation of the delay."""
+        import control
+
         num, den = control.pade(self.delay, order)
         return self.tf() * control.tf(num, den)
 
