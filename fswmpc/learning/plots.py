@@ -1,9 +1,11 @@
 """The convergence figure of repeated welds: errors along the seam, the learned table, dips per weld.
 
 Four panels: the temperature error along the seam of the first and the last weld of the first
-series; the table after the last weld (rpm and z* offsets by position); the temperature dip (largest
-|T* - T| after settling) of every weld of every series; the normalised error the stopping rule
-reads, with a cross where learning stopped.
+series; the table after the last weld (rpm and z* offsets by position); the temperature dip
+(largest |T* - T| after settling) of every weld of every series, beside the floor its part's
+shift sets for a table at the nominal place (:mod:`fswmpc.learning.floor`; a table learned from
+jittered welds sits off that place, so a weld whose part sits near the table's can dip less);
+the normalised error the stopping rule reads, with a cross where learning stopped.
 """
 
 from __future__ import annotations
@@ -56,6 +58,10 @@ def plot_convergence(results: Sequence, path: str, title: str | None = None) -> 
         errs = [it.error for it in res.iterations]
         ls = "-" if not many or res.scenario.name == first.scenario.name else "--"
         axD.plot(n, dips, ls, marker="o", ms=3, color=color, label=_label(res, many))
+        floors = [it.floor_degC for it in res.iterations]
+        if any(floors):  # what no controller gets below on that weld with a table learned in place
+            label = "floor, table at the nominal place" if i == 0 else None
+            axD.plot(n, floors, "_", ms=12, mew=1.5, color="0.45", label=label)
         axN.semilogy(n, errs, ls, marker="o", ms=3, color=color, label=_label(res, many))
         stop = next((it.index for it in res.iterations if it.stopped), None)
         if stop is not None:
