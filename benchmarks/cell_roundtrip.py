@@ -32,9 +32,7 @@ from fswmpc.scenarios import get_scenario  # noqa: E402
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--duration", type=float, default=30.0, help="seconds of commands")
     ap.add_argument("--rate", type=float, default=20.0, help="command rate [Hz]")
     args = ap.parse_args()
@@ -84,8 +82,7 @@ def main() -> int:
     app = np.array(list(first_seen.values())) * 1e3
     p = np.percentile
     out = [
-        f"commands: {n} at {args.rate:g} Hz over {wall:.2f} s "
-        f"({late} ticks late by more than half a period)",
+        f"commands: {n} at {args.rate:g} Hz over {wall:.2f} s ({late} ticks late by more than half a period)",
         f"robot link: sent {rs.sent}, acknowledged {rs.acked}, lost {lost}, refused {rs.refused}, "
         f"bad frames {rs.bad_frames}, garbage bytes {rs.garbage_bytes}, "
         f"link losses {rs.link_losses}",

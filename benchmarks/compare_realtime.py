@@ -29,9 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="all", help="a scenario or 'all' (default)")
     ap.add_argument("--controllers", default="integral,smith,mpc")
-    ap.add_argument(
-        "--repeat", type=int, default=1, help="repeat the whole comparison (best is kept)"
-    )
+    ap.add_argument("--repeat", type=int, default=1, help="repeat the whole comparison (best is kept)")
     ap.add_argument("--recipe", help="recipe TOML (default: the paper's)")
     args = ap.parse_args(argv)
 
@@ -52,10 +50,7 @@ def main(argv: list[str] | None = None) -> int:
                 best[key] = min(best.get(key, float("inf")), w)
         totals.append(time.perf_counter() - t0)
     sim_total = sum(sc.duration_s for sc in scenarios) * len(controllers)
-    print(
-        f"{'scenario':<8} {'sim s':>6}  "
-        + "  ".join(f"{c + ' wall s':>14} {'x real':>7}" for c in controllers)
-    )
+    print(f"{'scenario':<8} {'sim s':>6}  " + "  ".join(f"{c + ' wall s':>14} {'x real':>7}" for c in controllers))
     for sc in scenarios:
         cells = []
         for c in controllers:
@@ -65,10 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     for c in controllers:
         sim_c = sum(sc.duration_s for sc in scenarios)
         wall_c = sum(best[(sc.name, c)] for sc in scenarios)
-        print(
-            f"{c:<8}: {sim_c:.0f} s simulated in {wall_c:.2f} s, "
-            f"real-time factor {sim_c / wall_c:.1f}"
-        )
+        print(f"{c:<8}: {sim_c:.0f} s simulated in {wall_c:.2f} s, real-time factor {sim_c / wall_c:.1f}")
     t = min(totals)
     print(
         f"whole comparison ({len(scenarios)} scenarios x {len(controllers)} controllers): "

@@ -181,8 +181,11 @@ def test_non_finite_numbers_anywhere_in_a_file(tmp_path):
     text = recipe_text()
     for old, new, where in [
         ("Kp_T = 0.04 ", "Kp_T = nan ", "[model] Kp_T"),
-        ("T_ref_degC = [[0.0, 550.0], [20.0, 560.0]]", "T_ref_degC = [[0.0, 550.0], [20.0, inf]]",
-         "[weld] T_ref_degC[1][1]"),
+        (
+            "T_ref_degC = [[0.0, 550.0], [20.0, 560.0]]",
+            "T_ref_degC = [[0.0, 550.0], [20.0, inf]]",
+            "[weld] T_ref_degC[1][1]",
+        ),
         ("frozen_s = 0.5", "frozen_s = -inf", "[supervisor] frozen_s"),
         ("Kc_T = 20.0", "Kc_T = +nan", "[controller.integral] Kc_T"),
     ]:
@@ -239,40 +242,43 @@ from hypothesis import strategies as st  # noqa: E402
 _ANY = st.one_of(
     st.none().map(lambda _: "text"),
     st.booleans(),
-    st.integers(-10**6, 10**6),
+    st.integers(-(10**6), 10**6),
     st.integers(-(10**400), 10**400),
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=5),
     st.lists(st.floats(-1e3, 1e3), max_size=3),
 )
-_FIELDS = [
-    ("model", k) for k in ("Kp_T", "tau_T", "Td_T", "Kp_W", "Kp_Z", "K_F", "tau_z", "zeta", "fn_hz", "Td_F")
-] + [("limits", k) for k in ("rpm_min", "rpm_max", "z_min_mm", "z_max_mm", "rpm_rate", "z_rate")] + [
-    ("cell", "robot_rate_hz"),
-    ("cell", "seed"),
-    ("cell", "control_rate_hz"),
-    ("cell", "plant_rate_hz"),
-    ("weld", "T_ref_degC"),
-    ("weld", "F_ref_N"),
-    ("weld", "duration_s"),
-    ("weld", "loops"),
-    ("plant", "Td_T"),
-    ("operating_point", "T_degC"),
-    ("operating_point", "F_N"),
-] + [
-    ("supervisor", k)
-    for k in (
-        "T_max_degC",
-        "T_degrade_degC",
-        "F_max_N",
-        "F_min_N",
-        "z_clear_mm",
-        "step_budget_s",
-        "watchdog_s",
-        "hold_timeout_s",
-        "unusable_window_s",
-    )
-]
+_FIELDS = (
+    [("model", k) for k in ("Kp_T", "tau_T", "Td_T", "Kp_W", "Kp_Z", "K_F", "tau_z", "zeta", "fn_hz", "Td_F")]
+    + [("limits", k) for k in ("rpm_min", "rpm_max", "z_min_mm", "z_max_mm", "rpm_rate", "z_rate")]
+    + [
+        ("cell", "robot_rate_hz"),
+        ("cell", "seed"),
+        ("cell", "control_rate_hz"),
+        ("cell", "plant_rate_hz"),
+        ("weld", "T_ref_degC"),
+        ("weld", "F_ref_N"),
+        ("weld", "duration_s"),
+        ("weld", "loops"),
+        ("plant", "Td_T"),
+        ("operating_point", "T_degC"),
+        ("operating_point", "F_N"),
+    ]
+    + [
+        ("supervisor", k)
+        for k in (
+            "T_max_degC",
+            "T_degrade_degC",
+            "F_max_N",
+            "F_min_N",
+            "z_clear_mm",
+            "step_budget_s",
+            "watchdog_s",
+            "hold_timeout_s",
+            "unusable_window_s",
+        )
+    ]
+)
 
 
 @settings(max_examples=300, deadline=None)

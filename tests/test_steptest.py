@@ -25,9 +25,7 @@ def test_plan_inside_limits_rates_and_alternating_parity(recipe):
     t = np.arange(int(round(prog.duration_s / Ts))) * Ts
     rpm, z = prog.rpm_profile()(t), prog.z_profile()(t)
     assert count_violations(rpm, z, recipe.limits, Ts) == 0
-    assert (
-        count_limit_hits(rpm, z, recipe.limits, Ts) == 0
-    )  # never on a bound, never at the full rate
+    assert count_limit_hits(rpm, z, recipe.limits, Ts) == 0  # never on a bound, never at the full rate
     first = [np.flatnonzero(np.abs(np.diff(u)) > 1e-9) + 1 for u in (rpm, z)]
     starts = [int(k) for f in first for i, k in enumerate(f) if i == 0 or f[i - 1] != k - 1]
     assert len(starts) == plan.rpm_steps + plan.z_steps

@@ -31,9 +31,7 @@ def make_cell(recipe) -> Iterator[Callable[..., VirtualCell]]:
         opts = kw.pop("options", None) or VirtualOptions(approach_s=approach_s)
         # a Modbus reply may take more than the shipped 0.1 s on a loaded test machine
         cfg = kw.pop("config", None) or load_cell_config()
-        kw["config"] = dataclasses.replace(
-            cfg, spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3)
-        )
+        kw["config"] = dataclasses.replace(cfg, spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3))
         cell = VirtualCell(recipe, get_scenario(scenario, recipe), options=opts, **kw).start()
         cells.append(cell)
         return cell

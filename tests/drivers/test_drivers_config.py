@@ -182,9 +182,7 @@ def test_register_coding_round_trip(spec, value):
 
 
 def test_fault_spec_grammar():
-    faults = parse_faults(
-        "drop:force@2+0.5; tc_open:probe@3 ;modbus_exception:spindle@1,n=3,code=6"
-    )
+    faults = parse_faults("drop:force@2+0.5; tc_open:probe@3 ;modbus_exception:spindle@1,n=3,code=6")
     assert faults == [
         Fault("drop", "force", 2.0, 0.5),
         Fault("tc_open", "probe", 3.0),

@@ -29,9 +29,7 @@ def test_int32_little_endian_holding_register_map(make_cell):
 
     base = load_cell_config()
     regs = dict(base.spindle.registers)
-    regs["speed"] = RegisterSpec(
-        table="holding", address=10, type="int32", word_order="little", scale=0.1
-    )
+    regs["speed"] = RegisterSpec(table="holding", address=10, type="int32", word_order="little", scale=0.1)
     regs["torque"] = RegisterSpec(table="holding", address=20, type="int32", scale=0.001)
     cfg = dataclasses.replace(base, spindle=dataclasses.replace(base.spindle, registers=regs))
     cell = make_cell(config=cfg)
