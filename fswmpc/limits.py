@@ -35,6 +35,11 @@ class LimitFlags:
         return self.rpm_bound or self.rpm_rate or self.z_bound or self.z_rate
 
 
+def toward(last: float, target: float, step: float) -> float:
+    """``target``, or ``last`` moved towards it by at most ``step`` (a rate limit's worth)."""
+    return last + min(max(target - last, -step), step)
+
+
 class CommandLimiter:
     """Clamp (rpm, z*) to the bounds and to rate * Ts from the previous command."""
 

@@ -79,6 +79,12 @@ def _grace_mask(t: np.ndarray, ref: np.ndarray, jump: float, grace_s: float) -> 
     return mask
 
 
+def _loop_error(ref: np.ndarray, y: np.ndarray, win: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(|set-point - measurement|, the periods in ``win`` where it is valid)."""
+    err = np.abs(ref - y)
+    return err, win & np.isfinite(err)
+
+
 @dataclass(frozen=True)
 class WindowFigures:
     """How a run sat in the recipe's ``[weld]`` quality windows (see :func:`window_figures`)."""
@@ -112,8 +118,8 @@ def window_figures(tr) -> WindowFigures:
         if not closed:
             peaks.append(0.0)
             continue
-        err = np.abs(ref - y)
-        counted = win & np.isfinite(err) & ~_grace_mask(t, ref, 0.5 * band, weld.window_grace_s)
+        err, valid = _loop_error(ref, y, win)
+        counted = valid & ~_grace_mask(t, ref, 0.5 * band, weld.window_grace_s)
         out |= (err > band) & counted
         peaks.append(float(np.max(err[counted])) if counted.any() else 0.0)
     return WindowFigures(float(np.count_nonzero(out) * Ts), *peaks)
@@ -130,12 +136,6 @@ def actuator_effort(tr) -> float:
     duration = max(float(t[-1] - t[0]), tr.recipe.control_period_s)
     moves = np.sum(np.abs(np.diff(tr["rpm_cmd"]))) / L.rpm_rate + np.sum(np.abs(np.diff(tr["z_cmd_mm"]))) / L.z_rate
     return float(moves / (2.0 * duration))
-
-
-def _loop_error(ref: np.ndarray, y: np.ndarray, win: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(|set-point - measurement|, the periods in ``win`` where it is valid)."""
-    err = np.abs(ref - y)
-    return err, win & np.isfinite(err)
 
 
 def _peak(err: np.ndarray, valid: np.ndarray) -> float:

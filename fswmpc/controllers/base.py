@@ -15,7 +15,7 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
-from fswmpc.limits import CommandLimiter, LimitFlags
+from fswmpc.limits import CommandLimiter, LimitFlags, toward
 from fswmpc.measurement import Measurement
 from fswmpc.recipe import FeedforwardParams, Recipe
 from fswmpc.signals import Profile
@@ -150,7 +150,7 @@ class Controller(ABC):
         """
         L = self.recipe.limits
         steps = (L.rpm_rate * self.Ts, L.z_rate * self.Ts)
-        return tuple(last + min(max(f - last, -d), d) for f, last, d in zip(ff, self.ff_last, steps, strict=True))
+        return tuple(toward(last, f, d) for f, last, d in zip(ff, self.ff_last, steps, strict=True))
 
     def _limit(self, rpm: float, z_mm: float, ff: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float, LimitFlags]:
         """Add the feedforward ``ff``, apply bounds and rate limits relative to the last command, remember it.

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fswmpc.limits import toward
 from fswmpc.metrics import F_BAND_N, T_BAND_DEGC
 from fswmpc.trace import Trace
 
@@ -144,9 +145,8 @@ def table_mismatch(trace: Trace, recipe) -> tuple[float, float] | None:
         raw = np.asarray(raw, float) if closed else np.zeros(len(pos_ok))
         ramp = np.empty_like(raw)
         last = 0.0
-        for i, v in enumerate(raw):
-            last += min(max(v - last, -step), step)
-            ramp[i] = last
+        for i, v in enumerate(raw):  # as Controller.ramped moves it, period by period
+            last = ramp[i] = toward(last, v, step)
         got = got[ok]
         out.append(float(np.max(np.minimum(np.abs(got - raw), np.abs(got - ramp)))))
     return out[0], out[1]
