@@ -10,11 +10,16 @@ scenario with each controller, and the acceptance of the robust MPC is checked:
    paper's integral controller's, with no fallback step and no limit violation;
 2. on the nominal plant its IAE (T and F) is at most 1.5x the nominal MPC's on every scenario.
 
-Prints one row per plant and scenario and the verdicts; ``--csv`` writes the rows.
+Prints one row per plant and scenario and the verdicts, and sorts the failures by the
+loop they are in: a scenario that closes one loop leaves the other output to the process
+(fig21's force, fig22's temperature), and an error there is only what the closed loop's
+motion does to it. ``--csv`` writes the rows; ``--linear`` adds every plant's least damped
+closed-loop mode (``fswmpc.robustness.linear``) for each controller and loop set.
 
-    python studies/robust_mpc_corners.py                         # 33 plants x 10 scenarios, ~50 min
-    python studies/robust_mpc_corners.py --delays-together       # 17 plants, ~15 min
+    python studies/robust_mpc_corners.py --jobs 2                # 33 plants x 10 scenarios, ~6 min
+    python studies/robust_mpc_corners.py --delays-together       # 17 plants
     python studies/robust_mpc_corners.py --scenarios fig22,fig25 # a subset
+    python studies/robust_mpc_corners.py --linear --scenarios "" # the linear verdicts only, ~10 s
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import itertools
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 from fswmpc.controllers import make_controller  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import default_recipe_path, recipe_from_dict  # noqa: E402
+from fswmpc.robustness.linear import linear_verdict  # noqa: E402
 from fswmpc.scenarios import SCENARIOS  # noqa: E402
 from fswmpc.schema import load_toml  # noqa: E402
 
@@ -55,6 +62,56 @@ def corner_plants(model, delays_together: bool = False) -> dict[str, dict[str, f
     return out
 
 
+def run_pair(job: tuple[dict, str, dict, str, tuple[str, ...]]) -> dict:
+    """One (plant, scenario) row: every controller simulated on that plant (a process pool's unit)."""
+    base, label, plant, name, controllers = job
+    recipe = recipe_from_dict({**base, "plant": plant}, f"study [plant] {label}")
+    row = {"plant": label, "scenario": name}
+    for c in controllers:
+        m = simulate(recipe, SCENARIOS[name], make_controller(c, recipe)).metrics
+        for f in FIELDS:
+            row[f"{c}.{f}"] = getattr(m, f)
+    return row
+
+
+def failed_outputs(row: dict) -> list[str]:
+    """What keeps the robust MPC's row from passing: 'T'/'F' (worse worst error), 'fallback', 'violation'."""
+    out = [o for o in ("T", "F") if row[f"mpc_robust.max_abs_err_{o}"] > row[f"integral.max_abs_err_{o}"]]
+    if row["mpc_robust.fallback_steps"] > 0:
+        out.append("fallback")
+    if row["mpc_robust.limit_violations"] > 0:
+        out.append("violation")
+    return out
+
+
+def open_output_only(row: dict) -> bool:
+    """The row fails only on the output of a loop its scenario leaves open."""
+    sc = SCENARIOS[row["scenario"]]
+    closed = {"T": sc.temperature_loop, "F": sc.force_loop}
+    fails = failed_outputs(row)
+    return bool(fails) and all(f in closed and not closed[f] for f in fails)
+
+
+def print_linear(recipe_base: dict, plants: dict[str, dict], controllers: list[str]) -> None:
+    """Every plant's least damping ratio per controller, both loops / temperature only / force only."""
+    recipe = recipe_from_dict(recipe_base, "study")
+    model = recipe.model
+    loop_sets = (((True, True), "both"), ((True, False), "T"), ((False, True), "F"))
+    print("least damping ratio of the linear closed loop (both loops / T only / F only):")
+    worst: dict[str, tuple[float, str]] = {}
+    for label, plant in plants.items():
+        p = model.replace(**plant) if plant else model
+        cells = []
+        for c in controllers:
+            ds = [linear_verdict(recipe, c, p, loops).damping for loops, _ in loop_sets]
+            cells.append(f"{c} {' '.join(f'{d:6.3f}' for d in ds)}")
+            if c not in worst or min(ds) < worst[c][0]:
+                worst[c] = (min(ds), label)
+        print(f"  {label:<34} " + "   ".join(cells))
+    for c, (d, label) in worst.items():
+        print(f"  least over the plants: {c} {d:.3f} ({label})")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma list (default: every built-in)")
@@ -65,7 +122,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--delays-together", action="store_true", help="both delays at the same end: 16 corners")
     ap.add_argument("--plants", help="only these plants, ';'-separated labels ('nominal', 'Kp_T+ K_F+ ...')")
     ap.add_argument("--csv", help="write the rows here")
+    ap.add_argument("--jobs", type=int, default=1, help="processes (default 1)")
+    ap.add_argument("--linear", action="store_true", help="also every plant's least damped linear mode")
     args = ap.parse_args(argv)
+    if args.jobs < 1:
+        ap.error("--jobs: at least 1")
 
     base = load_toml(default_recipe_path())
     base["uncertainty"] = {k: {"rel": h} for k, h in SPREADS.items()}
@@ -76,7 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     if overrides:
         base.setdefault("controller", {}).setdefault("mpc_robust", {}).update(overrides)
     model = recipe_from_dict(base, "study").model
-    scenarios = args.scenarios.split(",")
+    scenarios = [s for s in args.scenarios.split(",") if s]
+    unknown = [s for s in scenarios if s not in SCENARIOS]
+    if unknown:
+        ap.error(f"--scenarios: {unknown} unknown; allowed: {', '.join(SCENARIOS)}")
     controllers = args.controllers.split(",")
     rows = []
     t0 = time.perf_counter()
@@ -88,39 +152,28 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--plants: {unknown} unknown; allowed: {'; '.join(plants)}")
         plants = {w: plants[w] for w in wanted}
     print(f"load average {os.getloadavg()[0]:.2f}; {len(scenarios)} scenarios x {len(plants)} plants x {controllers}")
-    for label, plant in plants.items():
-        recipe = recipe_from_dict({**base, "plant": plant}, f"study [plant] {label}")
-        for name in scenarios:
-            sc = SCENARIOS[name]
-            row = {"plant": label, "scenario": name}
-            for c in controllers:
-                m = simulate(recipe, sc, make_controller(c, recipe)).metrics
-                for f in FIELDS:
-                    row[f"{c}.{f}"] = getattr(m, f)
+    if args.linear:
+        print_linear(base, plants, controllers)
+    jobs = [(base, label, plant, name, tuple(controllers)) for label, plant in plants.items() for name in scenarios]
+    with ProcessPoolExecutor(args.jobs) if args.jobs > 1 else _Serial() as pool:
+        for row in pool.map(run_pair, jobs):
             rows.append(row)
             if "integral" in controllers and "mpc_robust" in controllers:
-                T_int, T_rob = row["integral.max_abs_err_T"], row["mpc_robust.max_abs_err_T"]
                 print(
-                    f"{label:<34} {name:<7} T {T_int:7.1f} {T_rob:7.1f}"
+                    f"{row['plant']:<34} {row['scenario']:<7}"
+                    f" T {row['integral.max_abs_err_T']:7.1f} {row['mpc_robust.max_abs_err_T']:7.1f}"
                     f"  F {row['integral.max_abs_err_F']:7.0f} {row['mpc_robust.max_abs_err_F']:7.0f}"
                     f"  fallb {row['mpc_robust.fallback_steps']:4d} viol {row['mpc_robust.limit_violations']:3d}",
                     flush=True,
                 )
     print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s")
-    if args.csv:
+    if args.csv and rows:
         with open(args.csv, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-    if {"integral", "mpc_robust"} <= set(controllers):
-        worse = [
-            r
-            for r in rows
-            if r["mpc_robust.max_abs_err_T"] > r["integral.max_abs_err_T"]
-            or r["mpc_robust.max_abs_err_F"] > r["integral.max_abs_err_F"]
-            or r["mpc_robust.fallback_steps"] > 0
-            or r["mpc_robust.limit_violations"] > 0
-        ]
+    if {"integral", "mpc_robust"} <= set(controllers) and rows:
+        worse = [r for r in rows if failed_outputs(r)]
         print(f"acceptance 1: {len(rows) - len(worse)} of {len(rows)} (plant, scenario) pass")
         for r in worse:
             print(
@@ -128,8 +181,24 @@ def main(argv: list[str] | None = None) -> int:
                 f"T {r['mpc_robust.max_abs_err_T']:.1f} vs {r['integral.max_abs_err_T']:.1f} degC, "
                 f"F {r['mpc_robust.max_abs_err_F']:.0f} vs {r['integral.max_abs_err_F']:.0f} N, "
                 f"fallbacks {r['mpc_robust.fallback_steps']}, violations {r['mpc_robust.limit_violations']}"
+                + ("  (open loop's output only)" if open_output_only(r) else "")
             )
-    if {"mpc", "mpc_robust"} <= set(controllers):
+        print("failures by scenario and output (o: the output of a loop the scenario leaves open):")
+        tally: dict[tuple[str, str], list[float]] = {}
+        for r in worse:
+            sc = SCENARIOS[r["scenario"]]
+            closed = {"T": sc.temperature_loop, "F": sc.force_loop}
+            for f in failed_outputs(r):
+                key = (r["scenario"], f if f not in closed or closed[f] else f"{f} (o)")
+                excess = r[f"mpc_robust.max_abs_err_{f}"] - r[f"integral.max_abs_err_{f}"] if f in closed else 0.0
+                tally.setdefault(key, []).append(excess)
+        for (name, what), ex in sorted(tally.items()):
+            unit = "degC" if what.startswith("T") else "N" if what.startswith("F") else ""
+            span = f", worse by {min(ex):.1f} .. {max(ex):.1f} {unit}" if unit else ""
+            print(f"  {name:<7} {what:<10} {len(ex):3d}{span}")
+        n_open = sum(open_output_only(r) for r in worse)
+        print(f"  {n_open} of the {len(worse)} fail only on the output of a loop their scenario leaves open")
+    if {"mpc", "mpc_robust"} <= set(controllers) and rows:
         print("acceptance 2 (nominal plant, IAE robust / nominal MPC):")
         for r in (r for r in rows if r["plant"] == "nominal"):
             rT = r["mpc_robust.iae_T"] / max(r["mpc.iae_T"], 1e-9)
@@ -137,6 +206,20 @@ def main(argv: list[str] | None = None) -> int:
             verdict = "pass" if max(rT, rF) <= 1.5 else "FAIL"
             print(f"  {r['scenario']:<7} T {rT:5.2f}  F {rF:5.2f}  {verdict}")
     return 0
+
+
+class _Serial:
+    """``ProcessPoolExecutor``'s ``map`` in this process (``--jobs 1``: tracebacks stay readable)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    @staticmethod
+    def map(fn, items):
+        return map(fn, items)
 
 
 if __name__ == "__main__":

@@ -189,6 +189,9 @@ def test_robust_is_off_for_mpc_and_on_for_mpc_robust():
         "robust_band_stride",
         "robust_horizon_s",
         "robust_band_T_degC",
+        "weight_F",
+        "obs_heat_level_rpm",
+        "obs_heat_slope_rpm",
     }
     assert robust["robust"] == "multistage"
     assert "mpc_robust" in CONTROLLERS
@@ -235,3 +238,21 @@ def test_bands_lie_between_the_output_now_and_the_set_points_ahead():
     # the upper edge follows the step h samples early (the reference ramp), capped at the ceiling
     np.testing.assert_allclose(hi_F[: 10 - h], 30.0 + mF)
     np.testing.assert_allclose(hi_F[10 - h :], 450.0)
+
+
+#: the robust MPC's acceptance: the corners of these spreads
+ACCEPTANCE_SPREAD = {"Kp_T": {"rel": 0.5}, "K_F": {"rel": 0.4}, "fn_hz": {"rel": 0.3}, "Td_T": {"rel": 0.25}}
+
+
+@pytest.mark.parametrize("K_F_end", [-1, 1])
+def test_unconstrained_law_is_stable_where_the_nominal_mpc_is_not(K_F_end):
+    """Kp_T and the temperature delay both at their upper ends: the nominal MPC's own observer
+    follows a heat drift into an oscillation; the robust MPC's defaults (a level-following observer)
+    keep its unconstrained law damped, with every loop set. The bands cannot do it: soft rows
+    only bound such an oscillation to their width."""
+    r = recipe_with(uncertainty=ACCEPTANCE_SPREAD)
+    m = r.model
+    plant = m.replace(Kp_T=1.5 * m.Kp_T, Td_T=1.25 * m.Td_T, K_F=(1 + 0.4 * K_F_end) * m.K_F, fn_hz=0.7 * m.fn_hz)
+    assert linear_verdict(r, "mpc", plant, (True, False)).damping < 0  # the nominal law grows
+    for loops in ((True, True), (True, False), (False, True)):
+        assert linear_verdict(r, "mpc_robust", plant, loops).damping > 0.05, loops

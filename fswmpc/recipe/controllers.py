@@ -37,6 +37,18 @@ def _band_T(default: float):
     return spec(default, unit="degC", doc="soft band: no scenario's temperature beyond [now, set-point] by more", ge=0)
 
 
+def _weight_F(default: float):
+    return spec(default, doc="weight of the force error", ge=0)
+
+
+def _obs_heat_level(default: float):
+    return spec(default, unit="rpm/sqrt(s)", doc="observer: random walk of the heat-input disturbance level", gt=0)
+
+
+def _obs_heat_slope(default: float):
+    return spec(default, unit="rpm/s/sqrt(s)", doc="observer: random walk of the heat-input disturbance slope", gt=0)
+
+
 def _band_stride(default: int):
     return spec(
         default, doc="multi-stage: ceiling and band rows every this many samples of the horizon (and at its end)", ge=1
@@ -128,7 +140,7 @@ class MPCParams:
     T_scale_degC: float = spec(10.0, unit="degC", doc="temperature error scale (the paper's +-10 degC band)", gt=0)
     F_scale_N: float = spec(250.0, unit="N", doc="force error scale (the force band of the metrics)", gt=0)
     weight_T: float = spec(1.0, doc="weight of the temperature error", ge=0)
-    weight_F: float = spec(1.0, doc="weight of the force error", ge=0)
+    weight_F: float = _weight_F(1.0)
     weight_move_rpm: float = spec(10.0, doc="weight of spindle speed moves (per full-rate move)", ge=0)
     weight_move_z: float = spec(30.0, doc="weight of z* moves (per full-rate move)", ge=0)
     ref_smoothing_s: float = spec(
@@ -148,18 +160,8 @@ class MPCParams:
     weight_slack: float = spec(1.0e3, doc="penalty of a ceiling violation of one scale (quadratic)", gt=0)
     obs_T_std_degC: float = spec(0.3, unit="degC", doc="observer: noise of the revolution-averaged temperature", gt=0)
     obs_F_std_N: float = spec(20.0, unit="N", doc="observer: noise of the revolution-averaged force", gt=0)
-    obs_heat_level_rpm: float = spec(
-        2.0,
-        unit="rpm/sqrt(s)",
-        doc="observer: random walk of the heat-input disturbance level",
-        gt=0,
-    )
-    obs_heat_slope_rpm: float = spec(
-        50.0,
-        unit="rpm/s/sqrt(s)",
-        doc="observer: random walk of the heat-input disturbance slope",
-        gt=0,
-    )
+    obs_heat_level_rpm: float = _obs_heat_level(2.0)
+    obs_heat_slope_rpm: float = _obs_heat_slope(50.0)
     obs_surface_level_mm: float = spec(
         0.001,
         unit="mm/sqrt(s)",
@@ -297,6 +299,15 @@ class RobustMPCParams(MPCParams):
     shared, the stiff, hot corners ran away on 2 of 170 corner (plant, scenario) pairs,
     with 0.3 s on none) and ``robust_band_T_degC`` = 6 (at 2, the shared moves lag a
     temperature sinusoid: 1.6x the nominal MPC's IAE on fig21; at 6, 1.24x).
+    A heat-input observer that follows a level more and a slope less
+    (``obs_heat_level_rpm`` 2 -> 20, ``obs_heat_slope_rpm`` 50 -> 30): the drift it
+    follows for free is feedback too, and with the nominal MPC's observer the
+    unconstrained law is unstable on the plants with Kp_T and Td_T both at their upper
+    ends (least damping -0.026 over the 32 corners of Kp_T +-50 %, K_F +-40 %, fn +-30 %,
+    delays +-25 %; with these, 0.06: ``fswmpc.robustness.linear``). The bands alone only
+    bounded that oscillation to their width. ``weight_F`` = 4: at 1 the expected cost
+    buys temperature with z* while the spindle is saturated or the heat drifts, and
+    the force error grows beyond the paper's decoupled controller's.
     See ``docs/robust_mpc.md``.
     """
 
@@ -317,6 +328,9 @@ class RobustMPCParams(MPCParams):
     robust_horizon_s: float = _robust_horizon(0.3)
     robust_band_T_degC: float = _band_T(6.0)
     robust_band_stride: int = _band_stride(3)
+    weight_F: float = _weight_F(4.0)
+    obs_heat_level_rpm: float = _obs_heat_level(20.0)
+    obs_heat_slope_rpm: float = _obs_heat_slope(30.0)
 
 
 CONTROLLER_PARAMS: dict[str, type] = {
