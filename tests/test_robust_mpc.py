@@ -190,6 +190,8 @@ def test_robust_is_off_for_mpc_and_on_for_mpc_robust():
         "robust_horizon_s",
         "robust_band_T_degC",
         "weight_F",
+        "weight_move_z",
+        "weight_slack_F",
         "obs_heat_level_rpm",
         "obs_heat_slope_rpm",
     }
@@ -256,3 +258,16 @@ def test_unconstrained_law_is_stable_where_the_nominal_mpc_is_not(K_F_end):
     assert linear_verdict(r, "mpc", plant, (True, False)).damping < 0  # the nominal law grows
     for loops in ((True, True), (True, False), (False, True)):
         assert linear_verdict(r, "mpc_robust", plant, loops).damping > 0.05, loops
+
+
+@pytest.mark.parametrize("name", ["mpc", "mpc_robust"])
+def test_force_slacks_cost_weight_slack_F(name):
+    """A force ceiling or band violation costs weight_slack_F (0: weight_slack), a temperature one weight_slack."""
+    for w_F, expected in ((0.0, 300.0), (2000.0, 2000.0)):
+        r = recipe_with(uncertainty=WIDE, controller={name: {**SMALL, "weight_slack": 300.0, "weight_slack_F": w_F}})
+        prm = r.controller(name)
+        sc = scenario_set(r, prm)
+        qp = build_qp(r.model, prm, r.limits, r.control_period_s, True, True, sc if len(sc) > 1 else None)
+        diag = qp.P.diagonal()  # d^2/ds^2 of w s^2
+        np.testing.assert_allclose(diag[qp.slack[0]], 2 * 300.0)
+        np.testing.assert_allclose(diag[qp.slack[1]], 2 * expected)

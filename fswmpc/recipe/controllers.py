@@ -41,6 +41,14 @@ def _weight_F(default: float):
     return spec(default, doc="weight of the force error", ge=0)
 
 
+def _weight_move_z(default: float):
+    return spec(default, doc="weight of z* moves (per full-rate move)", ge=0)
+
+
+def _weight_slack_F(default: float):
+    return spec(default, doc="penalty of a force ceiling (or band) violation of one scale; 0: weight_slack", ge=0)
+
+
 def _obs_heat_level(default: float):
     return spec(default, unit="rpm/sqrt(s)", doc="observer: random walk of the heat-input disturbance level", gt=0)
 
@@ -142,7 +150,7 @@ class MPCParams:
     weight_T: float = spec(1.0, doc="weight of the temperature error", ge=0)
     weight_F: float = _weight_F(1.0)
     weight_move_rpm: float = spec(10.0, doc="weight of spindle speed moves (per full-rate move)", ge=0)
-    weight_move_z: float = spec(30.0, doc="weight of z* moves (per full-rate move)", ge=0)
+    weight_move_z: float = _weight_move_z(30.0)
     ref_smoothing_s: float = spec(
         0.5,
         unit="s",
@@ -158,6 +166,7 @@ class MPCParams:
     )
     F_ceiling_N: float = spec(6500.0, unit="N", doc="soft ceiling of the axial force", gt=0)
     weight_slack: float = spec(1.0e3, doc="penalty of a ceiling violation of one scale (quadratic)", gt=0)
+    weight_slack_F: float = _weight_slack_F(0.0)
     obs_T_std_degC: float = spec(0.3, unit="degC", doc="observer: noise of the revolution-averaged temperature", gt=0)
     obs_F_std_N: float = spec(20.0, unit="N", doc="observer: noise of the revolution-averaged force", gt=0)
     obs_heat_level_rpm: float = _obs_heat_level(2.0)
@@ -206,6 +215,11 @@ class MPCParams:
     robust_band_F_N: float = spec(
         50.0, unit="N", doc="soft band: no scenario's force beyond [now, set-point] by more", ge=0
     )
+
+    @property
+    def slack_weight_F(self) -> float:
+        """The penalty of a force ceiling or band violation (``weight_slack_F``, else ``weight_slack``)."""
+        return self.weight_slack_F or self.weight_slack
 
     def check(self, recipe: Recipe, source: str) -> None:
         self._check_robust(recipe, source)
@@ -305,9 +319,11 @@ class RobustMPCParams(MPCParams):
     unconstrained law is unstable on the plants with Kp_T and Td_T both at their upper
     ends (least damping -0.026 over the 32 corners of Kp_T +-50 %, K_F +-40 %, fn +-30 %,
     delays +-25 %; with these, 0.06: ``fswmpc.robustness.linear``). The bands alone only
-    bounded that oscillation to their width. ``weight_F`` = 4: at 1 the expected cost
-    buys temperature with z* while the spindle is saturated or the heat drifts, and
-    the force error grows beyond the paper's decoupled controller's.
+    bounded that oscillation to their width. The force side weighted 40x (``weight_F`` 40,
+    ``weight_move_z`` 300, ``weight_slack_F`` 1000): the force loop's own trade between its
+    error, its moves and its band stays the nominal MPC's, but the expected cost no longer
+    buys temperature with z* when the spindle saturates (fig26 on the soft plants with
+    Kp_T -50 %: force errors 100-220 N above the paper's decoupled controller's at 1x or 4x).
     See ``docs/robust_mpc.md``.
     """
 
@@ -328,7 +344,9 @@ class RobustMPCParams(MPCParams):
     robust_horizon_s: float = _robust_horizon(0.3)
     robust_band_T_degC: float = _band_T(6.0)
     robust_band_stride: int = _band_stride(3)
-    weight_F: float = _weight_F(4.0)
+    weight_F: float = _weight_F(40.0)
+    weight_move_z: float = _weight_move_z(300.0)
+    weight_slack_F: float = _weight_slack_F(1000.0)
     obs_heat_level_rpm: float = _obs_heat_level(20.0)
     obs_heat_slope_rpm: float = _obs_heat_slope(30.0)
 

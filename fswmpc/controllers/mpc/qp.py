@@ -248,6 +248,8 @@ def build_qp(
     row_slacks: list[ca.SX] = []
     soft_slack: dict[tuple[int, ...], ca.SX] = {}  # (scenario, output, side[, sample]): its slack
     row_slack_out: list[int] = []  # output of each row slack of a ceiling row (-1: a band's lower edge)
+    row_slack_w: list[float] = []  # the penalty of each (weight_slack, or weight_slack_F for a force row)
+    w_slack = (params.weight_slack, params.slack_weight_F)
     shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
     own = [
         [ca.SX.sym(f"v{ch}_{i}", nb - n_sh) if closed[ch] and nb > n_sh else None for ch in (0, 1)] for i in range(S)
@@ -338,15 +340,16 @@ def build_qp(
                             soft_slack[key] = ca.SX.sym(f"s{kind}{o}_{j}_{i}")
                             row_slacks.append(soft_slack[key])
                             row_slack_out.append(o if side else -1)
+                            row_slack_w.append(w_slack[o])
                         sj = soft_slack[key]
                         edge = y[o] + (-1 if side else 1) * y_sc[o] * sj - p[lay.band(o, side)][j]
                         lim = (None, ca.SX(0.0)) if side else (ca.SX(0.0), None)
                         rows.append((edge, *lim, f"{kind}{o}:{j}:{i}"))
         if not lay.bands:
-            J += params.weight_slack * ca.sumsqr(s)
+            J += w_slack[0] * s[0] ** 2 + w_slack[1] * s[1] ** 2
             rows.append((s, ca.SX.zeros(2), None, "slack"))
     if row_slacks:
-        J += params.weight_slack * ca.sumsqr(ca.vertcat(*row_slacks))
+        J += ca.dot(ca.DM(row_slack_w), ca.vertcat(*row_slacks) ** 2)
 
     free = [v for v in shared if v is not None] + [v for vs in own for v in vs if v is not None]
     w = ca.vertcat(*free, *slacks, *row_slacks, *extra)
