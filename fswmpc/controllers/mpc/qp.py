@@ -207,7 +207,7 @@ def build_qp(
     weighted sum (the expected cost); bounds and rate limits hold for every
     scenario's moves and every scenario has its own slacks (``robust_slack``: one per
     output and band edge over the horizon, or one per soft row), penalised at the full
-    ``weight_slack`` whatever the scenario's weight, without s >= 0 rows (a slack is
+    ``weight_slack`` (``weight_slack_F`` on force rows) whatever the scenario's weight, without s >= 0 rows (a slack is
     never negative at the optimum; the rows only made OSQP's active sets degenerate).
     Soft rows sit on every ``robust_band_stride``-th sample from the first one a command
     reaches, and on the last.
