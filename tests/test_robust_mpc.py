@@ -271,3 +271,26 @@ def test_force_slacks_cost_weight_slack_F(name):
         diag = qp.P.diagonal()  # d^2/ds^2 of w s^2
         np.testing.assert_allclose(diag[qp.slack[0]], 2 * 300.0)
         np.testing.assert_allclose(diag[qp.slack[1]], 2 * expected)
+
+
+def test_corner_study_sorts_failures_by_the_loop_they_are_in():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
+    from robust_mpc_corners import corner_plants, failed_outputs, open_output_only
+
+    def row(scenario, T, F, fallbacks=0):
+        out = {"plant": "nominal", "scenario": scenario, "mpc_robust.fallback_steps": fallbacks}
+        out |= {"mpc_robust.limit_violations": 0, "integral.max_abs_err_T": 10.0, "integral.max_abs_err_F": 500.0}
+        return out | {"mpc_robust.max_abs_err_T": T, "mpc_robust.max_abs_err_F": F}
+
+    assert failed_outputs(row("fig22", 9.0, 400.0)) == []
+    assert failed_outputs(row("fig22", 11.0, 400.0)) == ["T"]
+    assert open_output_only(row("fig22", 11.0, 400.0))  # force loop only: T is the open loop's output
+    assert not open_output_only(row("fig22", 11.0, 501.0))
+    assert not open_output_only(row("fig25", 11.0, 400.0))  # both loops closed
+    assert open_output_only(row("fig21", 9.0, 501.0))  # temperature loop only
+    assert not open_output_only(row("fig21", 9.0, 501.0, fallbacks=1))
+    plants = corner_plants(paper_recipe().model)
+    assert len(plants) == 33 and len(corner_plants(paper_recipe().model, delays_together=True)) == 17
