@@ -99,8 +99,9 @@ class DoMPCController(RobustMPCController):
         mpc.bounds["lower", "_x", "uc"] = self.lo_dev
         mpc.bounds["upper", "_x", "uc"] = self.hi_dev
         hi = self.ceilings - self.y0
-        mpc.set_nl_cons("T_ceil", model.aux["T"], ub=hi[0], soft_constraint=True, penalty_term_cons=prm.weight_slack)
-        mpc.set_nl_cons("F_ceil", model.aux["F"], ub=hi[1], soft_constraint=True, penalty_term_cons=prm.weight_slack)
+        w_T, w_F = prm.slack_weights
+        mpc.set_nl_cons("T_ceil", model.aux["T"], ub=hi[0], soft_constraint=True, penalty_term_cons=w_T)
+        mpc.set_nl_cons("F_ceil", model.aux["F"], ub=hi[1], soft_constraint=True, penalty_term_cons=w_F)
         mpc.set_uncertainty_values(theta=np.arange(len(augs), dtype=float))
         template = mpc.get_tvp_template()
 

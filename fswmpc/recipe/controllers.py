@@ -217,9 +217,10 @@ class MPCParams:
     )
 
     @property
-    def slack_weight_F(self) -> float:
-        """The penalty of a force ceiling or band violation (``weight_slack_F``, else ``weight_slack``)."""
-        return self.weight_slack_F or self.weight_slack
+    def slack_weights(self) -> tuple[float, float]:
+        """Penalties of a temperature and of a force ceiling or band violation (``weight_slack_F`` 0:
+        ``weight_slack`` for both)."""
+        return self.weight_slack, self.weight_slack_F or self.weight_slack
 
     def check(self, recipe: Recipe, source: str) -> None:
         self._check_robust(recipe, source)

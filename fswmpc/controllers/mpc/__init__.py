@@ -79,8 +79,8 @@ compromise that tracks no plant well (on the nominal plant up to 4.5x the nomina
 MPC's IAE at equal weights). The worst case max_s J_s of quadratic costs is a
 second-order-cone problem, not a QP, and OSQP cannot solve it. Bounds and rate
 limits hold for every scenario's moves; every scenario's soft rows are penalised at
-the full ``weight_slack`` (``weight_slack_F`` for the force rows) whatever its weight, so a ceiling is as firm on each
-scenario plant as on the nominal. Slacks (``robust_slack``): by default one per
+the full ``weight_slack`` (``weight_slack_F`` for the force rows) whatever its weight,
+so a ceiling is as firm on each scenario plant as on the nominal. Slacks (``robust_slack``): by default one per
 scenario, output and band edge over the horizon, as the nominal MPC's ceiling
 slack (the largest violation pays); or one per soft row (every violation pays: on
 the stiff, hot corners this pushed harder into the softening and ran away on 11 of
@@ -102,8 +102,8 @@ edge is capped at the ceiling and shares the ceiling's row and slack. In
 and the force side of the cost (error, z* moves, slack) is weighted 40x: with the
 nominal MPC's settings the unconstrained law is unstable on the plants with Kp_T and
 the temperature delay both high (the drift it follows for free is feedback too), and
-z* serves the temperature once the spindle saturates. The QP grows linearly with the scenario
-count: ``benchmarks/mpc_step_time.py --scenarios 1,4,8,16`` measures it,
+z* serves the temperature once the spindle saturates. The QP grows linearly with
+the scenario count: ``benchmarks/mpc_step_time.py --scenarios 1,4,8,16`` measures it,
 ``benchmarks/dompc_compare.py`` solves the same problem with do-mpc (IPOPT) and
 ``studies/robust_mpc_corners.py`` checks it against the paper's controller on
 every corner plant.

@@ -207,8 +207,9 @@ def build_qp(
     weighted sum (the expected cost); bounds and rate limits hold for every
     scenario's moves and every scenario has its own slacks (``robust_slack``: one per
     output and band edge over the horizon, or one per soft row), penalised at the full
-    ``weight_slack`` (``weight_slack_F`` on force rows) whatever the scenario's weight, without s >= 0 rows (a slack is
-    never negative at the optimum; the rows only made OSQP's active sets degenerate).
+    ``weight_slack`` (``weight_slack_F`` on force rows) whatever the scenario's weight,
+    without s >= 0 rows (a slack is never negative at the optimum; the rows only made
+    OSQP's active sets degenerate).
     Soft rows sit on every ``robust_band_stride``-th sample from the first one a command
     reaches, and on the last.
     """
@@ -249,7 +250,7 @@ def build_qp(
     soft_slack: dict[tuple[int, ...], ca.SX] = {}  # (scenario, output, side[, sample]): its slack
     row_slack_out: list[int] = []  # output of each row slack of a ceiling row (-1: a band's lower edge)
     row_slack_w: list[float] = []  # the penalty of each (weight_slack, or weight_slack_F for a force row)
-    w_slack = (params.weight_slack, params.slack_weight_F)
+    w_slack = params.slack_weights
     shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
     own = [
         [ca.SX.sym(f"v{ch}_{i}", nb - n_sh) if closed[ch] and nb > n_sh else None for ch in (0, 1)] for i in range(S)
