@@ -60,7 +60,9 @@ def test_thermocouple_delay_is_late_and_stale(make_cell, wait_until):
         assert wait_until(lambda: tc.stats.late_frames > 0, timeout_s=1.0)
         time.sleep(0.6)
         assert tc.read(RPM).probe.ok
-        assert tc.stats.max_lateness_s == pytest.approx(0.08, abs=0.02)
+        # the frames were held 0.08 s; a stall of this host adds to the lateness it measures (a reader
+        # scheduled late), it never takes from it, and the whole 0.3 s of the fault is not lateness
+        assert 0.06 <= tc.stats.max_lateness_s < 0.2
         assert tc.stats.missed_frames == 0
 
 
