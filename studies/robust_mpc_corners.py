@@ -16,7 +16,7 @@ loop they are in: a scenario that closes one loop leaves the other output to the
 motion does to it. ``--csv`` writes the rows; ``--linear`` adds every plant's least damped
 closed-loop mode (``fswmpc.robustness.linear``) for each controller and loop set.
 
-    python studies/robust_mpc_corners.py --jobs 2                # 33 plants x 10 scenarios, ~6 min
+    python studies/robust_mpc_corners.py --jobs 2                # 33 plants x 10 scenarios, ~4 min
     python studies/robust_mpc_corners.py --delays-together       # 17 plants
     python studies/robust_mpc_corners.py --scenarios fig22,fig25 # a subset
     python studies/robust_mpc_corners.py --linear --scenarios "" # the linear verdicts only, ~10 s
