@@ -119,7 +119,7 @@ class LogTable:
             yield from self._rows
             return
         for line, row in self._rows:
-            if action is not None and action < len(row) and row[action].strip() in NON_PERIOD_ROWS:
+            if action < len(row) and row[action].strip() in NON_PERIOD_ROWS:
                 self.end_rows += 1
                 continue
             yield line, row

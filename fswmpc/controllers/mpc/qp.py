@@ -169,13 +169,14 @@ def shared_block_count(blocks: tuple[int, ...], robust_horizon_s: float, Ts: flo
     return max(1, int(np.count_nonzero(starts < robust_horizon_s - 1e-9)))
 
 
-def _ceiling_slacks(n_free: int, scenarios: int, row_slack_out: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the slacks of the T and F ceiling rows (after the free moves)."""
-    if not row_slack_out:  # one (s_T, s_F) per scenario
+def _ceiling_slacks(n_free: int, scenarios: int, soft_of: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the slacks of the T and F ceiling rows (after the free moves); ``soft_of``: the
+    (output, side) of each multi-stage slack (side 1: the band's upper edge, in the ceiling's row)."""
+    if not soft_of:  # one (s_T, s_F) per scenario
         idx = n_free + np.arange(2 * scenarios).reshape(scenarios, 2)
         return idx[:, 0], idx[:, 1]
-    out = np.array(row_slack_out)
-    return n_free + np.flatnonzero(out == 0), n_free + np.flatnonzero(out == 1)
+    ceiling = [[k for k, (o, side) in enumerate(soft_of) if side and o == out] for out in (0, 1)]
+    return n_free + np.array(ceiling[0], int), n_free + np.array(ceiling[1], int)
 
 
 @functools.lru_cache(maxsize=16)
@@ -248,8 +249,7 @@ def build_qp(
     slacks = [ca.SX.sym(f"s{i}", 2) for i in range(S)] if not lay.bands else []
     row_slacks: list[ca.SX] = []
     soft_slack: dict[tuple[int, ...], ca.SX] = {}  # (scenario, output, side[, sample]): its slack
-    row_slack_out: list[int] = []  # output of each row slack of a ceiling row (-1: a band's lower edge)
-    row_slack_w: list[float] = []  # the penalty of each (weight_slack, or weight_slack_F for a force row)
+    soft_of: list[tuple[int, int]] = []  # (output, side) of each of row_slacks
     w_slack = params.slack_weights
     shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
     own = [
@@ -326,13 +326,16 @@ def build_qp(
             y = ca.mtimes(C, x)
             for o in (0, 1):
                 J += wgt * w_out[o] * ((y[o] - refs[o][j]) / y_sc[o]) ** 2
-                if not closed[o]:
+                # A ceiling row no free command can change (inside the delay) is left out: it would
+                # only inflate the slack with violations nobody can prevent. A ceiling acts only
+                # through its own loop: a temperature ceiling enforced with z* alone (force-only
+                # weld) fights the force loop and, on a plant off the model, drives it into
+                # oscillation (benchmarks/mismatch_sweep.py).
+                if not closed[o] or not any(closed[ch] and reach[ch, o, j] for ch in (0, 1)):
                     continue
-                if not lay.bands:  # rows no free command can change are dropped below
+                if not lay.bands:
                     rows.append((y[o] - y_sc[o] * s[o] - y_hi[o], None, ca.SX(0.0), f"ceil{o}:{j}:{i}"))
-                elif any(closed[ch] and reach[ch, o, j] for ch in (0, 1)) and (
-                    (j - lag[o]) % params.robust_band_stride == 0 or j == Ny - 1
-                ):
+                elif (j - lag[o]) % params.robust_band_stride == 0 or j == Ny - 1:
                     # multi-stage: the band's upper edge, already capped at the ceiling, in the ceiling's
                     # row; slacks per robust_slack (see the docstring)
                     for side, kind in ((1, "ceil"), (0, "undr")):
@@ -340,8 +343,7 @@ def build_qp(
                         if key not in soft_slack:
                             soft_slack[key] = ca.SX.sym(f"s{kind}{o}_{j}_{i}")
                             row_slacks.append(soft_slack[key])
-                            row_slack_out.append(o if side else -1)
-                            row_slack_w.append(w_slack[o])
+                            soft_of.append((o, side))
                         sj = soft_slack[key]
                         edge = y[o] + (-1 if side else 1) * y_sc[o] * sj - p[lay.band(o, side)][j]
                         lim = (None, ca.SX(0.0)) if side else (ca.SX(0.0), None)
@@ -350,7 +352,7 @@ def build_qp(
             J += w_slack[0] * s[0] ** 2 + w_slack[1] * s[1] ** 2
             rows.append((s, ca.SX.zeros(2), None, "slack"))
     if row_slacks:
-        J += ca.dot(ca.DM(row_slack_w), ca.vertcat(*row_slacks) ** 2)
+        J += ca.dot(ca.DM([w_slack[o] for o, _ in soft_of]), ca.vertcat(*row_slacks) ** 2)
 
     free = [v for v in shared if v is not None] + [v for vs in own for v in vs if v is not None]
     w = ca.vertcat(*free, *slacks, *row_slacks, *extra)
@@ -380,20 +382,6 @@ def build_qp(
     Mmat = _to_scipy(M_v).toarray()
     cvec = np.asarray(c_v, float).ravel()
 
-    # Ceiling rows that no free command can change (inside the delay) are
-    # dropped: they would only inflate the slack with violations nobody can
-    # prevent. A ceiling acts only through its own loop: a temperature ceiling
-    # enforced with z* alone (force-only weld) fights the force loop and, on a
-    # plant off the model, drives it into oscillation (benchmarks/mismatch_sweep.py).
-    keep = np.ones(len(kinds), bool)
-    for r, kind in enumerate(kinds):
-        if kind.startswith(("ceil", "undr")):
-            o, j, i = (int(t) for t in kind[4:].split(":"))
-            keep[r] = any(closed[ch] and reaches[i][ch, o, j] for ch in (0, 1))
-    m_all, nw = len(kinds), w.numel()
-    Amat = Amat[keep]
-    sel = np.concatenate([np.arange(nw), nw + np.flatnonzero(keep), nw + m_all + np.flatnonzero(keep)])
-    Mmat, cvec = Mmat[sel], cvec[sel]
     density = np.count_nonzero(Mmat) / Mmat.size
     n_free = sum(v.numel() for v in free)
     first = (0 if closed[0] else None, (n_sh if closed[0] else 0) if closed[1] else None)
@@ -402,15 +390,15 @@ def build_qp(
         A=sp.csc_matrix(Amat),
         M=Mmat if density > 0.25 else sp.csr_matrix(Mmat),
         c=cvec,
-        l_inf=np.flatnonzero(np.array(lo_inf)[keep]),
-        u_inf=np.flatnonzero(np.array(hi_inf)[keep]),
+        l_inf=np.flatnonzero(lo_inf),
+        u_inf=np.flatnonzero(hi_inf),
         first=first,
-        slack=_ceiling_slacks(n_free, S, row_slack_out),
+        slack=_ceiling_slacks(n_free, S, soft_of),
         blocks=blocks,
         layout=lay,
         scale=scale,
         formulation=params.formulation,
-        kinds=tuple(k for k, kept in zip(kinds, keep, strict=True) if kept),
+        kinds=tuple(kinds),
         scenarios=sc,
         shared_blocks=n_sh,
     )
