@@ -320,11 +320,12 @@ class RobustMPCParams(MPCParams):
     unconstrained law is unstable on the plants with Kp_T and Td_T both at their upper
     ends (least damping -0.026 over the 32 corners of Kp_T +-50 %, K_F +-40 %, fn +-30 %,
     delays +-25 %; with these, 0.06: ``fswmpc.robustness.linear``). The bands alone only
-    bounded that oscillation to their width. The force side weighted 40x (``weight_F`` 40,
-    ``weight_move_z`` 300, ``weight_slack_F`` 1000): the force loop's own trade between its
-    error, its moves and its band stays the nominal MPC's, but the expected cost no longer
-    buys temperature with z* when the spindle saturates (fig26 on the soft plants with
-    Kp_T -50 %: force errors 100-220 N above the paper's decoupled controller's at 1x or 4x).
+    bounded that oscillation to their width. The force error weighted 40x (``weight_F`` 40,
+    ``weight_move_z`` 300, ``weight_slack_F`` 1000; the nominal MPC's 1, 30, 1000): against
+    its z* moves the force error weighs 4x the nominal MPC's, and against the temperature
+    error 40x, so the expected cost no longer buys temperature with z* when the spindle
+    saturates (fig26 on the soft plants with Kp_T -50 %: force errors 100-220 N above the
+    paper's decoupled controller's at weight_F 1 or 4).
     See ``docs/robust_mpc.md``.
     """
 

@@ -99,7 +99,8 @@ so a ramp started before a step stays inside), widened by
 ``robust_band_T_degC``/``robust_band_F_N``; no scenario may overshoot. Its upper
 edge is capped at the ceiling and shares the ceiling's row and slack. In
 ``[controller.mpc_robust]`` the filters follow a heat level more and a heat drift less,
-and the force side of the cost (error, z* moves, slack) is weighted 40x: with the
+the force error is weighted 40x and z* moves 10x (the force slack 10x the section's
+``weight_slack``): with the
 nominal MPC's settings the unconstrained law is unstable on the plants with Kp_T and
 the temperature delay both high (the drift it follows for free is feedback too), and
 z* serves the temperature once the spindle saturates. The QP grows linearly with
