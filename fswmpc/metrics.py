@@ -2,7 +2,11 @@
 
 Errors are set-point minus the measured (revolution-averaged) signal the
 controller regulates, taken over the closed-loop traverse after the
-scenario's ``settle_s``. A period without a valid measurement (a stale sensor
+scenario's ``settle_s``. Where the process is a model (a simulation, the
+virtual cell), the largest errors of the process's own outputs are reported
+too (``max_abs_err_*_process``): near the sensors' noise level the measured
+peak is mostly the noise, sampled on a revolution grid that follows the
+spindle speed, so it cannot rank two controllers there. A period without a valid measurement (a stale sensor
 the supervisor held on: NaN in the trace) is left out of that loop's error
 figures and counted in ``invalid_periods``, so one held period never turns a
 weld's metrics into "n/a". Limit counts are taken from the recorded command
@@ -43,6 +47,11 @@ class Metrics:
     rpm_cmd_min: float
     rpm_cmd_max: float
     invalid_periods: int = 0  # periods after settle_s without a valid T or F (left out of the errors)
+    #: the largest |set-point - process output| (degC, N): the process's own T and F, without the
+    #: sensors' noise and ripple; known only where a model is the process (a simulation or the
+    #: virtual cell), NaN on a real cell
+    max_abs_err_T_process: float = math.nan
+    max_abs_err_F_process: float = math.nan
     phase_lag_T_deg: float | None = None
     magnitude_ratio_T: float | None = None
     phase_lag_F_deg: float | None = None
@@ -138,6 +147,11 @@ def actuator_effort(tr) -> float:
     return float(moves / (2.0 * duration))
 
 
+def _column(tr, name: str) -> np.ndarray:
+    """A trace column, all NaN where the trace does not have it (a log of a real cell)."""
+    return np.asarray(tr[name], float) if name in tr else np.full(tr.n, math.nan)
+
+
 def _peak(err: np.ndarray, valid: np.ndarray) -> float:
     return float(np.max(err[valid])) if valid.any() else math.nan
 
@@ -185,5 +199,7 @@ def compute_metrics(run) -> Metrics:
         rpm_cmd_min=float(np.min(tr["rpm_cmd"])),
         rpm_cmd_max=float(np.max(tr["rpm_cmd"])),
         invalid_periods=int(np.count_nonzero(win & ~(ok_T & ok_F))),
+        max_abs_err_T_process=_peak(*_loop_error(tr["T_ref_degC"], _column(tr, "T_true_degC"), win)),
+        max_abs_err_F_process=_peak(*_loop_error(tr["F_ref_N"], _column(tr, "F_true_N"), win)),
         **kw,
     )

@@ -70,3 +70,28 @@ def test_a_loop_without_any_valid_period_reports_none(run):
     d = compute_metrics(_with_gaps(tr, every, names=("F_N",))).as_dict()
     assert d["max_abs_err_F"] is None and d["mean_abs_err_F_end"] is None
     assert d["max_abs_err_T"] is not None
+
+
+def test_process_errors_leave_the_sensors_noise_out():
+    """fig21 holds z* and the model has no temperature -> force coupling (Kp_Z = 0): the process's
+    force never leaves its set-point, and the measured force's peak error is the sensor's alone."""
+    recipe = load_recipe()
+    assert recipe.model.Kp_Z == 0.0
+    sc = get_scenario("fig21", recipe).with_duration(15.0)
+    m = simulate(recipe, sc, "integral", seed=2).metrics
+    assert m.max_abs_err_F_process < 1e-6
+    assert m.max_abs_err_F > 10.0  # the revolution-averaged noise (+-20 N peaks)
+    # the temperature loop is closed and moves: its process error is real, and the noise adds to it
+    assert 1.0 < m.max_abs_err_T_process < m.max_abs_err_T
+
+
+def test_process_errors_are_none_without_the_true_outputs(run):
+    """A real cell's log has no process outputs: the figures are None, the measured ones unchanged."""
+    tr = run.trace
+    cols = {k: v for k, v in tr.items() if k not in ("T_true_degC", "F_true_N")}
+    m = compute_metrics(Trace(cols, tr.scenario, tr.recipe, tr.controller))
+    d = m.as_dict()
+    assert d["max_abs_err_T_process"] is None and d["max_abs_err_F_process"] is None
+    assert m.max_abs_err_F == compute_metrics(tr).max_abs_err_F
+    full = compute_metrics(tr)
+    assert 480.0 < full.max_abs_err_F_process < 520.0  # fig22's 500 N set-point step, the process's own

@@ -280,9 +280,11 @@ def test_corner_study_sorts_failures_by_the_loop_they_are_in():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
     from robust_mpc_corners import corner_plants, failed_outputs, open_output_only
 
-    def row(scenario, T, F, fallbacks=0):
+    def row(scenario, T, F, fallbacks=0, F_process=3.0):
         out = {"plant": "nominal", "scenario": scenario, "mpc_robust.fallback_steps": fallbacks}
         out |= {"mpc_robust.limit_violations": 0, "integral.max_abs_err_T": 10.0, "integral.max_abs_err_F": 500.0}
+        out |= {"integral.max_abs_err_T_process": 9.5, "integral.max_abs_err_F_process": 4.0}
+        out |= {"mpc_robust.max_abs_err_T_process": T - 0.5, "mpc_robust.max_abs_err_F_process": F_process}
         return out | {"mpc_robust.max_abs_err_T": T, "mpc_robust.max_abs_err_F": F}
 
     assert failed_outputs(row("fig22", 9.0, 400.0)) == []
@@ -292,5 +294,10 @@ def test_corner_study_sorts_failures_by_the_loop_they_are_in():
     assert not open_output_only(row("fig25", 11.0, 400.0))  # both loops closed
     assert open_output_only(row("fig21", 9.0, 501.0))  # temperature loop only
     assert not open_output_only(row("fig21", 9.0, 501.0, fallbacks=1))
+    # the same rows judged on the process's own outputs: the measured force excess was the noise's
+    assert failed_outputs(row("corner", 9.0, 501.0), "process") == []
+    assert failed_outputs(row("corner", 9.0, 501.0, F_process=5.0), "process") == ["F"]
+    assert failed_outputs(row("fig22", 11.0, 400.0), "process") == ["T"]
+    assert failed_outputs(row("fig22", 9.0, 400.0, fallbacks=2), "process") == ["fallback"]
     plants = corner_plants(paper_recipe().model)
     assert len(plants) == 33 and len(corner_plants(paper_recipe().model, delays_together=True)) == 17
