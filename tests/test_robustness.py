@@ -14,11 +14,12 @@ from fswmpc.analysis import analyze_paper_controller
 from fswmpc.cli import main
 from fswmpc.loop import simulate
 from fswmpc.recipe import load_recipe, recipe_from_dict, recipe_path
-from fswmpc.robustness.linear import linear_verdict
+from fswmpc.robustness.linear import linear_verdict, noise_gains
 from fswmpc.robustness.summary import draw_recipe_text, summarize, sweep_json
 from fswmpc.robustness.sweep import SweepSpec, run_sweep
-from fswmpc.scenarios import get_scenario
+from fswmpc.scenarios import Scenario, get_scenario
 from fswmpc.schema import load_toml
+from fswmpc.signals import Profile
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +64,43 @@ def test_every_controller_is_stable_on_its_model_and_a_stiff_plant_breaks_the_in
 
 def small_spec(samples=3, controllers=("integral", "mpc"), scenarios=("fig23a",), seed=5) -> SweepSpec:
     return SweepSpec(load_toml(recipe_path(None)), "paper", controllers, scenarios, samples, seed)
+
+
+@pytest.mark.parametrize("controller", ["integral", "mpc"])
+def test_the_noise_gain_is_what_a_simulated_weld_passes_from_the_force_sensor_to_the_process(recipe, controller):
+    """Constant set-points, no disturbance: the process force moves only on the sensors' noise,
+    and its rms is the linear noise gain times the measured noise's rms. The spindle-frequency
+    ripple is switched off: what the revolution average leaves of it is not white (lag-3
+    correlation 0.4), and the gain is per unit of white noise."""
+    cell = dataclasses.replace(recipe.cell, F_ripple_N=0.0, T_ripple_probe_degC=0.0, T_ripple_shoulder_degC=0.0)
+    recipe = dataclasses.replace(recipe, cell=cell)
+    quiet = Scenario(
+        name="quiet",
+        title="constant set-points, no disturbance",
+        duration_s=60.0,
+        settle_s=5.0,
+        loops="both",
+        T_ref=Profile.constant(550.0),
+        F_ref=Profile.constant(4000.0),
+    )
+    tr = simulate(recipe, quiet, controller, seed=4).trace
+    w = tr["t_s"] >= quiet.settle_s
+    process = tr["F_true_N"][w] - 4000.0
+    noise = (tr["F_N"] - tr["F_true_N"])[w]
+    measured = np.std(process) / np.std(noise)
+    g = noise_gains(recipe, controller, recipe.model)
+    assert measured == pytest.approx(g[1, 1], rel=0.15), (measured, g)
+    # the faster loop passes more: the MPC's force loop against the paper's slow integral one
+    assert noise_gains(recipe, "mpc", recipe.model)[1, 1] > 1.3 * noise_gains(recipe, "integral", recipe.model)[1, 1]
+
+
+def test_the_noise_gain_of_an_open_loop_is_zero_and_of_an_unstable_one_infinite(recipe):
+    g = noise_gains(recipe, "mpc", recipe.model, (True, False))
+    assert g[1, 1] == 0.0 and g[1, 0] == 0.0  # z* is held: the process force never moves
+    assert g[0, 0] > 0.1  # the temperature loop passes its own sensor's noise
+    stiff = recipe.model.replace(K_F=recipe.model.K_F * 4.0)
+    assert not linear_verdict(recipe, "integral", stiff, (False, True)).stable
+    assert np.all(np.isinf(noise_gains(recipe, "integral", stiff, (False, True))))
 
 
 def test_a_sweep_gives_the_same_figures_on_one_or_two_workers():

@@ -20,6 +20,7 @@ exact eigenvalue 1 that says nothing about stability and is removed.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +66,17 @@ def _decoupling(gains, loops: tuple[bool, bool]) -> np.ndarray:
     return M
 
 
-def _integral_matrix(recipe: Recipe, name: str, plant: ModelParams, loops: tuple[bool, bool]) -> np.ndarray:
+@dataclass(frozen=True)
+class ClosedLoop:
+    """x+ = A x + B_noise v, y_process = C_process x: a controller closed around a plant, with the
+    measurement noise v = (T, F) where the controller reads the measured outputs."""
+
+    A: np.ndarray
+    B_noise: np.ndarray
+    C_process: np.ndarray
+
+
+def _integral_loop(recipe: Recipe, name: str, plant: ModelParams, loops: tuple[bool, bool]) -> ClosedLoop:
     """Closed loop of the integral law (``smith``: on Smith-corrected errors) around ``plant``."""
     from fswmpc.controllers.smith import delay_free_params
 
@@ -96,10 +107,15 @@ def _integral_matrix(recipe: Recipe, name: str, plant: ModelParams, loops: tuple
     U = Mdec @ S  # command u(k)
     Acl = A + B @ U
     Acl[i:, :] = S
-    return Acl
+    Sv = -G  # the integrators' update per unit of measurement noise (it enters the error as -v)
+    Bn = B @ Mdec @ Sv
+    Bn[i:] = Sv
+    Cp = np.zeros((2, n))
+    Cp[:, : sizes[0]] = pm.C
+    return ClosedLoop(Acl, Bn, Cp)
 
 
-def _mpc_matrix(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool], name: str = "mpc") -> np.ndarray:
+def _mpc_loop(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool], name: str = "mpc") -> ClosedLoop:
     """Plant + Kalman filter(s) + the MPC's unconstrained law (the QP's first move, linear in its parameters).
 
     The multi-stage MPC (``mpc_robust``, or ``robust = "multistage"``) has one filter per scenario,
@@ -145,7 +161,24 @@ def _mpc_matrix(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool], na
         A[ih[s], iu] = aug.B @ Uu
         for r in range(S):
             A[ih[s], ih[r]] = aug.B @ Uh[r] + (aug.A @ Xh[s] if r == s else 0.0)
-    return A
+    # measurement noise v: it enters every filter's correction where the plant's outputs C x do
+    Uv = sum(F @ K for F, (_, K) in zip(Fs, gains, strict=True))
+    Bn = np.zeros((N, 2))
+    Bn[ip], Bn[iu] = pm.B @ Uv, Uv
+    for s, (aug, K) in enumerate(gains):
+        Bn[ih[s]] = aug.A @ K + aug.B @ Uv
+    Cp = np.zeros((2, N))
+    Cp[:, ip] = pm.C
+    return ClosedLoop(A, Bn, Cp)
+
+
+def closed_loop(recipe: Recipe, controller: str, plant: ModelParams, loops: tuple[bool, bool]) -> ClosedLoop:
+    """``controller`` (tuned on ``recipe.model``) closed around ``plant``, with its noise input."""
+    if controller in ("integral", "smith"):
+        return _integral_loop(recipe, controller, plant, loops)
+    if controller in ("mpc", "mpc_robust"):
+        return _mpc_loop(recipe, plant, loops, controller)
+    raise KeyError(f"no linear law for controller {controller!r}")
 
 
 def closed_loop_eigenvalues(
@@ -154,18 +187,43 @@ def closed_loop_eigenvalues(
     """Eigenvalues of ``controller`` (tuned on ``recipe.model``) closed around ``plant``."""
     if not any(loops):
         return np.zeros(0)
-    if controller in ("integral", "smith"):
-        A = _integral_matrix(recipe, controller, plant, loops)
-    elif controller in ("mpc", "mpc_robust"):
-        A = _mpc_matrix(recipe, plant, loops, controller)
-    else:
-        raise KeyError(f"no linear law for controller {controller!r}")
-    ev = np.linalg.eigvals(A)
+    ev = np.linalg.eigvals(closed_loop(recipe, controller, plant, loops).A)
     if not all(loops):  # the held channel's exact eigenvalue 1
         i = int(np.argmin(np.abs(ev - 1.0)))
         if abs(ev[i] - 1.0) < 1e-8:
             ev = np.delete(ev, i)
     return ev
+
+
+def noise_gains(
+    recipe: Recipe, controller: str, plant: ModelParams, loops: tuple[bool, bool] = (True, True)
+) -> np.ndarray:
+    """What the loop makes of the sensors' noise: ``g[i, j]`` is the rms of the process's output i
+    (T, F) per unit rms of white noise on measured output j, sample to sample at the control period
+    (the revolution-averaged noise). inf if the loop is unstable.
+
+    This is why a faster loop's process error is larger at the noise level: the force loop that
+    rejects a surface ramp within a second also moves z* on the force sensor's noise. (What the
+    revolution average leaves of the spindle-frequency ripple is not white: it sits near a third
+    of the control rate, where a slow loop passes less than this figure says.)
+    """
+    cl = closed_loop(recipe, controller, plant, loops)
+    # X = sum_k A^k Q A'^k by doubling (an open loop's held command, eigenvalue 1, is not driven by
+    # the noise, so it adds nothing; a Lyapunov solver would call that A singular)
+    b = cl.B_noise.T
+    A, X = cl.A.copy(), b[:, :, None] * b[:, None, :]  # (noise input, n, n): one Q = b b' per input
+    for _ in range(40):
+        if not np.all(np.isfinite(A)) or np.abs(A).max() > 1e12:
+            return np.full((2, 2), math.inf)
+        step = A @ X @ A.T
+        X = X + step
+        A = A @ A
+        if np.abs(step).max() <= 1e-13 * max(np.abs(X).max(), 1e-300):
+            break
+    else:
+        return np.full((2, 2), math.inf)
+    out = np.einsum("in,jnm,im->ij", cl.C_process, X, cl.C_process)
+    return np.sqrt(np.maximum(out, 0.0))
 
 
 def least_damping(ev: np.ndarray, Ts: float) -> tuple[float, float]:
