@@ -13,8 +13,13 @@ scenario with each controller, and the acceptance of the robust MPC is checked:
 Prints one row per plant and scenario and the verdicts, and sorts the failures by the
 loop they are in: a scenario that closes one loop leaves the other output to the process
 (fig21's force, fig22's temperature), and an error there is only what the closed loop's
-motion does to it. ``--csv`` writes the rows; ``--linear`` adds every plant's least damped
-closed-loop mode (``fswmpc.robustness.linear``) for each controller and loop set.
+motion does to it. The verdict is given twice: on the measured errors (the acceptance)
+and on the process's own outputs, without the sensors' noise. Near the noise level the
+measured peak is the noise's, sampled on a revolution grid that follows the spindle speed
+each controller commands: on fig21 the force is not moved at all (z* is held, the model
+has no temperature -> force coupling), yet its measured peak differs by controller.
+``--csv`` writes the rows; ``--linear`` adds every plant's least damped closed-loop mode
+(``fswmpc.robustness.linear``) for each controller and loop set.
 
     python studies/robust_mpc_corners.py --jobs 2                # 33 plants x 10 scenarios, ~4 min
     python studies/robust_mpc_corners.py --delays-together       # 17 plants
@@ -39,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 from fswmpc.controllers import make_controller  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import default_recipe_path, recipe_from_dict  # noqa: E402
-from fswmpc.robustness.linear import linear_verdict  # noqa: E402
+from fswmpc.robustness.linear import linear_verdict, noise_gains  # noqa: E402
 from fswmpc.scenarios import SCENARIOS  # noqa: E402
 from fswmpc.schema import load_toml  # noqa: E402
 
@@ -47,7 +52,18 @@ from fswmpc.schema import load_toml  # noqa: E402
 SPREADS = {"Kp_T": 0.5, "K_F": 0.4, "fn_hz": 0.3, "Td_T": 0.25, "Td_F": 0.25}
 CONTROLLERS = ("integral", "mpc", "mpc_robust")
 #: the figures judged: worst errors, fallbacks, violations, IAE
-FIELDS = ("max_abs_err_T", "max_abs_err_F", "fallback_steps", "limit_violations", "iae_T", "iae_F")
+FIELDS = (
+    "max_abs_err_T",
+    "max_abs_err_F",
+    "max_abs_err_T_process",
+    "max_abs_err_F_process",
+    "fallback_steps",
+    "limit_violations",
+    "iae_T",
+    "iae_F",
+)
+#: which worst errors a verdict compares: the measured ones (the acceptance), or the process's own
+ERRORS = {"measured": "", "process": "_process"}
 
 
 def corner_plants(model, delays_together: bool = False) -> dict[str, dict[str, float]]:
@@ -74,9 +90,14 @@ def run_pair(job: tuple[dict, str, dict, str, tuple[str, ...]]) -> dict:
     return row
 
 
-def failed_outputs(row: dict) -> list[str]:
-    """What keeps the robust MPC's row from passing: 'T'/'F' (worse worst error), 'fallback', 'violation'."""
-    out = [o for o in ("T", "F") if row[f"mpc_robust.max_abs_err_{o}"] > row[f"integral.max_abs_err_{o}"]]
+def failed_outputs(row: dict, errors: str = "measured") -> list[str]:
+    """What keeps the robust MPC's row from passing: 'T'/'F' (worse worst error), 'fallback', 'violation'.
+
+    ``errors``: "measured" compares the worst errors of the measured outputs (the acceptance);
+    "process" those of the process's own outputs, without the sensors' noise.
+    """
+    sfx = ERRORS[errors]
+    out = [o for o in ("T", "F") if row[f"mpc_robust.max_abs_err_{o}{sfx}"] > row[f"integral.max_abs_err_{o}{sfx}"]]
     if row["mpc_robust.fallback_steps"] > 0:
         out.append("fallback")
     if row["mpc_robust.limit_violations"] > 0:
@@ -84,32 +105,70 @@ def failed_outputs(row: dict) -> list[str]:
     return out
 
 
-def open_output_only(row: dict) -> bool:
+def open_output_only(row: dict, errors: str = "measured") -> bool:
     """The row fails only on the output of a loop its scenario leaves open."""
     sc = SCENARIOS[row["scenario"]]
     closed = {"T": sc.temperature_loop, "F": sc.force_loop}
-    fails = failed_outputs(row)
+    fails = failed_outputs(row, errors)
     return bool(fails) and all(f in closed and not closed[f] for f in fails)
 
 
+def print_failures(rows: list[dict], errors: str) -> None:
+    """The rows that fail on ``errors``, then a tally by scenario and output."""
+    sfx = ERRORS[errors]
+    worse = [r for r in rows if failed_outputs(r, errors)]
+    for r in worse:
+        print(
+            f"  fails: {r['plant']:<34} {r['scenario']:<7} "
+            f"T {r[f'mpc_robust.max_abs_err_T{sfx}']:.1f} vs {r[f'integral.max_abs_err_T{sfx}']:.1f} degC, "
+            f"F {r[f'mpc_robust.max_abs_err_F{sfx}']:.0f} vs {r[f'integral.max_abs_err_F{sfx}']:.0f} N, "
+            f"fallbacks {r['mpc_robust.fallback_steps']}, violations {r['mpc_robust.limit_violations']}"
+            + ("  (open loop's output only)" if open_output_only(r, errors) else "")
+        )
+    print(f"{errors} errors, failures by scenario and output (o: the output of a loop the scenario leaves open):")
+    tally: dict[tuple[str, str], list[float]] = {}
+    for r in worse:
+        sc = SCENARIOS[r["scenario"]]
+        closed = {"T": sc.temperature_loop, "F": sc.force_loop}
+        for f in failed_outputs(r, errors):
+            key = (r["scenario"], f if f not in closed or closed[f] else f"{f} (o)")
+            excess = r[f"mpc_robust.max_abs_err_{f}{sfx}"] - r[f"integral.max_abs_err_{f}{sfx}"] if f in closed else 0.0
+            tally.setdefault(key, []).append(excess)
+    for (name, what), ex in sorted(tally.items()):
+        unit = "degC" if what.startswith("T") else "N" if what.startswith("F") else ""
+        span = f", worse by {min(ex):.1f} .. {max(ex):.1f} {unit}" if unit else ""
+        print(f"  {name:<7} {what:<10} {len(ex):3d}{span}")
+    n_open = sum(open_output_only(r, errors) for r in worse)
+    print(f"  {n_open} of the {len(worse)} fail only on the output of a loop their scenario leaves open")
+
+
 def print_linear(recipe_base: dict, plants: dict[str, dict], controllers: list[str]) -> None:
-    """Every plant's least damping ratio per controller, both loops / temperature only / force only."""
+    """Every plant's least damping ratio per controller (both loops / temperature only / force
+    only), and how much of the force sensor's noise its loops pass to the process force."""
     recipe = recipe_from_dict(recipe_base, "study")
     model = recipe.model
     loop_sets = (((True, True), "both"), ((True, False), "T"), ((False, True), "F"))
-    print("least damping ratio of the linear closed loop (both loops / T only / F only):")
+    print(
+        "least damping ratio of the linear closed loop (both loops / T only / F only),"
+        " and the process force's rms per unit rms of force sensor noise (both loops):"
+    )
     worst: dict[str, tuple[float, str]] = {}
+    noisiest: dict[str, tuple[float, str]] = {}
     for label, plant in plants.items():
         p = model.replace(**plant) if plant else model
         cells = []
         for c in controllers:
             ds = [linear_verdict(recipe, c, p, loops).damping for loops, _ in loop_sets]
-            cells.append(f"{c} {' '.join(f'{d:6.3f}' for d in ds)}")
+            g = float(noise_gains(recipe, c, p)[1, 1])
+            cells.append(f"{c} {' '.join(f'{d:6.3f}' for d in ds)} noise {g:5.3f}")
             if c not in worst or min(ds) < worst[c][0]:
                 worst[c] = (min(ds), label)
+            if c not in noisiest or g > noisiest[c][0]:
+                noisiest[c] = (g, label)
         print(f"  {label:<34} " + "   ".join(cells))
     for c, (d, label) in worst.items():
-        print(f"  least over the plants: {c} {d:.3f} ({label})")
+        g, glabel = noisiest[c]
+        print(f"  least over the plants: {c} damping {d:.3f} ({label}); most noise {g:.3f} ({glabel})")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -124,9 +183,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--csv", help="write the rows here")
     ap.add_argument("--jobs", type=int, default=1, help="processes (default 1)")
     ap.add_argument("--linear", action="store_true", help="also every plant's least damped linear mode")
+    ap.add_argument("--seed", type=int, help="the sensors' noise seed ([cell] seed; default: the recipe's)")
     args = ap.parse_args(argv)
     if args.jobs < 1:
         ap.error("--jobs: at least 1")
+    if args.seed is not None and args.seed < 0:
+        ap.error("--seed: an integer >= 0")
 
     base = load_toml(default_recipe_path())
     base["uncertainty"] = {k: {"rel": h} for k, h in SPREADS.items()}
@@ -136,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides[key.strip()] = value.split(",") if key.strip() == "robust_keys" else float(value)
     if overrides:
         base.setdefault("controller", {}).setdefault("mpc_robust", {}).update(overrides)
+    if args.seed is not None:
+        base.setdefault("cell", {})["seed"] = args.seed
     model = recipe_from_dict(base, "study").model
     scenarios = [s for s in args.scenarios.split(",") if s]
     unknown = [s for s in scenarios if s not in SCENARIOS]
@@ -173,31 +237,16 @@ def main(argv: list[str] | None = None) -> int:
             w.writeheader()
             w.writerows(rows)
     if {"integral", "mpc_robust"} <= set(controllers) and rows:
-        worse = [r for r in rows if failed_outputs(r)]
-        print(f"acceptance 1: {len(rows) - len(worse)} of {len(rows)} (plant, scenario) pass")
-        for r in worse:
-            print(
-                f"  fails: {r['plant']:<34} {r['scenario']:<7} "
-                f"T {r['mpc_robust.max_abs_err_T']:.1f} vs {r['integral.max_abs_err_T']:.1f} degC, "
-                f"F {r['mpc_robust.max_abs_err_F']:.0f} vs {r['integral.max_abs_err_F']:.0f} N, "
-                f"fallbacks {r['mpc_robust.fallback_steps']}, violations {r['mpc_robust.limit_violations']}"
-                + ("  (open loop's output only)" if open_output_only(r) else "")
-            )
-        print("failures by scenario and output (o: the output of a loop the scenario leaves open):")
-        tally: dict[tuple[str, str], list[float]] = {}
-        for r in worse:
-            sc = SCENARIOS[r["scenario"]]
-            closed = {"T": sc.temperature_loop, "F": sc.force_loop}
-            for f in failed_outputs(r):
-                key = (r["scenario"], f if f not in closed or closed[f] else f"{f} (o)")
-                excess = r[f"mpc_robust.max_abs_err_{f}"] - r[f"integral.max_abs_err_{f}"] if f in closed else 0.0
-                tally.setdefault(key, []).append(excess)
-        for (name, what), ex in sorted(tally.items()):
-            unit = "degC" if what.startswith("T") else "N" if what.startswith("F") else ""
-            span = f", worse by {min(ex):.1f} .. {max(ex):.1f} {unit}" if unit else ""
-            print(f"  {name:<7} {what:<10} {len(ex):3d}{span}")
-        n_open = sum(open_output_only(r) for r in worse)
-        print(f"  {n_open} of the {len(worse)} fail only on the output of a loop their scenario leaves open")
+        passed = sum(not failed_outputs(r) for r in rows)
+        print(f"acceptance 1: {passed} of {len(rows)} (plant, scenario) pass")
+        print_failures(rows, "measured")
+        noise = [r for r in rows if failed_outputs(r) and not failed_outputs(r, "process")]
+        passed = sum(not failed_outputs(r, "process") for r in rows)
+        print(
+            f"on the process's own outputs (no sensor noise): {passed} of {len(rows)} pass; {len(noise)} of the "
+            "failures above fail on the measured errors only (the sensors' noise decides them)"
+        )
+        print_failures(rows, "process")
     if {"mpc", "mpc_robust"} <= set(controllers) and rows:
         print("acceptance 2 (nominal plant, IAE robust / nominal MPC):")
         for r in (r for r in rows if r["plant"] == "nominal"):
