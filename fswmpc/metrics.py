@@ -2,15 +2,17 @@
 
 Errors are set-point minus the measured (revolution-averaged) signal the
 controller regulates, taken over the closed-loop traverse after the
-scenario's ``settle_s``. Where the process is a model (a simulation, the
-virtual cell), the largest errors of the process's own outputs are reported
-too (``max_abs_err_*_process``): near the sensors' noise level the measured
-peak is mostly the noise, sampled on a revolution grid that follows the
-spindle speed, so it cannot rank two controllers there. A period without a valid measurement (a stale sensor
+scenario's ``settle_s``. A period without a valid measurement (a stale sensor
 the supervisor held on: NaN in the trace) is left out of that loop's error
 figures and counted in ``invalid_periods``, so one held period never turns a
 weld's metrics into "n/a". Limit counts are taken from the recorded command
 trace of the whole run, never from a limiter's own flags.
+
+Where the process is a model (a simulation, the virtual cell), the largest
+errors of the process's own outputs are reported too
+(``max_abs_err_*_process``): near the sensors' noise level the measured peak
+is mostly the noise, sampled on a revolution grid that follows the spindle
+speed each controller commands, so it cannot rank two controllers there.
 """
 
 from __future__ import annotations

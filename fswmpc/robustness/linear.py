@@ -15,6 +15,10 @@ and the force softening near the solidus.
 
 An open loop's command is held: its integrator (or the MPC's held channel) gives an
 exact eigenvalue 1 that says nothing about stability and is removed.
+
+The same closed loop, with the sensors' noise as its input (:func:`noise_gains`), says
+how much of that noise a controller passes on to the process's own T and F: the price
+of a faster loop at the noise level.
 """
 
 from __future__ import annotations
