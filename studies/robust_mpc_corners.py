@@ -194,8 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     base["uncertainty"] = {k: {"rel": h} for k, h in SPREADS.items()}
     overrides = {}
     for item in filter(None, args.mpc_robust.split(";")):
-        key, value = item.split("=")
-        overrides[key.strip()] = value.split(",") if key.strip() == "robust_keys" else float(value)
+        key, value = (part.strip() for part in item.split("="))
+        overrides[key] = value.split(",") if key == "robust_keys" else _number_or_text(value)
     if overrides:
         base.setdefault("controller", {}).setdefault("mpc_robust", {}).update(overrides)
     if args.seed is not None:
@@ -255,6 +255,14 @@ def main(argv: list[str] | None = None) -> int:
             verdict = "pass" if max(rT, rF) <= 1.5 else "FAIL"
             print(f"  {r['scenario']:<7} T {rT:5.2f}  F {rF:5.2f}  {verdict}")
     return 0
+
+
+def _number_or_text(value: str) -> float | str:
+    """An override's value: a number where it reads as one ('0.5'), else the text ('adaptive')."""
+    try:
+        return float(value)
+    except ValueError:
+        return value
 
 
 class _Serial:
