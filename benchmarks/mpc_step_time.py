@@ -18,7 +18,8 @@ defaults were chosen from. ``--scenarios 1,4,8,16`` measures the multi-stage MPC
 ``[uncertainty]`` over the first log2(n) of Kp_T, K_F, fn_hz, Td_F (no nominal
 scenario, so the count is exact; 1 = the multi-stage code path with one plant), with
 ``[controller.mpc_robust]``'s solver settings; ``--band-stride 1,3`` compares soft rows
-on every sample against every 3rd.
+on every sample against every 3rd, ``--weights fixed,adaptive`` the fixed scenario weights
+against the adaptive ones.
 Other processes on the machine distort timings: the 1-minute load average is printed, and ``--repeat`` runs each variant
 several times (the best run is the least disturbed one).
 
@@ -97,8 +98,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--band-stride", default=None, help="comma list of robust_band_stride values (default: [controller.mpc_robust])"
     )
+    ap.add_argument(
+        "--weights", default="fixed", help="comma list of multi-stage robust_weights: fixed,adaptive (default fixed)"
+    )
     ap.add_argument("--recipe", help="recipe TOML (default: the paper's)")
     args = ap.parse_args(argv)
+    weights = args.weights.split(",")
+    if not set(weights) <= {"fixed", "adaptive"}:
+        ap.error(f"--weights: {args.weights!r}; allowed: fixed, adaptive")
 
     recipe = load_recipe(args.recipe)
     sc = get_scenario(args.scenario, recipe)
@@ -129,19 +136,26 @@ def main(argv: list[str] | None = None) -> int:
         robust = recipe.controller("mpc_robust")  # its solver settings
         strides = [robust.robust_band_stride] if args.band_stride is None else args.band_stride.split(",")
         for stride in strides:
-            prm = dataclasses.replace(
-                robust, robust_keys=SCENARIO_KEYS[:n_keys], robust_nominal_weight=0.0, robust_band_stride=int(stride)
-            )
-            variants.append((f"multistage S={count} rows/{stride}", prm))
+            for w in weights:
+                prm = dataclasses.replace(
+                    robust,
+                    robust_keys=SCENARIO_KEYS[:n_keys],
+                    robust_nominal_weight=0.0,
+                    robust_band_stride=int(stride),
+                    robust_weights=w if count > 1 else "fixed",
+                )
+                tag = "" if w == "fixed" else " adaptive"
+                if count > 1 or w == "fixed":
+                    variants.append((f"multistage S={count} rows/{stride}{tag}", prm))
     head = "step ms p50     p99     max  solve ms p50     p99     max  iter p50 p99 max"
-    print(f"{'variant':<28} {'run':>3}  {head} fallb viol rate excess")
+    print(f"{'variant':<34} {'run':>3}  {head} fallb viol rate excess")
     for name, prm in variants:
         for i in range(args.repeat):
             m = measure(recipe, sc, prm)
             it = m["iters"]
             its = f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}" if len(it) else "-"
             print(
-                f"{name:<28} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
+                f"{name:<34} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
                 f" {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
             )
     print(f"load average after: {os.getloadavg()[0]:.2f}")

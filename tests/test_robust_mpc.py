@@ -301,3 +301,65 @@ def test_corner_study_sorts_failures_by_the_loop_they_are_in():
     assert failed_outputs(row("fig22", 9.0, 400.0, fallbacks=2), "process") == ["fallback"]
     plants = corner_plants(paper_recipe().model)
     assert len(plants) == 33 and len(corner_plants(paper_recipe().model, delays_together=True)) == 17
+
+
+@pytest.mark.parametrize("loops", [(True, True), (False, True)])
+def test_the_qp_per_scenario_weight_recombines_into_the_qp_built_with_those_weights(loops):
+    """P and q are linear in the scenario weights: the parts of a QP built with one set of weights
+    give, for another set, exactly the QP built with that one (the rows do not change)."""
+    r5 = small_recipe(robust_nominal_weight=5.0, robust_weights="adaptive")
+    r30 = small_recipe(robust_nominal_weight=30.0, robust_weights="adaptive")
+    qps = []
+    for r in (r5, r30):
+        prm = r.controller("mpc_robust")
+        qps.append(build_qp(r.model, prm, r.limits, r.control_period_s, *loops, scenario_set(r, prm)))
+    a, b = qps
+    w_a, w_b = np.array(a.scenarios.weights), np.array(b.scenarios.weights)
+    assert not np.allclose(w_a, w_b)
+    wp = a.weight_parts
+    np.testing.assert_allclose(wp.P0 + w_b @ wp.P_s, b.P.data, rtol=1e-10, atol=1e-10)
+    assert (a.A != b.A).nnz == 0
+    p = random_parameters(a, np.random.default_rng(3))
+    q_a, lo_a, hi_a = qp_vectors(a, p)
+    q_b, lo_b, hi_b = qp_vectors(b, p)
+    np.testing.assert_allclose(q_a + wp.q_offset(p, w_b - w_a), q_b, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(lo_a, lo_b)
+    np.testing.assert_array_equal(hi_a, hi_b)
+
+
+def _weights_over(recipe, scenario, duration_s):
+    ctrl = make_controller("mpc_robust", recipe)
+    seen = []
+    step = ctrl.step
+
+    def record(t_s, meas):
+        res = step(t_s, meas)
+        seen.append(ctrl.weights.copy())
+        return res
+
+    ctrl.step = record
+    m = simulate(recipe, SCENARIOS[scenario].with_duration(duration_s), ctrl).metrics
+    return ctrl, np.array(seen), m
+
+
+@pytest.mark.parametrize("K_F_end, label", [(0.6, "K_F-"), (1.4, "K_F+"), (1.0, "nominal")])
+def test_adaptive_weights_find_the_scenario_the_plant_is(K_F_end, label):
+    """fig22's force steps show the plant's stiffness: the weight goes to the scenario whose filter
+    predicts the force, and every scenario keeps its share of the fixed weights."""
+    base = small_recipe(robust_weights="adaptive")
+    r = dataclasses.replace(base, plant=base.model.replace(K_F=base.model.K_F * K_F_end))
+    ctrl, w, m = _weights_over(r, "fig22", 12.0)
+    assert m.fallback_steps == 0 and m.limit_violations == 0
+    i = ctrl.scenarios.labels.index(label)
+    assert w[-1][i] > 0.6, (ctrl.scenarios.labels, w[-1])
+    prior = np.array(ctrl.scenarios.weights)
+    assert np.all(w >= r.controller("mpc_robust").robust_adapt_prior * prior - 1e-12)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0)
+    fixed = small_recipe()  # the same plant with the fixed weights: they never move
+    ctrl_f, w_f, _ = _weights_over(dataclasses.replace(fixed, plant=r.plant), "fig22", 6.0)
+    np.testing.assert_array_equal(w_f, np.tile(prior, (len(w_f), 1)))
+
+
+def test_adaptive_weights_need_the_multistage_mpc():
+    with pytest.raises(ConfigError, match=r"\[controller.mpc\] robust_weights.*multistage"):
+        recipe_with(controller={"mpc": {"robust_weights": "adaptive"}})

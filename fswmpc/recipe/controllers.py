@@ -215,6 +215,33 @@ class MPCParams:
     robust_band_F_N: float = spec(
         50.0, unit="N", doc="soft band: no scenario's force beyond [now, set-point] by more", ge=0
     )
+    robust_weights: str = spec(
+        "fixed",
+        doc="multi-stage: 'fixed' expected-cost weights, or 'adaptive' (each scenario's by how well its "
+        "filter predicts the measurements)",
+        choices=("fixed", "adaptive"),
+    )
+    robust_adapt_memory_s: float = spec(
+        10.0,
+        unit="s",
+        doc="adaptive weights: how long the scenarios' innovations count (their evidence fades with it)",
+        gt=0,
+        le=60,
+    )
+    robust_adapt_temper: float = spec(
+        0.1,
+        doc="adaptive weights: the innovations' log-likelihood is scaled by this (1: Bayes on the filters' "
+        "noise model; less: slower to believe one scenario, since the innovations also carry what no "
+        "scenario models)",
+        gt=0,
+        le=1,
+    )
+    robust_adapt_prior: float = spec(
+        0.1,
+        doc="adaptive weights: the share of the fixed weights every scenario keeps whatever the evidence",
+        ge=0,
+        le=1,
+    )
 
     @property
     def slack_weights(self) -> tuple[float, float]:
@@ -286,6 +313,13 @@ class MPCParams:
                 f"{where} formulation",
                 f"{self.formulation!r} with robust = {self.robust!r}: the multi-stage MPC is condensed only; "
                 "give formulation = 'condensed'",
+            )
+        if self.robust_weights == "adaptive" and self.robust == "off":
+            raise ConfigError(
+                source,
+                f"{where} robust_weights",
+                "'adaptive' weighs the scenarios of the multi-stage MPC; give robust = 'multistage' "
+                "or robust_weights = 'fixed'",
             )
         if self.robust_horizon_s > self.horizon_s:
             raise ConfigError(

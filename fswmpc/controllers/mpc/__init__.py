@@ -103,7 +103,21 @@ the force error is weighted 40x and z* moves 10x (the force slack 10x the sectio
 ``weight_slack``): with the
 nominal MPC's settings the unconstrained law is unstable on the plants with Kp_T and
 the temperature delay both high (the drift it follows for free is feedback too), and
-z* serves the temperature once the spindle saturates. The QP grows linearly with
+z* serves the temperature once the spindle saturates.
+
+Adaptive scenario weights (``robust_weights = "adaptive"``, off by default): the
+expected cost's weights follow how well each scenario's filter predicts the
+measurements, a multiple-model estimate of which plant the cell is. Each filter's
+innovations give a Gaussian log-likelihood (scaled by ``robust_adapt_temper``: the
+innovations also carry what no scenario models), faded over
+``robust_adapt_memory_s``; the posterior (the fixed weights as the prior) is mixed
+with the fixed weights at ``robust_adapt_prior``, so no scenario leaves the cost.
+P and q are linear in the weights, so the QP is written once with the weights as a
+symbol and, for adaptive weights, split into a common part and one part per scenario
+(``QPData.weight_parts``); a step recombines q, and P (one KKT refactorisation)
+only when a weight has moved by more than ``WEIGHT_STEP`` since it last did. The
+linear analysis (``fswmpc.robustness.linear``) is that of the fixed weights.
+The QP grows linearly with
 the scenario count: ``benchmarks/mpc_step_time.py --scenarios 1,4,8,16`` measures it,
 ``benchmarks/dompc_compare.py`` solves the same problem with do-mpc (IPOPT) and
 ``studies/robust_mpc_corners.py`` checks it against the paper's controller on

@@ -26,6 +26,11 @@ def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tup
     return scenario_observer_gains((model,), params, Ts)[0]
 
 
+#: adaptive weights: the QP takes the current weights once one has moved by more than this since
+#: it last did (each time, OSQP refactors its KKT matrix)
+WEIGHT_STEP = 0.05
+
+
 class _Preview:
     """A profile sampled on the control grid, evaluated in chunks (no per-step Profile calls)."""
 
@@ -103,6 +108,16 @@ class MPCController(Controller):
         self.t0 = 0.0
         self.ceilings = np.zeros(2)  # (degC in the regulated channel, N)
         self._band_margins = (self.params.robust_band_T_degC, self.params.robust_band_F_N)
+        # adaptive scenario weights (multi-stage): the fixed weights are the prior
+        self.prior = np.array(self.scenarios.weights)
+        self.adaptive = len(self.scenarios) > 1 and self.params.robust_weights == "adaptive"
+        self.weights = self.prior.copy()
+        self._evidence = np.zeros(len(self.scenarios))  # faded log-likelihood of each scenario's filter
+        self._P_weights = self.prior.copy()  # the weights OSQP's P was last given
+        prm = self.params
+        self._inv_var = prm.robust_adapt_temper / np.array([prm.obs_T_std_degC, prm.obs_F_std_N]) ** 2
+        self._P_pending = False
+        self._fade = float(np.exp(-self.Ts / self.params.robust_adapt_memory_s))
 
     def _build(self, temperature_loop: bool, force_loop: bool) -> QPData:
         sc = self.scenarios if len(self.scenarios) > 1 else None
@@ -120,6 +135,10 @@ class MPCController(Controller):
         for obs in self.observers:
             obs.reset()
         self._predict_pending = False
+        self._evidence[:] = 0.0
+        self.weights[:] = self.prior
+        self._P_weights[:] = self.prior
+        self._P_pending = False
         self.fallback_law.start(*self.own_last)
         self.closed = (plan.temperature_loop, plan.force_loop)
         self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
@@ -222,6 +241,13 @@ class MPCController(Controller):
         vec = self._vec
         vec[:] = qp.M @ p
         vec += qp.c
+        if self.adaptive:
+            # P and q take the same weights: they move to the current ones in steps of WEIGHT_STEP
+            # (each move refactors the KKT matrix)
+            if np.abs(self.weights - self._P_weights).max() > WEIGHT_STEP:
+                self._P_weights[:] = self.weights
+                self._P_pending = True
+            vec[: self._n] += qp.weight_parts.q_offset(p, self._P_weights - self.prior)
         n, m = self._n, self._m
         vec[n + qp.l_inf] = -np.inf
         vec[n + m + qp.u_inf] = np.inf
@@ -232,6 +258,10 @@ class MPCController(Controller):
         qp = self.qp
         n, m = self._n, self._m
         vec = self._vec
+        if self._P_pending:
+            wp = qp.weight_parts
+            self.solver.update(Px=wp.P0 + self._P_weights @ wp.P_s)
+            self._P_pending = False
         self.solver.update(q=vec[:n], l=vec[n : n + m], u=vec[n + m :])
         res = self.solver.solve(raise_error=False)
         info = res.info
@@ -262,6 +292,23 @@ class MPCController(Controller):
             hi += margin
             np.minimum(hi, p[lay.y_hi][o], out=hi)  # the ceiling caps the band (one row for both)
 
+    def _adapt_weights(self) -> None:
+        """Weigh each scenario by how well its filter has been predicting the measurements.
+
+        The evidence is each filter's Gaussian log-likelihood of its innovations (invalid channels
+        give none), faded with ``robust_adapt_memory_s`` so that it follows a plant that changes
+        and no old burst locks it; the posterior (prior x likelihood) is mixed with the fixed
+        weights at ``robust_adapt_prior``, so no scenario ever drops out of the expected cost.
+        """
+        ev = self._evidence
+        ev *= self._fade
+        for i, obs in enumerate(self.observers):
+            ev[i] -= 0.5 * float(self._inv_var @ obs.innovation**2)
+        post = self.prior * np.exp(ev - ev.max())
+        post /= post.sum()
+        a = self.params.robust_adapt_prior
+        self.weights[:] = (1.0 - a) * post + a * self.prior
+
     def _follow(self, rpm: float, z_mm: float) -> None:
         self.fallback_law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)
 
@@ -279,6 +326,8 @@ class MPCController(Controller):
             if self._predict_pending:  # the observer takes the last command applied (own, or followed)
                 obs.predict(u_prev - self.ff_last)  # less the feedforward, as the prediction model
             obs.correct(y, valid)
+        if self.adaptive and self._predict_pending:
+            self._adapt_weights()
         xa = self.obs.x
         fwd = self._fwd_preview(t_s, meas)
         ff_now = (0.0, 0.0) if fwd is None else (float(fwd[0][0]), float(fwd[1][0]))
@@ -338,6 +387,9 @@ class MPCController(Controller):
             "slack_T_degC": slack[0],
             "slack_F_N": slack[1],
         }
+        if self.adaptive:  # which plant the scenario tree believes it welds on (scenarios.labels[i])
+            top = int(np.argmax(self.weights))
+            terms |= {"scenario_top": float(top), "weight_top": float(self.weights[top])}
         return self.with_feedforward(
             StepResult(rpm, z, status, flags, terms, solve_ms, iterations, solver_status), ff_now
         )

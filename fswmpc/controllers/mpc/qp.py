@@ -126,6 +126,7 @@ class QPData:
     kinds: tuple[str, ...]  # what each constraint row is: rate0/1, bound0/1, ceil<o>:<j>:<s>, slack, eq
     scenarios: ScenarioSet
     shared_blocks: int  # move blocks every scenario shares (the robust horizon)
+    weight_parts: WeightParts | None = None  # multi-stage, adaptive weights: the QP per scenario weight
 
     @property
     def n(self) -> int:
@@ -260,7 +261,11 @@ def build_qp(
     h = int(round(params.ref_smoothing_s / (2 * Ts)))
     du_fwd = [ca.vertcat(fwd[0][j + 1] - fwd[0][j], fwd[1][j + 1] - fwd[1][j]) for j in range(Ny)]
     extra: list[ca.SX] = []
-    for i, (aug, reach, wgt) in enumerate(zip(augs, reaches, sc.weights, strict=True)):
+    # the scenarios' weights as a symbol: the cost is linear in them, so the Hessian and the q map
+    # split into a common part and one part per scenario (adaptive weights recombine them online)
+    omega = ca.SX.sym("omega", S)
+    for i, (aug, reach) in enumerate(zip(augs, reaches, strict=True)):
+        wgt = omega[i]
         xa0 = p[lay.xa_of(i)]
         ff = -Ts * xa0[aug.slope.start : aug.slope.stop]  # moves that follow the disturbance ramp
         seen = reach.any(axis=0)  # (out, j) reached by some command
@@ -375,12 +380,13 @@ def build_qp(
     g0 = ca.substitute(g, w, w0)
     Ag = ca.jacobian(g, w)
     vec = ca.vertcat(q_e, lo_e - g0, hi_e - g0)
-    f = ca.Function("mpc_qp", [p], [H, Ag, ca.jacobian(vec, p), vec])
-    H_v, A_v, M_v, c_v = f(ca.DM.zeros(lay.size))
+    f = ca.Function("mpc_qp", [p, omega], [H, Ag, ca.jacobian(vec, p), vec])
+    H_v, A_v, M_v, c_v = f(ca.DM.zeros(lay.size), ca.DM(sc.weights))
     P = sp.triu(_to_scipy(H_v), format="csc")
     Amat = _to_scipy(A_v).tocsr()
     Mmat = _to_scipy(M_v).toarray()
     cvec = np.asarray(c_v, float).ravel()
+    parts = _weight_parts(f, lay.size, S, P) if S > 1 and params.robust_weights == "adaptive" else None
 
     density = np.count_nonzero(Mmat) / Mmat.size
     n_free = sum(v.numel() for v in free)
@@ -401,4 +407,44 @@ def build_qp(
         kinds=tuple(kinds),
         scenarios=sc,
         shared_blocks=n_sh,
+        weight_parts=parts,
     )
+
+
+@dataclass(frozen=True)
+class WeightParts:
+    """The multi-stage QP per scenario weight: P.data = P0 + w @ P_s and q = q0(p) + sum_s w_s (M_s p + c_s),
+    on the pattern of ``QPData.P``; the constraint rows do not depend on the weights."""
+
+    P0: np.ndarray  # (nnz,) the common part (slack penalties)
+    P_s: np.ndarray  # (S, nnz) each scenario's part per unit weight
+    M_s: sp.csr_matrix  # (S * n, params): each scenario's q map per unit weight, stacked (3 % filled)
+    c_s: np.ndarray  # (S, n)
+
+    def q_offset(self, p: np.ndarray, dw: np.ndarray) -> np.ndarray:
+        """What weights changed by ``dw`` add to q at parameters ``p``."""
+        S = len(dw)
+        return dw @ ((self.M_s @ p).reshape(S, -1) + self.c_s)
+
+
+def _weight_parts(f: ca.Function, n_par: int, S: int, P: sp.csc_matrix) -> WeightParts:
+    """Split the QP into its weight-free part and one part per unit scenario weight (all linear in
+    the weights: evaluations at 0 and at the unit vectors)."""
+    n = P.shape[0]
+    p0 = ca.DM.zeros(n_par)
+
+    def at(w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        H_v, _, M_v, c_v = f(p0, ca.DM(w))
+        Pw = sp.triu(_to_scipy(H_v), format="csc")
+        if Pw.nnz != P.nnz or not (np.array_equal(Pw.indices, P.indices) and np.array_equal(Pw.indptr, P.indptr)):
+            raise RuntimeError("the Hessian's pattern depends on the scenario weights")
+        return Pw.data, _to_scipy(M_v).toarray()[:n], np.asarray(c_v, float).ravel()[:n]
+
+    P0, M0, c0 = at(np.zeros(S))
+    P_s, M_s, c_s = [], [], []
+    for i in range(S):
+        Pi, Mi, ci = at(np.eye(S)[i])
+        P_s.append(Pi - P0)
+        M_s.append(Mi - M0)
+        c_s.append(ci - c0)
+    return WeightParts(P0, np.array(P_s), sp.csr_matrix(np.vstack(M_s)), np.array(c_s))
