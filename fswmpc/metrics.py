@@ -149,11 +149,6 @@ def actuator_effort(tr) -> float:
     return float(moves / (2.0 * duration))
 
 
-def _column(tr, name: str) -> np.ndarray:
-    """A trace column, all NaN where the trace does not have it (a log of a real cell)."""
-    return np.asarray(tr[name], float) if name in tr else np.full(tr.n, math.nan)
-
-
 def _peak(err: np.ndarray, valid: np.ndarray) -> float:
     return float(np.max(err[valid])) if valid.any() else math.nan
 
@@ -201,7 +196,7 @@ def compute_metrics(run) -> Metrics:
         rpm_cmd_min=float(np.min(tr["rpm_cmd"])),
         rpm_cmd_max=float(np.max(tr["rpm_cmd"])),
         invalid_periods=int(np.count_nonzero(win & ~(ok_T & ok_F))),
-        max_abs_err_T_process=_peak(*_loop_error(tr["T_ref_degC"], _column(tr, "T_true_degC"), win)),
-        max_abs_err_F_process=_peak(*_loop_error(tr["F_ref_N"], _column(tr, "F_true_N"), win)),
+        max_abs_err_T_process=_peak(*_loop_error(tr["T_ref_degC"], tr.column("T_true_degC"), win)),
+        max_abs_err_F_process=_peak(*_loop_error(tr["F_ref_N"], tr.column("F_true_N"), win)),
         **kw,
     )

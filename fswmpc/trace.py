@@ -49,6 +49,11 @@ class Trace(Mapping[str, np.ndarray]):
         """Number of control periods."""
         return len(self._cols["t_s"]) if "t_s" in self._cols else 0
 
+    def column(self, name: str) -> np.ndarray:
+        """The column ``name``, all NaN where the run has none (a real cell's log has no process
+        outputs, an older log no position)."""
+        return self._cols[name] if name in self._cols else np.full(self.n, math.nan)
+
     @classmethod
     def from_rows(cls, rows: Iterable[Mapping], scenario, recipe, controller: str = "", names=None) -> Trace:
         """The numeric columns of rows -- the loop's own, or a log's text rows (``names``: these, NaN

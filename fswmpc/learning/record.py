@@ -52,7 +52,7 @@ def record_from_trace(trace: Trace, source: str = "") -> WeldRecord:
     """The learning's view of a run (its scenario says which loops were closed)."""
     sc = trace.scenario
     t = np.asarray(trace["t_s"], float)
-    pos = np.asarray(trace["position_mm"], float) if "position_mm" in trace else np.full(len(t), np.nan)
+    pos = trace.column("position_mm")
     nominal = sc.travel_mm_min / 60.0 * t
     pos = np.where(np.isfinite(pos), pos, nominal)
     err = np.vstack([trace["T_ref_degC"] - trace["T_degC"], trace["F_ref_N"] - trace["F_N"]])

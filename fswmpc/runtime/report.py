@@ -124,9 +124,8 @@ def plot_report(log_path: str | Path, png: str | Path) -> None:
     rows = [r for r in read_log_rows(log_path)[0] if is_period(r)]
     trace = Trace.from_rows(rows, None, None)
     t = trace["t_s"]
-    nan = np.full(len(rows), np.nan)
     col = {
-        k: trace[k] if k in trace else nan
+        k: trace.column(k)
         for k in ("T_degC", "T_ref_degC", "F_N", "F_ref_N", "rpm_cmd", "z_cmd_mm", "rpm_shadow", "z_shadow_mm")
     }
     fig, ax = plt.subplots(4, 1, sharex=True, figsize=(8, 9))
