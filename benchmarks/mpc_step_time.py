@@ -136,17 +136,16 @@ def main(argv: list[str] | None = None) -> int:
         robust = recipe.controller("mpc_robust")  # its solver settings
         strides = [robust.robust_band_stride] if args.band_stride is None else args.band_stride.split(",")
         for stride in strides:
-            for w in weights:
+            for w in weights if count > 1 else ["fixed"]:  # one scenario has nothing to weigh
                 prm = dataclasses.replace(
                     robust,
                     robust_keys=SCENARIO_KEYS[:n_keys],
                     robust_nominal_weight=0.0,
                     robust_band_stride=int(stride),
-                    robust_weights=w if count > 1 else "fixed",
+                    robust_weights=w,
                 )
                 tag = "" if w == "fixed" else " adaptive"
-                if count > 1 or w == "fixed":
-                    variants.append((f"multistage S={count} rows/{stride}{tag}", prm))
+                variants.append((f"multistage S={count} rows/{stride}{tag}", prm))
     head = "step ms p50     p99     max  solve ms p50     p99     max  iter p50 p99 max"
     print(f"{'variant':<34} {'run':>3}  {head} fallb viol rate excess")
     for name, prm in variants:
