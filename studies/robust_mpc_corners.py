@@ -176,7 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma list (default: every built-in)")
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
     ap.add_argument(
-        "--mpc-robust", default="", help="overrides of [controller.mpc_robust], e.g. 'robust_horizon_s=0.5'"
+        "--mpc-robust",
+        default="",
+        help="overrides of [controller.mpc_robust], ';'-separated: 'robust_horizon_s=0.5;weight_F=10'",
     )
     ap.add_argument("--delays-together", action="store_true", help="both delays at the same end: 16 corners")
     ap.add_argument("--plants", help="only these plants, ';'-separated labels ('nominal', 'Kp_T+ K_F+ ...')")
@@ -194,7 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     base["uncertainty"] = {k: {"rel": h} for k, h in SPREADS.items()}
     overrides = {}
     for item in filter(None, args.mpc_robust.split(";")):
-        key, value = (part.strip() for part in item.split("="))
+        key, eq, value = (part.strip() for part in item.partition("="))
+        if not eq or not key or "=" in value:
+            ap.error(
+                f"--mpc-robust: {item!r} is not key=value; separate overrides with ';' (robust_keys: a comma list)"
+            )
         overrides[key] = value.split(",") if key == "robust_keys" else _number_or_text(value)
     if overrides:
         base.setdefault("controller", {}).setdefault("mpc_robust", {}).update(overrides)

@@ -303,6 +303,21 @@ def test_corner_study_sorts_failures_by_the_loop_they_are_in():
     assert len(plants) == 33 and len(corner_plants(paper_recipe().model, delays_together=True)) == 17
 
 
+@pytest.mark.parametrize("bad", ["weight_F=10,weight_move_z=300", "weight_F", "=10"])
+def test_corner_study_names_a_malformed_override_and_the_separator(bad, capsys):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
+    from robust_mpc_corners import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--scenarios", "fig22", "--mpc-robust", bad])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--mpc-robust" in err and repr(bad) in err and "';'" in err
+
+
 @pytest.mark.parametrize("loops", [(True, True), (False, True)])
 def test_the_qp_per_scenario_weight_recombines_into_the_qp_built_with_those_weights(loops):
     """P and q are linear in the scenario weights: the parts of a QP built with one set of weights
