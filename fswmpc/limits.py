@@ -36,8 +36,17 @@ class LimitFlags:
 
 
 def toward(last: float, target: float, step: float) -> float:
-    """``target``, or ``last`` moved towards it by at most ``step`` (a rate limit's worth)."""
-    return last + min(max(target - last, -step), step)
+    """``target``, or ``last`` moved towards it by at most ``step`` (a rate limit's worth).
+
+    Written as a clamp of ``target`` to [last - step, last + step], not as ``last`` plus a
+    clipped difference: a target within reach comes back exactly, as the limiter must give it.
+    """
+    return min(max(target, last - step), last + step)
+
+
+def bounded(value: float, lo: float, hi: float) -> float:
+    """``value`` clamped to [lo, hi] (a command's bounds)."""
+    return min(max(value, lo), hi)
 
 
 class CommandLimiter:
@@ -60,10 +69,10 @@ class CommandLimiter:
         if dt_s is not None and dt_s < self.Ts * (1.0 - 1e-9):  # (a period's round-off is a period)
             frac = max(dt_s, 0.0) / self.Ts
             d_rpm, d_z = d_rpm * frac, d_z * frac
-        r_rate = min(max(rpm, prev_rpm - d_rpm), prev_rpm + d_rpm)
-        z_rate = min(max(z_mm, prev_z_mm - d_z), prev_z_mm + d_z)
-        r = min(max(r_rate, L.rpm_min), L.rpm_max)
-        z = min(max(z_rate, L.z_min_mm), L.z_max_mm)
+        r_rate = toward(prev_rpm, rpm, d_rpm)
+        z_rate = toward(prev_z_mm, z_mm, d_z)
+        r = bounded(r_rate, L.rpm_min, L.rpm_max)
+        z = bounded(z_rate, L.z_min_mm, L.z_max_mm)
         flags = LimitFlags(
             rpm_bound=r != r_rate,
             rpm_rate=r_rate != rpm,
@@ -75,7 +84,7 @@ class CommandLimiter:
     def clamp_position(self, rpm: float, z_mm: float) -> tuple[float, float]:
         """Bounds only (for a start value that has no predecessor)."""
         L = self.limits
-        return min(max(rpm, L.rpm_min), L.rpm_max), min(max(z_mm, L.z_min_mm), L.z_max_mm)
+        return bounded(rpm, L.rpm_min, L.rpm_max), bounded(z_mm, L.z_min_mm, L.z_max_mm)
 
 
 def count_violations(

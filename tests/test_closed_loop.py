@@ -6,9 +6,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from fswmpc.controllers.base import Controller, StepResult
-from fswmpc.limits import count_violations
+from fswmpc.limits import CommandLimiter, bounded, count_violations, toward
 from fswmpc.loop import simulate
 from fswmpc.scenarios import SCENARIOS, get_scenario
 from fswmpc.signals import Profile
@@ -121,3 +123,39 @@ def test_anti_windup_recovers_from_saturation(make_recipe):
     back = tr["t_s"] > 8.0 + 0.55  # one delay plus a couple of periods
     assert tr["rpm_cmd"][back].max() < r.limits.rpm_max - 50.0
     assert abs(tr["T_true_degC"][-20:].mean() - 550.0) < 1.0
+
+
+_finite = st.floats(-1e4, 1e4, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(last=_finite, target=_finite, step=st.floats(0.0, 1e3, allow_nan=False))
+def test_toward_gives_a_reachable_target_exactly_and_otherwise_one_step(last, target, step):
+    out = toward(last, target, step)
+    if last - step <= target <= last + step:
+        assert out == target  # bit for bit: what the limiter lets through is the command itself
+    else:
+        assert out == (last + step if target > last else last - step)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    rpm=st.floats(1000.0, 3500.0),
+    z=st.floats(0.0, 25.0),
+    prev_rpm=st.floats(1700.0, 2900.0),
+    prev_z=st.floats(7.0, 18.0),
+)
+def test_the_limiter_passes_a_reachable_command_exactly_and_otherwise_one_step_inside_the_bounds(
+    recipe, rpm, z, prev_rpm, prev_z
+):
+    L, Ts = recipe.limits, recipe.control_period_s
+    d_rpm, d_z = L.rpm_rate * Ts, L.z_rate * Ts
+    r, zz, flags = CommandLimiter(L, Ts).clamp(rpm, z, prev_rpm, prev_z)
+    assert L.rpm_min <= r <= L.rpm_max and L.z_min_mm <= zz <= L.z_max_mm
+    tol = 1e-12  # the difference's own round-off (17.0 - 0.1 is 16.9 to within a few ulps of 17)
+    assert abs(r - prev_rpm) <= d_rpm + tol * prev_rpm and abs(zz - prev_z) <= d_z + tol * prev_z
+    reachable = abs(rpm - prev_rpm) <= d_rpm and L.rpm_min <= rpm <= L.rpm_max
+    assert (r == rpm) == reachable and flags.rpm_rate == (abs(rpm - prev_rpm) > d_rpm)
+    reachable = abs(z - prev_z) <= d_z and L.z_min_mm <= z <= L.z_max_mm
+    assert (zz == z) == reachable and flags.z_rate == (abs(z - prev_z) > d_z)
+    assert bounded(r, L.rpm_min, L.rpm_max) == r

@@ -12,7 +12,7 @@ from fswmpc.controllers.integral import DecoupledIntegral
 from fswmpc.controllers.mpc.qp import QPData, build_qp
 from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_observer_gains, scenario_set
 from fswmpc.controllers.observer import AugmentedModel, DisturbanceObserver
-from fswmpc.limits import LimitFlags
+from fswmpc.limits import LimitFlags, bounded, toward
 from fswmpc.measurement import Measurement
 from fswmpc.recipe import ModelParams, MPCParams, Recipe
 from fswmpc.signals import Profile
@@ -204,7 +204,7 @@ class MPCController(Controller):
         out = self._traj[ch]
         u = u_prev
         for j in range(len(target)):
-            u = min(max(min(max(target[j], lo), hi), u - d), u + d)
+            u = toward(u, bounded(target[j], lo, hi), d)
             out[j] = u
         return out
 
