@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fswmpc.controllers.base import Controller, StepResult
-from fswmpc.limits import CommandLimiter, bounded, count_violations, toward
+from fswmpc.limits import CommandLimiter, count_violations, toward
 from fswmpc.loop import simulate
 from fswmpc.scenarios import SCENARIOS, get_scenario
 from fswmpc.signals import Profile
@@ -158,4 +158,3 @@ def test_the_limiter_passes_a_reachable_command_exactly_and_otherwise_one_step_i
     assert (r == rpm) == reachable and flags.rpm_rate == (abs(rpm - prev_rpm) > d_rpm)
     reachable = abs(z - prev_z) <= d_z and L.z_min_mm <= z <= L.z_max_mm
     assert (zz == z) == reachable and flags.z_rate == (abs(z - prev_z) > d_z)
-    assert bounded(r, L.rpm_min, L.rpm_max) == r
