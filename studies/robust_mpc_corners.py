@@ -105,10 +105,15 @@ def failed_outputs(row: dict, errors: str = "measured") -> list[str]:
     return out
 
 
+def _closed_outputs(scenario: str) -> dict[str, bool]:
+    """Which outputs the scenario's closed loops regulate ('T', 'F')."""
+    sc = SCENARIOS[scenario]
+    return {"T": sc.temperature_loop, "F": sc.force_loop}
+
+
 def open_output_only(row: dict, errors: str = "measured") -> bool:
     """The row fails only on the output of a loop its scenario leaves open."""
-    sc = SCENARIOS[row["scenario"]]
-    closed = {"T": sc.temperature_loop, "F": sc.force_loop}
+    closed = _closed_outputs(row["scenario"])
     fails = failed_outputs(row, errors)
     return bool(fails) and all(f in closed and not closed[f] for f in fails)
 
@@ -128,8 +133,7 @@ def print_failures(rows: list[dict], errors: str) -> None:
     print(f"{errors} errors, failures by scenario and output (o: the output of a loop the scenario leaves open):")
     tally: dict[tuple[str, str], list[float]] = {}
     for r in worse:
-        sc = SCENARIOS[r["scenario"]]
-        closed = {"T": sc.temperature_loop, "F": sc.force_loop}
+        closed = _closed_outputs(r["scenario"])
         for f in failed_outputs(r, errors):
             key = (r["scenario"], f if f not in closed or closed[f] else f"{f} (o)")
             excess = r[f"mpc_robust.max_abs_err_{f}{sfx}"] - r[f"integral.max_abs_err_{f}{sfx}"] if f in closed else 0.0

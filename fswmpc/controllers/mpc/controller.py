@@ -117,7 +117,7 @@ class MPCController(Controller):
         prm = self.params
         self._inv_var = prm.robust_adapt_temper / np.array([prm.obs_T_std_degC, prm.obs_F_std_N]) ** 2
         self._P_pending = False
-        self._fade = float(np.exp(-self.Ts / self.params.robust_adapt_memory_s))
+        self._fade = float(np.exp(-self.Ts / prm.robust_adapt_memory_s))
 
     def _build(self, temperature_loop: bool, force_loop: bool) -> QPData:
         sc = self.scenarios if len(self.scenarios) > 1 else None
