@@ -64,20 +64,72 @@ class Metrics:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
 
 
+def _step_segments(ref: np.ndarray, min_step: float) -> list[tuple[int, int]]:
+    """(first index, end index) of each reference step of at least ``min_step``, up to the next one."""
+    jumps = np.flatnonzero(np.abs(np.diff(ref)) >= min_step) + 1
+    if len(jumps) == 0:
+        return []
+    ends = [*jumps[1:], len(ref)]
+    return [(int(j), int(end)) for j, end in zip(jumps, ends, strict=True)]
+
+
 def step_time_constants(t: np.ndarray, y: np.ndarray, ref: np.ndarray, min_step: float) -> list[float]:
     """Time to 63.2 % of each reference step of at least ``min_step`` (first-order equivalent)."""
     out = []
-    jumps = np.flatnonzero(np.abs(np.diff(ref)) >= min_step) + 1
-    if len(jumps) == 0:
-        return out
-    ends = list(jumps[1:]) + [len(t)]
-    for j, end in zip(jumps, ends, strict=True):
+    for j, end in _step_segments(ref, min_step):
         y0, y1 = ref[j - 1], ref[j]
         target = y0 + 0.632 * (y1 - y0)
         seg = y[j:end]
         crossed = np.flatnonzero((seg - target) * np.sign(y1 - y0) >= 0)
         if len(crossed):
             out.append(float(t[j + crossed[0]] - t[j]))
+    return out
+
+
+@dataclass(frozen=True)
+class StepResponse:
+    """One set-point step of a run, up to the next step: what a step-response plot shows in numbers."""
+
+    t_s: float  # when the set-point stepped
+    size: float  # new set-point minus the old (degC or N)
+    iae: float  # integral of |set-point - measured| up to the next step (degC s or N s)
+    overshoot: float  # largest excursion of the process output past the new set-point within ``after_s`` (>= 0)
+    err_after: float  # |set-point - process output| ``after_s`` after the step (NaN: a shorter step)
+
+
+def step_responses(tr, output: str = "F", min_step: float = 100.0, after_s: float = 10.0) -> list[StepResponse]:
+    """Every set-point step of ``output`` ('T' or 'F', of at least ``min_step``) in a trace.
+
+    The overshoot and the late error are of the process's own output, without the sensors'
+    noise, so they say what the loop did and not what the noise drew (NaN on a real cell's
+    log, which has no process outputs); the IAE is of the measured output up to the next step,
+    as :func:`compute_metrics`'s. The overshoot is looked for only within ``after_s`` of the
+    step: a controller that sees the set-points ahead starts the next step early, and a next
+    step the same way would read as this one's overshoot. The late error is there because a
+    loop that never overshoots may simply never arrive.
+    """
+    cols = {"T": ("T_ref_degC", "T_degC", "T_true_degC"), "F": ("F_ref_N", "F_N", "F_true_N")}
+    if output not in cols:
+        raise ValueError(f"step_responses: output {output!r} unknown; use 'T' or 'F'")
+    ref_c, meas_c, true_c = cols[output]
+    t, ref, meas, true = tr["t_s"], tr[ref_c], tr[meas_c], tr.column(true_c)
+    Ts = tr.recipe.control_period_s
+    out = []
+    for j, end in _step_segments(ref, min_step):
+        size = float(ref[j] - ref[j - 1])
+        err = np.abs(ref[j:end] - meas[j:end])
+        k = j + int(round(after_s / Ts))
+        past = (true[j : min(k + 1, end)] - ref[j]) * np.sign(size)
+        known = np.isfinite(past)
+        out.append(
+            StepResponse(
+                t_s=float(t[j]),
+                size=size,
+                iae=float(np.nansum(err) * Ts),
+                overshoot=float(max(0.0, past[known].max())) if known.any() else math.nan,
+                err_after=float(abs(ref[j] - true[k])) if k < end else math.nan,
+            )
+        )
     return out
 
 

@@ -25,6 +25,8 @@ has no temperature -> force coupling), yet its measured peak differs by controll
     python studies/robust_mpc_corners.py --delays-together       # 17 plants
     python studies/robust_mpc_corners.py --scenarios fig22,fig25 # a subset
     python studies/robust_mpc_corners.py --linear --scenarios "" # the linear verdicts only, ~10 s
+    python studies/robust_mpc_corners.py --scenarios fig22 --steps --integral "Kc_F=0.0013"
+                                   # the steps' IAE, overshoot and late error; a faster paper's law
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from __future__ import annotations
 import argparse
 import csv
 import itertools
+import math
 import os
 import sys
 import time
@@ -43,6 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from fswmpc.controllers import make_controller  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
+from fswmpc.metrics import step_responses  # noqa: E402
 from fswmpc.recipe import default_recipe_path, recipe_from_dict  # noqa: E402
 from fswmpc.robustness.linear import linear_verdict, noise_gains  # noqa: E402
 from fswmpc.scenarios import SCENARIOS  # noqa: E402
@@ -62,6 +66,8 @@ FIELDS = (
     "iae_T",
     "iae_F",
 )
+#: the smallest set-point step :func:`step_summary` counts, per output (degC, N)
+MIN_STEP = {"T": 5.0, "F": 100.0}
 #: which worst errors a verdict compares: the measured ones (the acceptance), or the process's own
 ERRORS = {"measured": "", "process": "_process"}
 
@@ -84,10 +90,24 @@ def run_pair(job: tuple[dict, str, dict, str, tuple[str, ...]]) -> dict:
     recipe = recipe_from_dict({**base, "plant": plant}, f"study [plant] {label}")
     row = {"plant": label, "scenario": name}
     for c in controllers:
-        m = simulate(recipe, SCENARIOS[name], make_controller(c, recipe)).metrics
+        run = simulate(recipe, SCENARIOS[name], make_controller(c, recipe))
         for f in FIELDS:
-            row[f"{c}.{f}"] = getattr(m, f)
+            row[f"{c}.{f}"] = getattr(run.metrics, f)
+        row.update({f"{c}.{k}": v for k, v in step_summary(run.trace).items()})
     return row
+
+
+def step_summary(trace) -> dict[str, float]:
+    """Each closed loop's set-point steps in brief, keyed ``step1_iae_F`` etc.: the first step's IAE,
+    the largest overshoot and the largest error 10 s after a step (NaN: no such step)."""
+    out = {}
+    for o, closed in _closed_outputs(trace.scenario.name).items():
+        steps = step_responses(trace, o, MIN_STEP[o]) if closed else []
+        late = [s.err_after for s in steps if math.isfinite(s.err_after)]
+        out[f"step1_iae_{o}"] = steps[0].iae if steps else math.nan
+        out[f"step_overshoot_max_{o}"] = max((s.overshoot for s in steps), default=math.nan)
+        out[f"step_err_after_max_{o}"] = max(late, default=math.nan)
+    return out
 
 
 def failed_outputs(row: dict, errors: str = "measured") -> list[str]:
@@ -146,6 +166,35 @@ def print_failures(rows: list[dict], errors: str) -> None:
     print(f"  {n_open} of the {len(worse)} fail only on the output of a loop their scenario leaves open")
 
 
+def print_steps(rows: list[dict], controllers: list[str]) -> None:
+    """Per scenario and closed loop with set-point steps: the nominal plant's first-step IAE per
+    controller (and against the nominal MPC's), and over all plants the largest overshoot and
+    the largest error 10 s after a step."""
+    print("set-point steps of the closed loops (process outputs; IAE of the measured, nominal plant's first step):")
+    for name in dict.fromkeys(r["scenario"] for r in rows):
+        mine = [r for r in rows if r["scenario"] == name]
+        nominal = next((r for r in mine if r["plant"] == "nominal"), None)
+        for o, unit in (("T", "degC"), ("F", "N")):
+            if all(math.isnan(r[f"{controllers[0]}.step1_iae_{o}"]) for r in mine):
+                continue
+            for c in controllers:
+                over = max(mine, key=lambda r: r[f"{c}.step_overshoot_max_{o}"])
+                late = max(r[f"{c}.step_err_after_max_{o}"] for r in mine)
+                first = ""
+                if nominal is not None:
+                    first = f"first step IAE {nominal[f'{c}.step1_iae_{o}']:7.1f}"
+                    if "mpc" in controllers:
+                        ref = max(nominal[f"mpc.step1_iae_{o}"], 1e-9)
+                        first += f" ({nominal[f'{c}.step1_iae_{o}'] / ref:4.2f}x mpc's)"
+                small = MIN_STEP[o] / 20
+                n_over = sum(r[f"{c}.step_overshoot_max_{o}"] > small for r in mine)
+                print(
+                    f"  {name:<7} {o} {c:<10} {first}  overshoot up to {over[f'{c}.step_overshoot_max_{o}']:6.1f}"
+                    f" {unit} ({over['plant']}), on {n_over} of {len(mine)} plants > {small:g};"
+                    f" error 10 s after a step up to {late:6.1f} {unit}"
+                )
+
+
 def print_linear(recipe_base: dict, plants: dict[str, dict], controllers: list[str]) -> None:
     """Every plant's least damping ratio per controller (both loops / temperature only / force
     only), and how much of the force sensor's noise its loops pass to the process force."""
@@ -184,6 +233,16 @@ def main(argv: list[str] | None = None) -> int:
         default="",
         help="overrides of [controller.mpc_robust], ';'-separated: 'robust_horizon_s=0.5;weight_F=10'",
     )
+    ap.add_argument(
+        "--integral",
+        default="",
+        help="overrides of [controller.integral] (the paper's controller, the bar), ';'-separated: 'Kc_F=0.0013'",
+    )
+    ap.add_argument(
+        "--steps",
+        action="store_true",
+        help="also the set-point steps of the closed loops: first step's IAE, overshoot, error 10 s after",
+    )
     ap.add_argument("--delays-together", action="store_true", help="both delays at the same end: 16 corners")
     ap.add_argument("--plants", help="only these plants, ';'-separated labels ('nominal', 'Kp_T+ K_F+ ...')")
     ap.add_argument("--csv", help="write the rows here")
@@ -198,16 +257,10 @@ def main(argv: list[str] | None = None) -> int:
 
     base = load_toml(default_recipe_path())
     base["uncertainty"] = {k: {"rel": h} for k, h in SPREADS.items()}
-    overrides = {}
-    for item in filter(None, args.mpc_robust.split(";")):
-        key, eq, value = (part.strip() for part in item.partition("="))
-        if not eq or not key or "=" in value:
-            ap.error(
-                f"--mpc-robust: {item!r} is not key=value; separate overrides with ';' (robust_keys: a comma list)"
-            )
-        overrides[key] = value.split(",") if key == "robust_keys" else _number_or_text(value)
-    if overrides:
-        base.setdefault("controller", {}).setdefault("mpc_robust", {}).update(overrides)
+    for flag, section in (("--mpc-robust", "mpc_robust"), ("--integral", "integral")):
+        overrides = _overrides(ap, flag, getattr(args, flag[2:].replace("-", "_")))
+        if overrides:
+            base.setdefault("controller", {}).setdefault(section, {}).update(overrides)
     if args.seed is not None:
         base.setdefault("cell", {})["seed"] = args.seed
     model = recipe_from_dict(base, "study").model
@@ -257,6 +310,8 @@ def main(argv: list[str] | None = None) -> int:
             "failures above fail on the measured errors only (the sensors' noise decides them)"
         )
         print_failures(rows, "process")
+    if args.steps and rows:
+        print_steps(rows, controllers)
     if {"mpc", "mpc_robust"} <= set(controllers) and rows:
         print("acceptance 2 (nominal plant, IAE robust / nominal MPC):")
         for r in (r for r in rows if r["plant"] == "nominal"):
@@ -265,6 +320,17 @@ def main(argv: list[str] | None = None) -> int:
             verdict = "pass" if max(rT, rF) <= 1.5 else "FAIL"
             print(f"  {r['scenario']:<7} T {rT:5.2f}  F {rF:5.2f}  {verdict}")
     return 0
+
+
+def _overrides(ap: argparse.ArgumentParser, flag: str, text: str) -> dict:
+    """A recipe section's overrides from ``'key=value;key=value'`` (a list where the key takes one)."""
+    out = {}
+    for item in filter(None, text.split(";")):
+        key, eq, value = (part.strip() for part in item.partition("="))
+        if not eq or not key or "=" in value:
+            ap.error(f"{flag}: {item!r} is not key=value; separate overrides with ';' (robust_keys: a comma list)")
+        out[key] = value.split(",") if key == "robust_keys" else _number_or_text(value)
+    return out
 
 
 def _number_or_text(value: str) -> float | str:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fswmpc.loop import simulate
-from fswmpc.metrics import compute_metrics, window_figures
+from fswmpc.metrics import compute_metrics, step_responses, window_figures
 from fswmpc.recipe import load_recipe
 from fswmpc.scenarios import get_scenario
 from fswmpc.trace import Trace
@@ -95,3 +95,43 @@ def test_process_errors_are_none_without_the_true_outputs(run):
     assert m.max_abs_err_F == compute_metrics(tr).max_abs_err_F
     full = compute_metrics(tr)
     assert 480.0 < full.max_abs_err_F_process < 520.0  # fig22's 500 N set-point step, the process's own
+
+
+def _stepped(recipe, scenario) -> tuple[Trace, float, float]:
+    """A force record built by hand: 0 -> 500 N at 1 s (one overshoot sample of +40 N, 7 N short
+    around 11 s, then a preview of the next step from 18 s), 500 -> 1000 N at 21 s."""
+    Ts = recipe.control_period_s
+    t = np.arange(0.0, 40.0, Ts)
+    ref = np.where(t < 1.0 - Ts / 2, 0.0, np.where(t < 21.0 - Ts / 2, 500.0, 1000.0))
+    true = ref.copy()
+    true[(t > 1.0 - Ts / 2) & (t < 2.0 - Ts / 2)] = 0.0  # a 1 s delay
+    true[np.argmin(np.abs(t - 3.0))] = 540.0
+    true[(t > 10.0 - Ts / 2) & (t < 12.0 - Ts / 2)] = 493.0
+    ramp = (t > 18.0 - Ts / 2) & (t < 21.0 - Ts / 2)
+    true[ramp] = 500.0 + 100.0 * (t[ramp] - 18.0) / 3.0  # the next step, seen ahead, in the same direction
+    cols = {"t_s": t, "F_ref_N": ref, "F_N": true, "F_true_N": true}
+    return Trace(cols, scenario, recipe), Ts, float(np.sum(true[ramp] - 500.0) * Ts)
+
+
+def test_step_responses_give_each_steps_iae_overshoot_and_late_error(run):
+    tr, Ts, ramp_iae = _stepped(run.trace.recipe, run.trace.scenario)
+    first, second = step_responses(tr, "F", min_step=100.0, after_s=10.0)
+    assert first.t_s == pytest.approx(1.0) and first.size == 500.0
+    assert first.iae == pytest.approx(500.0 * 1.0 + 40.0 * Ts + 7.0 * 2.0 + ramp_iae, rel=1e-6)
+    assert first.overshoot == pytest.approx(40.0)  # not the next step's early rise (100 N past at 21 s)
+    assert first.err_after == pytest.approx(7.0)
+    assert second.t_s == pytest.approx(21.0) and second.overshoot == 0.0 and second.err_after == 0.0
+    # the steps smaller than min_step are not steps
+    assert step_responses(tr, "F", min_step=600.0) == []
+
+
+def test_step_responses_without_the_process_outputs_keep_the_iae_only(run):
+    tr = run.trace
+    cols = {k: v for k, v in tr.items() if k not in ("T_true_degC", "F_true_N")}
+    (blind,) = step_responses(Trace(cols, tr.scenario, tr.recipe, tr.controller), "F")
+    (full,) = step_responses(tr, "F")
+    assert blind.iae == full.iae and math.isnan(blind.overshoot) and math.isnan(blind.err_after)
+    # fig22's first step (the run is 20 s long: one step, at 5 s) under the paper's controller: it arrives
+    assert full.t_s == pytest.approx(5.0) and full.err_after < 10.0 and full.overshoot < 5.0
+    with pytest.raises(ValueError, match="output 'z' unknown; use 'T' or 'F'"):
+        step_responses(tr, "z")

@@ -303,8 +303,9 @@ def test_corner_study_sorts_failures_by_the_loop_they_are_in():
     assert len(plants) == 33 and len(corner_plants(paper_recipe().model, delays_together=True)) == 17
 
 
+@pytest.mark.parametrize("flag", ["--mpc-robust", "--integral"])
 @pytest.mark.parametrize("bad", ["weight_F=10,weight_move_z=300", "weight_F", "=10"])
-def test_corner_study_names_a_malformed_override_and_the_separator(bad, capsys):
+def test_corner_study_names_a_malformed_override_and_the_separator(flag, bad, capsys):
     import sys
     from pathlib import Path
 
@@ -312,10 +313,31 @@ def test_corner_study_names_a_malformed_override_and_the_separator(bad, capsys):
     from robust_mpc_corners import main
 
     with pytest.raises(SystemExit) as exc:
-        main(["--scenarios", "fig22", "--mpc-robust", bad])
+        main(["--scenarios", "fig22", flag, bad])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "--mpc-robust" in err and repr(bad) in err and "';'" in err
+    assert flag in err and repr(bad) in err and "';'" in err
+
+
+def test_corner_study_prints_the_steps_of_the_paper_law_it_is_given(capsys):
+    """``--integral`` overrides reach the paper's controller, and ``--steps`` reports its first step:
+    a larger Kc_F arrives sooner (a smaller first-step IAE than the recipe's)."""
+    import re
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
+    from robust_mpc_corners import main
+
+    iae = {}
+    for kc in ("0.001", "0.0013"):
+        args = ["--scenarios", "fig22", "--plants", "nominal", "--controllers", "integral,mpc", "--steps"]
+        assert main([*args, "--integral", f"Kc_F={kc}"]) == 0
+        out = capsys.readouterr().out
+        line = next(ln for ln in out.splitlines() if "fig22   F integral" in ln)
+        iae[kc] = float(re.search(r"first step IAE\s+([\d.]+) \(([\d.]+)x mpc's\)", line).group(1))
+        assert "error 10 s after a step up to" in line
+    assert iae["0.0013"] < 0.9 * iae["0.001"]
 
 
 @pytest.mark.parametrize("loops", [(True, True), (False, True)])
