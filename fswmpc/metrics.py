@@ -59,6 +59,9 @@ class Metrics:
     phase_lag_F_deg: float | None = None
     magnitude_ratio_F: float | None = None
     time_constant_F_s: float | None = None
+    #: the largest overshoot of the process force past a set-point step, within 10 s of it (N;
+    #: a force loop with set-point steps, see :func:`step_responses`; NaN on a real cell)
+    overshoot_F_N: float | None = None
 
     def as_dict(self) -> dict:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
@@ -232,6 +235,9 @@ def compute_metrics(run) -> Metrics:
         taus = step_time_constants(t[ok], tr["F_N"][ok], tr["F_ref_N"][ok], min_step=100.0)
         if taus:
             kw["time_constant_F_s"] = float(np.mean(taus))
+        steps = step_responses(tr, "F", min_step=100.0)
+        if steps:
+            kw["overshoot_F_N"] = max(s.overshoot for s in steps)
     return Metrics(
         iae_T=float(np.sum(e_T[ok_T]) * Ts),
         iae_F=float(np.sum(e_F[ok_F]) * Ts),

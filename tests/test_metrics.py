@@ -131,7 +131,19 @@ def test_step_responses_without_the_process_outputs_keep_the_iae_only(run):
     (blind,) = step_responses(Trace(cols, tr.scenario, tr.recipe, tr.controller), "F")
     (full,) = step_responses(tr, "F")
     assert blind.iae == full.iae and math.isnan(blind.overshoot) and math.isnan(blind.err_after)
+    assert compute_metrics(Trace(cols, tr.scenario, tr.recipe, tr.controller)).as_dict()["overshoot_F_N"] is None
     # fig22's first step (the run is 20 s long: one step, at 5 s) under the paper's controller: it arrives
     assert full.t_s == pytest.approx(5.0) and full.err_after < 10.0 and full.overshoot < 5.0
     with pytest.raises(ValueError, match="output 'z' unknown; use 'T' or 'F'"):
         step_responses(tr, "z")
+
+
+def test_the_metrics_overshoot_tells_the_paper_law_from_the_mpc_on_force_steps(run):
+    """fig22: the paper's integral law arrives without overshoot (the paper: none); the nominal
+    MPC, fastest on its own model, overshoots by more than 100 N (the compare table's 'over F')."""
+    recipe = run.trace.recipe
+    assert run.metrics.overshoot_F_N < 5.0
+    mpc = simulate(recipe, run.trace.scenario, "mpc", seed=3).metrics
+    assert mpc.overshoot_F_N > 100.0 and mpc.iae_F < 0.5 * run.metrics.iae_F
+    # no force steps, no figure
+    assert simulate(recipe, get_scenario("fig23a", recipe).with_duration(8.0), "integral").metrics.overshoot_F_N is None
