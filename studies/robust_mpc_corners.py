@@ -328,7 +328,8 @@ def _overrides(ap: argparse.ArgumentParser, flag: str, text: str) -> dict:
     for item in filter(None, text.split(";")):
         key, eq, value = (part.strip() for part in item.partition("="))
         if not eq or not key or "=" in value:
-            ap.error(f"{flag}: {item!r} is not key=value; separate overrides with ';' (robust_keys: a comma list)")
+            hint = " (robust_keys: a comma list)" if flag == "--mpc-robust" else ""
+            ap.error(f"{flag}: {item!r} is not key=value; separate overrides with ';'{hint}")
         out[key] = value.split(",") if key == "robust_keys" else _number_or_text(value)
     return out
 
