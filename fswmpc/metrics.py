@@ -59,9 +59,11 @@ class Metrics:
     phase_lag_F_deg: float | None = None
     magnitude_ratio_F: float | None = None
     time_constant_F_s: float | None = None
-    #: the largest overshoot of the process force past a set-point step, within 10 s of it (N;
-    #: a force loop with set-point steps, see :func:`step_responses`; NaN on a real cell)
-    overshoot_F_N: float | None = None
+    #: the largest excursion of the force past a new set-point within 10 s of its step (N; a force
+    #: loop with set-point steps, see :func:`step_responses`): the measured force's (it carries
+    #: the sensor's noise) and the process force's (NaN on a real cell)
+    overshoot_F: float | None = None
+    overshoot_F_process: float | None = None
 
     def as_dict(self) -> dict:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
@@ -89,27 +91,36 @@ def step_time_constants(t: np.ndarray, y: np.ndarray, ref: np.ndarray, min_step:
     return out
 
 
+#: The late error of a step is the mean |error| over this long, ending ``after_s`` after the step (s).
+LATE_WINDOW_S = 1.0
+
+
 @dataclass(frozen=True)
 class StepResponse:
-    """One set-point step of a run, up to the next step: what a step-response plot shows in numbers."""
+    """One set-point step of a run, up to the next step: what a step-response plot shows in numbers.
+
+    Each figure is of the measured output and, with ``_process``, of the process's own (no
+    sensor noise; NaN on a real cell's log, which has no process outputs).
+    """
 
     t_s: float  # when the set-point stepped
     size: float  # new set-point minus the old (degC or N)
     iae: float  # integral of |set-point - measured| up to the next step (degC s or N s)
-    overshoot: float  # largest excursion of the process output past the new set-point within ``after_s`` (>= 0)
-    err_after: float  # |set-point - process output| ``after_s`` after the step (NaN: a shorter step)
+    overshoot: float  # largest excursion past the new set-point within ``after_s`` (>= 0)
+    overshoot_process: float
+    err_after: float  # mean |set-point - output| over LATE_WINDOW_S ending ``after_s`` after (NaN: shorter step)
+    err_after_process: float
 
 
 def step_responses(tr, output: str = "F", min_step: float = 100.0, after_s: float = 10.0) -> list[StepResponse]:
     """Every set-point step of ``output`` ('T' or 'F', of at least ``min_step``) in a trace.
 
-    The overshoot and the late error are of the process's own output, without the sensors'
-    noise, so they say what the loop did and not what the noise drew (NaN on a real cell's
-    log, which has no process outputs); the IAE is of the measured output up to the next step,
-    as :func:`compute_metrics`'s. The overshoot is looked for only within ``after_s`` of the
-    step: a controller that sees the set-points ahead starts the next step early, and a next
-    step the same way would read as this one's overshoot. The late error is there because a
-    loop that never overshoots may simply never arrive.
+    The IAE is taken up to the next step, as :func:`compute_metrics`'s. The overshoot is looked
+    for only within ``after_s`` of the step: a controller that sees the set-points ahead starts
+    the next step early, and a next step the same way would read as this one's overshoot. The
+    late error is there because a loop that never overshoots may simply never arrive. Near the
+    noise level the measured overshoot is mostly the noise's peak; the process's says what the
+    loop did.
     """
     cols = {"T": ("T_ref_degC", "T_degC", "T_true_degC"), "F": ("F_ref_N", "F_N", "F_true_N")}
     if output not in cols:
@@ -117,22 +128,22 @@ def step_responses(tr, output: str = "F", min_step: float = 100.0, after_s: floa
     ref_c, meas_c, true_c = cols[output]
     t, ref, meas, true = tr["t_s"], tr[ref_c], tr[meas_c], tr.column(true_c)
     Ts = tr.recipe.control_period_s
+    k_after = int(round(after_s / Ts))
+    n_late = max(1, int(round(LATE_WINDOW_S / Ts)))
     out = []
     for j, end in _step_segments(ref, min_step):
         size = float(ref[j] - ref[j - 1])
+        k = j + k_after
+        figs = {}
+        for sfx, y in (("", meas), ("_process", true)):
+            past = (y[j : min(k + 1, end)] - ref[j]) * np.sign(size)
+            known = np.isfinite(past)
+            late = np.abs(ref[j] - y[k - n_late + 1 : k + 1]) if k < end else np.empty(0)
+            late = late[np.isfinite(late)]
+            figs[f"overshoot{sfx}"] = float(max(0.0, past[known].max())) if known.any() else math.nan
+            figs[f"err_after{sfx}"] = float(np.mean(late)) if late.size else math.nan
         err = np.abs(ref[j:end] - meas[j:end])
-        k = j + int(round(after_s / Ts))
-        past = (true[j : min(k + 1, end)] - ref[j]) * np.sign(size)
-        known = np.isfinite(past)
-        out.append(
-            StepResponse(
-                t_s=float(t[j]),
-                size=size,
-                iae=float(np.nansum(err) * Ts),
-                overshoot=float(max(0.0, past[known].max())) if known.any() else math.nan,
-                err_after=float(abs(ref[j] - true[k])) if k < end else math.nan,
-            )
-        )
+        out.append(StepResponse(t_s=float(t[j]), size=size, iae=float(np.nansum(err) * Ts), **figs))
     return out
 
 
@@ -237,7 +248,8 @@ def compute_metrics(run) -> Metrics:
             kw["time_constant_F_s"] = float(np.mean(taus))
         steps = step_responses(tr, "F", min_step=100.0)
         if steps:
-            kw["overshoot_F_N"] = max(s.overshoot for s in steps)
+            kw["overshoot_F"] = max(s.overshoot for s in steps)
+            kw["overshoot_F_process"] = max(s.overshoot_process for s in steps)
     return Metrics(
         iae_T=float(np.sum(e_T[ok_T]) * Ts),
         iae_F=float(np.sum(e_F[ok_F]) * Ts),

@@ -98,14 +98,15 @@ def run_pair(job: tuple[dict, str, dict, str, tuple[str, ...]]) -> dict:
 
 
 def step_summary(trace) -> dict[str, float]:
-    """Each closed loop's set-point steps in brief, keyed ``step1_iae_F`` etc.: the first step's IAE,
-    the largest overshoot and the largest error 10 s after a step (NaN: no such step)."""
+    """Each closed loop's set-point steps in brief, keyed ``step1_iae_F`` etc.: the first step's IAE
+    (measured), the process output's largest overshoot and largest late error (its mean over the
+    second up to 10 s after a step; NaN: no such step)."""
     out = {}
     for o, closed in _closed_outputs(trace.scenario.name).items():
         steps = step_responses(trace, o, MIN_STEP[o]) if closed else []
-        late = [s.err_after for s in steps if math.isfinite(s.err_after)]
+        late = [s.err_after_process for s in steps if math.isfinite(s.err_after_process)]
         out[f"step1_iae_{o}"] = steps[0].iae if steps else math.nan
-        out[f"step_overshoot_max_{o}"] = max((s.overshoot for s in steps), default=math.nan)
+        out[f"step_overshoot_max_{o}"] = max((s.overshoot_process for s in steps), default=math.nan)
         out[f"step_err_after_max_{o}"] = max(late, default=math.nan)
     return out
 
@@ -169,7 +170,7 @@ def print_failures(rows: list[dict], errors: str) -> None:
 def print_steps(rows: list[dict], controllers: list[str]) -> None:
     """Per scenario and closed loop with set-point steps: the nominal plant's first-step IAE per
     controller (and against the nominal MPC's), and over all plants the largest overshoot and
-    the largest error 10 s after a step."""
+    the largest late error (the mean over 9-10 s after a step), of the process outputs."""
     print("set-point steps of the closed loops (process outputs; IAE of the measured, nominal plant's first step):")
     for name in dict.fromkeys(r["scenario"] for r in rows):
         mine = [r for r in rows if r["scenario"] == name]
@@ -191,7 +192,7 @@ def print_steps(rows: list[dict], controllers: list[str]) -> None:
                 print(
                     f"  {name:<7} {o} {c:<10} {first}  overshoot up to {over[f'{c}.step_overshoot_max_{o}']:6.1f}"
                     f" {unit} ({over['plant']}), on {n_over} of {len(mine)} plants > {small:g};"
-                    f" error 10 s after a step up to {late:6.1f} {unit}"
+                    f" error 9-10 s after a step up to {late:6.1f} {unit}"
                 )
 
 
@@ -241,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--steps",
         action="store_true",
-        help="also the set-point steps of the closed loops: first step's IAE, overshoot, error 10 s after",
+        help="also the set-point steps of the closed loops: first step's IAE, overshoot, error 9-10 s after",
     )
     ap.add_argument("--delays-together", action="store_true", help="both delays at the same end: 16 corners")
     ap.add_argument("--plants", help="only these plants, ';'-separated labels ('nominal', 'Kp_T+ K_F+ ...')")

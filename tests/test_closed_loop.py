@@ -74,9 +74,7 @@ def test_zero_steady_state_error_after_steps(recipe):
 
 def test_no_overshoot_on_force_steps(recipe):
     res = simulate(recipe, SCENARIOS["fig22"], "integral")
-    tr = res.trace
-    up = (tr["t_s"] > 5.0) & (tr["t_s"] < 20.0)
-    assert tr["F_true_N"][up].max() < 4500.0 + 15.0
+    assert res.metrics.overshoot_F_process < 15.0  # N, over all four 500 N steps
 
 
 def test_decoupling_reduces_the_temperature_upset_of_a_z_step(make_recipe):

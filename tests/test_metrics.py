@@ -99,17 +99,20 @@ def test_process_errors_are_none_without_the_true_outputs(run):
 
 def _stepped(recipe, scenario) -> tuple[Trace, float, float]:
     """A force record built by hand: 0 -> 500 N at 1 s (one overshoot sample of +40 N, 7 N short
-    around 11 s, then a preview of the next step from 18 s), 500 -> 1000 N at 21 s."""
+    over 10-12 s, then a preview of the next step from 18 s), 500 -> 1000 N at 21 s; the measured
+    force is the process force plus 2 N, with one +25 N noise spike at 4 s."""
     Ts = recipe.control_period_s
     t = np.arange(0.0, 40.0, Ts)
     ref = np.where(t < 1.0 - Ts / 2, 0.0, np.where(t < 21.0 - Ts / 2, 500.0, 1000.0))
     true = ref.copy()
     true[(t > 1.0 - Ts / 2) & (t < 2.0 - Ts / 2)] = 0.0  # a 1 s delay
     true[np.argmin(np.abs(t - 3.0))] = 540.0
-    true[(t > 10.0 - Ts / 2) & (t < 12.0 - Ts / 2)] = 493.0
+    true[(t > 9.0 - Ts / 2) & (t < 12.0 - Ts / 2)] = 493.0
     ramp = (t > 18.0 - Ts / 2) & (t < 21.0 - Ts / 2)
     true[ramp] = 500.0 + 100.0 * (t[ramp] - 18.0) / 3.0  # the next step, seen ahead, in the same direction
-    cols = {"t_s": t, "F_ref_N": ref, "F_N": true, "F_true_N": true}
+    meas = true + 2.0
+    meas[np.argmin(np.abs(t - 4.0))] += 25.0
+    cols = {"t_s": t, "F_ref_N": ref, "F_N": meas, "F_true_N": true}
     return Trace(cols, scenario, recipe), Ts, float(np.sum(true[ramp] - 500.0) * Ts)
 
 
@@ -117,10 +120,14 @@ def test_step_responses_give_each_steps_iae_overshoot_and_late_error(run):
     tr, Ts, ramp_iae = _stepped(run.trace.recipe, run.trace.scenario)
     first, second = step_responses(tr, "F", min_step=100.0, after_s=10.0)
     assert first.t_s == pytest.approx(1.0) and first.size == 500.0
-    assert first.iae == pytest.approx(500.0 * 1.0 + 40.0 * Ts + 7.0 * 2.0 + ramp_iae, rel=1e-6)
-    assert first.overshoot == pytest.approx(40.0)  # not the next step's early rise (100 N past at 21 s)
-    assert first.err_after == pytest.approx(7.0)
-    assert second.t_s == pytest.approx(21.0) and second.overshoot == 0.0 and second.err_after == 0.0
+    # the measured error: 498 N through the 1 s delay, then 2 N for 19 s, plus the overshoot sample
+    # (+40), the spike (+25), 3 N more for 3 s and the preview ramp
+    assert first.iae == pytest.approx(498.0 * 1.0 + 2.0 * 19.0 + (40.0 + 25.0) * Ts + 3.0 * 3.0 + ramp_iae)
+    assert first.overshoot_process == pytest.approx(40.0)  # not the next step's early rise (100 N past at 21 s)
+    assert first.overshoot == pytest.approx(42.0)  # the measured: the same sample, +2 N
+    assert first.err_after_process == pytest.approx(7.0) and first.err_after == pytest.approx(5.0)
+    assert second.t_s == pytest.approx(21.0) and second.overshoot_process == 0.0 and second.err_after_process == 0.0
+    assert second.overshoot == pytest.approx(2.0)
     # the steps smaller than min_step are not steps
     assert step_responses(tr, "F", min_step=600.0) == []
 
@@ -130,20 +137,25 @@ def test_step_responses_without_the_process_outputs_keep_the_iae_only(run):
     cols = {k: v for k, v in tr.items() if k not in ("T_true_degC", "F_true_N")}
     (blind,) = step_responses(Trace(cols, tr.scenario, tr.recipe, tr.controller), "F")
     (full,) = step_responses(tr, "F")
-    assert blind.iae == full.iae and math.isnan(blind.overshoot) and math.isnan(blind.err_after)
-    assert compute_metrics(Trace(cols, tr.scenario, tr.recipe, tr.controller)).as_dict()["overshoot_F_N"] is None
+    assert blind.iae == full.iae and blind.overshoot == full.overshoot and blind.err_after == full.err_after
+    assert math.isnan(blind.overshoot_process) and math.isnan(blind.err_after_process)
+    d = compute_metrics(Trace(cols, tr.scenario, tr.recipe, tr.controller)).as_dict()
+    assert d["overshoot_F_process"] is None and d["overshoot_F"] == compute_metrics(tr).overshoot_F
     # fig22's first step (the run is 20 s long: one step, at 5 s) under the paper's controller: it arrives
-    assert full.t_s == pytest.approx(5.0) and full.err_after < 10.0 and full.overshoot < 5.0
+    assert full.t_s == pytest.approx(5.0) and full.err_after_process < 10.0 and full.overshoot_process < 5.0
+    # the measured overshoot is the noise's peak (revolution-averaged, about +-20 N) on top
+    assert full.overshoot_process < full.overshoot < full.overshoot_process + 40.0
     with pytest.raises(ValueError, match="output 'z' unknown; use 'T' or 'F'"):
         step_responses(tr, "z")
 
 
 def test_the_metrics_overshoot_tells_the_paper_law_from_the_mpc_on_force_steps(run):
     """fig22: the paper's integral law arrives without overshoot (the paper: none); the nominal
-    MPC, fastest on its own model, overshoots by more than 100 N (the compare table's 'over F')."""
+    MPC, fastest on its own model, overshoots by more than 100 N (the compare table's 'over F proc')."""
     recipe = run.trace.recipe
-    assert run.metrics.overshoot_F_N < 5.0
+    assert run.metrics.overshoot_F_process < 5.0
     mpc = simulate(recipe, run.trace.scenario, "mpc", seed=3).metrics
-    assert mpc.overshoot_F_N > 100.0 and mpc.iae_F < 0.5 * run.metrics.iae_F
+    assert mpc.overshoot_F_process > 100.0 and mpc.iae_F < 0.5 * run.metrics.iae_F
     # no force steps, no figure
-    assert simulate(recipe, get_scenario("fig23a", recipe).with_duration(8.0), "integral").metrics.overshoot_F_N is None
+    m23 = simulate(recipe, get_scenario("fig23a", recipe).with_duration(8.0), "integral").metrics
+    assert m23.overshoot_F is None and m23.overshoot_F_process is None

@@ -336,7 +336,7 @@ def test_corner_study_prints_the_steps_of_the_paper_law_it_is_given(capsys):
         out = capsys.readouterr().out
         line = next(ln for ln in out.splitlines() if "fig22   F integral" in ln)
         iae[kc] = float(re.search(r"first step IAE\s+([\d.]+) \(([\d.]+)x mpc's\)", line).group(1))
-        assert "error 10 s after a step up to" in line
+        assert "error 9-10 s after a step up to" in line
     assert iae["0.0013"] < 0.9 * iae["0.001"]
 
 

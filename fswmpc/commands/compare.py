@@ -39,7 +39,7 @@ COLUMNS = (
     ("phase_lag_F_deg", "lag F", "{:.1f}"),
     ("magnitude_ratio_F", "mag F", "{:.3f}"),
     ("time_constant_F_s", "tau F", "{:.2f}"),
-    ("overshoot_F_N", "over F", "{:.0f}"),
+    ("overshoot_F_process", "over F proc", "{:.0f}"),
     ("limit_hits", "hits", "{:d}"),
     ("limit_violations", "viol", "{:d}"),
     ("fallback_steps", "fallb", "{:d}"),

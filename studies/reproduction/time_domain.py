@@ -98,10 +98,11 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
     )
     ripple = plot_ripple(runs["fig20"], figs.path("fig20_ripple"), 10.0, 0.5, PAPER_RIPPLE)
     m21, m26, m22, m29 = (runs[n].metrics for n in ("fig21", "fig26", "fig22", "fig29"))
-    # steady state: the process force 14 s after each step that lasts that long (the plateaus are 15 s)
+    # steady state: the process force in the second up to 14 s after each step that lasts that long
+    # (the plateaus are 15 s)
     steps22 = step_responses(runs["fig22"].trace, "F", min_step=100.0, after_s=14.0)
-    overshoot22 = max(s.overshoot for s in steps22)
-    sse22 = max(s.err_after for s in steps22 if np.isfinite(s.err_after))
+    overshoot22 = max(s.overshoot_process for s in steps22)
+    sse22 = max(s.err_after_process for s in steps22 if np.isfinite(s.err_after_process))
     m = recipe.model
     tau_model = 1.0 / (recipe.controller("integral").Kc_F * m.K_F)
     fig29_text, sweep = fig29_section(recipe, runs["fig29"], open_loop["fig29"])
