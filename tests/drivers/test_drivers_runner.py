@@ -32,7 +32,8 @@ def test_integral_controller_closes_both_loops_through_the_drivers(make_cell, re
             recipe, make_controller("integral", recipe), drivers, plan_for(sc, recipe), 2.5, log=WeldLogWriter(path)
         )
         assert drivers.errors == []
-    assert res.status == "completed" and res.hold_ticks == 0
+    held = [(r["t_s"], r["event"]) for r in res.rows if r["action"] == "hold" and r["event"]]
+    assert res.status == "completed" and res.hold_ticks == 0, f"held at (t, why): {held}"
     tr = res.trace()
     assert np.all(np.isfinite(tr["ack_ms"][1:]))  # every command acknowledged (the row shows the last ACK)
     assert np.nanmax(np.abs(tr["T_degC"] - 550.0)) < 5.0
