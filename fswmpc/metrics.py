@@ -30,6 +30,8 @@ T_BAND_DEGC = 10.0
 F_BAND_N = 250.0
 #: Window for the end-of-weld force error (Fig. 23 ramp acceptance).
 END_WINDOW_S = 10.0
+#: The smallest set-point change that counts as a step, per output (degC, N).
+MIN_STEP = {"T": 5.0, "F": 100.0}
 
 
 @dataclass(frozen=True)
@@ -112,8 +114,9 @@ class StepResponse:
     err_after_process: float
 
 
-def step_responses(tr, output: str = "F", min_step: float = 100.0, after_s: float = 10.0) -> list[StepResponse]:
-    """Every set-point step of ``output`` ('T' or 'F', of at least ``min_step``) in a trace.
+def step_responses(tr, output: str = "F", min_step: float | None = None, after_s: float = 10.0) -> list[StepResponse]:
+    """Every set-point step of ``output`` ('T' or 'F', of at least ``min_step``; default its
+    :data:`MIN_STEP`) in a trace.
 
     The IAE is taken up to the next step, as :func:`compute_metrics`'s. The overshoot is looked
     for only within ``after_s`` of the step: a controller that sees the set-points ahead starts
@@ -126,6 +129,7 @@ def step_responses(tr, output: str = "F", min_step: float = 100.0, after_s: floa
     if output not in cols:
         raise ValueError(f"step_responses: output {output!r} unknown; use 'T' or 'F'")
     ref_c, meas_c, true_c = cols[output]
+    min_step = MIN_STEP[output] if min_step is None else min_step
     t, ref, meas, true = tr["t_s"], tr[ref_c], tr[meas_c], tr.column(true_c)
     Ts = tr.recipe.control_period_s
     k_after = int(round(after_s / Ts))
@@ -243,10 +247,10 @@ def compute_metrics(run) -> Metrics:
             )
     if sc.force_loop and sc.F_ref.sine is None:
         ok = np.isfinite(tr["F_N"])
-        taus = step_time_constants(t[ok], tr["F_N"][ok], tr["F_ref_N"][ok], min_step=100.0)
+        taus = step_time_constants(t[ok], tr["F_N"][ok], tr["F_ref_N"][ok], min_step=MIN_STEP["F"])
         if taus:
             kw["time_constant_F_s"] = float(np.mean(taus))
-        steps = step_responses(tr, "F", min_step=100.0)
+        steps = step_responses(tr, "F")
         if steps:
             kw["overshoot_F"] = max(s.overshoot for s in steps)
             kw["overshoot_F_process"] = max(s.overshoot_process for s in steps)

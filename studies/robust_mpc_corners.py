@@ -46,7 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from fswmpc.controllers import make_controller  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
-from fswmpc.metrics import step_responses  # noqa: E402
+from fswmpc.metrics import MIN_STEP, step_responses  # noqa: E402
 from fswmpc.recipe import default_recipe_path, recipe_from_dict  # noqa: E402
 from fswmpc.robustness.linear import linear_verdict, noise_gains  # noqa: E402
 from fswmpc.scenarios import SCENARIOS  # noqa: E402
@@ -66,8 +66,6 @@ FIELDS = (
     "iae_T",
     "iae_F",
 )
-#: the smallest set-point step :func:`step_summary` counts, per output (degC, N)
-MIN_STEP = {"T": 5.0, "F": 100.0}
 #: which worst errors a verdict compares: the measured ones (the acceptance), or the process's own
 ERRORS = {"measured": "", "process": "_process"}
 
@@ -103,7 +101,7 @@ def step_summary(trace) -> dict[str, float]:
     second up to 10 s after a step; NaN: no such step)."""
     out = {}
     for o, closed in _closed_outputs(trace.scenario.name).items():
-        steps = step_responses(trace, o, MIN_STEP[o]) if closed else []
+        steps = step_responses(trace, o) if closed else []
         late = [s.err_after_process for s in steps if math.isfinite(s.err_after_process)]
         out[f"step1_iae_{o}"] = steps[0].iae if steps else math.nan
         out[f"step_overshoot_max_{o}"] = max((s.overshoot_process for s in steps), default=math.nan)
@@ -258,8 +256,11 @@ def main(argv: list[str] | None = None) -> int:
 
     base = load_toml(default_recipe_path())
     base["uncertainty"] = {k: {"rel": h} for k, h in SPREADS.items()}
-    for flag, section in (("--mpc-robust", "mpc_robust"), ("--integral", "integral")):
-        overrides = _overrides(ap, flag, getattr(args, flag[2:].replace("-", "_")))
+    for flag, section, text in (
+        ("--mpc-robust", "mpc_robust", args.mpc_robust),
+        ("--integral", "integral", args.integral),
+    ):
+        overrides = _overrides(ap, flag, text)
         if overrides:
             base.setdefault("controller", {}).setdefault(section, {}).update(overrides)
     if args.seed is not None:

@@ -100,7 +100,7 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
     m21, m26, m22, m29 = (runs[n].metrics for n in ("fig21", "fig26", "fig22", "fig29"))
     # steady state: the process force in the second up to 14 s after each step that lasts that long
     # (the plateaus are 15 s)
-    steps22 = step_responses(runs["fig22"].trace, "F", min_step=100.0, after_s=14.0)
+    steps22 = step_responses(runs["fig22"].trace, "F", after_s=14.0)
     overshoot22 = max(s.overshoot_process for s in steps22)
     sse22 = max(s.err_after_process for s in steps22 if np.isfinite(s.err_after_process))
     m = recipe.model
