@@ -27,12 +27,16 @@ has no temperature -> force coupling), yet its measured peak differs by controll
     python studies/robust_mpc_corners.py --linear --scenarios "" # the linear verdicts only, ~10 s
     python studies/robust_mpc_corners.py --scenarios fig22 --steps --integral "Kc_F=0.0013"
                                    # the steps' IAE, overshoot and late error; a faster paper's law
+    python studies/robust_mpc_corners.py --scenarios fig22 --steps --candidate integral_2dof
+        --controllers integral,mpc,integral_2dof --two-dof "gain=1.4;ramp_s=1.5"  # (one line)
+                                   # the paper's law with a set-point feedforward, judged instead
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import itertools
 import math
 import os
@@ -41,10 +45,13 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fswmpc.controllers import make_controller  # noqa: E402
+from fswmpc.controllers.integral import IntegralController  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.metrics import MIN_STEP, step_responses  # noqa: E402
 from fswmpc.recipe import default_recipe_path, recipe_from_dict  # noqa: E402
@@ -82,13 +89,72 @@ def corner_plants(model, delays_together: bool = False) -> dict[str, dict[str, f
     return out
 
 
-def run_pair(job: tuple[dict, str, dict, str, tuple[str, ...]]) -> dict:
+@dataclasses.dataclass(frozen=True)
+class TwoDof:
+    """Settings of the study's two-degree-of-freedom paper's law (``--two-dof``)."""
+
+    gain: float = 1.4  # the feedforward's force gain, in units of the model's K_F (1.4: the stiffest corner)
+    ramp_s: float = 1.5  # the feedforward's trailing ramp over the set-point's changes [s]
+    Kc_F_scale: float = 1.0  # the integrator's gain, in units of [controller.integral] Kc_F
+    lag_s: float = 0.3  # the reference model's lag after its delay and half the ramp [s]
+    Td_F_scale: float = 1.0  # the reference model's delay, in units of the model's Td_F
+
+
+class TwoDofIntegral(IntegralController):
+    """The paper's law with a set-point feedforward in z*: a bound on what a linear law gains on fig22.
+
+    A study's law, not a product. z* gets the force set-point's change, averaged over the
+    trailing ``ramp_s``, divided by ``gain`` K_F (at 1.4 sized for the stiffest corner: on no
+    corner does the feedforward alone move the steady force past the step); the integrator
+    integrates the error against a reference model (the set-point delayed by ``Td_F_scale`` Td_F
+    + ramp_s / 2 through a ``lag_s`` lag), so it closes only what the feedforward leaves instead
+    of winding up during the delay.
+    """
+
+    name = "integral_2dof"
+
+    def __init__(self, recipe, settings: TwoDof):
+        g = recipe.controller("integral")
+        super().__init__(recipe, dataclasses.replace(g, Kc_F=g.Kc_F * settings.Kc_F_scale))
+        self.settings = settings
+        self.F_model = 0.0  # the reference model's force [N]
+
+    def _start(self, t_s: float, meas) -> None:
+        super()._start(t_s, meas)
+        self.F_model = self.plan.F_ref.value(t_s)
+
+    def feedforward(self, t_s: float, meas) -> tuple[float, float]:
+        rpm, z = super().feedforward(t_s, meas)
+        if not self.plan.force_loop:
+            return rpm, z
+        st = self.settings
+        window = np.clip(t_s - st.ramp_s * np.linspace(0.0, 1.0, 21), 0.0, None)
+        dF = float(np.mean(self.plan.F_ref(window))) - self.plan.F_ref.value(0.0)
+        return rpm, z + dF / (st.gain * self.recipe.model.K_F)
+
+    def errors(self, t_s: float, meas) -> tuple[float, float]:
+        e_T, e_F = super().errors(t_s, meas)
+        if not self.plan.force_loop:
+            return e_T, e_F
+        st = self.settings
+        delay_s = st.Td_F_scale * self.recipe.model.Td_F + st.ramp_s / 2
+        target = self.plan.F_ref.value(max(t_s - delay_s, 0.0))
+        self.F_model += self.Ts / (st.lag_s + self.Ts) * (target - self.F_model)
+        return e_T, self.F_model - meas.F_N
+
+
+def make_study_controller(name: str, recipe, two_dof: TwoDof):
+    """A registered controller, or the study's own ``integral_2dof``."""
+    return TwoDofIntegral(recipe, two_dof) if name == TwoDofIntegral.name else make_controller(name, recipe)
+
+
+def run_pair(job: tuple[dict, str, dict, str, tuple[str, ...], TwoDof]) -> dict:
     """One (plant, scenario) row: every controller simulated on that plant (a process pool's unit)."""
-    base, label, plant, name, controllers = job
+    base, label, plant, name, controllers, two_dof = job
     recipe = recipe_from_dict({**base, "plant": plant}, f"study [plant] {label}")
     row = {"plant": label, "scenario": name}
     for c in controllers:
-        run = simulate(recipe, SCENARIOS[name], make_controller(c, recipe))
+        run = simulate(recipe, SCENARIOS[name], make_study_controller(c, recipe, two_dof))
         for f in FIELDS:
             row[f"{c}.{f}"] = getattr(run.metrics, f)
         row.update({f"{c}.{k}": v for k, v in step_summary(run.trace).items()})
@@ -109,17 +175,18 @@ def step_summary(trace) -> dict[str, float]:
     return out
 
 
-def failed_outputs(row: dict, errors: str = "measured") -> list[str]:
-    """What keeps the robust MPC's row from passing: 'T'/'F' (worse worst error), 'fallback', 'violation'.
+def failed_outputs(row: dict, errors: str = "measured", candidate: str = "mpc_robust") -> list[str]:
+    """What keeps the candidate's row from passing: 'T'/'F' (worse worst error), 'fallback', 'violation'.
 
     ``errors``: "measured" compares the worst errors of the measured outputs (the acceptance);
     "process" those of the process's own outputs, without the sensors' noise.
     """
     sfx = ERRORS[errors]
-    out = [o for o in ("T", "F") if row[f"mpc_robust.max_abs_err_{o}{sfx}"] > row[f"integral.max_abs_err_{o}{sfx}"]]
-    if row["mpc_robust.fallback_steps"] > 0:
+    c = candidate
+    out = [o for o in ("T", "F") if row[f"{c}.max_abs_err_{o}{sfx}"] > row[f"integral.max_abs_err_{o}{sfx}"]]
+    if row[f"{c}.fallback_steps"] > 0:
         out.append("fallback")
-    if row["mpc_robust.limit_violations"] > 0:
+    if row[f"{c}.limit_violations"] > 0:
         out.append("violation")
     return out
 
@@ -130,38 +197,39 @@ def _closed_outputs(scenario: str) -> dict[str, bool]:
     return {"T": sc.temperature_loop, "F": sc.force_loop}
 
 
-def open_output_only(row: dict, errors: str = "measured") -> bool:
+def open_output_only(row: dict, errors: str = "measured", candidate: str = "mpc_robust") -> bool:
     """The row fails only on the output of a loop its scenario leaves open."""
     closed = _closed_outputs(row["scenario"])
-    fails = failed_outputs(row, errors)
+    fails = failed_outputs(row, errors, candidate)
     return bool(fails) and all(f in closed and not closed[f] for f in fails)
 
 
-def print_failures(rows: list[dict], errors: str) -> None:
+def print_failures(rows: list[dict], errors: str, candidate: str = "mpc_robust") -> None:
     """The rows that fail on ``errors``, then a tally by scenario and output."""
     sfx = ERRORS[errors]
-    worse = [r for r in rows if failed_outputs(r, errors)]
+    c = candidate
+    worse = [r for r in rows if failed_outputs(r, errors, c)]
     for r in worse:
         print(
             f"  fails: {r['plant']:<34} {r['scenario']:<7} "
-            f"T {r[f'mpc_robust.max_abs_err_T{sfx}']:.1f} vs {r[f'integral.max_abs_err_T{sfx}']:.1f} degC, "
-            f"F {r[f'mpc_robust.max_abs_err_F{sfx}']:.0f} vs {r[f'integral.max_abs_err_F{sfx}']:.0f} N, "
-            f"fallbacks {r['mpc_robust.fallback_steps']}, violations {r['mpc_robust.limit_violations']}"
-            + ("  (open loop's output only)" if open_output_only(r, errors) else "")
+            f"T {r[f'{c}.max_abs_err_T{sfx}']:.1f} vs {r[f'integral.max_abs_err_T{sfx}']:.1f} degC, "
+            f"F {r[f'{c}.max_abs_err_F{sfx}']:.0f} vs {r[f'integral.max_abs_err_F{sfx}']:.0f} N, "
+            f"fallbacks {r[f'{c}.fallback_steps']}, violations {r[f'{c}.limit_violations']}"
+            + ("  (open loop's output only)" if open_output_only(r, errors, c) else "")
         )
     print(f"{errors} errors, failures by scenario and output (o: the output of a loop the scenario leaves open):")
     tally: dict[tuple[str, str], list[float]] = {}
     for r in worse:
         closed = _closed_outputs(r["scenario"])
-        for f in failed_outputs(r, errors):
+        for f in failed_outputs(r, errors, c):
             key = (r["scenario"], f if f not in closed or closed[f] else f"{f} (o)")
-            excess = r[f"mpc_robust.max_abs_err_{f}{sfx}"] - r[f"integral.max_abs_err_{f}{sfx}"] if f in closed else 0.0
+            excess = r[f"{c}.max_abs_err_{f}{sfx}"] - r[f"integral.max_abs_err_{f}{sfx}"] if f in closed else 0.0
             tally.setdefault(key, []).append(excess)
     for (name, what), ex in sorted(tally.items()):
         unit = "degC" if what.startswith("T") else "N" if what.startswith("F") else ""
         span = f", worse by {min(ex):.1f} .. {max(ex):.1f} {unit}" if unit else ""
         print(f"  {name:<7} {what:<10} {len(ex):3d}{span}")
-    n_open = sum(open_output_only(r, errors) for r in worse)
+    n_open = sum(open_output_only(r, errors, c) for r in worse)
     print(f"  {n_open} of the {len(worse)} fail only on the output of a loop their scenario leaves open")
 
 
@@ -238,6 +306,16 @@ def main(argv: list[str] | None = None) -> int:
         help="overrides of [controller.integral] (the paper's controller, the bar), ';'-separated: 'Kc_F=0.0013'",
     )
     ap.add_argument(
+        "--candidate",
+        default=None,
+        help="the controller judged against the paper's (default mpc_robust; integral_2dof: the study's own law)",
+    )
+    ap.add_argument(
+        "--two-dof",
+        default="",
+        help="settings of integral_2dof, ';'-separated: 'gain=1.4;ramp_s=1.5;Kc_F_scale=1;lag_s=0.3' (the defaults)",
+    )
+    ap.add_argument(
         "--steps",
         action="store_true",
         help="also the set-point steps of the closed loops: first step's IAE, overshoot, error 9-10 s after",
@@ -265,12 +343,21 @@ def main(argv: list[str] | None = None) -> int:
             base.setdefault("controller", {}).setdefault(section, {}).update(overrides)
     if args.seed is not None:
         base.setdefault("cell", {})["seed"] = args.seed
+    fields = {f.name for f in dataclasses.fields(TwoDof)}
+    two_dof_settings = _overrides(ap, "--two-dof", args.two_dof)
+    if set(two_dof_settings) - fields:
+        ap.error(f"--two-dof: {sorted(set(two_dof_settings) - fields)} unknown; allowed: {', '.join(sorted(fields))}")
+    two_dof = TwoDof(**two_dof_settings)
     model = recipe_from_dict(base, "study").model
     scenarios = [s for s in args.scenarios.split(",") if s]
     unknown = [s for s in scenarios if s not in SCENARIOS]
     if unknown:
         ap.error(f"--scenarios: {unknown} unknown; allowed: {', '.join(SCENARIOS)}")
     controllers = args.controllers.split(",")
+    cand = args.candidate or "mpc_robust"
+    if args.candidate and cand not in controllers:
+        ap.error(f"--candidate: {cand!r} is not among --controllers {','.join(controllers)}; add it there")
+    judged = cand in controllers and cand != "integral"  # the verdicts need the candidate and the bar
     rows = []
     t0 = time.perf_counter()
     plants = corner_plants(model, args.delays_together)
@@ -282,17 +369,19 @@ def main(argv: list[str] | None = None) -> int:
         plants = {w: plants[w] for w in wanted}
     print(f"load average {os.getloadavg()[0]:.2f}; {len(scenarios)} scenarios x {len(plants)} plants x {controllers}")
     if args.linear:
-        print_linear(base, plants, controllers)
-    jobs = [(base, label, plant, name, tuple(controllers)) for label, plant in plants.items() for name in scenarios]
+        print_linear(base, plants, [c for c in controllers if c != TwoDofIntegral.name])
+    jobs = [
+        (base, label, plant, name, tuple(controllers), two_dof) for label, plant in plants.items() for name in scenarios
+    ]
     with ProcessPoolExecutor(args.jobs) if args.jobs > 1 else _Serial() as pool:
         for row in pool.map(run_pair, jobs):
             rows.append(row)
-            if "integral" in controllers and "mpc_robust" in controllers:
+            if "integral" in controllers and judged:
                 print(
                     f"{row['plant']:<34} {row['scenario']:<7}"
-                    f" T {row['integral.max_abs_err_T']:7.1f} {row['mpc_robust.max_abs_err_T']:7.1f}"
-                    f"  F {row['integral.max_abs_err_F']:7.0f} {row['mpc_robust.max_abs_err_F']:7.0f}"
-                    f"  fallb {row['mpc_robust.fallback_steps']:4d} viol {row['mpc_robust.limit_violations']:3d}",
+                    f" T {row['integral.max_abs_err_T']:7.1f} {row[f'{cand}.max_abs_err_T']:7.1f}"
+                    f"  F {row['integral.max_abs_err_F']:7.0f} {row[f'{cand}.max_abs_err_F']:7.0f}"
+                    f"  fallb {row[f'{cand}.fallback_steps']:4d} viol {row[f'{cand}.limit_violations']:3d}",
                     flush=True,
                 )
     print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s")
@@ -301,24 +390,24 @@ def main(argv: list[str] | None = None) -> int:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-    if {"integral", "mpc_robust"} <= set(controllers) and rows:
-        passed = sum(not failed_outputs(r) for r in rows)
-        print(f"acceptance 1: {passed} of {len(rows)} (plant, scenario) pass")
-        print_failures(rows, "measured")
-        noise = [r for r in rows if failed_outputs(r) and not failed_outputs(r, "process")]
-        passed = sum(not failed_outputs(r, "process") for r in rows)
+    if "integral" in controllers and judged and rows:
+        passed = sum(not failed_outputs(r, candidate=cand) for r in rows)
+        print(f"acceptance 1 ({cand}): {passed} of {len(rows)} (plant, scenario) pass")
+        print_failures(rows, "measured", cand)
+        noise = [r for r in rows if failed_outputs(r, candidate=cand) and not failed_outputs(r, "process", cand)]
+        passed = sum(not failed_outputs(r, "process", cand) for r in rows)
         print(
             f"on the process's own outputs (no sensor noise): {passed} of {len(rows)} pass; {len(noise)} of the "
             "failures above fail on the measured errors only (the sensors' noise decides them)"
         )
-        print_failures(rows, "process")
+        print_failures(rows, "process", cand)
     if args.steps and rows:
         print_steps(rows, controllers)
-    if {"mpc", "mpc_robust"} <= set(controllers) and rows:
-        print("acceptance 2 (nominal plant, IAE robust / nominal MPC):")
+    if "mpc" in controllers and judged and cand != "mpc" and rows:
+        print(f"acceptance 2 (nominal plant, IAE {cand} / nominal MPC):")
         for r in (r for r in rows if r["plant"] == "nominal"):
-            rT = r["mpc_robust.iae_T"] / max(r["mpc.iae_T"], 1e-9)
-            rF = r["mpc_robust.iae_F"] / max(r["mpc.iae_F"], 1e-9)
+            rT = r[f"{cand}.iae_T"] / max(r["mpc.iae_T"], 1e-9)
+            rF = r[f"{cand}.iae_F"] / max(r["mpc.iae_F"], 1e-9)
             verdict = "pass" if max(rT, rF) <= 1.5 else "FAIL"
             print(f"  {r['scenario']:<7} T {rT:5.2f}  F {rF:5.2f}  {verdict}")
     return 0

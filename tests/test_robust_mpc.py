@@ -400,3 +400,66 @@ def test_adaptive_weights_find_the_scenario_the_plant_is(K_F_end, label):
 def test_adaptive_weights_need_the_multistage_mpc():
     with pytest.raises(ConfigError, match=r"\[controller.mpc\] robust_weights.*multistage"):
         recipe_with(controller={"mpc": {"robust_weights": "adaptive"}})
+
+
+def _study():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
+    import robust_mpc_corners
+
+    return robust_mpc_corners
+
+
+def test_corner_study_two_dof_law_feeds_the_step_forward_at_its_gain_and_integrates_the_rest():
+    """The study's two-degree-of-freedom paper's law: after the ramp, z* holds the force step
+    over ``gain`` K_F as feedforward, and the integrator closes the rest (the force arrives)."""
+    study = _study()
+    from fswmpc.loop import simulate
+    from fswmpc.metrics import step_responses
+
+    r = paper_recipe()
+    sc = SCENARIOS["fig22"].with_duration(19.0)  # the first step only
+    law = study.TwoDofIntegral(r, study.TwoDof(gain=1.4, ramp_s=1.5))
+    run = simulate(r, sc, law)
+    t, z_ff = run.trace.column("t_s"), run.trace.column("z_ff_mm")
+    assert abs(z_ff[t < 4.9]).max() < 1e-12
+    np.testing.assert_allclose(z_ff[t > 6.6], 500.0 / (1.4 * r.model.K_F), rtol=1e-9)
+    (first,) = step_responses(run.trace, "F")
+    assert first.err_after_process < 10.0  # within 10 N 9-10 s after the step: the integrator closed the rest
+    assert first.overshoot_process < 20.0
+
+
+def test_corner_study_judges_the_candidate_it_is_given(capsys):
+    """``--candidate integral_2dof`` judges the study's law against the paper's, and a faster
+    feedforward (gain 1, 1 s ramp) arrives sooner than the paper's law on the first step."""
+    import re
+
+    study = _study()
+    args = ["--scenarios", "fig22", "--plants", "nominal", "--controllers", "integral,mpc,integral_2dof"]
+    assert study.main([*args, "--candidate", "integral_2dof", "--steps", "--two-dof", "gain=1;ramp_s=1"]) == 0
+    out = capsys.readouterr().out
+    assert "acceptance 1 (integral_2dof): " in out and "IAE integral_2dof / nominal MPC" in out
+
+    def first_step(c):
+        line = next(ln for ln in out.splitlines() if re.match(rf"\s+fig22\s+F {c}\s", ln))
+        return float(re.search(r"first step IAE\s+([\d.]+)", line).group(1))
+
+    assert first_step("integral_2dof") < 0.8 * first_step("integral")
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--two-dof", "gain=1;ramp=2"], ["--two-dof", "['ramp']", "ramp_s"]),
+        (["--candidate", "integral_2dof"], ["--candidate", "'integral_2dof'", "--controllers"]),
+    ],
+)
+def test_corner_study_names_a_bad_candidate_or_two_dof_setting(argv, words, capsys):
+    study = _study()
+    with pytest.raises(SystemExit) as exc:
+        study.main(["--scenarios", "fig22", *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert all(w in err for w in words), err
