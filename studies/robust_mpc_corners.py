@@ -77,15 +77,18 @@ FIELDS = (
 ERRORS = {"measured": "", "process": "_process"}
 
 
-def corner_plants(model, delays_together: bool = False) -> dict[str, dict[str, float]]:
-    """'nominal' and the 32 corners (16 with both delays at the same end) as [plant] tables,
-    labelled like ``Kp_T+ K_F- ...``."""
+def corner_plants(
+    model, delays_together: bool = False, spreads: dict[str, float] = SPREADS
+) -> dict[str, dict[str, float]]:
+    """'nominal' and the 32 corners of ``spreads`` (16 with both delays at the same end) as [plant]
+    tables, labelled like ``Kp_T+ K_F- ...``."""
     out = {"nominal": {}}
-    for signs in itertools.product((-1, 1), repeat=len(SPREADS)):
-        if delays_together and signs[3] != signs[4]:
+    for signs in itertools.product((-1, 1), repeat=len(spreads)):
+        sign = dict(zip(spreads, signs, strict=True))
+        if delays_together and sign["Td_T"] != sign["Td_F"]:
             continue
-        label = " ".join(f"{k}{'+' if s > 0 else '-'}" for k, s in zip(SPREADS, signs, strict=True))
-        out[label] = {k: getattr(model, k) * (1 + s * h) for (k, h), s in zip(SPREADS.items(), signs, strict=True)}
+        label = " ".join(f"{k}{'+' if s > 0 else '-'}" for k, s in sign.items())
+        out[label] = {k: getattr(model, k) * (1 + sign[k] * h) for k, h in spreads.items()}
     return out
 
 
@@ -320,6 +323,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also the set-point steps of the closed loops: first step's IAE, overshoot, error 9-10 s after",
     )
+    ap.add_argument(
+        "--spreads",
+        default="",
+        help="other relative half-widths of the corners, ';'-separated: 'Kp_T=0.2;K_F=0.2' (default: the "
+        "acceptance's, " + ", ".join(f"{k} {h:g}" for k, h in SPREADS.items()) + ")",
+    )
     ap.add_argument("--delays-together", action="store_true", help="both delays at the same end: 16 corners")
     ap.add_argument("--plants", help="only these plants, ';'-separated labels ('nominal', 'Kp_T+ K_F+ ...')")
     ap.add_argument("--csv", help="write the rows here")
@@ -333,7 +342,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--seed: an integer >= 0")
 
     base = load_toml(default_recipe_path())
-    base["uncertainty"] = {k: {"rel": h} for k, h in SPREADS.items()}
+    spreads = {**SPREADS, **_overrides(ap, "--spreads", args.spreads)}
+    bad = {k: h for k, h in spreads.items() if k not in SPREADS or not isinstance(h, float) or not 0 < h < 1}
+    if bad:
+        ap.error(f"--spreads: {bad} not allowed; keys {', '.join(SPREADS)}, each a relative half-width in (0, 1)")
+    base["uncertainty"] = {k: {"rel": h} for k, h in spreads.items()}
     for flag, section, text in (
         ("--mpc-robust", "mpc_robust", args.mpc_robust),
         ("--integral", "integral", args.integral),
@@ -360,14 +373,17 @@ def main(argv: list[str] | None = None) -> int:
     judged = cand in controllers and cand != "integral"  # the verdicts need the candidate and the bar
     rows = []
     t0 = time.perf_counter()
-    plants = corner_plants(model, args.delays_together)
+    plants = corner_plants(model, args.delays_together, spreads)
     if args.plants:
         wanted = [w.strip() for w in args.plants.split(";")]
         unknown = [w for w in wanted if w not in plants]
         if unknown:
             ap.error(f"--plants: {unknown} unknown; allowed: {'; '.join(plants)}")
         plants = {w: plants[w] for w in wanted}
-    print(f"load average {os.getloadavg()[0]:.2f}; {len(scenarios)} scenarios x {len(plants)} plants x {controllers}")
+    print(
+        f"load average {os.getloadavg()[0]:.2f}; {len(scenarios)} scenarios x {len(plants)} plants x {controllers};"
+        f" corners at +-{', '.join(f'{k} {h:g}' for k, h in spreads.items())}"
+    )
     if args.linear:
         print_linear(base, plants, [c for c in controllers if c != TwoDofIntegral.name])
     jobs = [

@@ -301,6 +301,12 @@ def test_corner_study_sorts_failures_by_the_loop_they_are_in():
     assert failed_outputs(row("fig22", 9.0, 400.0, fallbacks=2), "process") == ["fallback"]
     plants = corner_plants(paper_recipe().model)
     assert len(plants) == 33 and len(corner_plants(paper_recipe().model, delays_together=True)) == 17
+    model = paper_recipe().model
+    narrow = corner_plants(model, spreads={"Kp_T": 0.2, "K_F": 0.1, "fn_hz": 0.15, "Td_T": 0.15, "Td_F": 0.15})
+    assert narrow["Kp_T+ K_F- fn_hz+ Td_T- Td_F+"] == pytest.approx(
+        {"Kp_T": 1.2 * model.Kp_T, "K_F": 0.9 * model.K_F, "fn_hz": 1.15 * model.fn_hz}
+        | {"Td_T": 0.85 * model.Td_T, "Td_F": 1.15 * model.Td_F}
+    )
 
 
 @pytest.mark.parametrize("flag", ["--mpc-robust", "--integral"])
@@ -454,9 +460,11 @@ def test_corner_study_judges_the_candidate_it_is_given(capsys):
     [
         (["--two-dof", "gain=1;ramp=2"], ["--two-dof", "['ramp']", "ramp_s"]),
         (["--candidate", "integral_2dof"], ["--candidate", "'integral_2dof'", "--controllers"]),
+        (["--spreads", "Kp_T=1.5"], ["--spreads", "'Kp_T': 1.5", "(0, 1)"]),
+        (["--spreads", "tau_T=0.2"], ["--spreads", "'tau_T'", "Kp_T, K_F, fn_hz, Td_T, Td_F"]),
     ],
 )
-def test_corner_study_names_a_bad_candidate_or_two_dof_setting(argv, words, capsys):
+def test_corner_study_names_a_bad_candidate_two_dof_setting_or_spread(argv, words, capsys):
     study = _study()
     with pytest.raises(SystemExit) as exc:
         study.main(["--scenarios", "fig22", *argv])
