@@ -102,6 +102,14 @@ class TwoDof:
     lag_s: float = 0.3  # the reference model's lag after its delay and half the ramp [s]
     Td_F_scale: float = 1.0  # the reference model's delay, in units of the model's Td_F
 
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            number = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            low = "> 0" if f.name == "gain" else ">= 0"
+            if not number or v < 0 or (f.name == "gain" and v == 0):
+                raise ValueError(f"{f.name} = {v!r}: give a number {low}")
+
 
 class TwoDofIntegral(IntegralController):
     """The paper's law with a set-point feedforward in z*: a bound on what a linear law gains on fig22.
@@ -360,7 +368,10 @@ def main(argv: list[str] | None = None) -> int:
     two_dof_settings = _overrides(ap, "--two-dof", args.two_dof)
     if set(two_dof_settings) - fields:
         ap.error(f"--two-dof: {sorted(set(two_dof_settings) - fields)} unknown; allowed: {', '.join(sorted(fields))}")
-    two_dof = TwoDof(**two_dof_settings)
+    try:
+        two_dof = TwoDof(**two_dof_settings)
+    except ValueError as exc:
+        ap.error(f"--two-dof: {exc}")
     model = recipe_from_dict(base, "study").model
     scenarios = [s for s in args.scenarios.split(",") if s]
     unknown = [s for s in scenarios if s not in SCENARIOS]

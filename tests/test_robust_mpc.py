@@ -460,6 +460,8 @@ def test_corner_study_judges_the_candidate_it_is_given(capsys):
     [
         (["--two-dof", "gain=1;ramp=2"], ["--two-dof", "['ramp']", "ramp_s"]),
         (["--candidate", "integral_2dof"], ["--candidate", "'integral_2dof'", "--controllers"]),
+        (["--two-dof", "gain=0"], ["--two-dof", "gain = 0.0", "> 0"]),
+        (["--two-dof", "ramp_s=fast"], ["--two-dof", "ramp_s = 'fast'", ">= 0"]),
         (["--spreads", "Kp_T=1.5"], ["--spreads", "'Kp_T': 1.5", "(0, 1)"]),
         (["--spreads", "tau_T=0.2"], ["--spreads", "'tau_T'", "Kp_T, K_F, fn_hz, Td_T, Td_F"]),
     ],
