@@ -98,6 +98,22 @@ def test_tune_command_writes_a_recipe_with_the_tuned_section(tmp_path, capsys):
     assert "binding: the phase margin 45 deg" in text and "bandwidth" in text
 
 
+def test_tune_names_a_crossover_that_a_resonance_adds():
+    """On the CNC mill the force gain is bound where 0.01 % more lifts the resonance through 0 dB:
+    the text says that crossover is a new one, not the tuned loop's."""
+    from fswmpc.commands.tune import _gains_text
+
+    mill = load_recipe("cnc_mill")
+    tunings = tune_gains(mill, "integral")
+    force = tunings["force"]
+    assert force.beyond.crossover_hz > 5 * force.margins.crossover_hz  # derived: the jump itself
+    text = _gains_text(tunings, "integral")
+    line = next(ln for ln in text.splitlines() if "binding" in ln and f"{force.beyond.crossover_hz:.3f} Hz" in ln)
+    assert "at a new crossover" in line
+    temperature_line = text.splitlines()[2]
+    assert "binding" in temperature_line and "new crossover" not in temperature_line
+
+
 @pytest.mark.parametrize(
     "args, words",
     [

@@ -61,9 +61,13 @@ def _gains_text(tunings: dict, controller: str) -> str:
         where = ""
         if t.binding_plant:
             where = " on the plant " + ", ".join(f"{k} {v:.4g}" for k, v in t.binding_plant.items())
+        # a resonance can lift the loop gain through 1 far from the tuned crossover: say so, else
+        # "PM 81.7 deg ... 0.01 % more gain: PM -83.2 deg" reads like a jump at the same frequency
+        jumped = abs(b.crossover_hz - m.crossover_hz) > 0.5 * m.crossover_hz
+        at = f"at a new crossover, {b.crossover_hz:.3f} Hz" if jumped else f"at {b.crossover_hz:.3f} Hz"
         lines.append(
             f"  {'':<11} binding: the {t.binding}{where} (0.01 % more gain: GM {b.gain_margin_db:.2f} dB, "
-            f"PM {b.phase_margin_deg:.1f} deg at {b.crossover_hz:.3f} Hz)"
+            f"PM {b.phase_margin_deg:.1f} deg {at})"
         )
     return "\n".join(lines)
 
