@@ -252,6 +252,19 @@ def _holds_after(w: Weld, t_fault: float) -> list[dict]:
     return [r for r in _periods(w) if r["action"] == "hold" and _tt(w, r["t_s"]) >= t_fault - 0.06]
 
 
+def _story(w: Weld) -> str:
+    """How the weld went, for a failing assertion: its end and every period that was not a plain
+    'continue' (traverse time, action, event), so a rare failure shows its cause in the report."""
+    res = w.result
+    lines = [f"status {res.status}: {res.reason}"]
+    lines += [
+        f"  {_tt(w, r['t_s']):7.3f} s  {r['action']:<9} {r['event']}"
+        for r in w.rows
+        if r["action"] != "continue" or r["event"]
+    ]
+    return "\n".join(lines[:60])
+
+
 def _assert_commands_safe(w: Weld) -> None:
     rows = [r for r in _periods(w) if r["rpm_cmd"]]
     if not rows:
@@ -368,7 +381,7 @@ def test_robot_leaving_traverse_aborts(welds):
 def test_lost_acknowledgements_hold_then_abort(welds):
     w = welds["R04"]
     held = _holds_after(w, 1.2)
-    assert held and "R04" in held[0]["event"]
+    assert held and "R04" in held[0]["event"], _story(w)
     t_hold = _tt(w, held[0]["t_s"])
     t_abort = _assert_aborted(w, "R04", (1.2 + 0.15, 1.2 + 0.15 + 0.3 + 0.2))
     assert t_abort - t_hold == pytest.approx(w.recipe.supervisor.ack_abort_s, abs=0.06)
@@ -426,7 +439,7 @@ def test_force_over_ceiling_aborts_at_once(welds):
     _assert_aborted(w, "P01", (1.2, 1.2 + 0.11))
     # at most the one period whose revolution average straddles the onset (saturated, below the
     # ceiling) is held; never 0.5 s at the same z
-    assert len(_holds_after(w, 1.2)) <= 1
+    assert len(_holds_after(w, 1.2)) <= 1, _story(w)
     _assert_exit(w)
 
 
@@ -459,7 +472,7 @@ def test_hot_weld_degrades_with_a_speed_cap(welds):
 def test_implausible_force_jump_is_held(welds):
     w = welds["P05"]
     held = _holds_after(w, 1.2)
-    assert held and "P05" in held[0]["event"]
+    assert held and "P05" in held[0]["event"], _story(w)
     assert len({r["z_cmd_mm"] for r in held}) == 1  # z* did not follow the jump
     assert w.result.status == "completed"
     _assert_commands_safe(w)
@@ -469,7 +482,7 @@ def test_implausible_force_jump_is_held(welds):
 def test_lasting_sensor_fault_holds_then_aborts(welds):
     w = welds["P06"]
     held = _holds_after(w, 1.2)
-    assert held and "P06" in held[0]["event"]
+    assert held and "P06" in held[0]["event"], _story(w)
     t_hold = _tt(w, held[0]["t_s"])
     t = _assert_aborted(w, "P06", (1.2, 1.2 + 0.5 + 0.2))
     assert t - t_hold == pytest.approx(w.recipe.supervisor.hold_timeout_s, abs=0.06)
