@@ -495,3 +495,51 @@ def test_simulation_runs_the_live_loop_and_shows_what_the_supervisor_would_do(re
     actions = [(a, why.split()[0]) for _, a, why in sim.observed]
     assert ("degrade", "P04") in actions and actions[-1] == ("abort", "P03")
     assert len(sim.trace["t_s"]) == round(sc.duration_s / recipe.control_period_s)
+
+
+class _WallLikeClock(VirtualClock):
+    """Virtual time that the loop takes for the wall clock (what it does for a real weld)."""
+
+    wall = True
+
+
+@pytest.mark.parametrize("fail_send_at", [None, 1.0])
+def test_a_wall_clock_weld_keeps_the_collector_off_its_setup_and_gives_it_back(recipe, fail_send_at):
+    """While a wall-clock weld runs, what existed at its start is frozen out of the collector's scans
+    (no pause longer than the streams' staleness limits); whichever way the weld ends, it is given
+    back. A weld in virtual time leaves the collector alone."""
+    import gc
+
+    assert gc.get_freeze_count() == 0
+    for clock, frozen_during in ((_WallLikeClock(), True), (VirtualClock(), False)):
+        io = FaultyIO(SimulatedCell(recipe, SCENARIOS["fig25"]), clock, ())
+        io.fail_send_at = fail_send_at
+        counts: list[int] = []
+        res = run_weld(
+            recipe,
+            make_controller("integral", recipe),
+            io,
+            plan_for(SCENARIOS["fig25"], recipe),
+            2.0,
+            clock=clock,
+            watchdog=False,
+            on_period=lambda row, counts=counts: counts.append(gc.get_freeze_count()),
+        )
+        assert res.status == ("completed" if fail_send_at is None else "aborted"), res.reason
+        assert counts and all((n > 0) == frozen_during for n in counts)
+        assert gc.get_freeze_count() == 0
+
+
+def test_frozen_heap_lasts_until_the_last_weld_in_the_process_releases_it():
+    import gc
+
+    from fswmpc.runtime.realtime import FrozenHeap
+
+    assert gc.get_freeze_count() == 0
+    a = FrozenHeap()
+    b = FrozenHeap()  # a second weld at once in this process
+    a.release()
+    a.release()  # idempotent: it does not release b's hold
+    assert gc.get_freeze_count() > 0
+    b.release()
+    assert gc.get_freeze_count() == 0

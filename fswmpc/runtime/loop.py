@@ -38,6 +38,7 @@ from fswmpc.runtime.cellio import (
 )
 from fswmpc.runtime.exit import ExitSequence, ExitStep
 from fswmpc.runtime.log import WeldLogWriter
+from fswmpc.runtime.realtime import FrozenHeap
 from fswmpc.runtime.safety import reason as rule_reason
 from fswmpc.runtime.supervisor import Supervisor, Verdict
 from fswmpc.runtime.watchdog import LoopWatchdog
@@ -240,6 +241,10 @@ def run_weld(
     wd: LoopWatchdog | None = None
     watchdog_why: list[str] = []
 
+    # a wall-clock weld keeps the collector off what is set up: no pause longer than the streams'
+    # staleness limits (fswmpc.runtime.realtime); virtual time needs no such thing
+    frozen = FrozenHeap() if getattr(clock, "wall", False) else None
+
     def on_watchdog(silent: float) -> None:
         text = rule_reason("S05", f"control loop stalled: no period completed for {silent:.2f} s")
         watchdog_why.append(text)
@@ -379,21 +384,25 @@ def run_weld(
         status, why = "aborted", rule_reason("S04", f"{type(exc).__name__}: {exc}")
         error = traceback.format_exc()
     finally:
-        if wd is not None:
-            wd.stop()
-        if sup.state != "exiting":
-            sup.begin_exit(now(), why)
-        steps = exit_seq.run(why, ramp_down)
-        sup.end_exit(now(), fault=why if status == "aborted" else "")
         try:
-            rec.end(now(), status, why, sup.state, exit_seq.ok)
-        except Exception as exc:
-            error = error or f"weld log: {type(exc).__name__}: {exc}"
-        if log is not None:
+            if wd is not None:
+                wd.stop()
+            if sup.state != "exiting":
+                sup.begin_exit(now(), why)
+            steps = exit_seq.run(why, ramp_down)
+            sup.end_exit(now(), fault=why if status == "aborted" else "")
             try:
-                log.close()
+                rec.end(now(), status, why, sup.state, exit_seq.ok)
             except Exception as exc:
                 error = error or f"weld log: {type(exc).__name__}: {exc}"
+            if log is not None:
+                try:
+                    log.close()
+                except Exception as exc:
+                    error = error or f"weld log: {type(exc).__name__}: {exc}"
+        finally:
+            if frozen is not None:
+                frozen.release()
     return WeldResult(
         status,
         why,
