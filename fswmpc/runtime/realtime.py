@@ -3,8 +3,8 @@
 A full collection stops every thread of the process (the loop, the drivers' reader threads) while
 it scans every object the process holds. In a fresh ``fswmpc weld`` process with the MPC built and
 the drivers loaded that is about 97 000 objects and 26-35 ms, longer than the force stream's
-``stale_after_s`` (20 ms); in a process that has run many simulations first (a study, a test
-session) it reached 350 ms, longer than the sensor links' timeouts. Either is a hold or an abort
+``stale_after_s`` (20 ms); in a process that has done much else first (the test session) it
+reached 350 ms, longer than the sensor links' timeouts. Either is a hold or an abort
 the cell did not cause.
 
 :class:`FrozenHeap` moves everything that exists when the weld starts into the collector's
