@@ -533,7 +533,7 @@ def test_a_wall_clock_weld_keeps_the_collector_off_its_setup_and_gives_it_back(r
 def test_frozen_heap_lasts_until_the_last_weld_in_the_process_releases_it():
     import gc
 
-    from fswmpc.runtime.realtime import FrozenHeap
+    from fswmpc.realtime import FrozenHeap
 
     assert gc.get_freeze_count() == 0
     a = FrozenHeap()

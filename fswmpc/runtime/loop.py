@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from fswmpc.controllers import Controller, Plan
 from fswmpc.loop import ControllerFailed, ControlLoop, Shadow
 from fswmpc.measurement import CellStatus, Measurement
+from fswmpc.realtime import FrozenHeap
 from fswmpc.recipe import Recipe
 from fswmpc.runtime.cellio import (
     CellIO,
@@ -38,7 +39,6 @@ from fswmpc.runtime.cellio import (
 )
 from fswmpc.runtime.exit import ExitSequence, ExitStep
 from fswmpc.runtime.log import WeldLogWriter
-from fswmpc.runtime.realtime import FrozenHeap
 from fswmpc.runtime.safety import reason as rule_reason
 from fswmpc.runtime.supervisor import Supervisor, Verdict
 from fswmpc.runtime.watchdog import LoopWatchdog
@@ -242,7 +242,7 @@ def run_weld(
     watchdog_why: list[str] = []
 
     # a wall-clock weld keeps the collector off what is set up: no pause longer than the streams'
-    # staleness limits (fswmpc.runtime.realtime); virtual time needs no such thing
+    # staleness limits (fswmpc.realtime); virtual time needs no such thing
     frozen = FrozenHeap() if getattr(clock, "wall", False) else None
 
     def on_watchdog(silent: float) -> None:

@@ -59,3 +59,16 @@ def test_a_cut_robot_link_aborts_the_weld(make_cell, recipe):
     assert res.ticks < 5.0 / recipe.control_period_s
     assert [s.name for s in res.exit_steps][-2:] == ["retract", "stop_spindle"]
     assert cell.robot.retracted_at is not None and cell.robot.spindle_stopped_at is not None
+
+
+def test_a_serving_virtual_cell_keeps_the_collector_off_its_setup(make_cell):
+    """The emulated devices stream from threads of this process: while the cell serves, what
+    existed when it started is out of the collector's scans; stopped, it is given back."""
+    import gc
+
+    assert gc.get_freeze_count() == 0
+    cell = make_cell()
+    assert cell.running and gc.get_freeze_count() > 0
+    cell.stop()
+    cell.stop()  # idempotent: released once
+    assert gc.get_freeze_count() == 0

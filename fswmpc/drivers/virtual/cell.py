@@ -42,6 +42,7 @@ from fswmpc.drivers.config import CellConfig, load_cell_config
 from fswmpc.drivers.virtual.faults import Fault, FaultSet
 from fswmpc.drivers.virtual.pty import PtyPort
 from fswmpc.models.cell import WARMUP_S, SimulatedCell
+from fswmpc.realtime import FrozenHeap
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
 
@@ -158,6 +159,7 @@ class VirtualCell:
         self.spindle = VirtualSpindleDrive(self, self._spindle_port_req, rtu=self._spindle_rtu)
         self.t0 = time.monotonic()
         self.started = True
+        self._frozen = FrozenHeap()  # the devices' threads: no long collector pause while serving
         try:
             self.spindle.start()
             self.streams.step(self.now_s())  # the drive's registers hold plant values from the start
@@ -187,14 +189,17 @@ class VirtualCell:
         """Stop every device and hang up the ports (idempotent)."""
         if not self.started:
             return
-        self._stop.set()
-        for th in self._threads:
-            th.join(timeout=2.0)
-        self._threads.clear()
-        self.spindle.stop()
-        for port in (self.robot_port, self.tc_port, self.force_port):
-            port.close()
-        self.started = False
+        try:
+            self._stop.set()
+            for th in self._threads:
+                th.join(timeout=2.0)
+            self._threads.clear()
+            self.spindle.stop()
+            for port in (self.robot_port, self.tc_port, self.force_port):
+                port.close()
+        finally:
+            self.started = False
+            self._frozen.release()
 
     def check(self) -> None:
         """Re-raise an exception that stopped an emulated device."""

@@ -1,4 +1,4 @@
-"""What a weld on the wall clock asks of this Python process: no long garbage-collector pauses.
+"""What wall-clock work asks of this Python process: no long garbage-collector pauses.
 
 A full collection stops every thread of the process (the loop, the drivers' reader threads) while
 it scans every object the process holds. In a fresh ``fswmpc weld`` process with the MPC built and
@@ -10,8 +10,10 @@ the cell did not cause.
 :class:`FrozenHeap` moves everything that exists when the weld starts into the collector's
 permanent generation (``gc.freeze``), which no collection scans. Garbage made during the weld is
 still collected, young and quickly; what was frozen goes back (``gc.unfreeze``) when the last weld
-of the process ends, so nothing is kept for good. Welds that run at once in one process (the
-virtual cell's safety tests) share the freeze: it lasts until the last of them releases it.
+of the process ends, so nothing is kept for good. Welds and virtual cells that run at once in one
+process (the virtual cell's safety tests) share the freeze: it lasts until the last of them
+releases it. The virtual cell holds it while it serves: in the ``fswmpc cell`` process a full
+collection scans about 43 000 objects in 10-19 ms, and its force stream is sent at 2500 Hz.
 """
 
 from __future__ import annotations
