@@ -71,9 +71,14 @@ class Metrics:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
 
 
+def _step_starts(ref: np.ndarray, min_step: float) -> np.ndarray:
+    """Index of the first sample after each reference step of at least ``min_step``."""
+    return np.flatnonzero(np.abs(np.diff(ref)) >= min_step) + 1
+
+
 def _step_segments(ref: np.ndarray, min_step: float) -> list[tuple[int, int]]:
     """(first index, end index) of each reference step of at least ``min_step``, up to the next one."""
-    jumps = np.flatnonzero(np.abs(np.diff(ref)) >= min_step) + 1
+    jumps = _step_starts(ref, min_step)
     if len(jumps) == 0:
         return []
     ends = [*jumps[1:], len(ref)]
@@ -153,7 +158,7 @@ def step_responses(tr, output: str = "F", min_step: float | None = None, after_s
 
 def _grace_mask(t: np.ndarray, ref: np.ndarray, jump: float, grace_s: float) -> np.ndarray:
     """True where a set-point step of at least ``jump`` happened within the last ``grace_s``."""
-    steps = t[1:][np.abs(np.diff(ref)) >= jump]
+    steps = t[_step_starts(ref, jump)]
     mask = np.zeros(len(t), bool)
     for ts in steps:
         mask |= (t >= ts) & (t < ts + grace_s)
