@@ -212,8 +212,9 @@ def run_weld(
         raise ValueError(f"supervise must be 'enforce' or 'observe', not {supervise!r}")
     observing = supervise == "observe"
     clock = clock or WallClock()
+    wall = bool(getattr(clock, "wall", False))  # a real weld's time: watchdog and collector freeze
     if watchdog is None:
-        watchdog = bool(getattr(clock, "wall", False))
+        watchdog = wall
     sup = supervisor or Supervisor(recipe)
     stop = stop or StopRequest()
     p = recipe.supervisor
@@ -243,7 +244,7 @@ def run_weld(
 
     # a wall-clock weld keeps the collector off what is set up: no pause longer than the streams'
     # staleness limits (fswmpc.realtime); virtual time needs no such thing
-    frozen = FrozenHeap() if getattr(clock, "wall", False) else None
+    frozen = FrozenHeap() if wall else None
 
     def on_watchdog(silent: float) -> None:
         text = rule_reason("S05", f"control loop stalled: no period completed for {silent:.2f} s")
