@@ -30,6 +30,7 @@ has no temperature -> force coupling), yet its measured peak differs by controll
     python studies/robust_mpc_corners.py --scenarios fig22 --steps --candidate integral_2dof
         --controllers integral,mpc,integral_2dof --two-dof "gain=1.4;ramp_s=1.5"  # (one line)
                                    # the paper's law with a set-point feedforward, judged instead
+    ... --two-dof "oracle=1"       # the same law told each plant's K_F, Td_F and fn_hz
 """
 
 from __future__ import annotations
@@ -101,14 +102,31 @@ class TwoDof:
     Kc_F_scale: float = 1.0  # the integrator's gain, in units of [controller.integral] Kc_F
     lag_s: float = 0.3  # the reference model's lag after its delay and half the ramp [s]
     Td_F_scale: float = 1.0  # the reference model's delay, in units of the model's Td_F
+    #: told the simulated plant: gain and Td_F_scale are its own, ramp_s one period of its mode (1/fn_hz)
+    oracle: bool = False
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name == "oracle":
+                if not isinstance(v, bool):
+                    raise ValueError(f"oracle = {v!r}: give 0 or 1")
+                continue
             number = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
             low = "> 0" if f.name == "gain" else ">= 0"
             if not number or v < 0 or (f.name == "gain" and v == 0):
                 raise ValueError(f"{f.name} = {v!r}: give a number {low}")
+
+    def for_plant(self, model, plant) -> TwoDof:
+        """These settings on the simulated ``plant`` (a model): the oracle's are that plant's own.
+
+        A ramp over one period of an undamped mode leaves it no residual vibration, so the
+        oracle's feedforward alone takes the force to its set-point without overshoot."""
+        if not self.oracle:
+            return self
+        return dataclasses.replace(
+            self, gain=plant.K_F / model.K_F, Td_F_scale=plant.Td_F / model.Td_F, ramp_s=1.0 / plant.fn_hz
+        )
 
 
 class TwoDofIntegral(IntegralController):
@@ -163,6 +181,7 @@ def run_pair(job: tuple[dict, str, dict, str, tuple[str, ...], TwoDof]) -> dict:
     """One (plant, scenario) row: every controller simulated on that plant (a process pool's unit)."""
     base, label, plant, name, controllers, two_dof = job
     recipe = recipe_from_dict({**base, "plant": plant}, f"study [plant] {label}")
+    two_dof = two_dof.for_plant(recipe.model, recipe.plant)
     row = {"plant": label, "scenario": name}
     for c in controllers:
         run = simulate(recipe, SCENARIOS[name], make_study_controller(c, recipe, two_dof))
@@ -183,7 +202,19 @@ def step_summary(trace) -> dict[str, float]:
         out[f"step1_iae_{o}"] = steps[0].iae if steps else math.nan
         out[f"step_overshoot_max_{o}"] = max((s.overshoot_process for s in steps), default=math.nan)
         out[f"step_err_after_max_{o}"] = max(late, default=math.nan)
+        out[f"peak_past_farthest_{o}"] = _peak_past_farthest(trace, o) if steps else math.nan
     return out
+
+
+def _peak_past_farthest(trace, output: str) -> float:
+    """How far the process output's largest excursion from the scored start goes past the set-point's
+    largest (negative: short of it). An open output that rides on this one (fig22's temperature on
+    the force) is as large as this excursion: a law that comes closer to the farthest set-point
+    than the bar does has the larger open output, however it gets there."""
+    ref_c, true_c = {"T": ("T_ref_degC", "T_true_degC"), "F": ("F_ref_N", "F_true_N")}[output]
+    scored = trace["t_s"] >= trace.scenario.settle_s
+    ref, true = trace[ref_c][scored], trace.column(true_c)[scored]
+    return float(np.nanmax(np.abs(true - ref[0])) - np.max(np.abs(ref - ref[0])))
 
 
 def failed_outputs(row: dict, errors: str = "measured", candidate: str = "mpc_robust") -> list[str]:
@@ -266,10 +297,14 @@ def print_steps(rows: list[dict], controllers: list[str]) -> None:
                         first += f" ({nominal[f'{c}.step1_iae_{o}'] / ref:4.2f}x mpc's)"
                 small = MIN_STEP[o] / 20
                 n_over = sum(r[f"{c}.step_overshoot_max_{o}"] > small for r in mine)
+                past = [r[f"{c}.peak_past_farthest_{o}"] for r in mine]
+                short = [-p for p in past if p < 0]
                 print(
                     f"  {name:<7} {o} {c:<10} {first}  overshoot up to {over[f'{c}.step_overshoot_max_{o}']:6.1f}"
                     f" {unit} ({over['plant']}), on {n_over} of {len(mine)} plants > {small:g};"
-                    f" error 9-10 s after a step up to {late:6.1f} {unit}"
+                    f" error 9-10 s after a step up to {late:6.1f} {unit}; peak past the farthest set-point"
+                    f" {min(past):+.1f} .. {max(past):+.1f} {unit}, short of it on {len(short)} plants"
+                    + (f" (by {min(short):.1f} .. {max(short):.1f})" if short else "")
                 )
 
 
@@ -324,7 +359,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--two-dof",
         default="",
-        help="settings of integral_2dof, ';'-separated: 'gain=1.4;ramp_s=1.5;Kc_F_scale=1;lag_s=0.3' (the defaults)",
+        help="settings of integral_2dof, ';'-separated: 'gain=1.4;ramp_s=1.5;Kc_F_scale=1;lag_s=0.3' (the defaults);"
+        " 'oracle=1': told each plant's K_F, Td_F and fn_hz",
     )
     ap.add_argument(
         "--steps",
@@ -366,6 +402,9 @@ def main(argv: list[str] | None = None) -> int:
         base.setdefault("cell", {})["seed"] = args.seed
     fields = {f.name for f in dataclasses.fields(TwoDof)}
     two_dof_settings = _overrides(ap, "--two-dof", args.two_dof)
+    if "oracle" in two_dof_settings:
+        flag = two_dof_settings["oracle"]
+        two_dof_settings["oracle"] = bool(flag) if flag in (0.0, 1.0) else flag
     if set(two_dof_settings) - fields:
         ap.error(f"--two-dof: {sorted(set(two_dof_settings) - fields)} unknown; allowed: {', '.join(sorted(fields))}")
     try:

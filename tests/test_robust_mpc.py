@@ -437,6 +437,57 @@ def test_corner_study_two_dof_law_feeds_the_step_forward_at_its_gain_and_integra
     assert first.overshoot_process < 20.0
 
 
+def test_corner_study_peak_past_the_farthest_set_point_is_the_excursion_beyond_the_largest_step():
+    from types import SimpleNamespace
+
+    from fswmpc.trace import Trace
+
+    study = _study()
+    t = np.arange(0.0, 8.0, 0.05)
+    ref = np.select([t < 2, t < 4, t < 6], [4000.0, 4500.0, 4000.0], 3500.0)
+    true = ref.copy()
+    true[(t >= 2) & (t < 4)] = 4495.0  # short of 4500
+    true[t >= 6] = 3502.0  # 498 N from the start: the largest excursion, 2 N short of the 500 N step
+    true[t < 1] = 3000.0  # before the scored window: not counted
+    cols = {"t_s": t, "F_ref_N": ref, "F_true_N": true}
+    tr = Trace(cols, SimpleNamespace(settle_s=1.0), recipe=None)
+    assert study._peak_past_farthest(tr, "F") == pytest.approx(-2.0)
+    true[t >= 6] = 3460.0
+    assert study._peak_past_farthest(Trace(cols, SimpleNamespace(settle_s=1.0), None), "F") == pytest.approx(40.0)
+
+
+def test_corner_study_oracle_takes_each_plants_own_gain_delay_and_period():
+    study = _study()
+    model = paper_recipe().model
+    plant = model.replace(K_F=0.6 * model.K_F, Td_F=1.25 * model.Td_F, fn_hz=0.7 * model.fn_hz)
+    st = study.TwoDof(oracle=True, Kc_F_scale=0.8).for_plant(model, plant)
+    assert (st.gain, st.Td_F_scale, st.ramp_s, st.Kc_F_scale) == pytest.approx((0.6, 1.25, 1 / plant.fn_hz, 0.8))
+    assert study.TwoDof(gain=1.2).for_plant(model, plant) == study.TwoDof(gain=1.2)
+
+
+def test_on_a_soft_plant_a_force_that_arrives_makes_the_larger_open_temperature():
+    """fig22's open temperature rides on the force: on K_F -40 % the paper's law is still short of
+    its farthest set-point when the step ends, so the oracle law, whose force arrives without
+    overshoot, has the larger worst temperature error, though it tracks the force better."""
+    study = _study()
+    from fswmpc.recipe import default_recipe_path, recipe_from_dict
+    from fswmpc.schema import load_toml
+
+    base = load_toml(default_recipe_path())
+    soft = {"K_F": 0.6 * paper_recipe().model.K_F}
+    r = recipe_from_dict({**base, "plant": soft}, "soft plant")
+    sc = SCENARIOS["fig22"].with_duration(20.0)  # the first step, to 4500 N, held 15 s
+    oracle = study.TwoDof(oracle=True).for_plant(r.model, r.plant)
+    runs = {
+        "integral": simulate(r, sc, make_controller("integral", r)),
+        "oracle": simulate(r, sc, study.TwoDofIntegral(r, oracle)),
+    }
+    past = {k: study._peak_past_farthest(run.trace, "F") for k, run in runs.items()}
+    assert past["integral"] < -2.0 and -1.0 < past["oracle"] < 5.0  # short by more than 2 N; within 1 N
+    assert runs["oracle"].metrics.iae_F < 0.8 * runs["integral"].metrics.iae_F
+    assert runs["oracle"].metrics.max_abs_err_T_process > runs["integral"].metrics.max_abs_err_T_process
+
+
 def test_corner_study_judges_the_candidate_it_is_given(capsys):
     """``--candidate integral_2dof`` judges the study's law against the paper's, and a faster
     feedforward (gain 1, 1 s ramp) arrives sooner than the paper's law on the first step."""
@@ -462,6 +513,7 @@ def test_corner_study_judges_the_candidate_it_is_given(capsys):
         (["--candidate", "integral_2dof"], ["--candidate", "'integral_2dof'", "--controllers"]),
         (["--two-dof", "gain=0"], ["--two-dof", "gain = 0.0", "> 0"]),
         (["--two-dof", "ramp_s=fast"], ["--two-dof", "ramp_s = 'fast'", ">= 0"]),
+        (["--two-dof", "oracle=2"], ["--two-dof", "oracle = 2.0", "0 or 1"]),
         (["--spreads", "Kp_T=1.5"], ["--spreads", "'Kp_T': 1.5", "(0, 1)"]),
         (["--spreads", "tau_T=0.2"], ["--spreads", "'tau_T'", "Kp_T, K_F, fn_hz, Td_T, Td_F"]),
     ],
