@@ -60,7 +60,7 @@ class Metrics:
     magnitude_ratio_T: float | None = None
     phase_lag_F_deg: float | None = None
     magnitude_ratio_F: float | None = None
-    time_constant_F_s: float | None = None
+    time_constant_F_s: float | None = None  # mean of the force steps' StepResponse.time_constant_s (s)
     #: the largest excursion of the force past a new set-point within 10 s of its step (N; a force
     #: loop with set-point steps, see :func:`step_responses`): the measured force's (it carries
     #: the sensor's noise) and the process force's (NaN on a real cell)
@@ -85,19 +85,6 @@ def _step_segments(ref: np.ndarray, min_step: float) -> list[tuple[int, int]]:
     return [(int(j), int(end)) for j, end in zip(jumps, ends, strict=True)]
 
 
-def step_time_constants(t: np.ndarray, y: np.ndarray, ref: np.ndarray, min_step: float) -> list[float]:
-    """Time to 63.2 % of each reference step of at least ``min_step`` (first-order equivalent)."""
-    out = []
-    for j, end in _step_segments(ref, min_step):
-        y0, y1 = ref[j - 1], ref[j]
-        target = y0 + 0.632 * (y1 - y0)
-        seg = y[j:end]
-        crossed = np.flatnonzero((seg - target) * np.sign(y1 - y0) >= 0)
-        if len(crossed):
-            out.append(float(t[j + crossed[0]] - t[j]))
-    return out
-
-
 #: The late error of a step is the mean |error| over this long, ending ``after_s`` after the step (s).
 LATE_WINDOW_S = 1.0
 
@@ -117,6 +104,9 @@ class StepResponse:
     overshoot_process: float
     err_after: float  # mean |set-point - output| over LATE_WINDOW_S ending ``after_s`` after (NaN: shorter step)
     err_after_process: float
+    #: time from the step until the measured output first reaches 63.2 % of it (the first-order
+    #: equivalent's time constant; NaN: not before the next step)
+    time_constant_s: float = math.nan
 
 
 def step_responses(tr, output: str = "F", min_step: float | None = None, after_s: float = 10.0) -> list[StepResponse]:
@@ -152,7 +142,10 @@ def step_responses(tr, output: str = "F", min_step: float | None = None, after_s
             figs[f"overshoot{sfx}"] = float(max(0.0, past[known].max())) if known.any() else math.nan
             figs[f"err_after{sfx}"] = float(np.mean(late)) if late.size else math.nan
         err = np.abs(ref[j:end] - meas[j:end])
-        out.append(StepResponse(t_s=float(t[j]), size=size, iae=float(np.nansum(err) * Ts), **figs))
+        crossed = np.flatnonzero((meas[j:end] - (ref[j - 1] + 0.632 * size)) * np.sign(size) >= 0)
+        tau = float(t[j + crossed[0]] - t[j]) if len(crossed) else math.nan
+        iae = float(np.nansum(err) * Ts)
+        out.append(StepResponse(t_s=float(t[j]), size=size, iae=iae, time_constant_s=tau, **figs))
     return out
 
 
@@ -251,11 +244,10 @@ def compute_metrics(run) -> Metrics:
                 t[ok_F], tr["F_ref_N"][ok_F], tr["F_N"][ok_F], sc.sine_hz
             )
     if sc.force_loop and sc.F_ref.sine is None:
-        ok = np.isfinite(tr["F_N"])
-        taus = step_time_constants(t[ok], tr["F_N"][ok], tr["F_ref_N"][ok], min_step=MIN_STEP["F"])
+        steps = step_responses(tr, "F")
+        taus = [s.time_constant_s for s in steps if math.isfinite(s.time_constant_s)]
         if taus:
             kw["time_constant_F_s"] = float(np.mean(taus))
-        steps = step_responses(tr, "F")
         if steps:
             kw["overshoot_F"] = max(s.overshoot for s in steps)
             kw["overshoot_F_process"] = max(s.overshoot_process for s in steps)

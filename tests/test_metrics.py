@@ -128,6 +128,12 @@ def test_step_responses_give_each_steps_iae_overshoot_and_late_error(run):
     assert first.err_after_process == pytest.approx(7.0) and first.err_after == pytest.approx(5.0)
     assert second.t_s == pytest.approx(21.0) and second.overshoot_process == 0.0 and second.err_after_process == 0.0
     assert second.overshoot == pytest.approx(2.0)
+    # 63.2 % of the step: the first through the 1 s delay, the second at once (its preview ramp,
+    # up to 600 N, stays below 816 N)
+    assert first.time_constant_s == pytest.approx(1.0) and second.time_constant_s == pytest.approx(0.0)
+    dropout = {**tr, "F_N": np.where(np.abs(tr["t_s"] - 2.0) < Ts / 2, np.nan, tr["F_N"])}
+    (late, _) = step_responses(Trace(dropout, tr.scenario, tr.recipe), "F", min_step=100.0)
+    assert late.time_constant_s == pytest.approx(1.0 + Ts)  # a lost sample: the next one counts
     # the steps smaller than min_step are not steps
     assert step_responses(tr, "F", min_step=600.0) == []
 
