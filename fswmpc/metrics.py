@@ -85,6 +85,9 @@ def _step_segments(ref: np.ndarray, min_step: float) -> list[tuple[int, int]]:
     return [(int(j), int(end)) for j, end in zip(jumps, ends, strict=True)]
 
 
+#: Each closed output's trace columns: (set-point, measured, the process's own).
+OUTPUT_COLUMNS = {"T": ("T_ref_degC", "T_degC", "T_true_degC"), "F": ("F_ref_N", "F_N", "F_true_N")}
+
 #: The late error of a step is the mean |error| over this long, ending ``after_s`` after the step (s).
 LATE_WINDOW_S = 1.0
 
@@ -120,10 +123,9 @@ def step_responses(tr, output: str = "F", min_step: float | None = None, after_s
     noise level the measured overshoot is mostly the noise's peak; the process's says what the
     loop did.
     """
-    cols = {"T": ("T_ref_degC", "T_degC", "T_true_degC"), "F": ("F_ref_N", "F_N", "F_true_N")}
-    if output not in cols:
+    if output not in OUTPUT_COLUMNS:
         raise ValueError(f"step_responses: output {output!r} unknown; use 'T' or 'F'")
-    ref_c, meas_c, true_c = cols[output]
+    ref_c, meas_c, true_c = OUTPUT_COLUMNS[output]
     min_step = MIN_STEP[output] if min_step is None else min_step
     t, ref, meas, true = tr["t_s"], tr[ref_c], tr[meas_c], tr.column(true_c)
     Ts = tr.recipe.control_period_s

@@ -55,7 +55,7 @@ from two_dof_law import TwoDof, TwoDofIntegral  # noqa: E402
 
 from fswmpc.controllers import make_controller  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
-from fswmpc.metrics import MIN_STEP, step_responses  # noqa: E402
+from fswmpc.metrics import MIN_STEP, OUTPUT_COLUMNS, step_responses  # noqa: E402
 from fswmpc.recipe import default_recipe_path, recipe_from_dict  # noqa: E402
 from fswmpc.robustness.linear import linear_verdict, noise_gains  # noqa: E402
 from fswmpc.scenarios import SCENARIOS  # noqa: E402
@@ -133,7 +133,7 @@ def _peak_past_farthest(trace, output: str) -> float:
     largest (negative: short of it). An open output that rides on this one (fig22's temperature on
     the force) is as large as this excursion: a law that comes closer to the farthest set-point
     than the bar does has the larger open output, however it gets there."""
-    ref_c, true_c = {"T": ("T_ref_degC", "T_true_degC"), "F": ("F_ref_N", "F_true_N")}[output]
+    ref_c, _, true_c = OUTPUT_COLUMNS[output]
     scored = trace["t_s"] >= trace.scenario.settle_s
     ref, true = trace[ref_c][scored], trace.column(true_c)[scored]
     return float(np.nanmax(np.abs(true - ref[0])) - np.max(np.abs(ref - ref[0])))
