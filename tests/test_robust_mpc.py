@@ -470,12 +470,7 @@ def test_on_a_soft_plant_a_force_that_arrives_makes_the_larger_open_temperature(
     its farthest set-point when the step ends, so the oracle law, whose force arrives without
     overshoot, has the larger worst temperature error, though it tracks the force better."""
     study = _study()
-    from fswmpc.recipe import default_recipe_path, recipe_from_dict
-    from fswmpc.schema import load_toml
-
-    base = load_toml(default_recipe_path())
-    soft = {"K_F": 0.6 * paper_recipe().model.K_F}
-    r = recipe_from_dict({**base, "plant": soft}, "soft plant")
+    r = recipe_with(plant={"K_F": 0.6 * paper_recipe().model.K_F})
     sc = SCENARIOS["fig22"].with_duration(20.0)  # the first step, to 4500 N, held 15 s
     oracle = study.TwoDof(oracle=True).for_plant(r.model, r.plant)
     runs = {
