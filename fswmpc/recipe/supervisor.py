@@ -100,3 +100,103 @@ class SupervisorParams:
     exit_margin_s: float = spec(
         2.0, unit="s", doc="added to each exit step's expected time before it is reported failed", gt=0, le=30.0
     )
+    # analytical redundancy: the model of the applied commands checks the sensors and the robot
+    residual_window_s: float = spec(
+        2.0,
+        unit="s",
+        doc="window over which a residual's change is tested (rules P08-P10); longer than the delays",
+        ge=0.5,
+        le=10.0,
+    )
+    residual_gain_tol: float = spec(
+        0.5,
+        doc="relative gain mismatch a healthy plant may have (at least the [uncertainty] half-width)",
+        ge=0.05,
+        le=0.9,
+    )
+    residual_delay_tol: float = spec(
+        0.25,
+        doc="relative delay mismatch a healthy plant may have (at least the [uncertainty] half-width)",
+        ge=0.0,
+        le=0.9,
+    )
+    residual_T_degC: float = spec(
+        40.0,
+        unit="degC",
+        doc="noise and disturbance allowance of the temperature residual's change in one window"
+        " (fig29's backing plate moves it up to 33 degC in 2 s)",
+        gt=0,
+        le=200.0,
+    )
+    residual_F_N: float = spec(
+        300.0,
+        unit="N",
+        doc="noise and disturbance allowance of the force residual's change in one window",
+        gt=0,
+        le=5000.0,
+    )
+    flat_T_degC: float = spec(
+        6.0,
+        unit="degC",
+        doc="allowance of the stuck test: a probe reading that moves this much less than the least a healthy"
+        " plant moves with the applied commands is stuck",
+        gt=0,
+        le=100.0,
+    )
+    flat_F_N: float = spec(
+        200.0,
+        unit="N",
+        doc="allowance of the stuck test of the force",
+        gt=0,
+        le=5000.0,
+    )
+    residual_hold_s: float = spec(
+        0.25, unit="s", doc="a residual or cross-check violation must last this long to abort", gt=0, le=2.0
+    )
+    shoulder_follow_degC: float = spec(
+        6.0,
+        unit="degC",
+        doc="largest change of the probe-minus-shoulder temperature within one residual window",
+        gt=0,
+        le=100.0,
+    )
+
+
+def check_supervisor_ranges(sup: SupervisorParams, limits: Limits, cell: CellParams, source: str) -> None:
+    """The [supervisor] values whose range depends on other sections: each rule can still trip,
+    and every exit step ends in bounded time (see :data:`MAX_RETRACT_S`)."""
+    periods = sup.unusable_window_s * cell.control_rate_hz
+    _require(
+        sup.unusable_max < periods,
+        source,
+        "[supervisor] unusable_max",
+        f"{sup.unusable_max} periods are not fewer than the {periods:g} periods of unusable_window_s "
+        f"({sup.unusable_window_s:g} s at [cell] control_rate_hz = {cell.control_rate_hz:g}): the count could "
+        f"never exceed it; allowed: 1 <= unusable_max < {periods:g}",
+    )
+    ticks = 2.0 / cell.robot_rate_hz + cell.link_latency_s
+    _require(
+        sup.exit_margin_s >= ticks,
+        source,
+        "[supervisor] exit_margin_s",
+        f"{sup.exit_margin_s:g} s is shorter than 2 robot update ticks plus the link latency ({ticks:g} s at [cell] "
+        f"robot_rate_hz = {cell.robot_rate_hz:g}): a robot on time would be reported failed; "
+        f"allowed: {ticks:g} <= exit_margin_s <= {MAX_EXIT_MARGIN_S:g} s",
+    )
+    travel = limits.z_max_mm - sup.z_clear_mm
+    _require(
+        travel / sup.retract_rate_mm_s <= MAX_RETRACT_S,
+        source,
+        "[supervisor] retract_rate_mm_s",
+        f"{sup.retract_rate_mm_s:g} mm/s takes {travel / sup.retract_rate_mm_s:.3g} s to retract from [limits] "
+        f"z_max_mm ({limits.z_max_mm:g} mm) to z_clear_mm ({sup.z_clear_mm:g} mm), longer than "
+        f"{MAX_RETRACT_S:g} s; allowed: {travel / MAX_RETRACT_S:.3g} <= retract_rate_mm_s <= 50 mm/s",
+    )
+    _require(
+        limits.rpm_max / sup.spindle_stop_rate_rpm_s <= MAX_SPINDLE_STOP_S,
+        source,
+        "[supervisor] spindle_stop_rate_rpm_s",
+        f"{sup.spindle_stop_rate_rpm_s:g} rpm/s takes {limits.rpm_max / sup.spindle_stop_rate_rpm_s:.3g} s to stop "
+        f"the spindle from [limits] rpm_max ({limits.rpm_max:g} rpm), longer than {MAX_SPINDLE_STOP_S:g} s; "
+        f"allowed: {limits.rpm_max / MAX_SPINDLE_STOP_S:.4g} <= spindle_stop_rate_rpm_s <= 20000 rpm/s",
+    )

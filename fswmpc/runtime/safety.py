@@ -110,6 +110,15 @@ RULES: tuple[Rule, ...] = (
         "test_following_error_aborts",
     ),
     Rule(
+        "R06",
+        "the robot acknowledges commands but applies none: its reported applied command is none the host sent"
+        " within the command path's lag (link both ways, a robot tick, two control periods, 0.25 s), while"
+        " within R05's tolerances (a larger difference is R05's)",
+        "abort",
+        "after residual_hold_s (0.25 s) of it, counted only while the robot acknowledges",
+        "test_redundancy.py::test_a_robot_that_acknowledges_but_stops_applying_aborts",
+    ),
+    Rule(
         "D01",
         "spindle drive tripped or not ready",
         "abort",
@@ -174,7 +183,8 @@ RULES: tuple[Rule, ...] = (
     ),
     Rule(
         "P06",
-        "sensor unusable: open, frozen, stale or non-finite thermocouple; stale, frozen or saturated force",
+        "sensor unusable: open, frozen, stale or non-finite thermocouple; stale, frozen or saturated force;"
+        " any one channel (probe, shoulder, force) whose average stays bit-identical for frozen_s",
         "hold",
         "hold at once; abort after hold_timeout_s (0.5 s) unusable in a row",
         "test_lasting_sensor_fault_holds_then_aborts",
@@ -185,6 +195,33 @@ RULES: tuple[Rule, ...] = (
         "abort",
         "at the period that exceeds the count (one good period does not reset it)",
         "test_flapping_force_signal_aborts",
+    ),
+    Rule(
+        "P08",
+        "the probe temperature does not follow the model of the applied commands (analytical redundancy,"
+        " fswmpc/runtime/redundancy.py): it moves less than the least a healthy plant of the recipe's"
+        " [uncertainty] moves with them, by more than flat_T_degC (stuck, even with noise on it), or its residual"
+        " moves more than such a plant's and residual_T_degC allow (drifting) within residual_window_s",
+        "abort",
+        "after residual_hold_s (0.25 s) of it; the exit sequence ramps the spindle down at rpm_rate before retracting",
+        "test_redundancy.py::test_a_thermocouple_stuck_with_noise_aborts_before_the_true_temperature_passes_T_max",
+    ),
+    Rule(
+        "P09",
+        "probe and shoulder thermocouples disagree: their difference moved more than shoulder_follow_degC within"
+        " residual_window_s (they sit in one tool and move together)",
+        "abort",
+        "after residual_hold_s (0.25 s) of it; the exit sequence ramps the spindle down at rpm_rate before retracting",
+        "test_redundancy.py::test_a_probe_stuck_with_noise_disagrees_with_the_shoulder",
+    ),
+    Rule(
+        "P10",
+        "the axial force does not follow the model of the applied z*: it moves less than a healthy plant by more"
+        " than flat_F_N (stuck), or its residual moves more than such a plant's and residual_F_N allow (drifting)"
+        " within residual_window_s",
+        "abort",
+        "after residual_hold_s (0.25 s) of it",
+        "test_redundancy.py::test_a_drifting_force_sensor_aborts_before_the_true_temperature_passes_T_max",
     ),
     Rule(
         "C01",
@@ -238,3 +275,32 @@ def supervisor_keys_markdown() -> str:
         m = f.metadata
         lines.append(f"| `{f.name}` | {f.default:g} | {m.get('unit', '')} | {m.get('doc', '')} |")
     return "\n".join(lines)
+
+
+def regenerate_doc(path) -> bool:
+    """Rewrite the two generated tables of ``docs/safety.md`` in place; True if the file changed.
+
+    Each table is found by its header row and replaced up to the first line that is not a table row,
+    so the prose around them stays as written: ``python -m fswmpc.runtime.safety docs/safety.md``.
+    """
+    from pathlib import Path
+
+    p = Path(path)
+    lines = p.read_text().split("\n")
+    for table in (markdown_table(), supervisor_keys_markdown()):
+        header = table.split("\n", 1)[0]
+        start = lines.index(header)
+        end = start
+        while end < len(lines) and lines[end].startswith("|"):
+            end += 1
+        lines[start:end] = table.split("\n")
+    text = "\n".join(lines)
+    changed = text != p.read_text()
+    p.write_text(text)
+    return changed
+
+
+if __name__ == "__main__":
+    import sys
+
+    print("changed" if regenerate_doc(sys.argv[1] if len(sys.argv) > 1 else "docs/safety.md") else "unchanged")

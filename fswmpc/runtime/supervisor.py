@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 from fswmpc.measurement import CellStatus, Measurement
 from fswmpc.recipe import Recipe
+from fswmpc.runtime.redundancy import AnalyticalRedundancy
 from fswmpc.runtime.safety import reason
 
 STATES = ("disarmed", "armed", "welding", "holding", "degraded", "exiting", "faulted")
@@ -68,6 +69,7 @@ class Supervisor:
         self.state = "disarmed"
         self.fault = ""  # why it is faulted (latched)
         self.events: list[tuple[float, str, str]] = []  # (t, state, reason) at every state change
+        self.redundancy = AnalyticalRedundancy(recipe)  # rules P08-P10, R06
         self._clear_timers()
 
     # ------------------------------------------------------------------ life cycle
@@ -77,8 +79,8 @@ class Supervisor:
         self._ack_bad_since: float | None = None
         self._follow_since: float | None = None
         self._drive_follow_since: float | None = None
-        self._last_values: tuple[float, float, float] | None = None
-        self._same_since: float | None = None
+        self._last_values: dict[str, float] = {}  # per channel: the last value and since when
+        self._same_since: dict[str, float] = {}
         self._accepted: tuple[float, float] | None = None  # last accepted (T, F)
         self._rpm_cap: float | None = None
 
@@ -126,6 +128,9 @@ class Supervisor:
             return v
         self._clear_timers()
         self._accepted = (meas.T_probe_degC, meas.F_N)
+        self.redundancy.start(
+            t, status.rpm_applied, status.z_applied_mm, meas.T_probe_degC, meas.T_shoulder_degC, meas.F_N
+        )
         self._set(t, "armed", "every start-up check passed")
         return Verdict("continue")
 
@@ -207,6 +212,24 @@ class Supervisor:
         aborts = self._following(t, st, rpm_sent, z_sent)
         if aborts:
             return Verdict("abort", aborts)
+        # --- analytical redundancy: do the sensors and the robot follow the model of what was applied?
+        sensor = self._sensor_problems(t, meas)
+        acked = st.acks_ok > 0 and not st.ack_problems
+        lies = self.redundancy.update(
+            t,
+            st.rpm_applied,
+            st.z_applied_mm,
+            meas.T_probe_degC,
+            meas.T_shoulder_degC,
+            meas.F_N,
+            not sensor,
+            rpm_sent,
+            z_sent,
+            acked,
+        )
+        if lies:  # a thermocouple in doubt: the process may be hotter than it reads, so ramp down first
+            hot = any(code in ("P08", "P09") for code, _ in lies)
+            return Verdict("abort", tuple(reason(code, text) for code, text in lies), ramp_down=hot)
         # --- holds: acknowledgements and sensors
         holds: list[str] = []
         if st.ack_problems:
@@ -224,7 +247,6 @@ class Supervisor:
             return Verdict(
                 "abort", (reason("R04", f"no command acknowledged for {t - self._ack_bad_since:.2f} s"), *holds)
             )
-        sensor = self._sensor_problems(t, meas)
         if sensor:
             holds.extend(sensor)
             if self._unusable_since is None:
@@ -307,8 +329,9 @@ class Supervisor:
             problems.append("thermocouple unusable (open, frozen or stale)")
         if not meas.force_ok:
             problems.append("force sensor unusable (stale, saturated or frozen)")
-        if self._frozen(t, values):
-            problems.append(f"sensor values unchanged for {p.frozen_s:g} s")
+        frozen = self._frozen(t, {"probe": values[0], "shoulder": values[1], "force": values[2]})
+        if frozen:
+            problems.append(f"{' and '.join(frozen)} reading unchanged for {p.frozen_s:g} s (frozen)")
         out = [reason("P06", x) for x in problems]
         if self._accepted is not None and not problems:
             T0, F0 = self._accepted
@@ -321,10 +344,14 @@ class Supervisor:
                 )
         return out
 
-    def _frozen(self, t: float, values: tuple[float, float, float]) -> bool:
-        """Real sensors always carry noise; bit-identical averages mean a frozen source."""
-        if values != self._last_values:
-            self._last_values = values
-            self._same_since = t
-            return False
-        return self._same_since is not None and t - self._same_since >= self.params.frozen_s
+    def _frozen(self, t: float, values: dict[str, float]) -> list[str]:
+        """The channels whose average has been bit-identical for ``frozen_s``: real sensors always carry
+        noise, so one channel repeating itself is a frozen source even while the others move."""
+        out = []
+        for name, v in values.items():
+            if self._last_values.get(name) != v:
+                self._last_values[name] = v
+                self._same_since[name] = t
+            elif t - self._same_since[name] >= self.params.frozen_s:
+                out.append(name)
+        return out
