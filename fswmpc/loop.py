@@ -10,6 +10,7 @@ if a controller is wrong; each time the guard had to act is recorded.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -246,11 +247,19 @@ class SimResult:
     wall_s: float = 0.0
     observed: tuple[tuple[float, str, str], ...] = ()  # what the supervisor would have done on a cell
 
+    @functools.cached_property
+    def verdict(self):
+        """What this run would have done to a weld (:func:`fswmpc.verdict.weld_verdict`)."""
+        from fswmpc.verdict import weld_verdict
+
+        return weld_verdict(self.trace, self.observed)
+
     def to_json(self) -> dict:
         return {
             "scenario": self.scenario.name,
             "controller": self.controller,
             "metrics": self.metrics.as_dict(),
+            "verdict": self.verdict.as_dict(),
             "supervisor_observed": [{"t_s": t, "action": a, "reason": why} for t, a, why in self.observed],
         }
 

@@ -3,9 +3,10 @@
 Each controller runs the scenario in its own simulated cell built from the
 same recipe and seed, so the plant, the sensor noise and the disturbances are
 identical; only the controller differs. Output: one table (controller x
-metric) per scenario, or JSON (a list of the ``simulate`` objects, each with
-the solver time percentiles ``solve_ms_p50`` / ``solve_ms_p99``, null for a
-controller that solves nothing), and optionally one overlay figure per scenario.
+metric) per scenario with each run's weld verdict (:mod:`fswmpc.verdict`), or
+JSON (a list of the ``simulate`` objects, each with its ``verdict`` and the solver
+time percentiles ``solve_ms_p50`` / ``solve_ms_p99``, null for a controller that
+solves nothing), and optionally one overlay figure per scenario.
 """
 
 from __future__ import annotations
@@ -166,10 +167,20 @@ def format_table(results) -> str:
                 line.append(fmt.format(int(x)) if fmt == "{:d}" else fmt.format(x))
         cells.append(line)
     colw = [max(len(cells[i][j]) for i in range(len(cells))) for j in range(len(cols))]
+    cells[0].insert(0, "verdict")
+    for line, r in zip(cells[1:], results, strict=True):
+        line.insert(0, r.verdict.label)
+    colw = [max(len(c[0]) for c in cells), *colw]
     names = ["controller"] + [r.controller for r in results]
     out = []
     for name, line in zip(names, cells, strict=True):
-        out.append(f"{name:<{width}} " + " ".join(f"{c:>{w}}" for c, w in zip(line, colw, strict=True)))
+        out.append(
+            f"{name:<{width}} {line[0]:<{colw[0]}} "
+            + " ".join(f"{c:>{w}}" for c, w in zip(line[1:], colw[1:], strict=True))
+        )
+    bad = [r for r in results if not r.verdict.ok]
+    for r in bad:
+        out.extend(f"  {r.controller}: {p}" for p in r.verdict.problems)
     return "\n".join(out)
 
 
