@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     summaries = summarize(res)
     print(format_summary(summaries))
     for s in summaries:
-        unstable = s.runs - round(s.stable * s.runs)
+        unstable = s.runs - round(s.linear_stable * s.runs)
         violating = s.runs - round(s.violation_free * s.runs)
         print(
             f"  {s.controller}: unstable runs {unstable}, runs with a limit violation {violating}, "

@@ -150,14 +150,15 @@ def format_summary(summaries) -> str:
     from fswmpc.robustness.summary import ranking
 
     head = (
-        f"{'controller':<10} {'stable':>7} {'inside':>7} {'no viol':>7}  {'peak |eT| med/p90/worst degC':>29}  "
-        f"{'peak |eF| med/p90/worst N':>25}  {'least zeta':>10}"
+        f"{'controller':<10} {'ok':>7} {'runaway':>7} {'abort':>7} {'lin.stab':>8} {'inside':>7} {'no viol':>7}  "
+        f"{'peak |eT| med/p90/worst degC':>29}  {'peak |eF| med/p90/worst N':>25}  {'least zeta':>10}"
     )
     lines = [head]
     for s in ranking(summaries):
         T, F = s.stats["peak_T_degC"], s.stats["peak_F_N"]
         lines.append(
-            f"{s.controller:<10} {100 * s.stable:6.1f}% {100 * s.inside:6.1f}% {100 * s.violation_free:6.1f}%  "
+            f"{s.controller:<10} {100 * s.ok:6.1f}% {100 * s.runaway:6.1f}% {100 * s.would_abort:6.1f}% "
+            f"{100 * s.linear_stable:7.1f}% {100 * s.inside:6.1f}% {100 * s.violation_free:6.1f}%  "
             f"{T['median']:12.1f} {T['p90']:7.1f} {T['worst']:8.1f}  "
             f"{F['median']:9.0f} {F['p90']:6.0f} {F['worst']:8.0f}  {s.least_damping:10.3f}"
         )
@@ -187,9 +188,11 @@ def report_sweep(result, summaries, args) -> None:
         f"{len(spec.scenarios)} scenarios, {result.wall_s:.1f} s on {result.workers}{state}"
     )
     print(format_summary(summaries))
+    print("  ok: the weld verdict is clean (fswmpc.verdict); lin.stab: the linear closed loop only")
     for s in summaries:
         worst = ", ".join(f"draw {d} on {sc} ({e:.2f} windows)" for d, sc, e in s.worst_draws)
         print(f"  worst for {s.controller}: {worst}")
+        print(f"  verdicts of {s.controller}: {s.verdict_counts()}")
     if args.out:
         print(
             f"written: {Path(args.out) / 'sweep.json'} and {len(paths)} worst-draw recipes "

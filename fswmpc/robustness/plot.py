@@ -68,7 +68,8 @@ def plot_sweep(result: SweepResult, summaries: list[ControllerSummary], path: st
         for j, s in enumerate(summaries)
     ]
     labels = [
-        f"{s.controller}: stable {100 * s.stable:.0f} %, inside windows {100 * s.inside:.0f} %, "
+        f"{s.controller}: weld verdict ok {100 * s.ok:.0f} %, linear stable {100 * s.linear_stable:.0f} %, "
+        f"inside windows {100 * s.inside:.0f} %, "
         f"no violation {100 * s.violation_free:.0f} %"
         for s in summaries
     ]

@@ -1,21 +1,26 @@
 """What a robustness sweep says about each controller, its score, and its worst draws as recipes.
 
-Per controller, over all its runs (draws x scenarios): the fraction of runs that are
-stable (linear closed loop), inside the quality windows (``[weld]`` windows, no
-excursion), and free of limit violations; the median, p90 and worst of each metric;
-the worst draws.
+Per controller, over all its runs (draws x scenarios): the fractions of runs whose weld
+verdict is clean (``fraction_ok``, :mod:`fswmpc.verdict`), that ran away, that the live
+supervisor would have aborted; that are linearly stable (``linear_stable``: the linear
+closed loop only), inside the quality windows (``[weld]`` windows, no excursion), and free
+of limit violations; the median, p90 and worst of each metric; the worst draws; the draws
+with a bad verdict.
 
 **The score** ranks controllers (:func:`score_key`; smaller is better), in this order:
 
-1. the fraction of runs inside the quality windows (more is better);
-2. the worst case: the largest error of any run where the windows apply, as a fraction of its
+1. the fraction of runs with a clean weld verdict (more is better): a controller that would
+   have run away or been stopped on one draw is behind every one that never was;
+2. the fraction of runs inside the quality windows (more is better);
+3. the worst case: the largest error of any run where the windows apply, as a fraction of its
    window, ``max(peak|e_T| / T_window, peak|e_F| / F_window)`` (an unstable or stopped run is worst;
    see :func:`fswmpc.metrics.window_figures`: a set-point step's own transient does not count);
-3. the median IAE, each loop as a fraction of its window (``iae_T / T_window + iae_F / F_window``);
-4. the median actuator effort (:func:`fswmpc.metrics.actuator_effort`).
+4. the median IAE, each loop as a fraction of its window (``iae_T / T_window + iae_F / F_window``);
+5. the median actuator effort (:func:`fswmpc.metrics.actuator_effort`).
 
-A draw's badness for one controller is its worst run's normalised error, with an
-unstable or stopped run first: the worst draws are the ones a user replays.
+A draw's badness for one controller is its worst run's normalised error, with a bad weld
+verdict first, then a linearly unstable or stopped run: the worst draws are the ones a
+user replays.
 """
 
 from __future__ import annotations
@@ -41,15 +46,60 @@ def normalised_error(run: RunRecord, T_window: float, F_window: float) -> float:
     return max(run.peak_T_degC / T_window, run.peak_F_N / F_window)
 
 
-def _badness(run: RunRecord, T_window: float, F_window: float) -> tuple[int, float]:
-    return (0 if run.stable and not run.error else 1, normalised_error(run, T_window, F_window))
+def _badness(run: RunRecord, T_window: float, F_window: float) -> tuple[int, int, float]:
+    return (
+        0 if run.ok else 1,
+        0 if run.linear_stable and not run.error else 1,
+        normalised_error(run, T_window, F_window),
+    )
+
+
+@dataclass(frozen=True)
+class BadRun:
+    """A run whose weld verdict is not clean: the draw to replay and why."""
+
+    draw: int
+    scenario: str
+    label: str  # runaway | abort P03 | ... (fswmpc.verdict.WeldVerdict.label's words)
+    problems: tuple[str, ...]
+    kinds: tuple[str, ...] = ()  # fswmpc.verdict.WeldVerdict.kinds
+
+    def allowed(self, allow: tuple[str, ...]) -> bool:
+        """Every problem of the run is one ``allow`` accepts (:func:`fswmpc.verdict.allowed`)."""
+        from fswmpc.verdict import allowed
+
+        return bool(self.kinds) and all(allowed(k, allow) for k in self.kinds)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "draw": self.draw,
+            "scenario": self.scenario,
+            "verdict": self.label,
+            "problems": list(self.problems),
+            "kinds": list(self.kinds),
+        }
+
+
+def verdict_label(verdict: dict[str, Any]) -> str:
+    """A kept verdict's short word (as :attr:`fswmpc.verdict.WeldVerdict.label`)."""
+    if verdict.get("ok"):
+        return "ok"
+    if verdict.get("runaway"):
+        return "runaway"
+    if verdict.get("abort_rule"):
+        return f"abort {verdict['abort_rule']}"
+    rules = verdict.get("rules") or []
+    return f"rule {rules[0]}" if rules else "bad"
 
 
 @dataclass(frozen=True)
 class ControllerSummary:
     controller: str
     runs: int
-    stable: float  # fraction of runs
+    ok: float  # fraction of runs with a clean weld verdict (fswmpc.verdict)
+    runaway: float  # fraction of runs that ran away
+    would_abort: float  # fraction of runs the live supervisor would have aborted
+    linear_stable: float  # fraction of runs whose linear closed loop is stable
     inside: float
     violation_free: float
     stats: dict[str, dict[str, float]]  # metric -> {median, p90, worst}
@@ -59,20 +109,46 @@ class ControllerSummary:
     effort_median: float  # score item 4
     least_damping: float  # over all draws
     worst_draws: tuple[tuple[int, str, float], ...]  # (draw, scenario, normalised error)
+    bad_runs: tuple[BadRun, ...] = ()  # every run with a bad verdict, in draw order
 
-    def score_key(self) -> tuple[float, float, float, float]:
-        return (-self.inside, self.worst_case, self.iae_median, self.effort_median)
+    @property
+    def clean(self) -> bool:
+        """No run of any draw has a bad weld verdict."""
+        return self.runs > 0 and not self.bad_runs
+
+    def acceptable(self, allow: tuple[str, ...] = ()) -> bool:
+        """Clean, or every bad run's problems are ones ``allow`` accepts (``select --allow``)."""
+        return self.runs > 0 and all(b.allowed(allow) for b in self.bad_runs)
+
+    def score_key(self) -> tuple[float, float, float, float, float]:
+        return (-self.ok, -self.inside, self.worst_case, self.iae_median, self.effort_median)
+
+    def verdict_counts(self) -> str:
+        """The verdict counts in words: '60 of 60 runs ok' or '58 of 60 runs ok, 2 runaways (draws 4, 11)...'."""
+        n_ok = self.runs - len(self.bad_runs)
+        text = f"{n_ok} of {self.runs} runs ok"
+        kinds: dict[str, list[int]] = {}
+        for b in self.bad_runs:
+            kinds.setdefault(b.label, []).append(b.draw)
+        for label, draws in kinds.items():
+            d = sorted(set(draws))
+            text += f", {len(draws)} {label} (draw{'s' if len(d) > 1 else ''} {', '.join(map(str, d))})"
+        return text
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "controller": self.controller,
             "runs": self.runs,
-            "fraction_stable": self.stable,
+            "fraction_ok": self.ok,
+            "fraction_runaway": self.runaway,
+            "fraction_would_abort": self.would_abort,
+            "fraction_linear_stable": self.linear_stable,
             "fraction_inside_windows": self.inside,
             "fraction_violation_free": self.violation_free,
             "metrics": self.stats,
             "scenarios": self.per_scenario,
             "score": {
+                "fraction_ok": self.ok,
                 "fraction_inside_windows": self.inside,
                 "worst_normalised_error": _finite(self.worst_case),
                 "median_normalised_iae": _finite(self.iae_median),
@@ -80,6 +156,7 @@ class ControllerSummary:
             },
             "least_damping": self.least_damping,
             "worst_draws": [{"draw": d, "scenario": s, "normalised_error": _finite(e)} for d, s, e in self.worst_draws],
+            "bad_runs": [b.as_dict() for b in self.bad_runs],
         }
 
 
@@ -113,7 +190,10 @@ def summarize(result: SweepResult) -> list[ControllerSummary]:
             rs = [r for r in runs if r.scenario == sc]
             m = max(len(rs), 1)
             per_sc[sc] = {
-                "stable": sum(r.stable and not r.error for r in rs) / m,
+                "ok": sum(r.ok for r in rs) / m,
+                "runaway": sum(r.runaway for r in rs) / m,
+                "would_abort": sum(r.would_abort for r in rs) / m,
+                "linear_stable": sum(r.linear_stable and not r.error for r in rs) / m,
                 "inside": sum(r.inside for r in rs) / m,
                 "violation_free": sum(r.violation_free for r in rs) / m,
                 "worst_peak_T_degC": max((r.peak_T_degC for r in rs if not r.error), default=math.nan),
@@ -124,13 +204,16 @@ def summarize(result: SweepResult) -> list[ControllerSummary]:
             if r.draw not in by_draw or _badness(r, Tw, Fw) > _badness(by_draw[r.draw], Tw, Fw):
                 by_draw[r.draw] = r
         ranked = sorted(by_draw.values(), key=lambda r: _badness(r, Tw, Fw), reverse=True)
-        unstable = any(not r.stable or r.error for r in runs)
+        unstable = any(not r.linear_stable or r.error for r in runs)
         worst_case = math.inf if unstable else max((normalised_error(r, Tw, Fw) for r in runs), default=math.nan)
         out.append(
             ControllerSummary(
                 controller=name,
                 runs=len(runs),
-                stable=sum(r.stable and not r.error for r in runs) / n,
+                ok=sum(r.ok for r in runs) / n,
+                runaway=sum(r.runaway for r in runs) / n,
+                would_abort=sum(r.would_abort for r in runs) / n,
+                linear_stable=sum(r.linear_stable and not r.error for r in runs) / n,
                 inside=sum(r.inside for r in runs) / n,
                 violation_free=sum(r.violation_free for r in runs) / n,
                 stats=stats,
@@ -142,6 +225,17 @@ def summarize(result: SweepResult) -> list[ControllerSummary]:
                 effort_median=float(np.median([r.effort for r in ok])) if ok else math.inf,
                 least_damping=min((r.damping for r in runs), default=math.nan),
                 worst_draws=tuple((r.draw, r.scenario, normalised_error(r, Tw, Fw)) for r in ranked[:WORST_DRAWS]),
+                bad_runs=tuple(
+                    BadRun(
+                        r.draw,
+                        r.scenario,
+                        verdict_label(r.verdict),
+                        tuple(r.verdict.get("problems", ())),
+                        tuple(r.verdict.get("kinds", ())),
+                    )
+                    for r in runs
+                    if not r.ok
+                ),
             )
         )
     return out

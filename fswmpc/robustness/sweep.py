@@ -4,8 +4,11 @@ Each draw is one plant (:meth:`fswmpc.recipe.uncertainty.Uncertainty.draw_at`); 
 controllers keep the recipe's ``[model]``. For every draw, each chosen controller runs
 each chosen scenario in the simulated cell (the same loop, cell and metrics as
 ``fswmpc simulate``), with one sensor-noise seed per draw shared by all controllers,
-so they meet the same plant, noise and disturbances. Stability is the linear verdict of
-:mod:`fswmpc.robustness.linear` for the scenario's closed loops.
+so they meet the same plant, noise and disturbances. Every run carries its weld verdict
+(:mod:`fswmpc.verdict`: what the live supervisor would have done, a runaway, the peak
+process temperature...), the judgement of the nonlinear closed loop; ``linear_stable`` is
+only the linear closed loop's (:mod:`fswmpc.robustness.linear`), which a runaway into the
+softening never shows.
 
 A draw is one task. Its result depends only on the sweep's specification and the draw's
 index, so a sweep gives the same figures in one process, on every local core, or on a
@@ -81,7 +84,7 @@ class RunRecord:
     draw: int
     controller: str
     scenario: str
-    stable: bool
+    linear_stable: bool  # the linear closed loop of the scenario's loops (fswmpc.robustness.linear)
     radius: float  # spectral radius of the linear closed loop
     damping: float  # least damping ratio of the linear closed loop
     excursion_s: float  # time outside the quality windows (fswmpc.metrics.window_figures)
@@ -90,6 +93,22 @@ class RunRecord:
     effort: float  # actuator effort (fswmpc.metrics.actuator_effort)
     metrics: dict[str, float]
     error: str = ""  # the simulation stopped (with this reason); counted unstable
+    #: the weld verdict (fswmpc.verdict.WeldVerdict.as_dict without its events): what the run
+    #: would have done to a weld
+    verdict: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """The weld verdict is clean (and the run finished)."""
+        return self.error == "" and bool(self.verdict.get("ok", False))
+
+    @property
+    def runaway(self) -> bool:
+        return bool(self.verdict.get("runaway", False))
+
+    @property
+    def would_abort(self) -> bool:
+        return bool(self.verdict.get("would_abort", False))
 
     @property
     def inside(self) -> bool:
@@ -101,6 +120,11 @@ class RunRecord:
 
     def as_dict(self) -> dict[str, Any]:
         return {**dataclasses.asdict(self), "inside": self.inside, "violation_free": self.violation_free}
+
+
+def _run_verdict(v) -> dict[str, Any]:
+    """A run's verdict as kept in a sweep (its events are in its problems' words)."""
+    return {k: x for k, x in v.as_dict().items() if k != "events"}
 
 
 @dataclass(frozen=True)
@@ -130,6 +154,7 @@ def run_draw(spec: SweepSpec, index: int) -> DrawResult:
     from fswmpc.metrics import actuator_effort, window_figures
     from fswmpc.robustness.linear import linear_verdict
     from fswmpc.scenarios import get_scenario
+    from fswmpc.verdict import stopped_verdict
 
     base = spec.recipe()
     recipe = plant_recipe(base, spec, index)
@@ -145,9 +170,10 @@ def run_draw(spec: SweepSpec, index: int) -> DrawResult:
             try:
                 res = simulate(recipe, sc, name)
             except RuntimeError as exc:  # the run stopped (e.g. the plant left every bound)
-                inf = math.inf
+                inf, why = math.inf, str(exc)[:200]
+                verdict = _run_verdict(stopped_verdict(recipe, why))
                 runs.append(
-                    RunRecord(index, name, sc_name, False, v.radius, v.damping, inf, inf, inf, inf, {}, str(exc)[:200])
+                    RunRecord(index, name, sc_name, False, v.radius, v.damping, inf, inf, inf, inf, {}, why, verdict)
                 )
                 continue
             m = res.metrics.as_dict()
@@ -165,6 +191,7 @@ def run_draw(spec: SweepSpec, index: int) -> DrawResult:
                     w.peak_F_N,
                     actuator_effort(res.trace),
                     {k: m[k] for k in RUN_METRICS},
+                    verdict=_run_verdict(res.verdict),
                 )
             )
     plant = {k: getattr(recipe.plant, k) for k in MODEL_KEYS}
