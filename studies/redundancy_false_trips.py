@@ -38,16 +38,18 @@ def margins(recipe, trace) -> dict[str, float]:
     cols = ("t_s", "rpm_applied", "z_applied_mm", "T_probe_degC", "T_shoulder_degC", "F_N", "rpm_cmd", "z_cmd_mm")
     c = {k: trace[k] for k in cols}
     ar.start(*(float(c[k][0]) for k in cols[:6]))
-    worst = {"T_drift": -1e9, "T_stuck": -1e9, "F_drift": -1e9, "F_stuck": -1e9, "shoulder": 0.0}
+    worst = {"T_drift": -1e9, "T_stuck": -1e9, "F_drift": -1e9, "F_stuck": -1e9, "shoulder": -1e9}
     b = ar.bounds
     for i in range(1, len(c["t_s"])):
         args = [float(c[k][i]) for k in cols[:6]]
         ar.update(*args, True, float(c["rpm_cmd"][i - 1]), float(c["z_cmd_mm"][i - 1]), True)
-        for key, allow in (("T", b.flat_T_degC), ("F", b.flat_F_N)):
+        for key, band, least in (("T", b.flat_T_degC, b.stuck_T_degC), ("F", b.flat_F_N, b.stuck_F_N)):
             chk = ar.last.get(key)
             if chk is not None:
                 worst[f"{key}_drift"] = max(worst[f"{key}_drift"], chk.excess)
-                worst[f"{key}_stuck"] = max(worst[f"{key}_stuck"], chk.flat_excess(allow))
+                # how close to stuck: both conditions' margins, the smaller one counts (> 0: stuck)
+                near = min(band - chk.flat, chk.moved - least)
+                worst[f"{key}_stuck"] = max(worst[f"{key}_stuck"], near)
         if len(ar.diff) == ar.diff.maxlen:
             worst["shoulder"] = max(worst["shoulder"], abs(ar.diff[-1] - ar.diff[0]) - b.shoulder_degC)
     return worst

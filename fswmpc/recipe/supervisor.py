@@ -136,17 +136,25 @@ class SupervisorParams:
         le=5000.0,
     )
     flat_T_degC: float = spec(
-        6.0,
+        2.0,
         unit="degC",
-        doc="allowance of the stuck test: a probe reading that moves this much less than the least a healthy"
-        " plant moves with the applied commands is stuck",
+        doc="noise band of the stuck test: a probe reading whose range over one window stays within this"
+        " (its noise) while the applied commands move a healthy plant at least stuck_T_degC is stuck",
         gt=0,
         le=100.0,
     )
-    flat_F_N: float = spec(
-        200.0,
+    stuck_T_degC: float = spec(
+        6.0,
+        unit="degC",
+        doc="the least move of a healthy plant's temperature that a stuck probe reading must miss (P08)",
+        gt=0,
+        le=100.0,
+    )
+    flat_F_N: float = spec(150.0, unit="N", doc="noise band of the stuck test of the force (P10)", gt=0, le=5000.0)
+    stuck_F_N: float = spec(
+        300.0,
         unit="N",
-        doc="allowance of the stuck test of the force",
+        doc="the least move of a healthy plant's force that a stuck force reading must miss (P10)",
         gt=0,
         le=5000.0,
     )
@@ -176,7 +184,7 @@ def check_supervisor_ranges(sup: SupervisorParams, limits: Limits, cell: CellPar
     )
     ticks = 2.0 / cell.robot_rate_hz + cell.link_latency_s
     _require(
-        sup.exit_margin_s >= ticks,
+        sup.exit_margin_s >= ticks - 1e-9,
         source,
         "[supervisor] exit_margin_s",
         f"{sup.exit_margin_s:g} s is shorter than 2 robot update ticks plus the link latency ({ticks:g} s at [cell] "

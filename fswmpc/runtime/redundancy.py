@@ -66,6 +66,8 @@ class ResidualBounds:
     allow_F_N: float
     flat_T_degC: float
     flat_F_N: float
+    stuck_T_degC: float
+    stuck_F_N: float
     window_s: float
     hold_s: float  # a violation must last this long to count
     shoulder_degC: float
@@ -100,6 +102,8 @@ class ResidualBounds:
             p.residual_F_N,
             p.flat_T_degC,
             p.flat_F_N,
+            p.stuck_T_degC,
+            p.stuck_F_N,
             p.residual_window_s,
             p.residual_hold_s,
             p.shoulder_follow_degC,
@@ -135,8 +139,9 @@ class ResidualCheck:
     def excess(self) -> float:
         return self.change - self.bound
 
-    def flat_excess(self, allow: float) -> float:
-        return self.moved - self.flat - allow
+    def stuck(self, band: float, least: float) -> bool:
+        """The reading stayed within its noise ``band`` while a healthy plant moved at least ``least``."""
+        return self.flat <= band and self.moved >= least
 
 
 class AnalyticalRedundancy:
@@ -222,9 +227,10 @@ class AnalyticalRedundancy:
             check = self._test(i)
             if check is not None:
                 self.last[key] = check
-            flat_allow = self.bounds.flat_T_degC if i == 0 else self.bounds.flat_F_N
+            b = self.bounds
+            band, least = (b.flat_T_degC, b.stuck_T_degC) if i == 0 else (b.flat_F_N, b.stuck_F_N)
             drifts = check is not None and check.excess > 0
-            stuck = check is not None and check.flat_excess(flat_allow) > 0
+            stuck = check is not None and check.stuck(band, least)
             if self._lasting(key, t, drifts or stuck):
                 W = f"{self.bounds.window_s:g} s"
                 if stuck:
