@@ -91,7 +91,7 @@ def test_tune_command_writes_a_recipe_with_the_tuned_section(tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     tuned = load_recipe(out)
     assert tuned.controller("integral").Kc_T == data["section"]["Kc_T"] == pytest.approx(20.0, rel=0.03)
-    assert tuned.controller("integral").Khat_W == 250.0  # the decoupling is kept
+    assert tuned.controller("integral").Khat_W == 250.0 == data["section"]["Khat_W"]  # the model's Kp_W K_F
     assert data["loops"]["temperature"]["binding"] == "gain margin 13 dB"
     assert main(["tune", "--controller", "integral"]) == 0
     text = capsys.readouterr().out

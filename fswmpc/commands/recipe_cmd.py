@@ -37,9 +37,12 @@ def _show(args) -> int:
 
 def _check(args) -> int:
     from fswmpc.models.cell import delay_budget
+    from fswmpc.recipe.decoupling import stale_decoupling
 
     r = load_recipe_arg(args.recipe)
     print(f"{r.source}: ok")
+    for warning in stale_decoupling(r):
+        print(f"  warning: {warning}")
     for loop in ("T", "F"):
         b = delay_budget(r, loop)
         print(

@@ -77,14 +77,14 @@ def run(args) -> int:
     recipe = load_recipe_arg(args.recipe)
     if args.controller == "mpc":
         return _run_mpc(args, recipe)
-    from fswmpc.robustness.tuning import tune_gains
+    from fswmpc.robustness.tuning import decoupling_changes, tune_gains
 
     gm, pm = check_margins(args.gm_db, args.pm_deg)
     try:
         tunings = tune_gains(recipe, args.controller, gm, pm, robust=args.robust)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    changes = {t.key: t.gain for t in tunings.values()}
+    changes = {**{t.key: t.gain for t in tunings.values()}, **decoupling_changes(recipe, args.controller)}
     if args.out:
         how = "robust over [uncertainty]" if args.robust else "nominal model"
         write_recipe(

@@ -225,8 +225,10 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         if name not in CONTROLLER_PARAMS:
             allowed = ", ".join(CONTROLLER_PARAMS)
             raise ConfigError(source, f"[controller.{name}]", f"unknown controller; allowed: {allowed}")
-    controllers = {
-        name: build(cls, ctrl_tables.get(name, {}), source, f"controller.{name}")
+    from fswmpc.recipe.decoupling import with_model_decoupling
+
+    controllers = {  # Khat_W / Khat_Z the model's where the section does not set them
+        name: build(cls, with_model_decoupling(cls, ctrl_tables.get(name, {}), model), source, f"controller.{name}")
         for name, cls in CONTROLLER_PARAMS.items()
     }
     plant_table = data.get("plant", {})

@@ -69,14 +69,14 @@ def tune_all(
     scenarios: tuple[str, ...] = MPC_TUNING_SCENARIOS,
 ):
     """Every controller tuned for ``recipe`` (module docstring, step 1)."""
-    from fswmpc.robustness.tuning import tune_gains, tune_mpc, tuned_recipe_table
+    from fswmpc.robustness.tuning import decoupling_changes, tune_gains, tune_mpc, tuned_recipe_table
 
     table = recipe.raw
     tuned: dict[str, dict[str, float]] = {}
     evidence: dict[str, Any] = {}
     for name in ("integral", "smith"):
         loops = tune_gains(recipe, name, robust=True)
-        tuned[name] = {t.key: t.gain for t in loops.values()}
+        tuned[name] = {**{t.key: t.gain for t in loops.values()}, **decoupling_changes(recipe, name)}
         evidence[name] = loops
         table = tuned_recipe_table(table, name, tuned[name])
     best, _ = tune_mpc(recipe, samples=min(samples, 8), seed=seed, scenarios=tuning_scenarios(scenarios), run=run)

@@ -268,6 +268,14 @@ def tune_gains(
     return out
 
 
+def decoupling_changes(recipe: Recipe, controller: str) -> dict[str, float]:
+    """The model's static decoupling (:mod:`fswmpc.recipe.decoupling`) for a tuned ``integral`` or
+    ``smith`` section: a tuning writes it, so a recipe copied from another model's loses its stale one."""
+    from fswmpc.recipe.decoupling import DECOUPLED_CONTROLLERS, model_decoupling
+
+    return model_decoupling(recipe.model) if controller in DECOUPLED_CONTROLLERS else {}
+
+
 def tuned_recipe_table(raw: dict[str, Any], controller: str, changes: dict[str, Any]) -> dict[str, Any]:
     """A recipe's TOML table (``Recipe.raw``) with ``[controller.NAME]`` updated by ``changes``."""
     table = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
