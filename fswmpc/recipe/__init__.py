@@ -320,13 +320,12 @@ def recipe_summary(recipe: Recipe) -> str:
 
 
 def write_derived_recipe(path: str | Path, table: dict[str, Any], base: Recipe, why: str) -> None:
-    """Write ``table`` (validated first) as a recipe derived from ``base``: its description and ``why``
-    as the first line (``fswmpc recipe list`` reads it), ``base``'s file on the second."""
-    import tomli_w
+    """Write ``table`` (validated first) as a recipe derived from ``base``: ``base``'s document with its
+    comments and layout, edited (:mod:`fswmpc.recipe.writing`); its description and ``why`` as the first
+    line (``fswmpc recipe list`` reads it), ``base``'s file on the second."""
+    from fswmpc.recipe.writing import write_derived_recipe as write
 
-    recipe_from_dict(table, str(path))  # what is written is a valid recipe
-    head = f"# fswmpc recipe: {recipe_description(base)}; {why}\n# from {base.source}\n\n"
-    Path(path).write_text(head + tomli_w.dumps(table))
+    write(path, table, base, why)
 
 
 def _data_dir() -> Path:

@@ -249,21 +249,22 @@ def ranking(summaries: list[ControllerSummary]) -> list[ControllerSummary]:
 def draw_recipe_text(spec: SweepSpec, index: int, why: str, scenario: str = "all") -> str:
     """Draw ``index`` as a recipe: the sweep's recipe with ``[plant]`` (and the noise seed) of the draw.
 
-    ``fswmpc simulate --recipe FILE`` and ``fswmpc compare --recipe FILE`` replay it exactly.
+    ``fswmpc simulate --recipe FILE`` and ``fswmpc compare --recipe FILE`` replay it exactly. The
+    text is the sweep's recipe file with its comments (:mod:`fswmpc.recipe.writing`).
     """
-    import tomli_w
+    from fswmpc.recipe.writing import derived_recipe_text
 
-    recipe = plant_recipe(spec.recipe(), spec, index)
+    base = spec.recipe()
+    recipe = plant_recipe(base, spec, index)
     table = {k: v for k, v in spec.recipe_table.items()}
     table["plant"] = {k: getattr(recipe.plant, k) for k in MODEL_KEYS}
     table["cell"] = {**spec.recipe_table.get("cell", {}), "seed": recipe.cell.seed}
-    head = [
-        f"# fswmpc recipe: draw {index} of a robustness sweep of {spec.source} (seed {spec.seed}): {why}",
-        "# [plant] is the drawn plant and [cell] seed its sensor noise; the controllers keep [model].",
-        f"# Replay: fswmpc compare --recipe THIS_FILE --scenario {scenario}",
-        "",
-    ]
-    return "\n".join(head) + tomli_w.dumps(table)
+    notes = (
+        "[plant] is the drawn plant and [cell] seed its sensor noise; the controllers keep [model].",
+        f"Replay: fswmpc compare --recipe THIS_FILE --scenario {scenario}",
+    )
+    why = f"draw {index} of a robustness sweep (seed {spec.seed}): {why}"
+    return derived_recipe_text(table, base, why, notes)
 
 
 def write_worst_draws(result: SweepResult, summaries: list[ControllerSummary], out_dir: Path) -> list[Path]:
