@@ -324,10 +324,11 @@ class VirtualCell:
         value: float | None = None,
         code: int = 4,
         delay_s: float = 0.2,
+        noise: float = 0.0,
     ) -> Fault:
         """Start a fault ``after_s`` from now (see :mod:`fswmpc.drivers.virtual.faults`)."""
         start = max(self.now_s(), 0.0) + after_s if self.started else after_s
-        return self.faults.add(Fault(kind, target, start, duration_s, count, value, code, delay_s))
+        return self.faults.add(Fault(kind, target, start, duration_s, count, value, code, delay_s, noise))
 
     def restore(self, fault: Fault | None = None) -> None:
         """End ``fault`` now (all if None): a cut link is restored, a frozen sensor thaws."""

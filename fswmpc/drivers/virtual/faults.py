@@ -8,10 +8,12 @@ same faults as a SPEC string (:func:`parse_faults`)::
 
     SPEC  = FAULT *( ";" FAULT )
     FAULT = KIND ":" TARGET [ "@" START_S ] [ "+" DURATION_S ] *( "," KEY "=" VALUE )
-    KEY   = "n" (count) | "value" | "code" | "delay"
+    KEY   = "n" (count) | "value" | "code" | "delay" | "noise"
 
 for example ``drop:force@2+0.5;tc_open:probe@3+1;modbus_exception:spindle@1,n=3,code=6``
-or ``stall:robot@2+1;slip:spindle@3,value=250``.
+or ``stall:robot@2+1;slip:spindle@3,value=250``, or a thermocouple that lies plausibly
+(stuck with its noise on, ``freeze:probe@4,value=540,noise=1``) or a drifting dynamometer
+(``drift:force@3,value=-400``).
 """
 
 from __future__ import annotations
@@ -51,7 +53,11 @@ FAULT_KINDS: dict[str, tuple[tuple[str, ...], str]] = {
     ),
     "freeze": (
         ("probe", "shoulder", "force", "torque"),
-        "the channel sticks at `value` (default: its current value)",
+        "the channel sticks at `value` (default: its current value), with `noise` (a std per sample, default 0)",
+    ),
+    "drift": (
+        ("probe", "shoulder", "force"),
+        "the reading drifts away from the truth at `value` per second (degC/s or N/s, default -100)",
     ),
     "spike": (
         ("force",),
@@ -60,7 +66,7 @@ FAULT_KINDS: dict[str, tuple[tuple[str, ...], str]] = {
 }
 #: Modbus exception codes a server may answer with (application protocol v1.1b3).
 MODBUS_EXCEPTION_CODES = (1, 2, 3, 4, 5, 6, 7, 8, 10, 11)
-_KEYS = {"n": "count", "value": "value", "code": "code", "delay": "delay_s"}
+_KEYS = {"n": "count", "value": "value", "code": "code", "delay": "delay_s", "noise": "noise"}
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,7 @@ class Fault:
     value: float | None = None
     code: int = 4
     delay_s: float = 0.2
+    noise: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind == "spike" and self.duration_s == math.inf and self.count is None:
@@ -88,6 +95,8 @@ class Fault:
             raise ValueError(f"fault {self.kind}:{self.target}: start must be >= 0 and duration > 0")
         if self.count is not None and self.count < 1:
             raise ValueError(f"fault {self.kind}:{self.target}: n must be >= 1")
+        if not 0 <= self.noise <= 1e4:
+            raise ValueError(f"fault {self.kind}:{self.target}: noise must be a std in 0..10000")
         if self.delay_s <= 0:
             raise ValueError(f"fault {self.kind}:{self.target}: delay must be > 0")
         if not 1 <= self.code <= 255:
@@ -174,7 +183,7 @@ def parse_fault(spec: str) -> Fault:
     if m is None:
         raise ValueError(
             f"fault {text!r}: expected "
-            "KIND:TARGET[@START_S][+DURATION_S][,n=N][,value=V][,code=C][,delay=S], "
+            "KIND:TARGET[@START_S][+DURATION_S][,n=N][,value=V][,code=C][,delay=S][,noise=STD], "
             f"e.g. drop:force@2+0.5"
         )
     kind, target, start, duration, extra = m.groups()

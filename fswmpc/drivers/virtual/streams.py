@@ -166,8 +166,10 @@ class VirtualStreams:
             if faults:
                 p_open = faults.find("tc_open", "probe", tau) is not None
                 s_open = faults.find("tc_open", "shoulder", tau) is not None
-                p = _frozen(faults.find("freeze", "probe", tau), p)
-                s = _frozen(faults.find("freeze", "shoulder", tau), s)
+                p = _drifted(faults.find("drift", "probe", tau), p, tau)
+                s = _drifted(faults.find("drift", "shoulder", tau), s, tau)
+                p = _frozen(faults.find("freeze", "probe", tau), p, self.cell.rng)
+                s = _frozen(faults.find("freeze", "shoulder", tau), s, self.cell.rng)
             frame = encode_tc_frame(self.tc_counter, s, p, float(angle[i]), shoulder_open=s_open, probe_open=p_open)
             self.tc_counter = (self.tc_counter + 1) & 0xFFFF
             self.tc_out.push(tau, frame)
@@ -183,7 +185,8 @@ class VirtualStreams:
                 spike = faults.find("spike", "force", tau)
                 if spike is not None:
                     Fz += 20000.0 if spike.fault.value is None else spike.fault.value
-                Fz = _frozen(faults.find("freeze", "force", tau), Fz)
+                Fz = _drifted(faults.find("drift", "force", tau), Fz, tau)
+                Fz = _frozen(faults.find("freeze", "force", tau), Fz, self.cell.rng)
             forces = (rx * Fz, ry * Fz, Fz)
             volts = [f / k[a] + off[a] for a, f in enumerate(forces)]
             status = sum(1 << a for a, v in enumerate(volts) if abs(v) >= fs)
@@ -193,10 +196,21 @@ class VirtualStreams:
             self.f_out.push(tau, frame)
 
 
-def _frozen(active: ActiveFault | None, value: float) -> float:
-    """A frozen channel repeats its captured value (given, or the first value it froze at)."""
+def _frozen(active: ActiveFault | None, value: float, rng: np.random.Generator | None = None) -> float:
+    """A frozen channel repeats its captured value (given, or the first value it froze at), plus the
+    fault's ``noise`` (a stuck reading can still look alive)."""
     if active is None:
         return value
     if active.captured is None:
         active.captured = value if active.fault.value is None else float(active.fault.value)
+    if active.fault.noise > 0 and rng is not None:
+        return active.captured + active.fault.noise * float(rng.standard_normal())
     return active.captured
+
+
+def _drifted(active: ActiveFault | None, value: float, tau: float) -> float:
+    """A drifting channel: the reading moves away from the truth at the fault's ``value`` per second."""
+    if active is None:
+        return value
+    rate = -100.0 if active.fault.value is None else float(active.fault.value)
+    return value + rate * (tau - active.fault.start_s)
