@@ -5,9 +5,11 @@ text, so the weld can be re-run even if the file changed since), the cell
 (virtual, with its faults, or the cell file and its text), the controller,
 shadow and hand-over, scenario, duration, feedback, the versions of fswmpc
 and its numerical libraries, the start time; and, once the weld has ended,
-its status, reason, exit code and end time. It is written whole each time
-(a temporary file renamed over it), so a crash leaves the start manifest,
-never half a file. ``fswmpc report`` and ``fswmpc simulate --like`` read it.
+its status, reason, exit code and end time (and, if the log could not be
+written to its end, why). It is written whole each time (a temporary file
+renamed over it), so a crash leaves the start manifest, never half a file;
+a write that fails (a full disk) removes its temporary file and raises.
+``fswmpc report`` and ``fswmpc simulate --like`` read it.
 """
 
 from __future__ import annotations
@@ -57,9 +59,17 @@ def _plain(v):
 
 
 def _write(path: Path, data: dict) -> None:
+    text = json.dumps(_plain(data), indent=2, allow_nan=False) + "\n"
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_plain(data), indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
+    try:
+        with tmp.open("w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())  # a full disk shows here at the latest, before the rename
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def start_manifest(log_path: str | Path, recipe: Recipe, **run: object) -> dict:
@@ -77,7 +87,10 @@ def start_manifest(log_path: str | Path, recipe: Recipe, **run: object) -> dict:
     return data
 
 
-def finish_manifest(log_path: str | Path, data: dict, status: str, reason: str, exit_code: int) -> None:
+def finish_manifest(
+    log_path: str | Path, data: dict, status: str, reason: str, exit_code: int, log_error: str = ""
+) -> None:
+    """Complete the manifest of a weld that ended; ``log_error``: why its log is incomplete, if it is."""
     data = {
         **data,
         "status": status,
@@ -85,6 +98,8 @@ def finish_manifest(log_path: str | Path, data: dict, status: str, reason: str, 
         "exit_code": exit_code,
         "ended_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    if log_error:
+        data["log_error"] = log_error
     _write(manifest_path(log_path), data)
 
 
