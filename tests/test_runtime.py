@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -543,3 +544,120 @@ def test_frozen_heap_lasts_until_the_last_weld_in_the_process_releases_it():
     assert gc.get_freeze_count() > 0
     b.release()
     assert gc.get_freeze_count() == 0
+
+
+class _StallOnce:
+    """Holds the loop at one period until the watchdog has begun the exit sequence (its retract went
+    out): the watchdog fires exactly inside that period, whatever the machine's speed."""
+
+    def __init__(self, t_s: float):
+        self.t_s = t_s
+        self.exit_begun = threading.Event()
+        self.stalled = False
+
+    def here(self, t_s: float) -> None:
+        if not self.stalled and abs(t_s - self.t_s) < 1e-6:
+            self.stalled = True
+            assert self.exit_begun.wait(30.0), "the watchdog never fired"
+
+
+@pytest.mark.parametrize("where", ["measure", "shadow"])
+def test_a_watchdog_trip_inside_a_period_ends_the_weld_by_its_rule_and_no_period_row_follows(
+    make_recipe, tmp_path, where
+):
+    """The watchdog's exit and the loop's period are atomic to each other: stalled before the
+    supervisor's decision (measure), the period is dropped (nothing sent, no row); stalled after its
+    command went out (the shadow controller), its row is logged before the exit's rows. Either way the
+    weld ends by S05, never by the supervisor's "S01 supervisor is exiting", with no abort row."""
+    recipe = make_recipe(supervisor={"watchdog_s": 1.0})  # no spurious trip on a loaded machine
+    sc = SCENARIOS["fig27"]
+    stall = _StallOnce(8.05)
+
+    class StallingIO(FaultyIO):
+        def measure(self, t_s):
+            m = super().measure(t_s)
+            if where == "measure":
+                stall.here(t_s)
+            return m
+
+        def retract(self, z_mm, rate_mm_s, timeout_s):
+            out = super().retract(z_mm, rate_mm_s, timeout_s)
+            stall.exit_begun.set()
+            return out
+
+    class StallingShadow(_Scripted):
+        name = "stalling"
+
+        def step(self, t_s, meas):
+            if where == "shadow":
+                stall.here(t_s)
+            return super().step(t_s, meas)
+
+    clock = VirtualClock()
+    io = StallingIO(SimulatedCell(recipe, sc), clock)
+    path = tmp_path / "w.csv"
+    res = run_weld(
+        recipe,
+        make_controller("smith", recipe),
+        io,
+        plan_for(sc, recipe),
+        10.0,
+        clock=clock,
+        log=WeldLogWriter(path),
+        watchdog=True,
+        shadow=StallingShadow(recipe),
+    )
+    assert stall.stalled
+    assert res.status == "aborted" and res.reason.startswith("S05 control loop stalled"), res.reason
+    rows = _rows(path)
+    first_exit = next(i for i, r in enumerate(rows) if r["action"] == "exit")
+    assert [r["action"] for r in rows[first_exit:]] == ["exit"] * (len(rows) - first_exit - 1) + ["end"]
+    assert rows[first_exit]["event"].startswith("stop_loops: loops opened: S05")
+    assert rows[-1]["event"].startswith("aborted: S05") and rows[-1]["state"] == "faulted"
+    periods = rows[:first_exit]
+    assert "abort" not in {r["action"] for r in periods}
+    last = 8.05 if where == "shadow" else 8.0  # the stalled period: logged if its command went out
+    assert float(periods[-1]["t_s"]) == pytest.approx(last) and len(periods) == res.ticks
+    assert [t for t, _, _ in io.sent] == pytest.approx([float(r["t_s"]) for r in periods])  # sent = logged
+    assert [(s, why[:3]) for _, s, why in res.events][-2:] == [("exiting", "S05"), ("faulted", "S05")]
+    _assert_safe_end(res, io, recipe)
+
+
+def test_a_full_disk_mid_weld_aborts_by_S04_naming_the_log_and_keeps_the_result(recipe, tmp_path):
+    """The log's writes fail with ENOSPC from 1 s on (its descriptor becomes /dev/full's): the weld
+    is stopped through the exit sequence, its reason names the log and the disk (a known failure, not
+    a bug's traceback), and the result keeps every period; the log keeps its whole rows."""
+    path = tmp_path / "w.csv"
+    log = WeldLogWriter(path)
+
+    class Filler(_Scripted):
+        def step(self, t_s, meas):
+            if t_s >= 1.0 and not log.closed:
+                full = os.open("/dev/full", os.O_WRONLY)
+                os.dup2(full, log._fd)  # the disk is full from here on
+                os.close(full)
+            return super().step(t_s, meas)
+
+    res, io = _weld(recipe, SCENARIOS["fig25"], 5.0, controller=Filler(recipe), log=log)
+    assert res.status == "aborted" and res.exit_code == 1
+    assert res.reason == f"S04 weld log {path}: No space left on device", res.reason
+    assert res.error == "" and res.log_error == f"weld log {path}: No space left on device"
+    assert res.ticks == 21 and res.rows[-1]["t_s"] == pytest.approx(1.0)  # the period whose row failed
+    rows = _rows(path)
+    assert len(rows) == 20 and path.read_text().endswith("\n")  # every whole row before the disk filled
+    _assert_safe_end(res, io, recipe)
+
+
+def test_a_weld_whose_exit_sequence_failed_has_its_own_exit_code(recipe):
+    """The robot never retracts (the request goes unanswered): the weld completed, but its exit did not
+    end safely, and the exit code says so (4), above completed (0) and aborted (1)."""
+
+    def hook(io):
+        io.retract = lambda z_mm, rate_mm_s, timeout_s: "no acknowledgement within 1 s"
+
+    res, _ = _weld(recipe, SCENARIOS["fig25"], 2.0, io_hook=hook)
+    assert res.status == "completed" and not res.exit_ok
+    assert [s.name for s in res.exit_steps if not s.ok] == ["retract"]
+    assert res.exit_code == 4
+    res, _ = _weld(recipe, SCENARIOS["fig25"], 2.0)
+    assert res.exit_ok and res.exit_code == 0

@@ -5,7 +5,11 @@ cell (drivers + wall clock), against the virtual cell, or in virtual time on
 the simulated cell in tests. Every way out -- the weld's end, an abort, the
 operator's stop, an exception anywhere, the watchdog -- goes through the one
 :class:`~fswmpc.runtime.exit.ExitSequence`, and the log's last row says how
-the weld ended.
+the weld ended. The watchdog's thread and the loop's period exclude each other
+(both hold the exit sequence's lock where it matters, never across a call that
+may stall): once the watchdog has taken over, the loop decides, sends and logs
+nothing more, and the weld ends by the watchdog's rule; a period whose command
+went out before is logged before the exit's rows.
 
 Timing (safety rule C03): periods are scheduled on the clock at ``t0 + k Ts``;
 after a period that ends late, the periods missed are skipped and the loop
@@ -38,7 +42,7 @@ from fswmpc.runtime.cellio import (
     WallClock,
 )
 from fswmpc.runtime.exit import ExitSequence, ExitStep
-from fswmpc.runtime.log import WeldLogWriter
+from fswmpc.runtime.log import LogWriteError, WeldLogWriter
 from fswmpc.runtime.safety import reason as rule_reason
 from fswmpc.runtime.supervisor import Supervisor, Verdict
 from fswmpc.runtime.watchdog import LoopWatchdog
@@ -56,7 +60,11 @@ __all__ = [
     "run_weld",
 ]
 
+#: The exit status of a weld (``fswmpc weld``'s, and the manifest's ``exit_code``) by how it ended ...
 EXIT_STATUS = {"completed": 0, "aborted": 1, "interrupted": 130}
+#: ... unless its exit sequence failed (a step not confirmed: the cell may not be in a safe state),
+#: which overrides every other ending. 2 is the command line's code for bad input (no weld).
+EXIT_SEQUENCE_FAILED = 4
 _CONTINUE = Verdict("continue")
 
 
@@ -76,6 +84,7 @@ class WeldResult:
     error: str = ""  # traceback of an unexpected exception (the weld was stopped safely)
     clock_t0: float = math.nan  # the clock's reading at loop time 0 (the first period)
     observed: tuple[tuple[float, str, str], ...] = ()  # supervise="observe": (t, action, why) it would have
+    log_error: str = ""  # the first failure to write the log (rows after it may be missing from the file)
 
     @property
     def exit_ok(self) -> bool:
@@ -83,6 +92,10 @@ class WeldResult:
 
     @property
     def exit_code(self) -> int:
+        """0 completed, 1 aborted, 130 interrupted; 4 (:data:`EXIT_SEQUENCE_FAILED`) whenever a step of
+        the exit sequence failed, however the weld ended."""
+        if self.exit_steps and not self.exit_ok:
+            return EXIT_SEQUENCE_FAILED
         return EXIT_STATUS[self.status]
 
     def trace(self, scenario: Scenario | None = None, recipe: Recipe | None = None) -> Trace:
@@ -96,7 +109,13 @@ class WeldResult:
 
 
 class _Recorder:
-    """Rows for the log and the result; exit steps and the end row too."""
+    """Rows for the log and the result; exit steps and the end row too.
+
+    A period's row is built (:meth:`row`), then written (:meth:`commit`). A failed write of a period
+    row is raised (the loop stops the weld, rule S04); one of an exit step or of the end row is only
+    noted (:attr:`log_error`, the first failure), so the exit sequence goes on and the rows that can
+    still be written are.
+    """
 
     def __init__(self, log: WeldLogWriter | None, plan: Plan, extras, on_period=None):
         self.on_period = on_period
@@ -104,13 +123,33 @@ class _Recorder:
         self.plan = plan
         self.extras = extras
         self.rows: list[dict] = []
-        self.log_error: BaseException | None = None
+        self.log_error = ""
 
-    def _write(self, row: dict) -> None:
+    def _write(self, row: dict, sync: bool = True) -> None:
+        if self.log is None:
+            return
+        try:
+            self.log.write(row, sync=sync)
+        except Exception as exc:
+            self.log_error = self.log_error or _log_failure(exc)
+            raise
+
+    def _write_quietly(self, row: dict) -> None:
+        try:
+            self._write(row)
+        except Exception:
+            pass  # noted in log_error; the weld's end is still in the result and the manifest
+
+    def sync(self) -> None:
+        """The log's periodic sync to disk (called outside every lock)."""
         if self.log is not None:
-            self.log.write(row)
+            try:
+                self.log.sync_due()
+            except Exception as exc:
+                self.log_error = self.log_error or _log_failure(exc)
+                raise
 
-    def period(self, t, t_cmd, meas: Measurement, st: CellStatus, rpm, z, status, action, event, state, **kw) -> None:
+    def row(self, t, t_cmd, meas: Measurement, st: CellStatus, rpm, z, status, action, event, state, **kw) -> dict:
         row = {
             "t_s": t,
             "rpm_cmd": rpm,
@@ -145,13 +184,17 @@ class _Recorder:
         if self.extras is not None:
             for k, v in self.extras().items():
                 row.setdefault(k, v)
+        return row
+
+    def commit(self, row: dict) -> None:
+        """A period's row into the result and the log (synced later, by :meth:`sync`)."""
         self.rows.append(row)
-        self._write(row)
+        self._write(row, sync=False)
         if self.on_period is not None:
             self.on_period(row)
 
     def exit_step(self, step: ExitStep) -> None:
-        self._write(
+        self._write_quietly(
             {
                 "t_s": step.t_s,
                 "t_unix_s": time.time(),
@@ -166,7 +209,7 @@ class _Recorder:
 
     def end(self, t: float, status: str, why: str, state: str, exit_ok: bool) -> None:
         event = status + (f": {why}" if why else "")
-        self._write(
+        self._write_quietly(
             {
                 "t_s": t,
                 "t_unix_s": time.time(),
@@ -176,6 +219,10 @@ class _Recorder:
                 "event": event,
             }
         )
+
+
+def _log_failure(exc: BaseException) -> str:
+    return str(exc) if isinstance(exc, LogWriteError) else f"weld log: {type(exc).__name__}: {exc}"
 
 
 def run_weld(
@@ -240,16 +287,31 @@ def run_weld(
     holds = degraded = overruns = skipped = 0
     max_ms = 0.0
     wd: LoopWatchdog | None = None
-    watchdog_why: list[str] = []
+    watchdog_why: list[str] = []  # the watchdog's reason, once it has taken the weld over
+    sent: list[dict] = []  # the row of a period whose command went out and that is not logged yet
 
     # a wall-clock weld keeps the collector off what is set up: no pause longer than the streams'
     # staleness limits (fswmpc.realtime); virtual time needs no such thing
     frozen = FrozenHeap() if wall else None
 
+    def exiting() -> bool:
+        """The exit sequence has started or the watchdog has taken over (call under exit_seq.lock)."""
+        return exit_seq.started or bool(watchdog_why)
+
     def on_watchdog(silent: float) -> None:
+        # Atomic against the loop's period (its decision and its send-and-log both hold the exit
+        # sequence's lock): a period is either wholly before the exit, row logged, or has no row.
         text = rule_reason("S05", f"control loop stalled: no period completed for {silent:.2f} s")
-        watchdog_why.append(text)
-        sup.begin_exit(now(), text)
+        with exit_seq.lock:
+            if exiting():  # the loop's own way out came first: its exit sequence runs
+                return
+            watchdog_why.append(text)
+            if sent:  # its command went out before the exit: logged before the exit's rows
+                try:
+                    rec.commit(sent.pop())
+                except Exception:  # noted in the log's error: nothing stops the safe stop
+                    pass
+            sup.begin_exit(now(), text)
         exit_seq.run(text)
 
     try:
@@ -278,9 +340,9 @@ def run_weld(
             if stop.requested:
                 status, why = "interrupted", rule_reason("S02", stop.reason)
                 break
-            if exit_seq.started:
-                status, why = "aborted", watchdog_why[0] if watchdog_why else exit_seq.why
-                break
+            with exit_seq.lock:
+                if exiting():
+                    break
             t = now()
             if t >= duration_s - 1e-9:
                 status, why = "completed", rule_reason("S03", f"weld of {duration_s:g} s completed")
@@ -289,22 +351,29 @@ def run_weld(
             meas, st = io.measure(t), io.status()
             if math.isfinite(st.position_mm):  # the robot's report: where the feedforward is read
                 meas = dataclasses.replace(meas, position_mm=st.position_mm)
-            if observing:
-                if sup_live:
-                    seen = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
-                    key = (seen.action, seen.codes)
-                    if key != last_seen and seen.action != "continue":  # each change of decision, once
-                        observed.append((t, seen.action, seen.text))
-                    last_seen = key
-                    sup_live = seen.action != "abort"
-                verdict = _CONTINUE
-            else:
-                verdict = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
-            event = "start" if first else ""
-            if verdict.action == "abort":
-                status, why, ramp_down = "aborted", verdict.text, verdict.ramp_down
-                rec.period(t, now(), meas, st, loop.rpm_sent, loop.z_sent, "abort", "abort", why, sup.state)
-                break
+            with exit_seq.lock:  # the supervisor decides only while the watchdog has not taken over
+                if exiting():
+                    break
+                if observing:
+                    if sup_live:
+                        seen = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
+                        key = (seen.action, seen.codes)
+                        if key != last_seen and seen.action != "continue":  # each change of decision, once
+                            observed.append((t, seen.action, seen.text))
+                        last_seen = key
+                        sup_live = seen.action != "abort"
+                    verdict = _CONTINUE
+                else:
+                    verdict = sup.check(t, meas, st, loop.rpm_sent, loop.z_sent, loop.degraded)
+                event = "start" if first else ""
+                if verdict.action == "abort":
+                    status, why, ramp_down = "aborted", verdict.text, verdict.ramp_down
+                    rpm, z = loop.rpm_sent, loop.z_sent
+                    try:
+                        rec.commit(rec.row(t, now(), meas, st, rpm, z, "abort", "abort", why, sup.state))
+                    except Exception:  # noted in the log's error; the abort's own reason stands
+                        pass
+                    break
             extra: dict[str, float] = {}
             if verdict.action == "hold":
                 holds += 1
@@ -343,24 +412,33 @@ def run_weld(
                     "rpm_ff": tick.result.terms.get("rpm_ff", math.nan),
                     "z_ff_mm": tick.result.terms.get("z_ff_mm", math.nan),
                 }
-            with exit_seq.lock:
-                if exit_seq.started:
-                    status, why = "aborted", watchdog_why[0] if watchdog_why else exit_seq.why
+            extra["controller"] = loop.controller.name
+            row = rec.row(t, t_cmd, meas, st, rpm, z, step_status, verdict.action, event, sup.state, **extra)
+            with exit_seq.lock:  # nothing is sent once the exit has started, and what is sent is logged
+                if exiting():
                     break
                 io.send(t, rpm, z)
+                sent.append(row)
             last_cmd = t_cmd
             first = False
             max_ms = max(max_ms, (time.perf_counter() - w0) * 1e3)
-            extra["controller"] = loop.controller.name
+            shadowed: dict = {}
             if shadow_ is not None:  # after the command went out: the shadow never delays it
                 if first_shadow:  # started on the first logged period, so a replay of the log matches
                     shadow_.start(t, meas, plan)
                     first_shadow = False
                 was_on = not shadow_.off
-                extra["rpm_shadow"], extra["z_shadow_mm"], extra["shadow_status"] = shadow_.step(t, meas, (rpm, z))
+                shadowed["rpm_shadow"], shadowed["z_shadow_mm"], shadowed["shadow_status"] = shadow_.step(
+                    t, meas, (rpm, z)
+                )
                 if was_on and shadow_.off:
-                    event = f"{event}; {shadow_.off}" if event else shadow_.off
-            rec.period(t, t_cmd, meas, st, rpm, z, step_status, verdict.action, event, sup.state, **extra)
+                    shadowed["event"] = f"{event}; {shadow_.off}" if event else shadow_.off
+            with exit_seq.lock:
+                if not sent:  # the watchdog took over meanwhile and logged the row as it was
+                    break
+                row.update(shadowed)
+                rec.commit(sent.pop())
+            rec.sync()
             if wd is not None:
                 wd.beat()
             k_next += 1
@@ -379,6 +457,8 @@ def run_weld(
             status, why = "aborted", str(exc) if str(exc).startswith("S01") else rule_reason("S01", str(exc))
     except ControllerFailed as exc:
         status, why = "aborted", rule_reason("C01", str(exc))
+    except LogWriteError as exc:  # e.g. the disk is full: a weld that cannot be logged is stopped
+        status, why = "aborted", rule_reason("S04", str(exc))
     except KeyboardInterrupt:
         status, why = "interrupted", rule_reason("S02", "interrupted (KeyboardInterrupt)")
     except BaseException as exc:  # S04: whatever it is, the cell is stopped safely first
@@ -388,19 +468,19 @@ def run_weld(
         try:
             if wd is not None:
                 wd.stop()
+            with exit_seq.lock:
+                if watchdog_why:  # the watchdog ran the exit sequence: the weld ended by its rule
+                    status, why, ramp_down = "aborted", watchdog_why[0], False
             if sup.state != "exiting":
                 sup.begin_exit(now(), why)
             steps = exit_seq.run(why, ramp_down)
             sup.end_exit(now(), fault=why if status == "aborted" else "")
-            try:
-                rec.end(now(), status, why, sup.state, exit_seq.ok)
-            except Exception as exc:
-                error = error or f"weld log: {type(exc).__name__}: {exc}"
+            rec.end(now(), status, why, sup.state, exit_seq.ok)
             if log is not None:
                 try:
                     log.close()
                 except Exception as exc:
-                    error = error or f"weld log: {type(exc).__name__}: {exc}"
+                    rec.log_error = rec.log_error or _log_failure(exc)
         finally:
             if frozen is not None:
                 frozen.release()
@@ -419,4 +499,5 @@ def run_weld(
         error,
         t0,
         tuple(observed),
+        rec.log_error,
     )
