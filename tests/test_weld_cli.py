@@ -107,7 +107,13 @@ class _Job:
 
 
 #: Signals sent once the weld's log has its first periods (during the traverse).
-_SIGNALS = {"sigint": signal.SIGINT, "sigterm": signal.SIGTERM, "kill": signal.SIGKILL}
+_SIGNALS = {
+    "sigint": signal.SIGINT,
+    "sigterm": signal.SIGTERM,
+    "sighup": signal.SIGHUP,
+    "sigquit": signal.SIGQUIT,
+    "kill": signal.SIGKILL,
+}
 
 
 @pytest.fixture(scope="module")
@@ -136,6 +142,8 @@ def runs(tmp_path_factory, fast_exit):
         # on a terminal: the live view; shorter than the settling window (5 s): no metrics
         "tty": ["weld", *fast, "--duration", "3"],
         "sigterm": ["weld", *fast, "--duration", "20", "--json"],
+        "sighup": ["weld", *fast, "--duration", "20", "--quiet"],
+        "sigquit": ["weld", *fast, "--duration", "20", "--json"],
         "kill": ["weld", *fast, "--duration", "20"],
     }
     # at most four welds at once, the next starting as one ends: each runs its own virtual cell, and
@@ -212,18 +220,23 @@ def test_readme_fault_example_ends_as_documented(runs):
     assert _rows(log)[-1]["event"].startswith("aborted: R04")
 
 
-@pytest.mark.parametrize("which", ["sigint", "sigterm"])
+@pytest.mark.parametrize("which", ["sigint", "sigterm", "sighup", "sigquit"])
 def test_a_signal_stops_the_weld_through_the_exit_sequence(runs, which):
+    """SIGINT and SIGTERM, and SIGHUP and SIGQUIT as well (their default would end the process with no
+    exit sequence): the loop stops at its next period, the exit sequence runs, exit status 130."""
     code, stdout, stderr, log = runs[which]
-    assert code == 130 and "Traceback" not in stderr, stderr
-    if which == "sigterm":
+    name = which.upper()
+    assert code == 130 and "Traceback" not in stderr, (code, stderr)
+    if which in ("sigterm", "sigquit"):  # the --json welds
         res = json.loads(stdout)
-        assert res["status"] == "interrupted" and "SIGTERM" in res["reason"] and res["exit_ok"]
+        assert res["status"] == "interrupted" and name in res["reason"] and res["exit_ok"]
     else:
-        assert stdout.startswith("weld interrupted") and "SIGINT" in stdout
+        assert stdout.startswith("weld interrupted") and name in stdout
     rows = _rows(log)
     assert [r["event"].split(":")[0] for r in rows if r["action"] == "exit"][-2:] == ["retract", "stop_spindle"]
-    assert rows[-1]["event"].startswith("interrupted")
+    assert rows[-1]["event"].startswith(f"interrupted: S02 operator stop ({name})")
+    manifest = json.loads(log.with_name(log.stem + ".manifest.json").read_text())
+    assert manifest["status"] == "interrupted" and manifest["exit_code"] == 130
 
 
 def test_a_weld_shorter_than_the_settling_window_says_so(runs):

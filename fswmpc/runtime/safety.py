@@ -47,7 +47,9 @@ RULES: tuple[Rule, ...] = (
     ),
     Rule(
         "S02",
-        "operator stop: SIGINT (Ctrl-C), SIGTERM, or a stop request",
+        "operator stop: SIGINT (Ctrl-C), SIGTERM, any other signal that would end the process (SIGHUP: the "
+        "terminal closed, SIGQUIT, SIGUSR1/2, SIGALRM, the real-time signals, ...: stop_signals() in "
+        "fswmpc/runtime/procedure.py), or a stop request",
         "exit",
         "at the next control period (<= 1 period)",
         "test_runtime.py::test_operator_stop_runs_the_exit_sequence",
