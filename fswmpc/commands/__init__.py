@@ -99,9 +99,13 @@ def resolve_scenario(name: str, recipe):
         raise CLIError(exc.args[0]) from None
 
 
+def json_text(obj: Any) -> str:
+    """``obj`` as the JSON the commands print (indented, no NaN, numpy numbers as plain ones)."""
+    return json.dumps(obj, indent=2, allow_nan=False, default=_json_default)
+
+
 def print_json(obj: Any) -> None:
-    json.dump(obj, sys.stdout, indent=2, allow_nan=False, default=_json_default)
-    sys.stdout.write("\n")
+    sys.stdout.write(json_text(obj) + "\n")
 
 
 def _json_default(o: Any) -> Any:
