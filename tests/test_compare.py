@@ -9,7 +9,7 @@ import pytest
 
 from fswmpc.cli import main
 from fswmpc.commands import CLIError
-from fswmpc.commands.compare import format_table, parse_controllers, plot_path
+from fswmpc.commands.compare import DEFAULT_CONTROLLERS, format_table, parse_controllers, plot_path
 from fswmpc.scenarios import SCENARIOS
 from tests.closed_loop_runs import run
 
@@ -43,8 +43,9 @@ def test_compare_table_has_one_row_per_controller_and_writes_the_plot(capsys, tm
     assert code == 0
     out = capsys.readouterr().out.splitlines()
     header = next(i for i, line in enumerate(out) if line.startswith("controller"))
-    rows = [line.split()[0] for line in out[header + 1 : header + 4]]
-    assert rows == list(CONTROLLERS)
+    default = DEFAULT_CONTROLLERS.split(",")
+    rows = [line.split()[0] for line in out[header + 1 : header + 1 + len(default)]]
+    assert rows == default and "integral_ff" in rows
     assert "F end" in out[header] and "lag T" not in out[header]  # no sinusoid in fig23b
     assert png.stat().st_size > 10_000
 

@@ -49,10 +49,11 @@ COLUMNS = (
 )
 
 
-#: What compare runs when --controllers is not given: the paper's controller and its two upgrades.
+#: What compare runs when --controllers is not given: the paper's controller, the same law with the
+#: MPC's set-point preview (integral_ff: what the preview alone buys) and its two upgrades.
 #: The multi-stage MPC (mpc_robust) runs when named: it does not yet meet its robustness targets
 #: (docs/robust_mpc.md).
-DEFAULT_CONTROLLERS = "integral,smith,mpc"
+DEFAULT_CONTROLLERS = "integral,integral_ff,smith,mpc"
 
 
 def register(sub) -> None:

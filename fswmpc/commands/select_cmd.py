@@ -15,7 +15,7 @@ EXIT_NONE_CLEAN = 3
 def register(sub) -> None:
     p = sub.add_parser(
         "select",
-        help="choose the controller for a recipe: tune all three, sweep them over [uncertainty], rank",
+        help="choose the controller for a recipe: tune the candidates, sweep them over [uncertainty], rank",
         description="Tune the integral and Smith gains (robust margins GM 6 dB / PM 45 deg over [uncertainty]) "
         "and the MPC (its documented search), run the robustness sweep of the tuned controllers, rank them "
         "(fraction of runs with a clean weld verdict, then inside the quality windows, then the worst case, "

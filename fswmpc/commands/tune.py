@@ -18,7 +18,7 @@ def register(sub) -> None:
         "corners and ranked by a short robustness sweep. --out writes the tuned [controller.NAME] into a new recipe.",
     )
     p.add_argument("--recipe", help="recipe TOML file or shipped recipe name (default: paper)")
-    p.add_argument("--controller", required=True, choices=("integral", "smith", "mpc"))
+    p.add_argument("--controller", required=True, choices=("integral", "integral_ff", "smith", "mpc"))
     p.add_argument("--gm-db", type=float, default=None, help="least gain margin [dB] (default 6)")
     p.add_argument("--pm-deg", type=float, default=None, help="least phase margin [deg] (default 45)")
     p.add_argument("--robust", action="store_true", help="the margins must hold on every plant of [uncertainty]")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fswmpc.controllers.base import Controller, Plan, StepResult
 from fswmpc.controllers.integral import IntegralController
+from fswmpc.controllers.integral_ff import IntegralFeedforward
 from fswmpc.controllers.mpc import MPCController, RobustMPCController
 from fswmpc.controllers.smith import SmithPredictor
 from fswmpc.recipe import Recipe
@@ -13,6 +14,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
     SmithPredictor.name: SmithPredictor,
     MPCController.name: MPCController,
     RobustMPCController.name: RobustMPCController,
+    IntegralFeedforward.name: IntegralFeedforward,
 }
 
 

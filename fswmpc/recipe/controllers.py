@@ -387,9 +387,18 @@ class RobustMPCParams(MPCParams):
     obs_heat_slope_rpm: float = _obs_heat_slope(30.0)
 
 
+@dataclass(frozen=True)
+class IntegralFFParams(IntegralParams):
+    """The paper's law with the MPC's set-point preview (:mod:`fswmpc.controllers.integral_ff`): the
+    paper's gains and decoupling; the preview's smoothing is ``[controller.mpc] ref_smoothing_s``."""
+
+    section: ClassVar[str] = "integral_ff"
+
+
 CONTROLLER_PARAMS: dict[str, type] = {
     "integral": IntegralParams,
     "smith": SmithParams,
     "mpc": MPCParams,
     "mpc_robust": RobustMPCParams,
+    "integral_ff": IntegralFFParams,
 }

@@ -25,7 +25,7 @@ from typing import Any
 #: A set decoupling this far (relative) from the model's draws a warning.
 STALE_FRACTION = 0.10
 #: The controllers whose sections carry the static decoupling.
-DECOUPLED_CONTROLLERS = ("integral", "smith")
+DECOUPLED_CONTROLLERS = ("integral", "smith", "integral_ff")
 
 
 def model_decoupling(model) -> dict[str, float]:

@@ -178,7 +178,7 @@ def _mpc_loop(recipe: Recipe, plant: ModelParams, loops: tuple[bool, bool], name
 
 def closed_loop(recipe: Recipe, controller: str, plant: ModelParams, loops: tuple[bool, bool]) -> ClosedLoop:
     """``controller`` (tuned on ``recipe.model``) closed around ``plant``, with its noise input."""
-    if controller in ("integral", "smith"):
+    if controller in ("integral", "smith", "integral_ff"):  # integral_ff: the set-point path is outside the loop
         return _integral_loop(recipe, controller, plant, loops)
     if controller in ("mpc", "mpc_robust"):
         return _mpc_loop(recipe, plant, loops, controller)

@@ -2,7 +2,8 @@
 
 1. **Tune** (:mod:`fswmpc.robustness.tuning`): the integral and Smith controllers get the
    largest gains whose margins (GM 6 dB, PM 45 deg, exact delays) hold on every plant of the
-   recipe's ``[uncertainty]``; the MPC gets the best settings of its documented search.
+   recipe's ``[uncertainty]`` (``integral_ff`` the integral's: the same loop); the MPC gets the
+   best settings of its documented search.
 2. **Sweep** (:mod:`fswmpc.robustness.sweep`): the tuned controllers, side by side, on the same
    drawn plants, noise and scenarios.
 3. **Rank** by the score of :mod:`fswmpc.robustness.summary` (fraction of runs with a clean
@@ -29,7 +30,8 @@ from fswmpc.robustness.sweep import SweepResult, SweepSpec
 
 #: The controllers select tunes and ranks. The multi-stage MPC (``mpc_robust``) is left out until it
 #: meets its robustness targets (docs/robust_mpc.md); ``fswmpc robustness --controllers`` runs it.
-CONTROLLERS = ("integral", "smith", "mpc")
+#: ``integral_ff`` is the paper's law with the MPC's set-point preview: what the preview alone buys.
+CONTROLLERS = ("integral", "integral_ff", "smith", "mpc")
 
 
 #: The MPC search's sweeps (:func:`fswmpc.robustness.tuning.tune_mpc`) use these of the scenarios
@@ -79,6 +81,10 @@ def tune_all(
         tuned[name] = {**{t.key: t.gain for t in loops.values()}, **decoupling_changes(recipe, name)}
         evidence[name] = loops
         table = tuned_recipe_table(table, name, tuned[name])
+    # integral_ff closes the integral's loop (its set-point path lies outside it): the same gains
+    tuned["integral_ff"] = {**tuned["integral"], **decoupling_changes(recipe, "integral_ff")}
+    evidence["integral_ff"] = evidence["integral"]
+    table = tuned_recipe_table(table, "integral_ff", tuned["integral_ff"])
     best, _ = tune_mpc(recipe, samples=min(samples, 8), seed=seed, scenarios=tuning_scenarios(scenarios), run=run)
     tuned["mpc"] = dict(best.settings)
     evidence["mpc"] = best

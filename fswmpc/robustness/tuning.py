@@ -100,7 +100,7 @@ def process_response(plant: ModelParams, loop: str) -> Callable[[np.ndarray], np
 def loop_response(recipe: Recipe, controller: str, loop: str, Kc: float, plant: ModelParams):
     """Open loop of one integral loop (``smith``: around the predictor) on ``plant``."""
     P = process_response(plant, loop)
-    if controller == "integral":
+    if controller in ("integral", "integral_ff"):  # integral_ff: the same loop, its set-point path outside it
         return lambda w: Kc / (1j * w) * P(w)
     from fswmpc.controllers.smith import delay_free_params
 
@@ -242,8 +242,8 @@ def tune_gains(
     robust: bool = False,
 ) -> dict[str, LoopTuning]:
     """Largest gains of both loops of ``integral`` or ``smith`` (module docstring)."""
-    if controller not in ("integral", "smith"):
-        raise ValueError(f"tune_gains tunes integral or smith, not {controller!r}")
+    if controller not in ("integral", "smith", "integral_ff"):
+        raise ValueError(f"tune_gains tunes integral, integral_ff or smith, not {controller!r}")
     out = {}
     for loop, (key, keys) in LOOP_KEYS.items():
         nominal_gain, nominal_why = largest_gain(recipe, controller, loop, recipe.model, gm_db, pm_deg, check=True)
