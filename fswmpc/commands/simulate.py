@@ -171,12 +171,12 @@ def run(args) -> int:
         return 0
     print(f"{sc.title}  [controller: {res.controller}, {sc.duration_s:g} s simulated in {res.wall_s:.2f} s]")
     for k, v in res.metrics.as_dict().items():
+        if v is not None:
+            print(f"  {k:<22} {v:.4g}" if isinstance(v, float) else f"  {k:<22} {v}")
     from fswmpc.verdict import verdict_lines
 
     for line in verdict_lines(res.verdict):
         print(f"  {line}")
-        if v is not None:
-            print(f"  {k:<22} {v:.4g}" if isinstance(v, float) else f"  {k:<22} {v}")
     for t, action, why in res.observed[:10]:
         print(f"  on a cell the supervisor would {action} at {t:.2f} s: {why}")
     if len(res.observed) > 10:
