@@ -16,27 +16,45 @@ file, the line and the column of anything it cannot use.
 format, the cell logs of :mod:`fswmpc.identification.logs` (multi-rate, empty
 cells, several files) and a live weld's rows (:func:`fswmpc.runtime.log.read_log_rows`).
 It skips blank lines and ``#`` comments, takes the first row as the header,
-leaves out the exit/end rows of a live weld, and reports unreadable CSV, a
-duplicate or missing column and a cell that is no number with the file, the
-line and the column.
+leaves out the exit/end rows of a live weld, and reports unreadable CSV (a
+cell over the CSV field limit, a quote that never closes), a duplicate or
+missing column and a cell that is no number with the file, the line and the
+column.
+
+Every file a log reader opens -- a log, a live weld's log (:func:`read_weld_log`)
+and the run manifest beside it (:func:`read_run_manifest`) -- is read by
+:func:`read_file_bytes`: regular files only (a FIFO, a device, a socket or a
+directory is refused before it is opened, and the file is opened non-blocking,
+so nothing waits for a writer), at most a size limit, a leading byte-order mark
+dropped, text that is not UTF-8 named by its offset. Every problem is a
+:class:`LogFormatError` (a :class:`~fswmpc.schema.ConfigError`, which the
+command line prints as one line with exit status 2) naming the file, where in
+it, and what to give instead.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
+import json
 import math
+import os
+import stat
 from array import array
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from fswmpc.schema import brief, one_line, read_user_file
+from fswmpc.schema import ConfigError, brief
 
 #: ``action`` values of the rows a live weld log adds after its control periods (fswmpc.runtime.log).
 NON_PERIOD_ROWS = ("exit", "end")
+#: Free-text columns whose (quoted) cells may span lines: a weld log's events quote error messages.
+MULTILINE_COLUMNS = ("event",)
 REQUIRED_COLUMNS = ("t_s", "rpm_cmd", "z_cmd_mm", "T_probe_degC", "F_N")
 OPTIONAL_COLUMNS = ("T_shoulder_degC",)
 PUBLIC_COLUMNS = ("t_s", "rpm_cmd", "z_cmd_mm", "T_probe_degC", "T_shoulder_degC", "F_N")
@@ -47,14 +65,10 @@ def _fmt(v: float) -> str:
     return "" if not math.isfinite(v) else f"{v:.6g}"
 
 
-class LogFormatError(ValueError):
-    """A log file cannot be used; the message names the file, where, and the fix."""
-
-    def __init__(self, source: str, where: str, problem: str):
-        self.source = one_line(source)
-        self.where = one_line(where)
-        self.problem = one_line(problem)
-        super().__init__(f"{self.source}: {self.where}: {self.problem}")
+class LogFormatError(ConfigError):
+    """A log file (or the run manifest beside it) cannot be used; the message names the file,
+    where, and the fix. A :class:`~fswmpc.schema.ConfigError`: the command line prints it as one
+    line with exit status 2."""
 
 
 #: Largest log read [bytes]: an hour at 20 Hz is about 10 MB, 64 MiB several hours.
@@ -63,6 +77,111 @@ MAX_LOG_BYTES = 64 * 2**20
 MIN_ROWS = 10
 #: Largest relative deviation of a sample interval from the log's period.
 PERIOD_RTOL = 0.2
+#: Largest run manifest read [bytes]: it holds the recipe's and the cell file's text (tens of kB).
+MAX_MANIFEST_BYTES = 4 * 2**20
+
+_NOT_REGULAR = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def _not_regular(mode: int, expected: str) -> str | None:
+    """Why a file of this ``st_mode`` is not read (None for a regular file)."""
+    if stat.S_ISREG(mode):
+        return None
+    what = next((name for test, name in _NOT_REGULAR if test(mode)), "not a regular file")
+    if what == "a directory":
+        return f"is a directory; {expected}"
+    return f"is {what}, not a regular file; fswmpc reads logs and manifests from regular files only: {expected}"
+
+
+def read_file_bytes(path: str | Path, kind: str, max_bytes: int, error: type[ConfigError] = LogFormatError) -> bytes:
+    """The bytes of the regular file at ``path`` (at most ``max_bytes``), or ``error`` naming it.
+
+    The one way the log readers open a file. A FIFO, a device (``/dev/zero``), a socket or a
+    directory is refused from its status before it is opened, and again from the open file's
+    (opened non-blocking, so a file swapped for a FIFO meanwhile cannot make it wait); a file over
+    ``max_bytes`` is refused from its size, and reading stops one byte past the limit whatever the
+    file does meanwhile. ``error`` is called as ``error(source, "file", problem)``; ``kind`` says
+    what was expected ("CSV", "JSON").
+    """
+    path = Path(path)
+    source = str(path)
+    expected = f"give the path of an existing {kind} file"
+
+    def fail(exc: OSError) -> ConfigError:
+        if isinstance(exc, FileNotFoundError):
+            return error(source, "file", f"not found; {expected}")
+        if isinstance(exc, PermissionError):
+            return error(source, "file", "cannot be read: permission denied; allow reading it or copy it")
+        return error(source, "file", f"cannot be read: {exc.strerror or exc}; {expected}")
+
+    def check(st: os.stat_result) -> None:
+        problem = _not_regular(st.st_mode, expected)
+        if problem:
+            raise error(source, "file", problem)
+        if st.st_size > max_bytes:
+            raise too_large()
+
+    def too_large() -> ConfigError:
+        return error(
+            source, "file", f"larger than {max_bytes / 2**20:g} MiB; not a {kind} file fswmpc reads (wrong file?)"
+        )
+
+    try:
+        check(os.stat(path))
+        flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise fail(exc) from None
+    try:
+        check(os.fstat(fd))
+        chunks, size = [], 0
+        while size <= max_bytes:
+            chunk = os.read(fd, min(2**20, max_bytes + 1 - size))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as exc:
+        raise fail(exc) from None
+    finally:
+        os.close(fd)
+    if size > max_bytes:
+        raise too_large()
+    return b"".join(chunks)
+
+
+def decode_text(
+    data: bytes, source: str, kind: str, error: type[ConfigError] = LogFormatError, lenient: bool = False
+) -> str:
+    """``data`` as text: UTF-8, a leading byte-order mark dropped. Strictly, NUL bytes and bytes that
+    are not UTF-8 are ``error(source, "file", problem)`` naming the offset; ``lenient`` (the log of
+    a weld that crashed) replaces what is not UTF-8 instead."""
+    if lenient:
+        text = data.decode("utf-8", errors="replace")
+    else:
+        if b"\0" in data:
+            raise error(source, "file", f"not a text file (UTF-8 {kind} expected): NUL byte at offset {data.index(0)}")
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise error(
+                source,
+                "file",
+                f"not a text file (UTF-8 {kind} expected): byte 0x{data[exc.start]:02x} at offset {exc.start} "
+                "is not UTF-8",
+            ) from None
+    return text.removeprefix("\ufeff")
+
+
+def read_text_file(path: str | Path, kind: str, max_bytes: int, error: type[ConfigError] = LogFormatError) -> str:
+    """The UTF-8 text of the regular file at ``path`` (:func:`read_file_bytes`, :func:`decode_text`)."""
+    return decode_text(read_file_bytes(path, kind, max_bytes, error), str(Path(path)), kind, error)
 
 
 class LogTable:
@@ -70,15 +189,20 @@ class LogTable:
 
     Blank lines and lines whose first cell starts with ``#`` are skipped; the first other row is
     the header (names stripped; ``header_line`` 0 and no names for a file without one). Rows are
-    read lazily by :meth:`rows`; a CSV error (an over-long field, a broken quote) becomes a
-    :class:`LogFormatError` naming its line. Line numbers are the file's physical lines.
+    read lazily by :meth:`rows`; a CSV error (an over-long field, a quote that never closes)
+    becomes a :class:`LogFormatError` naming its line, and so does, with ``single_line``, a quoted
+    cell that runs over several lines (a stray quote) in any column but the free text of
+    :data:`MULTILINE_COLUMNS`. Line numbers are the file's physical lines.
     """
 
-    def __init__(self, text: str, source: str):
+    def __init__(self, text: str, source: str, single_line: bool = False):
         self.source = source
+        self.single_line = single_line
+        self._free_text: set[int] = set()  # columns whose quoted cells may span lines
         self._rows = self._scan(text)
         self.header_line, header = next(self._rows, (0, []))
         self.names = [h.strip() for h in header]
+        self._free_text = {i for i, name in enumerate(self.names) if name in MULTILINE_COLUMNS}
         self._index: dict[str, int] = {}
         for i, name in enumerate(self.names):
             self._index.setdefault(name, i)
@@ -89,26 +213,48 @@ class LogTable:
     def read(cls, path: str | Path, expected: str) -> LogTable:
         """The table of the log file at ``path``; LogFormatError for a file that cannot be read or is
         empty (``expected`` says which header was expected, e.g. the required columns)."""
-        text = read_user_file(path, "CSV", MAX_LOG_BYTES, error=LogFormatError)
-        table = cls(text, str(Path(path)))
+        text = read_text_file(path, "CSV", MAX_LOG_BYTES)
+        table = cls(text, str(Path(path)), single_line=True)
         if not table.header_line:
             raise LogFormatError(table.source, "header", f"empty file; expected a CSV header with {expected}")
         return table
 
     def _scan(self, text: str) -> Iterator[tuple[int, list[str]]]:
-        reader = csv.reader(io.StringIO(text, newline=""))
+        reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+        last = 0  # the last physical line of the previous row
         try:
             for row in reader:
+                first, last = last + 1, reader.line_num
+                if (
+                    self.single_line
+                    and last > first
+                    and any(("\n" in c or "\r" in c) and i not in self._free_text for i, c in enumerate(row))
+                ):
+                    raise LogFormatError(
+                        self.source,
+                        f"line {first}",
+                        f"a quoted cell runs on to line {last}; a log's cells are one line each "
+                        "(a stray quote? remove it)",
+                    )
                 if row and not row[0].lstrip().startswith("#"):
-                    yield reader.line_num, row
+                    yield last, row
         except csv.Error as exc:
-            if "field larger" in str(exc):
+            where = f"line {max(reader.line_num, 1)}"
+            limit = f"{csv.field_size_limit() // 1024} kB (the CSV field limit)"
+            if "field larger" in str(exc) and reader.line_num > last + 1:
+                where = f"line {last + 1}"
                 problem = (
-                    f"a field is longer than {csv.field_size_limit() // 1024} kB (the CSV field limit); not a log?"
+                    f"a quote opens a cell that runs on to line {reader.line_num} and past {limit}; "
+                    "remove the stray quote"
                 )
+            elif "field larger" in str(exc):
+                problem = f"a field is longer than {limit}; not a log?"
+            elif "unexpected end of data" in str(exc):
+                where = f"line {last + 1}"
+                problem = "a quote opens a cell that never closes (the file ends inside it); remove the stray quote"
             else:
-                problem = f"not readable as CSV ({exc})"
-            raise LogFormatError(self.source, f"line {max(reader.line_num, 1)}", problem) from None
+                problem = f"not readable as CSV ({exc}); a stray quote? remove it"
+            raise LogFormatError(self.source, where, problem) from None
 
     def rows(self, periods_only: bool = True) -> Iterator[tuple[int, list[str]]]:
         """(line, fields) of every data row after the header; with ``periods_only`` the rows whose
@@ -300,3 +446,215 @@ def write_log(log: WeldLog, path: str | Path) -> None:
         w.writerow(cols)
         for k in range(len(log)):
             w.writerow([_fmt(float(getattr(log, c)[k])) for c in cols])
+
+
+# ----------------------------------------------------------------------------- live weld logs and manifests
+
+#: Columns of a live weld log (:mod:`fswmpc.runtime.log`) whose cells are numbers or empty;
+#: :func:`read_weld_log` refuses other text there.
+WELD_NUMBER_COLUMNS = (
+    *PUBLIC_COLUMNS,
+    *EXTRA_COLUMNS,
+    *("T_degC", "t_cmd_s", "t_unix_s", "ack_ms", "torque_Nm", "drive_rpm", "position_mm", "rpm_ff", "z_ff_mm"),
+    *("tc_ok", "force_ok", "rpm_shadow", "z_shadow_mm", "guard_acted", "fallback"),
+)
+#: Columns every live weld log has (``fswmpc weld`` and ``fswmpc simulate --log`` write them).
+WELD_LOG_COLUMNS = ("t_s", "action", "event")
+_WELD_LOG_FIX = "a weld log of fswmpc weld or fswmpc simulate --log has them; was this log edited?"
+
+
+@dataclass(frozen=True, eq=False)
+class WeldLogRows:
+    """The whole rows of a live weld log, as text by column (None: a cell a short row lacks)."""
+
+    source: str
+    names: list[str]
+    rows: list[dict[str, str | None]]
+    cut: bool  # a last row cut short by a crash was left out
+    sha256: str  # of the file's bytes, as read
+
+    @property
+    def periods(self) -> list[dict[str, str | None]]:
+        """The control periods' rows (not the exit sequence's, nor the end row)."""
+        return [r for r in self.rows if r.get("action") not in NON_PERIOD_ROWS]
+
+    @property
+    def end(self) -> dict[str, str | None] | None:
+        """The end row (how the weld ended, in ``event``), None for a log cut short."""
+        return next((r for r in reversed(self.rows) if r.get("action") == "end"), None)
+
+
+def read_weld_log(path: str | Path, required: Sequence[str] = WELD_LOG_COLUMNS) -> WeldLogRows:
+    """Every whole row of the live weld log at ``path`` (``fswmpc report``, ``fswmpc learn``).
+
+    Read as the log of a weld that crashed must still be read: a last row cut short is left out
+    (``cut``) and bytes that are not UTF-8 are replaced. Otherwise checked like every log: a regular
+    file of at most ``MAX_LOG_BYTES`` (:func:`read_file_bytes`), readable CSV, a header with the
+    ``required`` columns, each named once, a time on every row that increases from period to
+    period, and a number (or nothing) in every cell of :data:`WELD_NUMBER_COLUMNS`; anything else
+    is a :class:`LogFormatError` naming the file, the line and the column.
+    """
+    path = Path(path)
+    source = str(path)
+    data = read_file_bytes(path, "CSV", MAX_LOG_BYTES)
+    text = decode_text(data, source, "CSV", lenient=True)
+    cut = bool(text) and not text.endswith("\n")
+    if cut:
+        text = text[: text.rfind("\n") + 1]
+    table = LogTable(text, source, single_line=True)
+    if not table.header_line:
+        raise LogFormatError(source, "header", f"empty file; expected a weld log's header ({_WELD_LOG_FIX})")
+    table.check_unique((*WELD_NUMBER_COLUMNS, *required))
+    table.check_required(required, hint=f"; {_WELD_LOG_FIX}")
+    names, n = table.names, len(table.names)
+    numbers = [c for c in WELD_NUMBER_COLUMNS if c != "t_s" and table.index(c) is not None]
+    action = table.index("action")
+    rows: list[dict[str, str | None]] = []
+    t_prev, line_prev = -math.inf, 0
+    for line, fields in table.rows(periods_only=False):
+        t = table.number(fields, line, "t_s", f"every row of a weld log has its time; {_WELD_LOG_FIX}", required=True)
+        period = action is None or action >= len(fields) or fields[action].strip() not in NON_PERIOD_ROWS
+        if period:
+            if not t > t_prev:
+                raise LogFormatError(
+                    source,
+                    f"line {line}, column t_s",
+                    f"{t:g} does not increase from {t_prev:g} s of line {line_prev}; a weld log's periods "
+                    f"are in time order ({_WELD_LOG_FIX})",
+                )
+            t_prev, line_prev = t, line
+        for c in numbers:
+            table.number(fields, line, c, f"this column holds numbers or nothing; {_WELD_LOG_FIX}", finite=False)
+        cells: list[str | None] = list(fields) if len(fields) >= n else [*fields, *[None] * (n - len(fields))]
+        rows.append(dict(zip(names, cells, strict=False)))  # fields past the header's are left out
+    return WeldLogRows(source, names, rows, cut, hashlib.sha256(data).hexdigest())
+
+
+@dataclass(frozen=True, eq=False)
+class RunManifest:
+    """The run manifest beside a weld log (:mod:`fswmpc.runtime.manifest`), checked."""
+
+    path: Path
+    data: dict[str, Any]
+    recipe: Any  # the recipe the weld ran with (fswmpc.recipe.Recipe, from the text kept in the manifest)
+    scenario: Any  # its scenario at the weld's duration (fswmpc.scenarios.Scenario)
+
+    @property
+    def status(self) -> str | None:
+        """completed, aborted, interrupted, not started; None for a weld that never ended (a crash)."""
+        return self.data.get("status")
+
+
+def has_run_manifest(log_path: str | Path) -> bool:
+    """Whether anything (a file, a FIFO, a broken link) is where the log's manifest would be."""
+    from fswmpc.runtime.manifest import manifest_path
+
+    return os.path.lexists(manifest_path(log_path))
+
+
+def _json_kind(value: object) -> str:
+    """What a JSON value is, for a message: "a JSON list", "a JSON number", ..."""
+    kinds = {dict: "an object", list: "a list", str: "a string", bool: "a boolean", type(None): "null"}
+    return "a JSON " + kinds.get(type(value), "a number").split(" ", 1)[1] if value is not None else "null"
+
+
+def _toml_not_finite(value: object, keys: list[str]) -> str | None:
+    """The key of the first nan or inf in a parsed TOML document, None if every number is finite."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return ".".join(keys)
+    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    for k, v in items:
+        found = _toml_not_finite(v, [*keys, str(k)])
+        if found:
+            return found
+    return None
+
+
+def read_run_manifest(log_path: str | Path) -> RunManifest:
+    """The run manifest beside the weld log ``log_path``, with the recipe and scenario it names.
+
+    Read by :func:`read_file_bytes` (a regular file of at most ``MAX_MANIFEST_BYTES``) and checked:
+    valid JSON, an object, the recipe's text (valid TOML, a valid recipe), a known scenario, a
+    duration in seconds that a command accepts, a known controller, and the feedback and status
+    fswmpc writes. Anything else is a :class:`LogFormatError` naming the manifest and the key.
+    """
+    import tomllib
+
+    from fswmpc.controllers import controller_names
+    from fswmpc.recipe import MAX_DURATION_S, recipe_from_dict
+    from fswmpc.runtime.manifest import manifest_path
+    from fswmpc.scenarios import get_scenario, scenario_names
+
+    path = manifest_path(log_path)
+    source = str(path)
+    fix = "give the log beside the manifest fswmpc weld wrote for it, or weld again"
+    if not os.path.lexists(path):
+        raise LogFormatError(source, "file", "not found: no run manifest beside the log; fswmpc weld writes one")
+    text = read_text_file(path, "JSON", MAX_MANIFEST_BYTES)
+
+    def constant(name: str) -> float:
+        raise ValueError(f"{name} is no JSON number")
+
+    try:
+        data = json.loads(text, parse_constant=constant)
+    except json.JSONDecodeError as exc:
+        raise LogFormatError(
+            source, f"line {exc.lineno}, column {exc.colno}", f"not valid JSON ({exc.msg}); {fix}"
+        ) from None
+    except (ValueError, RecursionError) as exc:
+        problem = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
+        raise LogFormatError(source, "file", f"not valid JSON ({problem}); {fix}") from None
+    if not isinstance(data, dict):
+        raise LogFormatError(
+            source,
+            "file",
+            f"{_json_kind(data)}, not an object; a run manifest is the object fswmpc weld writes "
+            "(recipe, scenario, duration_s, ...)",
+        )
+
+    def key(name: str, problem: str) -> LogFormatError:
+        return LogFormatError(source, f"key {name}", f"{problem}; {fix}")
+
+    r = data.get("recipe")
+    if r is None:
+        raise key("recipe", "missing or null: no recipe the weld was made with (fswmpc weld keeps its path and text)")
+    if not isinstance(r, dict):
+        raise key("recipe", f"{_json_kind(r)}, not an object with the recipe's path and text")
+    if not isinstance(r.get("text"), str):
+        raise key("recipe.text", f"{_json_kind(r.get('text'))}: no recipe text, so no recipe the weld was made with")
+    if not isinstance(r.get("path"), str):
+        raise key("recipe.path", f"{_json_kind(r.get('path'))}, not the path of the recipe file")
+    try:
+        recipe_data = tomllib.loads(r["text"])
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
+        raise key("recipe.text", f"the recipe text is not valid TOML ({exc or 'nested too deeply'})") from None
+    bad = _toml_not_finite(recipe_data, [])
+    if bad:
+        raise key("recipe.text", f"the recipe text has a number that is not finite at {bad}")
+    try:
+        recipe = recipe_from_dict(recipe_data, f"{source}: recipe.text ({r['path']}, as welded)")
+    except ConfigError as exc:
+        raise LogFormatError(exc.source, exc.where, f"{exc.problem}; {fix}") from None
+    name = data.get("scenario")
+    if not isinstance(name, str):
+        raise key("scenario", f"{_json_kind(name)}, not a scenario name (one of {', '.join(scenario_names())})")
+    try:
+        scenario = get_scenario(name, recipe)
+    except KeyError:
+        raise key("scenario", f"unknown scenario {brief(name)}; fswmpc knows {', '.join(scenario_names())}") from None
+    d = data.get("duration_s")
+    if isinstance(d, bool) or not isinstance(d, int | float):
+        raise key("duration_s", f"{brief(d)} is not a number of seconds")
+    if not 0 < d <= MAX_DURATION_S:
+        raise key("duration_s", f"{d:g} s is out of range; allowed: 0 < s <= {MAX_DURATION_S:g}")
+    controller = data.get("controller")
+    if controller not in controller_names():
+        raise key("controller", f"{brief(controller)} is not a controller (one of {', '.join(controller_names())})")
+    feedback = data.get("feedback", "probe")
+    if feedback not in ("probe", "shoulder"):
+        raise key("feedback", f"{brief(feedback)} is not a thermocouple (probe or shoulder)")
+    status = data.get("status")
+    if status is not None and not isinstance(status, str):
+        raise key("status", f"{_json_kind(status)}, not how the weld ended (completed, aborted, ...)")
+    scenario = scenario.with_duration(float(d)) if d > scenario.settle_s else scenario
+    return RunManifest(path, data, recipe, scenario)

@@ -492,6 +492,14 @@ def test_unreadable_file_is_one_line(capsys, tmp_path, monkeypatch):
             return real_open(self, *args, **kwargs)
 
         monkeypatch.setattr(Path, "open", open_)
+        real_os_open = os.open  # the log readers open files with os.open (fswmpc.logformat.read_file_bytes)
+
+        def os_open(name, *args, **kwargs):
+            if Path(name).name == "secret.toml":
+                raise PermissionError(13, "Permission denied", str(name))
+            return real_os_open(name, *args, **kwargs)
+
+        monkeypatch.setattr(os, "open", os_open)
     try:
         for argv in (["recipe", "check", str(path)], ["identify", str(path)]):
             code, _, err = run(capsys, argv)

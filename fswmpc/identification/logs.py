@@ -172,7 +172,7 @@ def _header(table: LogTable, single: bool) -> list[str]:
     """The known columns present; errors for a duplicate, no t_s, or nothing known."""
     table.check_unique((*KNOWN, "t_s"))
     if table.index("t_s") is None:
-        raise table.header_error("missing column t_s (time in seconds)")
+        table.check_required(("t_s",), hint="; t_s is the time in seconds, in every file of a log")
     if single:
         table.check_required(REQUIRED_COLUMNS, hint="; streams in separate files: give them as FILE+FILE")
     cols = [c for c in KNOWN if table.index(c) is not None]
