@@ -18,7 +18,12 @@ def register(sub) -> None:
         "per weld, inside the actuator headroom; learning stops (and says so) once the errors stop falling, "
         "and the table goes back to the best one. See docs/learning.md.",
     )
-    p.add_argument("logs", nargs="+", metavar="LOG", help="weld logs, oldest first; the last was made with --recipe")
+    p.add_argument(
+        "logs",
+        nargs="+",
+        metavar="LOG",
+        help="logs of completed welds, oldest first, each once; the last was made with --recipe",
+    )
     p.add_argument("--recipe", required=True, help="the recipe the last weld was made with")
     p.add_argument("--out", required=True, metavar="RECIPE", help="write the recipe with the learned [feedforward]")
     p.add_argument("--scenario", help=f"for logs without a run manifest: one of {', '.join(scenario_names())}")
@@ -33,7 +38,7 @@ def run(args) -> int:
     import dataclasses
 
     from fswmpc.learning.ilc import LearningError, LearningParams, learn
-    from fswmpc.learning.record import record_from_log
+    from fswmpc.learning.record import records_from_logs
     from fswmpc.learning.repeat import recipe_toml
 
     check_output_path(args.out, "--out")
@@ -48,9 +53,10 @@ def run(args) -> int:
         raise CLIError(f"--{str(exc).split()[1].replace('_', '-')}: {exc}") from None
     try:
         # the last log was welded with --recipe (its table is the one the stopping rule scores);
-        # earlier ones may have had earlier tables: the update reads each weld's whole command
-        last = len(args.logs) - 1
-        records = [record_from_log(p, recipe, scenario, check_table=i == last) for i, p in enumerate(args.logs)]
+        # earlier ones may have had earlier tables: the update reads each weld's whole command.
+        # Each log once, each from a completed weld of this recipe (else LearningError, or a
+        # LogFormatError for a file that is no weld log or manifest)
+        records = records_from_logs(args.logs, recipe, scenario)
         step = learn(recipe.feedforward, records, recipe, params, restart=args.restart)
     except LearningError as exc:
         raise CLIError(str(exc)) from None

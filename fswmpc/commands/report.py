@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from fswmpc.commands import CLIError, check_plot_path, print_json
+from fswmpc.commands import check_plot_path, print_json
 
 
 def register(sub) -> None:
@@ -20,14 +20,10 @@ def _ms(d: dict) -> str:
 
 
 def run(args) -> int:
-    from fswmpc.runtime.manifest import ManifestError
     from fswmpc.runtime.report import plot_report, weld_report
 
     check_plot_path(args.plot)
-    try:
-        rep = weld_report(args.log)
-    except ManifestError as exc:
-        raise CLIError(str(exc)) from None
+    rep = weld_report(args.log)  # a log or manifest it cannot use: LogFormatError, one line
     if args.plot:
         plot_report(args.log, args.plot)
     if args.json:

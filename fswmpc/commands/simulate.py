@@ -74,17 +74,15 @@ def prepared_scenario(args, recipe):
 
 
 def _like(args):
-    """Recipe, scenario, controller and feedback of the live weld whose log is ``--like``."""
-    from fswmpc.runtime.manifest import ManifestError, read_manifest, recipe_of, scenario_of
+    """Recipe, scenario, controller and feedback of the live weld whose log is ``--like``
+    (its manifest, checked: a manifest it cannot use is a LogFormatError naming it)."""
+    from fswmpc.logformat import read_run_manifest
 
     if args.recipe or args.loops or args.duration:
         raise CLIError("--like takes the recipe, loops and duration from the weld's manifest; drop the others")
-    try:
-        m = read_manifest(args.like)
-    except ManifestError as exc:
-        raise CLIError(f"--like {args.like}: {exc}") from None
-    recipe = recipe_of(m)
-    return recipe, scenario_of(m, recipe), args.controller or m["controller"], m.get("feedback", args.feedback)
+    run = read_run_manifest(args.like)
+    m = run.data
+    return run.recipe, run.scenario, args.controller or m["controller"], m.get("feedback", args.feedback)
 
 
 def check_controller(name: str) -> None:

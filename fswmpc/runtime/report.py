@@ -6,19 +6,29 @@ metrics (:mod:`fswmpc.metrics`) on the logged trace, the periods held,
 degraded, late and skipped, the period jitter and the measurement-to-command
 latency (p50 / p99 / max), every supervisor event with its time and cause,
 the exit steps, and the end. A log cut short by a crash or ``kill -9`` is
-read up to its last whole period and said to have no end row.
+read up to its last whole period and said to have no end row. The log and
+the manifest are read and checked by :func:`fswmpc.logformat.read_weld_log`
+and :func:`fswmpc.logformat.read_run_manifest`: a file that is not a weld
+log or a manifest is a :class:`~fswmpc.logformat.LogFormatError` naming it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from fswmpc.runtime.log import is_period, log_number, read_log_rows
-from fswmpc.runtime.manifest import ManifestError, read_manifest, recipe_of, scenario_of
+from fswmpc.logformat import read_run_manifest, read_weld_log
+from fswmpc.runtime.log import log_number
 from fswmpc.trace import Trace
+
+#: Columns of a weld log the report reads (the metrics' and the timing's).
+REPORT_COLUMNS = (
+    *("t_s", "t_cmd_s", "rpm_cmd", "z_cmd_mm", "T_degC", "T_ref_degC", "F_N", "F_ref_N", "guard_acted", "fallback"),
+    *("state", "status", "action", "event"),
+)
 
 
 @dataclass(frozen=True)
@@ -39,7 +49,18 @@ class WeldReport:
     shadow: dict | None = None
 
     def as_dict(self) -> dict:
-        return dict(self.__dict__)
+        """The report as JSON-able values (a figure with no sample, NaN here, is None)."""
+        return _json_safe(dict(self.__dict__))
+
+
+def _json_safe(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x) for x in v]
+    return v
 
 
 def _pct(a: np.ndarray) -> dict[str, float]:
@@ -68,21 +89,18 @@ def shadow_summary(trace) -> dict | None:
 
 def weld_report(log_path: str | Path) -> WeldReport:
     path = Path(log_path)
-    rows, cut = read_log_rows(path)
-    if rows and "action" not in rows[0]:
-        raise ManifestError(f"{path}: not a live weld log (no action column); use fswmpc simulate --log logs elsewhere")
-    periods = [r for r in rows if is_period(r)]
-    ends = [r for r in rows if r["action"] == "end"]
-    if ends:
-        ended = ends[-1]["event"]
+    log = read_weld_log(path, REPORT_COLUMNS)
+    rows, periods, end = log.rows, log.periods, log.end
+    if end is not None:
+        ended = end["event"] or ""
     else:
         ended = "no end row: the weld was cut short (crash or kill -9)" + (
-            "; the last row was incomplete and is left out" if cut else ""
+            "; the last row was incomplete and is left out" if log.cut else ""
         )
-    manifest = read_manifest(path)
-    recipe = recipe_of(manifest)
+    run = read_run_manifest(path)
+    manifest, recipe = run.data, run.recipe
     Ts = recipe.control_period_s
-    trace = Trace.from_rows(periods, scenario_of(manifest, recipe), recipe, manifest.get("controller", ""))
+    trace = Trace.from_rows(periods, run.scenario, recipe, manifest.get("controller", ""))
     t = trace["t_s"] if periods else np.zeros(0)
     gaps = np.diff(t)
     late = int(np.count_nonzero(gaps > 1.5 * Ts))
@@ -121,8 +139,9 @@ def plot_report(log_path: str | Path, png: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for r in read_log_rows(log_path)[0] if is_period(r)]
-    trace = Trace.from_rows(rows, None, None)
+    rows = read_weld_log(log_path, REPORT_COLUMNS).periods
+    # a weld that ended before its first period (a start-up check) gets empty panels
+    trace = Trace.from_rows(rows, None, None, names=None if rows else ("t_s",))
     t = trace["t_s"]
     col = {
         k: trace.column(k)
