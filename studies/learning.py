@@ -276,10 +276,39 @@ MPC dips about 11 degC on fig29 -- but a cell that has welded the part knows whe
   acknowledgements, logged as `position_mm` beside `rpm_ff` and `z_ff_mm`), in simulation the
   travel speed times the time on the traverse.
 * **Learning between welds**: `fswmpc learn LOG [LOG ...] --recipe R --out R2` updates the table
-  from the last welds' logs (the newest must have been welded with R: its logged feedforward is
-  compared with R's table at the logged positions, and a log welded with another table is refused);
+  from the last welds' logs (the newest must have been welded with R, its table included; which
+  logs are refused, and why, below);
   `fswmpc simulate --scenario S --repeat N --learn [--json] [--plot PNG]`
   welds the same part N times in simulation with weld-to-weld variation, learning between welds.
+
+## Which logs are learned from
+
+A table learned from a weld that is not the part's teaches the next weld the wrong disturbance,
+so `fswmpc learn` refuses, before it learns anything, every log that does not qualify, with one
+line naming the log, why, and what to give instead (exit status 2):
+
+* **The weld completed**: the log's end row says `completed` (and its run manifest, if it has
+  ended, too). An aborted or interrupted weld is refused whole, not cut at the fault: its
+  errors up to the abort already carry what stopped it (a frozen force reads as a force error,
+  a tripped drive as a temperature error), and the seam after it was never welded, so a table
+  learned from it is a table for the fault. A log with no end row (a crash, `kill -9`) is
+  refused as unfinished. Within a completed weld, the periods the supervisor held (a reading
+  unusable for a moment) add no error; degraded periods (an over-temperature) are learned from
+  as they are.
+* **Welded with the recipe learned**: the recipe kept in the log's run manifest (`fswmpc weld`
+  keeps its whole text) must be R but for its `[feedforward]` (earlier welds of a series had
+  earlier tables), and for the newest log R's `[feedforward]` too; the sections that differ are
+  named. A log without a manifest (`fswmpc simulate --log`, with `--scenario`) must hold the
+  set-points of that scenario with R, and the newest its table (its logged `rpm_ff`, `z_ff_mm`
+  against R's `[feedforward]` at the logged positions).
+* **Each log once**: the same file twice (by its resolved path: a link is the file it points
+  to) or two files with the same content (a copy) would count one weld as several.
+* **Something to learn**: at least 10 control periods, some of them after the scenario's
+  settling window.
+
+The files themselves are read as every log and manifest is (`fswmpc.logformat`): a regular file
+of bounded size, valid CSV with the weld log's columns, a valid manifest; anything else is one
+line naming the file and what is wrong.
 
 ## The learning law, and why
 
