@@ -14,8 +14,8 @@ file, the line and the column of anything it cannot use.
 
 :class:`LogTable` is the one CSV reader of every log fswmpc reads: this
 format, the cell logs of :mod:`fswmpc.identification.logs` (multi-rate, empty
-cells, several files) and a live weld's rows (:func:`fswmpc.runtime.log.read_log_rows`).
-It skips blank lines and ``#`` comments, takes the first row as the header,
+cells, several files) and a live weld's rows (:func:`read_weld_log`, checked,
+for ``report`` and ``learn``; :func:`fswmpc.runtime.log.read_log_rows`). It skips blank lines and ``#`` comments, takes the first row as the header,
 leaves out the exit/end rows of a live weld, and reports unreadable CSV (a
 cell over the CSV field limit, a quote that never closes), a duplicate or
 missing column and a cell that is no number with the file, the line and the
@@ -319,9 +319,8 @@ class LogTable:
         except ValueError:
             value = None
         if value is None or (finite and not math.isfinite(value)):
-            raise LogFormatError(
-                self.source, f"line {line}, column {column}", f"{brief(text)} is not a finite number; {fix}"
-            )
+            what = "a finite number" if finite else "a number"
+            raise LogFormatError(self.source, f"line {line}, column {column}", f"{brief(text)} is not {what}; {fix}")
         return value
 
 
