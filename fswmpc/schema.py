@@ -55,9 +55,14 @@ def spec(
     lt: float | None = None,
     le: float | None = None,
     choices: tuple[str, ...] | None = None,
+    step: float | None = None,
 ) -> Any:
-    """A dataclass field with unit, description and bounds for validation."""
-    meta = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "lt": lt, "le": le, "choices": choices}
+    """A dataclass field with unit, description and bounds for validation.
+
+    ``step``: the value must be a whole multiple of it (a resolution the value is sent with,
+    e.g. a frame field with 2 decimals has ``step=0.01``), within :data:`STEP_TOL` of a step.
+    """
+    meta = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "lt": lt, "le": le, "choices": choices, "step": step}
     if isinstance(default, list | dict):
         value = default
         return dataclasses.field(default_factory=lambda: type(value)(value), metadata=meta)
@@ -77,7 +82,20 @@ def _allowed(meta: Mapping[str, Any]) -> str:
     if meta.get("choices"):
         parts.append("one of " + ", ".join(repr(c) for c in meta["choices"]))
     unit = f" {meta['unit']}" if meta.get("unit") else ""
-    return " and ".join(parts) + unit if parts else "any value" + unit
+    text = " and ".join(parts) + unit if parts else "any value" + unit
+    if meta.get("step") is not None:
+        text += f", in steps of {meta['step']:g}"
+    return text
+
+
+#: How far from a whole number of steps a value may lie, in steps (float noise: 0.1 * 3).
+STEP_TOL = 1e-6
+
+
+def on_step(value: float, step: float) -> bool:
+    """Whether ``value`` is a whole multiple of ``step`` (within :data:`STEP_TOL` steps)."""
+    q = value / step
+    return abs(q - round(q)) <= STEP_TOL
 
 
 def bounds_text(meta: Mapping[str, Any]) -> str:
@@ -173,6 +191,13 @@ def check_bounds(value: Any, meta: Mapping[str, Any], source: str, where: str) -
         )
         if bad:
             raise ConfigError(source, where, f"{value!r} is out of range; allowed: {_allowed(meta)}")
+        if meta.get("step") is not None and not on_step(value, meta["step"]):
+            raise ConfigError(
+                source,
+                where,
+                f"{value!r} is not a whole number of steps of {meta['step']:g} (the resolution it is sent with); "
+                f"allowed: {_allowed(meta)}",
+            )
     if meta.get("choices") and value not in meta["choices"]:
         raise ConfigError(source, where, f"{brief(value)} is not allowed; allowed: {_allowed(meta)}")
 

@@ -26,10 +26,18 @@ from dataclasses import dataclass
 
 from fswmpc.drivers.framing import crc16
 from fswmpc.drivers.interfaces import WELD_PHASES, MalformedFrame
+from fswmpc.schema import on_step
 
 MAX_LINE = 96  # bytes, '$' to '\n' inclusive
 SEQ_MOD = 65536
 NAK_CODES = ("RANGE", "PHASE", "SYNTAX")
+#: Decimals of the safe stop's fields: ``RET`` z_mm and rate [mm/s], ``SPN`` rpm and rate [rpm/s].
+#: These frames carry recipe values, which must arrive exactly (the recipe's fields that go
+#: into them declare these resolutions as their steps): a value with more decimals is not sent.
+RET_Z_DECIMALS = 3
+RET_RATE_DECIMALS = 2
+SPN_RPM_DECIMALS = 1
+SPN_RATE_DECIMALS = 1
 
 _SEQ = r"(0|[1-9][0-9]{0,4})"
 _NUM = r"(-?[0-9]{1,6}(?:\.[0-9]{1,4})?)"
@@ -141,6 +149,21 @@ def _num(value: float, digits: int, what: str) -> str:
     return "0." + "0" * digits if text == "-0." + "0" * digits else text
 
 
+def _exact(value: float, digits: int, what: str) -> str:
+    """``value`` with ``digits`` decimals, or ValueError if that is not the value itself.
+
+    A safe-stop frame never rounds: 0.004 mm/s sent as "0.00" is a rate the robot refuses
+    (or, worse, a different one); the recipe only accepts values these frames carry.
+    """
+    text = _num(value, digits, what)
+    if not on_step(value, 10.0**-digits):
+        raise ValueError(
+            f"{what} {value!r} cannot be sent exactly: the frame carries {digits} decimal(s)"
+            f" (it would go out as {text})"
+        )
+    return text
+
+
 def encode_command(seq: int, rpm: float, z_mm: float) -> bytes:
     return _frame(f"CMD,{_seq(seq)},{_num(rpm, 1, 'rpm')},{_num(z_mm, 3, 'z_mm')}")
 
@@ -150,13 +173,15 @@ def encode_host_heartbeat(seq: int) -> bytes:
 
 
 def encode_retract(seq: int, z_mm: float, rate_mm_s: float) -> bytes:
-    """``RET,seq,z_mm,rate``: z_mm with 3 decimals, rate [mm/s] with 2."""
-    return _frame(f"RET,{_seq(seq)},{_num(z_mm, 3, 'z_mm')},{_num(rate_mm_s, 2, 'rate_mm_s')}")
+    """``RET,seq,z_mm,rate``: z_mm with 3 decimals, rate [mm/s] with 2, exactly (ValueError otherwise)."""
+    z = _exact(z_mm, RET_Z_DECIMALS, "z_mm")
+    return _frame(f"RET,{_seq(seq)},{z},{_exact(rate_mm_s, RET_RATE_DECIMALS, 'rate_mm_s')}")
 
 
 def encode_spindle(seq: int, rpm: float, rate_rpm_s: float) -> bytes:
-    """``SPN,seq,rpm,rate``: rpm and rate [rpm/s] with 1 decimal each."""
-    return _frame(f"SPN,{_seq(seq)},{_num(rpm, 1, 'rpm')},{_num(rate_rpm_s, 1, 'rate_rpm_s')}")
+    """``SPN,seq,rpm,rate``: rpm and rate [rpm/s] with 1 decimal each, exactly (ValueError otherwise)."""
+    rpm_text = _exact(rpm, SPN_RPM_DECIMALS, "rpm")
+    return _frame(f"SPN,{_seq(seq)},{rpm_text},{_exact(rate_rpm_s, SPN_RATE_DECIMALS, 'rate_rpm_s')}")
 
 
 def encode_state(state: RobotState) -> bytes:

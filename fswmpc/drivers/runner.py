@@ -247,6 +247,8 @@ class DriverCell:
                 return ""
             except DriverError as exc:
                 last = self._error(exc)
+            except ValueError as exc:  # a value the frame cannot carry: resending changes nothing
+                return self._error(exc)
             if time.monotonic() >= deadline:
                 return last
             time.sleep(0.02)

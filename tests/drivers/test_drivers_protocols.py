@@ -113,8 +113,17 @@ def test_spindle_round_trip(seq, rpm, rate):
 def test_safe_stop_frames_on_the_wire():
     assert encode_retract(57, 0.0, 5.0) == b"$RET,57,0.000,5.00*D726\r\n"
     assert encode_spindle(71, 0.0, 1000.0) == b"$SPN,71,0.0,1000.0*024C\r\n"
-    assert encode_retract(3, 2.3456, 12.345) == encode_retract(3, 2.346, 12.35)  # 3 and 2 decimals
-    assert encode_spindle(3, -0.01, 0.04) == encode_spindle(3, 0.0, 0.0)  # no "-0.0"
+    assert encode_spindle(3, -0.0, 0.0) == b"$SPN,3,0.0,0.0*7533\r\n"  # no "-0.0"
+    # the safe stop carries recipe values: sent exactly (3 and 2, 1 and 1 decimals) or not at all
+    for value_error in (
+        lambda: encode_retract(3, 2.3456, 12.35),
+        lambda: encode_retract(3, 2.346, 12.345),
+        lambda: encode_retract(3, 10.49, 0.004),  # would go out as a rate of 0.00
+        lambda: encode_spindle(3, -0.01, 1000.0),
+        lambda: encode_spindle(3, 0.0, 0.01),  # would go out as a rate of 0.0
+    ):
+        with pytest.raises(ValueError, match="cannot be sent exactly"):
+            value_error()
 
 
 @given(states)
