@@ -145,9 +145,18 @@ def test_summary_fractions_and_the_worst_draw_replays_exactly(tmp_path):
     assert replay.model == load_recipe().model  # the controllers keep the model
     again = simulate(replay, get_scenario(scenario, replay), "integral")
     assert again.metrics.as_dict() == {**again.metrics.as_dict(), **worst.metrics}
+    assert again.verdict.ok == worst.ok  # the replay's weld verdict is the sweep's
     data = sweep_json(res, [s])
     json.dumps(data, allow_nan=False)
     assert data["ranking"] == ["integral"] and len(data["draws"]) == 3
+    # every run carries its weld verdict; the summary counts them; "stable" says it is the linear one
+    kept = [r for d in data["draws"] for r in d["runs"]]
+    assert all({"ok", "runaway", "would_abort", "rules", "peak_process_T_degC"} <= r["verdict"].keys() for r in kept)
+    assert all("linear_stable" in r and "stable" not in r for r in kept)
+    summary = data["summary"][0]
+    assert summary["fraction_ok"] == sum(r["verdict"]["ok"] for r in kept) / 3 == s.ok
+    assert summary["fraction_runaway"] == 0.0 and summary["fraction_would_abort"] == 0.0
+    assert len(summary["bad_runs"]) == sum(not r["verdict"]["ok"] for r in kept)
 
 
 def test_robustness_command_json_and_out(tmp_path, capsys):

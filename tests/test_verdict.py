@@ -85,7 +85,7 @@ def test_select_never_chooses_a_controller_with_a_bad_draw_unless_allowed(monkey
     from fswmpc.robustness import selection
 
     runaway = (BadRun(4, "fig22", "runaway", ("runaway: ...",), ("runaway",)),)
-    hot = (BadRun(2, "fig25", "rule P04", ("the supervisor would degrade ...",), ("degrade P04",)),)
+    hot = (BadRun(2, "fig25", "degrade P04", ("the supervisor would degrade ...",), ("degrade P04",)),)
     summaries = [
         _summary("mpc", 0.9, runaway, inside=1.0),  # inside the windows more often, but one runaway
         _summary("smith", 0.9, hot, inside=0.9),
@@ -102,8 +102,8 @@ def test_select_never_chooses_a_controller_with_a_bad_draw_unless_allowed(monkey
     words = selection.explain(none)
     assert words[:3] == [
         "mpc: 9 of 10 runs ok, 1 runaway (draw 4)",
-        "smith: 9 of 10 runs ok, 1 rule P04 (draw 2)",
-        "integral: 8 of 10 runs ok, 2 rule P04 (draw 2)",
+        "smith: 9 of 10 runs ok, 1 degrade P04 (draw 2)",
+        "integral: 8 of 10 runs ok, 2 degrade P04 (draw 2)",
     ]
     assert words[3].startswith("WARNING: no candidate is free of bad weld verdicts; mpc is the least bad")
     degrade = choose(("P04",))

@@ -88,8 +88,8 @@ def verdict_label(verdict: dict[str, Any]) -> str:
         return "runaway"
     if verdict.get("abort_rule"):
         return f"abort {verdict['abort_rule']}"
-    rules = verdict.get("rules") or []
-    return f"rule {rules[0]}" if rules else "bad"
+    kinds = verdict.get("kinds") or []
+    return kinds[0] if kinds else "bad"
 
 
 @dataclass(frozen=True)
