@@ -44,7 +44,7 @@ from fswmpc.recipe.sections import (
     _check_schedule,
     _require,
 )
-from fswmpc.recipe.supervisor import SupervisorParams, check_supervisor_ranges
+from fswmpc.recipe.supervisor import SupervisorParams
 from fswmpc.recipe.uncertainty import Uncertainty, uncertainty_from_table
 from fswmpc.schema import MAX_TOML_BYTES, ConfigError, build, load_toml, read_user_file
 
@@ -192,7 +192,6 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     known = {
         *("model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"),
         *("feedforward", "uncertainty"),
-    check_supervisor_ranges(sup, limits, cell, source)
     }
     for key in data:
         if key not in known:
