@@ -15,7 +15,8 @@ file, the line and the column of anything it cannot use.
 :class:`LogTable` is the one CSV reader of every log fswmpc reads: this
 format, the cell logs of :mod:`fswmpc.identification.logs` (multi-rate, empty
 cells, several files) and a live weld's rows (:func:`read_weld_log`, checked,
-for ``report`` and ``learn``; :func:`fswmpc.runtime.log.read_log_rows`). It skips blank lines and ``#`` comments, takes the first row as the header,
+for ``report`` and ``learn``; :func:`fswmpc.runtime.log.read_log_rows`). It
+skips blank lines and ``#`` comments, takes the first row as the header,
 leaves out the exit/end rows of a live weld, and reports unreadable CSV (a
 cell over the CSV field limit, a quote that never closes), a duplicate or
 missing column and a cell that is no number with the file, the line and the
