@@ -107,13 +107,7 @@ class _Job:
 
 
 #: Signals sent once the weld's log has its first periods (during the traverse).
-_SIGNALS = {
-    "sigint": signal.SIGINT,
-    "sigterm": signal.SIGTERM,
-    "sighup": signal.SIGHUP,
-    "sigquit": signal.SIGQUIT,
-    "kill": signal.SIGKILL,
-}
+_SIGNALS = {"sigint": signal.SIGINT, "sigterm": signal.SIGTERM, "kill": signal.SIGKILL}
 
 
 @pytest.fixture(scope="module")
@@ -142,8 +136,6 @@ def runs(tmp_path_factory, fast_exit):
         # on a terminal: the live view; shorter than the settling window (5 s): no metrics
         "tty": ["weld", *fast, "--duration", "3"],
         "sigterm": ["weld", *fast, "--duration", "20", "--json"],
-        "sighup": ["weld", *fast, "--duration", "20", "--quiet"],
-        "sigquit": ["weld", *fast, "--duration", "20", "--json"],
         "kill": ["weld", *fast, "--duration", "20"],
     }
     # at most four welds at once, the next starting as one ends: each runs its own virtual cell, and
@@ -220,14 +212,14 @@ def test_readme_fault_example_ends_as_documented(runs):
     assert _rows(log)[-1]["event"].startswith("aborted: R04")
 
 
-@pytest.mark.parametrize("which", ["sigint", "sigterm", "sighup", "sigquit"])
+@pytest.mark.parametrize("which", ["sigint", "sigterm"])
 def test_a_signal_stops_the_weld_through_the_exit_sequence(runs, which):
-    """SIGINT and SIGTERM, and SIGHUP and SIGQUIT as well (their default would end the process with no
-    exit sequence): the loop stops at its next period, the exit sequence runs, exit status 130."""
+    """The loop stops at its next period, the exit sequence runs, exit status 130 (SIGHUP, SIGQUIT and
+    a terminal that hangs up: tests/test_weld_exits.py)."""
     code, stdout, stderr, log = runs[which]
     name = which.upper()
     assert code == 130 and "Traceback" not in stderr, (code, stderr)
-    if which in ("sigterm", "sigquit"):  # the --json welds
+    if which == "sigterm":  # the --json weld
         res = json.loads(stdout)
         assert res["status"] == "interrupted" and name in res["reason"] and res["exit_ok"]
     else:

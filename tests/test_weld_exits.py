@@ -1,14 +1,14 @@
 """How ``fswmpc weld`` ends when what surrounds it fails: its exit status and its record on every path.
 
-Real programs (``python -m fswmpc weld``) against their own virtual cells: stdout a pipe closed
-before the weld ends or the full device /dev/full, the terminal hanging up under the live view
-(a real pseudo-terminal as the controlling terminal, closed mid-weld: the kernel's SIGHUP and EIO),
-a log that cannot grow (a real file-size limit, EFBIG), a real full disk (a small tmpfs in a user
-and mount namespace, filled by another program mid-weld; skipped where such namespaces are not
-allowed), and a robot link cut that makes the exit sequence fail. A module fixture runs the welds
-two at a time with the fastest exit the paper's recipe allows; one that ended before its point (a
-start-up check failed on a loaded machine) is welded again. Which signals become a stop is checked
-in a child process that sends itself each of them.
+Real programs (``python -m fswmpc weld``) against their own virtual cells: SIGHUP and SIGQUIT
+mid-weld, stdout a pipe closed before the weld ends or the full device /dev/full, the terminal
+hanging up under the live view (a real pseudo-terminal as the controlling terminal, closed
+mid-weld: the kernel's SIGHUP and EIO), a log that cannot grow (a real file-size limit, EFBIG), a
+real full disk (a small tmpfs in a user and mount namespace, filled by another program mid-weld;
+skipped where such namespaces are not allowed), and a robot link cut that makes the exit sequence
+fail. A module fixture runs the welds two at a time with the fastest exit the paper's recipe
+allows; one that ended before its point (a start-up check failed on a loaded machine) is welded
+again. Which signals become a stop is checked in a child process that sends itself each of them.
 """
 
 from __future__ import annotations
@@ -147,6 +147,23 @@ class _Weld:
         }
 
 
+class _Signalled(_Weld):
+    """Sent ``sig`` once the log has its first periods (during the traverse)."""
+
+    def __init__(self, key: str, args: list[str], tmp: Path, sig: signal.Signals):
+        super().__init__(key, args, tmp)
+        self.sig = sig
+
+    def start(self) -> None:
+        self.signalled = False
+        super().start()
+
+    def tick(self) -> None:
+        if not self.signalled and _lines(self.log) >= 20:
+            self.proc.send_signal(self.sig)
+            self.signalled = True
+
+
 class _HangUp(_Weld):
     """The weld on a pseudo-terminal that is its controlling terminal (live view on), closed once the
     log has its first periods: the kernel sends SIGHUP, and every later write to the terminal fails."""
@@ -258,6 +275,8 @@ def welds(tmp_path_factory, fast_exit):
     jobs = [
         _Weld("exit_failed", ["--duration", "4", *fast, "--faults", "cut:robot@3.5+30", "--quiet"], tmp),
         _HangUp("hangup", ["--duration", "20", *fast], tmp),
+        _Signalled("sighup", ["--duration", "20", *fast, "--quiet"], tmp, signal.SIGHUP),
+        _Signalled("sigquit", ["--duration", "20", *fast, "--json"], tmp, signal.SIGQUIT),
         _Weld("pipe_buffered", [*ABORT, *fast, "--json"], tmp, stdout="closed pipe"),
         _Weld("pipe_unbuffered", [*ABORT, *fast, "--json"], tmp, stdout="closed pipe", env=_env(PYTHONUNBUFFERED="1")),
         _Weld("dev_full", [*ABORT, *fast], tmp, stdout="/dev/full"),
@@ -369,6 +388,21 @@ def test_a_terminal_that_hangs_up_stops_the_weld_through_the_exit_sequence(welds
     assert "supervisor" in w["screen"]  # the live view was on
     assert w["rc"] == 130, (w["rc"], w["screen"][-2000:])
     _assert_exit_rows(w["log"], "interrupted: S02 operator stop (SIGHUP)")
+    assert w["manifest"]["status"] == "interrupted" and w["manifest"]["exit_code"] == 130
+
+
+@pytest.mark.parametrize("which", ["sighup", "sigquit"])
+def test_sighup_and_sigquit_stop_the_weld_through_the_exit_sequence(welds, which):
+    """Their default would end the process with no exit sequence: they are operator stops as SIGINT
+    and SIGTERM are (rule S02), the loop stops at its next period, exit status 130."""
+    w, name = welds[which], which.upper()
+    assert w["rc"] == 130 and "Traceback" not in w["stderr"], (w["rc"], w["stderr"])
+    if which == "sigquit":  # the --json weld
+        res = json.loads(w["stdout"])
+        assert res["status"] == "interrupted" and name in res["reason"] and res["exit_ok"] and res["exit_code"] == 130
+    else:
+        assert w["stdout"].startswith("weld interrupted") and f"S02 operator stop ({name})" in w["stdout"]
+    _assert_exit_rows(w["log"], f"interrupted: S02 operator stop ({name})")
     assert w["manifest"]["status"] == "interrupted" and w["manifest"]["exit_code"] == 130
 
 
