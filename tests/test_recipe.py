@@ -169,6 +169,8 @@ def test_cross_checks_accept_the_edges_inside(recipe_data):
             "step_budget_s": 0.049,
             "watchdog_s": 0.1,
             "unusable_window_s": 0.51,
+            "unusable_max": 10,  # fewer than the window's 10.2 periods
+            "exit_margin_s": 0.21,  # 2 robot ticks + the link latency
         }
     }
     r = recipe_from_dict(_with(recipe_data, ok), "edge.toml")

@@ -44,7 +44,7 @@ from fswmpc.recipe.sections import (
     _check_schedule,
     _require,
 )
-from fswmpc.recipe.supervisor import SupervisorParams
+from fswmpc.recipe.supervisor import SupervisorParams, check_supervisor_ranges
 from fswmpc.recipe.uncertainty import Uncertainty, uncertainty_from_table
 from fswmpc.schema import MAX_TOML_BYTES, ConfigError, build, load_toml, read_user_file
 
@@ -185,6 +185,7 @@ def _check_supervisor(
         f"{sup.unusable_window_s:g} s is not longer than hold_timeout_s ({sup.hold_timeout_s:g} s); "
         f"allowed: {sup.hold_timeout_s:g} < unusable_window_s <= 60 s",
     )
+    check_supervisor_ranges(sup, limits, cell, source)
 
 
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:

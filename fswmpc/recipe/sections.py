@@ -15,6 +15,9 @@ DEFAULT_RECIPE_NAME = "paper.toml"
 #: Bounds of the absolute commands: no FSW spindle turns faster, no robot reaches farther [rpm, mm].
 MAX_RPM = 30000.0
 MAX_Z_MM = 1000.0
+#: Highest solidus (and so highest temperature limit) a recipe may give [degC]: titanium
+#: alloys' solidus is about 1600-1660 degC, steels' 1400-1500 degC; no FSW workpiece is hotter.
+MAX_TEMPERATURE_DEGC = 2000.0
 #: Longest weld (traverse) a recipe or a step-test program may describe [s]. Simulating it
 #: allocates about 10 plant-rate arrays over the whole duration (3600 s at 1000 Hz: ~300 MB).
 MAX_DURATION_S = 3600.0
@@ -80,11 +83,24 @@ class Limits:
     (a 500 N force step is 1 mm of z*).
     """
 
-    rpm_min: float = spec(unit="rpm", doc="lowest spindle speed command", gt=0, le=MAX_RPM)
+    rpm_min: float = spec(
+        unit="rpm",
+        doc="lowest spindle speed command (the exit's ramp-down target, sent in the robot's SPN frame with 1 decimal)",
+        gt=0,
+        le=MAX_RPM,
+        step=0.1,
+    )
     rpm_max: float = spec(unit="rpm", doc="highest spindle speed command", gt=0, le=MAX_RPM)
     z_min_mm: float = spec(unit="mm", doc="shallowest z* command", ge=-MAX_Z_MM, le=MAX_Z_MM)
     z_max_mm: float = spec(unit="mm", doc="deepest z* command", ge=-MAX_Z_MM, le=MAX_Z_MM)
-    rpm_rate: float = spec(1000.0, unit="rpm/s", doc="largest spindle speed slew", gt=0, le=20000.0)
+    rpm_rate: float = spec(
+        1000.0,
+        unit="rpm/s",
+        doc="largest spindle speed slew (the exit's ramp-down rate, sent in the SPN frame with 1 decimal)",
+        gt=0,
+        le=20000.0,
+        step=0.1,
+    )
     z_rate: float = spec(2.0, unit="mm/s", doc="largest z* slew (a robot arm under load: a few mm/s)", gt=0, le=50.0)
 
 

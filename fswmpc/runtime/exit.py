@@ -14,8 +14,17 @@ the loop or the controller, and the loop watchdog all end here, once:
    robot applies 0 rpm and the drive reads it stopped.
 
 Each step is confirmed (acknowledgement, then the robot's or the drive's own
-report) or reported as failed within its expected time plus
-``exit_margin_s``, and the next step is taken anyway.
+report) or reported as failed at its deadline, and the next step is taken
+anyway. A deadline is the step's expected time from the recipe plus
+``exit_margin_s``: the retract's travel from the applied z* (at most from
+``[limits] z_max_mm``) at ``retract_rate_mm_s``, the spindle's stop from the
+applied speed (at most ``rpm_max``) at ``spindle_stop_rate_rpm_s``, each
+expected time capped at the recipe's own bound (30 s,
+:data:`fswmpc.recipe.supervisor.MAX_RETRACT_S`). A step that is not confirmed by
+its deadline failed, whatever the robot does later; a request the robot refused
+or never acknowledged counts as done only if the robot's own report shows it
+done within the deadline. Nothing here waits on a signal or on anything
+unbounded, so the whole sequence ends within :func:`exit_bound_s` of its start.
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ from dataclasses import dataclass
 
 from fswmpc.measurement import CellStatus
 from fswmpc.recipe import Recipe
+from fswmpc.recipe.supervisor import MAX_EXIT_MARGIN_S, MAX_RETRACT_S, MAX_SPINDLE_STOP_S
 from fswmpc.runtime.cellio import CellIO, Clock
 
 #: The retract counts as reached within this much of the clearance [mm].
@@ -34,7 +44,44 @@ Z_TOL_MM = 0.05
 #: The spindle counts as stopped below this speed [rpm].
 STOPPED_RPM = 5.0
 POLL_S = 0.02
-ACK_TIMEOUT_S = 1.0  # per exit command, resent by the cell I/O within it
+ACK_TIMEOUT_S = 1.0  # per exit command, resent by the cell I/O within it (never past the step's deadline)
+#: How much a request may overrun the timeout it was given (the driver's last wait for an
+#: acknowledgement ends up to 10 ms after it, then one status read) [s].
+REQUEST_SLACK_S = 0.1
+
+
+def _margin(recipe: Recipe) -> float:
+    return min(recipe.supervisor.exit_margin_s, MAX_EXIT_MARGIN_S)
+
+
+def _capped_time(distance: float, rate: float, cap_s: float) -> float:
+    return min(distance / rate, cap_s) if rate > 0 else cap_s
+
+
+def retract_deadline_s(recipe: Recipe, z_mm: float = math.nan) -> float:
+    """Deadline of the retract from ``z_mm`` (unknown: from ``[limits] z_max_mm``), after its request."""
+    p, L = recipe.supervisor, recipe.limits
+    farthest = max(L.z_max_mm - p.z_clear_mm, 0.0)
+    travel = min(max(z_mm - p.z_clear_mm, 0.0), farthest) if math.isfinite(z_mm) else farthest
+    return _capped_time(travel, p.retract_rate_mm_s, MAX_RETRACT_S) + _margin(recipe)
+
+
+def spindle_stop_deadline_s(recipe: Recipe, rpm: float = math.nan) -> float:
+    """Deadline of the spindle stop from ``rpm`` (unknown: from ``[limits] rpm_max``), after its request."""
+    p, L = recipe.supervisor, recipe.limits
+    speed = min(abs(rpm), L.rpm_max) if math.isfinite(rpm) else L.rpm_max
+    return _capped_time(speed, p.spindle_stop_rate_rpm_s, MAX_SPINDLE_STOP_S) + _margin(recipe)
+
+
+def exit_bound_s(recipe: Recipe) -> float:
+    """The longest the exit sequence takes with ``recipe``, from its start to its last step [s].
+
+    ``ACK_TIMEOUT_S`` (the ramp-down request after an over-temperature abort) + the retract's
+    deadline from ``z_max_mm`` + the spindle stop's deadline from ``rpm_max`` + ``REQUEST_SLACK_S``
+    per request. For the paper's recipe 1 + (18 / 5 + 2) + (2900 / 1000 + 2) + 0.3 = 11.8 s; for
+    any recipe ``fswmpc recipe check`` accepts at most 1 + (30 + 10) + (30 + 10) + 0.3 = 81.3 s.
+    """
+    return ACK_TIMEOUT_S + retract_deadline_s(recipe) + spindle_stop_deadline_s(recipe) + 3 * REQUEST_SLACK_S
 
 
 @dataclass(frozen=True)
@@ -104,15 +151,17 @@ class ExitSequence:
     def _wait(
         self, cond: Callable[[CellStatus], bool], timeout_s: float, start: float
     ) -> tuple[bool, CellStatus | None, float]:
-        """Poll the status until ``cond`` holds or ``timeout_s`` after ``start`` (when the request went out)."""
+        """Poll the status until ``cond`` holds, up to ``timeout_s`` after ``start`` (when the request
+        went out): a condition first seen after the deadline is a missed deadline."""
         deadline = start + timeout_s
         while True:
             st = self._status()
-            if st is not None and cond(st):
-                return True, st, self.clock.now() - start
-            if self.clock.now() >= deadline:
-                return False, st, self.clock.now() - start
-            self.clock.sleep_until(min(self.clock.now() + POLL_S, deadline))
+            now = self.clock.now()
+            if st is not None and cond(st) and now <= deadline:
+                return True, st, now - start
+            if now >= deadline:
+                return False, st, now - start
+            self.clock.sleep_until(min(now + POLL_S, deadline))
 
     def _ask(self, what: Callable[[], str]) -> str:
         try:
@@ -151,14 +200,15 @@ class ExitSequence:
             self._record("hold_speed", True, f"spindle speed held at {rpm0:.0f} rpm")
         # retract, spindle turning
         asked = self.clock.now()
-        err = self._ask(lambda: self.io.retract(p.z_clear_mm, p.retract_rate_mm_s, ACK_TIMEOUT_S))
-        expected = abs(z0 - p.z_clear_mm) / p.retract_rate_mm_s + p.exit_margin_s
+        expected = retract_deadline_s(self.recipe, z0)
+        ack_s = min(ACK_TIMEOUT_S, expected)
+        err = self._ask(lambda: self.io.retract(p.z_clear_mm, p.retract_rate_mm_s, ack_s))
         ok, st, took = self._wait(lambda s: s.z_applied_mm <= p.z_clear_mm + Z_TOL_MM, expected, asked)
         where = f"z {st.z_applied_mm:.2f} mm" if st is not None else "robot state unknown"
         if ok:
             detail = f"tool retracted to {p.z_clear_mm:g} mm in {took:.2f} s"
             if err:
-                detail += f" (the request was not acknowledged: {err}; the robot retracted on its own)"
+                detail += f" (the request was not acknowledged: {err}; the robot's own report shows it done in time)"
         else:
             detail = f"retract not confirmed within {expected:.2f} s ({where})" + (
                 f"; request failed: {err}" if err else ""
@@ -166,8 +216,9 @@ class ExitSequence:
         self._record("retract", ok, detail, st)
         # then stop the spindle
         asked = self.clock.now()
-        err = self._ask(lambda: self.io.spindle(0.0, p.spindle_stop_rate_rpm_s, ACK_TIMEOUT_S))
-        expected = rpm0 / p.spindle_stop_rate_rpm_s + p.exit_margin_s
+        expected = spindle_stop_deadline_s(self.recipe, rpm0)
+        ack_s = min(ACK_TIMEOUT_S, expected)
+        err = self._ask(lambda: self.io.spindle(0.0, p.spindle_stop_rate_rpm_s, ack_s))
 
         def stopped(s: CellStatus) -> bool:
             drive_fresh = math.isfinite(s.drive_age_s) and s.drive_age_s <= p.drive_stale_s
@@ -179,7 +230,7 @@ class ExitSequence:
             drive = "drive reads it stopped" if st.drive_age_s <= p.drive_stale_s else "drive not readable"
             detail = f"spindle stopped in {took:.2f} s ({drive})"
             if err:
-                detail += f" (the request was not acknowledged: {err}; the robot stopped it on its own)"
+                detail += f" (the request was not acknowledged: {err}; the robot's own report shows it done in time)"
         else:
             where = (
                 f"robot applies {st.rpm_applied:.0f} rpm, drive {st.drive_speed_rpm:.0f} rpm"
