@@ -480,3 +480,21 @@ def test_every_signal_that_would_end_the_weld_becomes_a_stop_request(start):
             assert got[num] == f"operator stop (SIGRTMIN+{int(num) - signal.SIGRTMIN})", (num, got[num])
         else:
             assert got[num] == reason, (num, got[num])
+
+
+def test_the_exit_codes_are_the_welds_and_documented_in_the_help_and_the_readme(capsys):
+    """One table (fswmpc.commands.weld.EXIT_CODES): the codes WeldResult gives, in `weld --help` and
+    in the README's table."""
+    from fswmpc.cli import main
+    from fswmpc.commands.weld import EXIT_CODES
+    from fswmpc.runtime.loop import EXIT_SEQUENCE_FAILED, EXIT_STATUS
+
+    codes = {code for code, _ in EXIT_CODES}
+    assert codes == {*EXIT_STATUS.values(), EXIT_SEQUENCE_FAILED, 2}
+    with pytest.raises(SystemExit):
+        main(["weld", "--help"])
+    shown = capsys.readouterr().out
+    readme = (ROOT / "README.md").read_text()
+    for code, text in EXIT_CODES:
+        assert f"  {code:<4} {text}" in shown
+        assert f"\n| {code} | " in readme, code
