@@ -40,7 +40,7 @@ BAD = [
     # (section, key, value, text the message must contain)
     ("model", "Td_T", -0.1, "[model] Td_T"),
     ("model", "Kp_T", "fast", "expected a number"),
-    ("model", "zeta", 0.0, "> 0"),
+    ("model", "zeta", 0.0, ">= 0.01"),
     ("model", "colour", 1.0, "unknown key"),
     ("model", "fn_hz", _DELETE, "missing required key"),
     ("limits", "rpm_min", 3000.0, "rpm_min"),

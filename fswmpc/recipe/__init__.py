@@ -16,8 +16,14 @@ set-points (T below ``T_degrade_degC`` below ``T_max_degC`` below the
 solidus, forces strictly between ``F_min_N`` and ``F_max_N``), ``z_clear_mm``
 shallower than ``z_min_mm``, ``step_budget_s`` below the control period,
 ``watchdog_s`` at least two periods, ``unusable_window_s`` longer than
-``hold_timeout_s``; the MPC horizon beyond the delays and at most
-``MAX_HORIZON_PERIODS`` periods; the delays longer than the cell's latencies.
+``hold_timeout_s``, ``unusable_max`` fewer than the window's periods, the exit's
+retract and spindle stop each at most 30 s and its margin at least two robot
+ticks (:func:`fswmpc.recipe.supervisor.check_supervisor_ranges`); the model's
+coupling loop below a static gain of 1 and its resonance below the control
+rate's Nyquist frequency (:func:`fswmpc.recipe.sections.check_model`); the
+integral laws' one-period correction below twice the error; the MPC horizon
+beyond the delays and at most ``MAX_HORIZON_PERIODS`` periods; the delays
+longer than the cell's latencies.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ from fswmpc.recipe.sections import (
     WeldParams,
     _check_schedule,
     _require,
+    check_model,
 )
 from fswmpc.recipe.supervisor import SupervisorParams, check_supervisor_ranges
 from fswmpc.recipe.uncertainty import Uncertainty, uncertainty_from_table
@@ -241,6 +248,8 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
             raise ConfigError(source, f"[plant] {key}", f"unknown key; [plant] takes [model] keys: {', '.join(fields)}")
     plant = build(ModelParams, {**data["model"], **plant_table}, source, "plant")
     cell = build(CellParams, data.get("cell", {}), source, "cell")
+    check_model(model, source, "model", cell.control_rate_hz)
+    check_model(plant, source, "plant" if "Kp_Z" in plant_table else "model")
     soft_ok = cell.soften_onset_degC < cell.solidus_degC
     _require(soft_ok, source, "[cell] soften_onset_degC", "must be below solidus_degC")
     _require(
@@ -273,6 +282,15 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         feedforward = build(FeedforwardParams, data["feedforward"], source, "feedforward")
         check_feedforward(feedforward, limits, source)
     uncertainty = uncertainty_from_table(data.get("uncertainty"), model, source)
+    fn_top = uncertainty["fn_hz"].support[1]
+    _require(
+        fn_top < cell.control_rate_hz / 2.0,
+        source,
+        "[uncertainty] fn_hz",
+        f"its spread reaches {fn_top:.4g} Hz, not below the control rate's Nyquist frequency "
+        f"({cell.control_rate_hz / 2.0:g} Hz at [cell] control_rate_hz = {cell.control_rate_hz:g}); "
+        "give a narrower spread",
+    )
     recipe = Recipe(
         model, op, limits, controllers, plant, cell, weld, supervisor, source, data, feedforward, uncertainty
     )

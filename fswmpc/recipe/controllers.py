@@ -6,13 +6,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
-from fswmpc.recipe.sections import MAX_HORIZON_PERIODS, _require
+from fswmpc.recipe.sections import MAX_HORIZON_PERIODS, MAX_TEMPERATURE_DEGC, _require
 from fswmpc.schema import ConfigError, spec
 
 #: ``[controller.mpc] robust``: the nominal MPC, or the multi-stage (scenario tree) one.
 ROBUST_CHOICES = ("off", "multistage")
 #: At most 2^5 = 32 scenarios: beyond, the QP no longer fits a 20 Hz step.
 MAX_ROBUST_KEYS = 5
+#: Largest MPC weight or penalty: the costs are normalised by physical scales (a weight of 1 makes
+#: an error of one scale cost a move at the full rate), so 1e6 is six decades of preference; the
+#: QP's conditioning is lost well before.
+WEIGHT_MAX = 1.0e6
 
 
 # The multi-stage settings both MPC sections declare (with their own defaults).
@@ -21,6 +25,7 @@ def _nominal_weight(default: float):
         default,
         doc="weight of the nominal [model] in the expected cost, relative to one corner (0: no nominal scenario)",
         ge=0,
+        le=WEIGHT_MAX,
     )
 
 
@@ -34,27 +39,46 @@ def _robust_horizon(default: float):
 
 
 def _band_T(default: float):
-    return spec(default, unit="degC", doc="soft band: no scenario's temperature beyond [now, set-point] by more", ge=0)
+    return spec(
+        default, unit="degC", doc="soft band: no scenario's temperature beyond [now, set-point] by more", ge=0, le=100.0
+    )
 
 
 def _weight_F(default: float):
-    return spec(default, doc="weight of the force error", ge=0)
+    return spec(default, doc="weight of the force error", ge=0, le=WEIGHT_MAX)
 
 
 def _weight_move_z(default: float):
-    return spec(default, doc="weight of z* moves (per full-rate move)", ge=0)
+    return spec(default, doc="weight of z* moves (per full-rate move)", ge=0, le=WEIGHT_MAX)
 
 
 def _weight_slack_F(default: float):
-    return spec(default, doc="penalty of a force ceiling (or band) violation of one scale; 0: weight_slack", ge=0)
+    return spec(
+        default,
+        doc="penalty of a force ceiling (or band) violation of one scale; 0: weight_slack",
+        ge=0,
+        le=WEIGHT_MAX,
+    )
 
 
 def _obs_heat_level(default: float):
-    return spec(default, unit="rpm/sqrt(s)", doc="observer: random walk of the heat-input disturbance level", gt=0)
+    return spec(
+        default,
+        unit="rpm/sqrt(s)",
+        doc="observer: random walk of the heat-input disturbance level",
+        gt=0,
+        le=10000.0,
+    )
 
 
 def _obs_heat_slope(default: float):
-    return spec(default, unit="rpm/s/sqrt(s)", doc="observer: random walk of the heat-input disturbance slope", gt=0)
+    return spec(
+        default,
+        unit="rpm/s/sqrt(s)",
+        doc="observer: random walk of the heat-input disturbance slope",
+        gt=0,
+        le=10000.0,
+    )
 
 
 def _band_stride(default: int):
@@ -66,6 +90,21 @@ def _band_stride(default: int):
 if TYPE_CHECKING:
     from fswmpc.recipe import Recipe
 
+#: Bounds of the integral laws' gains. The fastest slews any recipe may set ([limits] rpm_rate
+#: <= 20000 rpm/s, z_rate <= 50 mm/s) are reached by these gains on an error the size of a quality
+#: window (10 degC, 250 N); a larger gain only saturates the slew limit on a smaller error.
+KC_T_MAX = 2000.0
+KC_F_MAX = 0.2
+_KC_T_WHY = "at most 2000 (a 10 degC error then asks for 20000 rpm/s, the fastest [limits] rpm_rate)"
+_KC_F_WHY = "at most 0.2 (a 250 N error then asks for 50 mm/s, the fastest [limits] z_rate)"
+#: Khat_W ~ Kp_W K_F and Khat_Z ~ Kp_Z Kp_T: the decouplings within what the [model] ranges allow.
+_KHAT_W = {"ge": -1.0e7, "le": 1.0e7}
+_KHAT_Z = {"ge": -0.1, "le": 0.1}
+_KHAT_W_WHY = "within +-1e7, the largest |Kp_W| K_F the [model] allows"
+_KHAT_Z_WHY = "within +-0.1, the largest |Kp_Z| Kp_T the [model] allows"
+#: The largest one-period correction Kc K Ts of an integral loop (see IntegralParams._check_loop_rates).
+LOOP_STEP_MAX = 2.0
+
 
 @dataclass(frozen=True)
 class IntegralParams:
@@ -73,10 +112,10 @@ class IntegralParams:
 
     section: ClassVar[str] = "integral"
 
-    Kc_T: float = spec(20.0, unit="rpm/(degC s)", doc="temperature integral gain", ge=0)
-    Kc_F: float = spec(0.001, unit="mm/(N s)", doc="force integral gain", ge=0)
-    Khat_W: float = spec(250.0, unit="rpm/mm", doc="static decoupling z* -> w* (Kp_W K_F)")
-    Khat_Z: float = spec(0.0, unit="mm/rpm", doc="static decoupling w* -> z*")
+    Kc_T: float = spec(20.0, unit="rpm/(degC s)", doc=f"temperature integral gain; {_KC_T_WHY}", ge=0, le=KC_T_MAX)
+    Kc_F: float = spec(0.001, unit="mm/(N s)", doc=f"force integral gain; {_KC_F_WHY}", ge=0, le=KC_F_MAX)
+    Khat_W: float = spec(250.0, unit="rpm/mm", doc=f"static decoupling z* -> w* (Kp_W K_F); {_KHAT_W_WHY}", **_KHAT_W)
+    Khat_Z: float = spec(0.0, unit="mm/rpm", doc=f"static decoupling w* -> z*; {_KHAT_Z_WHY}", **_KHAT_Z)
 
     def check(self, recipe: Recipe, source: str) -> None:
         _require(
@@ -85,6 +124,29 @@ class IntegralParams:
             f"[controller.{self.section}] Khat_Z",
             "|Khat_W * Khat_Z| must be < 1 for the decoupling to be invertible",
         )
+        self._check_loop_rates(recipe, source)
+
+    def _check_loop_rates(self, recipe: Recipe, source: str) -> None:
+        """Each loop's one-period correction Kc K Ts (K: the model's static gain) below 2.
+
+        At 2 the law's correction of one period overshoots the error by the error itself: on a
+        plant of that static gain and one period of delay the loop oscillates without decay, and
+        more delay or a lag lowers that limit. A loose bound (the paper's loops go unstable at a
+        tenth of it and less), but one relative to the model: a gain that is plausible for
+        a stiff plant is refused for a soft one. ``fswmpc analyze`` gives the loops' margins."""
+        m, Ts = recipe.model, recipe.control_period_s
+        for key, gain, plant_gain, what in (
+            ("Kc_T", self.Kc_T, m.Kp_T, f"[model] Kp_T = {m.Kp_T:g} degC/rpm"),
+            ("Kc_F", self.Kc_F, m.K_F, f"[model] K_F = {m.K_F:g} N/mm"),
+        ):
+            limit = LOOP_STEP_MAX / (plant_gain * Ts)
+            _require(
+                gain < limit,
+                source,
+                f"[controller.{self.section}] {key}",
+                f"{gain:g} with {what} corrects {gain * plant_gain * Ts:g} times the error in one control period"
+                f" ({Ts:g} s), an oscillating loop; allowed: {key} < {limit:.4g} (a correction below 2)",
+            )
 
 
 @dataclass(frozen=True)
@@ -101,8 +163,12 @@ class SmithParams(IntegralParams):
 
     section: ClassVar[str] = "smith"
 
-    Kc_T: float = spec(75.0, unit="rpm/(degC s)", doc="temperature integral gain (delay-free loop)", ge=0)
-    Kc_F: float = spec(0.0016, unit="mm/(N s)", doc="force integral gain (delay-free loop)", ge=0)
+    Kc_T: float = spec(
+        75.0, unit="rpm/(degC s)", doc=f"temperature integral gain (delay-free loop); {_KC_T_WHY}", ge=0, le=KC_T_MAX
+    )
+    Kc_F: float = spec(
+        0.0016, unit="mm/(N s)", doc=f"force integral gain (delay-free loop); {_KC_F_WHY}", ge=0, le=KC_F_MAX
+    )
 
 
 @dataclass(frozen=True)
@@ -145,11 +211,15 @@ class MPCParams:
         doc="distinct moves (blocks of growing length) over the horizon minus the longer delay; 0 = one per period",
         ge=0,
     )
-    T_scale_degC: float = spec(10.0, unit="degC", doc="temperature error scale (the paper's +-10 degC band)", gt=0)
-    F_scale_N: float = spec(250.0, unit="N", doc="force error scale (the force band of the metrics)", gt=0)
-    weight_T: float = spec(1.0, doc="weight of the temperature error", ge=0)
+    T_scale_degC: float = spec(
+        10.0, unit="degC", doc="temperature error scale (the paper's +-10 degC band); 0.1-100 degC", ge=0.1, le=100.0
+    )
+    F_scale_N: float = spec(
+        250.0, unit="N", doc="force error scale (the force band of the metrics); 1-10000 N", ge=1.0, le=10000.0
+    )
+    weight_T: float = spec(1.0, doc="weight of the temperature error", ge=0, le=WEIGHT_MAX)
     weight_F: float = _weight_F(1.0)
-    weight_move_rpm: float = spec(10.0, doc="weight of spindle speed moves (per full-rate move)", ge=0)
+    weight_move_rpm: float = spec(10.0, doc="weight of spindle speed moves (per full-rate move)", ge=0, le=WEIGHT_MAX)
     weight_move_z: float = _weight_move_z(30.0)
     ref_smoothing_s: float = spec(
         0.5,
@@ -163,12 +233,23 @@ class MPCParams:
         unit="degC",
         doc="soft probe temperature ceiling: where 6061 starts to soften, 12 degC below the solidus",
         gt=0,
+        le=MAX_TEMPERATURE_DEGC,
     )
-    F_ceiling_N: float = spec(6500.0, unit="N", doc="soft ceiling of the axial force", gt=0)
-    weight_slack: float = spec(1.0e3, doc="penalty of a ceiling violation of one scale (quadratic)", gt=0)
+    F_ceiling_N: float = spec(6500.0, unit="N", doc="soft ceiling of the axial force", gt=0, le=100000.0)
+    weight_slack: float = spec(
+        1.0e3, doc="penalty of a ceiling violation of one scale (quadratic)", gt=0, le=WEIGHT_MAX
+    )
     weight_slack_F: float = _weight_slack_F(0.0)
-    obs_T_std_degC: float = spec(0.3, unit="degC", doc="observer: noise of the revolution-averaged temperature", gt=0)
-    obs_F_std_N: float = spec(20.0, unit="N", doc="observer: noise of the revolution-averaged force", gt=0)
+    obs_T_std_degC: float = spec(
+        0.3,
+        unit="degC",
+        doc="observer: noise of the revolution-averaged temperature; 0.001-100 degC",
+        ge=0.001,
+        le=100.0,
+    )
+    obs_F_std_N: float = spec(
+        20.0, unit="N", doc="observer: noise of the revolution-averaged force; 0.01-10000 N", ge=0.01, le=10000.0
+    )
     obs_heat_level_rpm: float = _obs_heat_level(2.0)
     obs_heat_slope_rpm: float = _obs_heat_slope(50.0)
     obs_surface_level_mm: float = spec(
@@ -176,12 +257,14 @@ class MPCParams:
         unit="mm/sqrt(s)",
         doc="observer: random walk of the surface (plunge) disturbance level",
         gt=0,
+        le=100.0,
     )
     obs_surface_slope_mm: float = spec(
         0.01,
         unit="mm/s/sqrt(s)",
         doc="observer: random walk of the surface disturbance slope",
         gt=0,
+        le=100.0,
     )
     formulation: str = spec("condensed", doc="QP form given to OSQP", choices=("condensed", "sparse"))
     eps_abs: float = spec(1e-5, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
@@ -213,7 +296,7 @@ class MPCParams:
     )
     robust_band_stride: int = _band_stride(1)
     robust_band_F_N: float = spec(
-        50.0, unit="N", doc="soft band: no scenario's force beyond [now, set-point] by more", ge=0
+        50.0, unit="N", doc="soft band: no scenario's force beyond [now, set-point] by more", ge=0, le=10000.0
     )
     robust_weights: str = spec(
         "fixed",
@@ -371,7 +454,7 @@ class RobustMPCParams(MPCParams):
         choices=ROBUST_CHOICES,
     )
     weight_slack: float = spec(
-        100.0, doc="penalty of a ceiling or band violation of one scale (quadratic), per scenario", gt=0
+        100.0, doc="penalty of a ceiling or band violation of one scale (quadratic), per scenario", gt=0, le=WEIGHT_MAX
     )
     eps_abs: float = spec(1e-3, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
     eps_rel: float = spec(1e-3, doc="OSQP relative tolerance", gt=0, le=1e-2)

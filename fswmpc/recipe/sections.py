@@ -34,15 +34,56 @@ class ModelParams:
     F = K_F wn^2 (tau_z s+1)^2/(s^2+2 zeta wn s+wn^2) e^{-Td_F s} [z* + Kp_Z T]
     """
 
-    Kp_T: float = spec(unit="degC/rpm", doc="temperature gain", gt=0)
-    tau_T: float = spec(unit="s", doc="temperature time constant", gt=0)
+    Kp_T: float = spec(
+        unit="degC/rpm",
+        doc="temperature gain; 0.001-1 degC/rpm (Table 1: 0.04): below, 1000 rpm move the weld less than"
+        " 1 degC (speed does not control temperature); above, 100 rpm would move it 100 degC",
+        ge=0.001,
+        le=1.0,
+    )
+    tau_T: float = spec(
+        unit="s",
+        doc="temperature time constant; at most 100 s (a thermocouple in the tool answers within seconds)",
+        gt=0,
+        le=100.0,
+    )
     Td_T: float = spec(unit="s", doc="temperature delay, whole cell (command to measurement)", gt=0, le=5)
-    Kp_W: float = spec(unit="rpm/N", doc="coupling: force acts on temperature like this many rpm per N")
-    Kp_Z: float = spec(unit="mm/degC", doc="coupling: temperature acts on force like this many mm per degC")
-    K_F: float = spec(unit="N/mm", doc="force DC gain (Kp_F / wn^2), half the lumped stiffness k", gt=0)
-    tau_z: float = spec(unit="s", doc="double-zero time constant of the force model", ge=0)
-    zeta: float = spec(doc="damping ratio of the robot-workpiece resonance", gt=0, lt=10)
-    fn_hz: float = spec(unit="Hz", doc="natural frequency of the resonance", gt=0)
+    Kp_W: float = spec(
+        unit="rpm/N",
+        doc="coupling: force acts on temperature like this many rpm per N; within +-10 rpm/N (Table 1: 0.5;"
+        " at 10 a 100 N change would act like 1000 rpm)",
+        ge=-10.0,
+        le=10.0,
+    )
+    Kp_Z: float = spec(
+        unit="mm/degC",
+        doc="coupling: temperature acts on force like this many mm per degC; within +-0.1 mm/degC (Table 1:"
+        " 0; at 0.1 a 10 degC change would act like a whole mm of plunge)",
+        ge=-0.1,
+        le=0.1,
+    )
+    K_F: float = spec(
+        unit="N/mm",
+        doc="force DC gain (Kp_F / wn^2), half the lumped stiffness k; 10 N/mm (a soft fixture) to 1e6 N/mm"
+        " (1 um per kN, stiffer than a CNC mill's 0.05 mm/kN)",
+        ge=10.0,
+        le=1.0e6,
+    )
+    tau_z: float = spec(
+        unit="s", doc="double-zero time constant of the force model; at most 10 s (Table 1: 0.07)", ge=0, le=10.0
+    )
+    zeta: float = spec(
+        doc="damping ratio of the robot-workpiece resonance; at least 0.01 (a loaded arm in contact with a plate"
+        " is damped)",
+        ge=0.01,
+        lt=10,
+    )
+    fn_hz: float = spec(
+        unit="Hz",
+        doc="natural frequency of the resonance; 0.05-50 Hz (Table 1: 0.7; a stiff mill's a few Hz)",
+        ge=0.05,
+        le=50.0,
+    )
     Td_F: float = spec(unit="s", doc="force delay, whole cell (command to measurement)", gt=0, le=5)
 
     @property
@@ -128,14 +169,35 @@ class CellParams:
     tc_rate_hz: float = spec(333.0, unit="Hz", doc="thermocouple sample rate", gt=0, le=2000)
     force_rate_hz: float = spec(2500.0, unit="Hz", doc="dynamometer sample rate", gt=0, le=10000)
     link_latency_s: float = spec(0.01, unit="s", doc="serial link latency laptop -> robot", ge=0, le=1.0)
-    T_ripple_probe_degC: float = spec(6.0, unit="degC", doc="probe ripple amplitude at spindle frequency", ge=0)
-    T_ripple_shoulder_degC: float = spec(3.0, unit="degC", doc="shoulder ripple amplitude", ge=0)
-    F_ripple_N: float = spec(750.0, unit="N", doc="axial force ripple amplitude at spindle frequency", ge=0)
-    T_noise_degC: float = spec(0.5, unit="degC", doc="thermocouple noise (std)", ge=0)
-    F_noise_N: float = spec(40.0, unit="N", doc="dynamometer noise (std)", ge=0)
-    shoulder_offset_degC: float = spec(-25.0, unit="degC", doc="shoulder minus probe temperature")
-    solidus_degC: float = spec(582.0, unit="degC", doc="6061 solidus", gt=0)
-    soften_onset_degC: float = spec(570.0, unit="degC", doc="above this the flow stress (force) falls", gt=0)
+    T_ripple_probe_degC: float = spec(
+        6.0, unit="degC", doc="probe ripple amplitude at spindle frequency; at most 100 degC", ge=0, le=100.0
+    )
+    T_ripple_shoulder_degC: float = spec(
+        3.0, unit="degC", doc="shoulder ripple amplitude; at most 100 degC", ge=0, le=100.0
+    )
+    F_ripple_N: float = spec(
+        750.0, unit="N", doc="axial force ripple amplitude at spindle frequency; at most 20000 N", ge=0, le=20000.0
+    )
+    T_noise_degC: float = spec(0.5, unit="degC", doc="thermocouple noise (std); at most 50 degC", ge=0, le=50.0)
+    F_noise_N: float = spec(40.0, unit="N", doc="dynamometer noise (std); at most 5000 N", ge=0, le=5000.0)
+    shoulder_offset_degC: float = spec(
+        -25.0, unit="degC", doc="shoulder minus probe temperature; within +-500 degC", ge=-500.0, le=500.0
+    )
+    solidus_degC: float = spec(
+        582.0,
+        unit="degC",
+        doc="solidus of the workpiece (6061: 582); 100-2000 degC (polymers to titanium alloys, ~1660);"
+        " every temperature limit lies below it",
+        ge=100.0,
+        le=MAX_TEMPERATURE_DEGC,
+    )
+    soften_onset_degC: float = spec(
+        570.0,
+        unit="degC",
+        doc="above this the flow stress (force) falls; below solidus_degC",
+        gt=0,
+        le=MAX_TEMPERATURE_DEGC,
+    )
     soften_depth: float = spec(0.6, doc="fraction of force lost at the solidus", ge=0, lt=1)
     seed: int = spec(1, doc="random seed for sensor noise (an integer >= 0)", ge=0)
 
@@ -180,6 +242,35 @@ class WeldParams:
         unit="N",
         doc="axial force set-point steps; every value strictly between [supervisor] F_min_N and F_max_N",
     )
+
+
+def check_model(m: ModelParams, source: str, section: str, control_rate_hz: float | None = None) -> None:
+    """Cross-checks of a ``[model]`` (or ``[plant]``) whose fields are each in range.
+
+    The coupling loop (heat -> temperature -> force through Kp_Z -> heat through Kp_W) has the
+    static gain Kp_T Kp_W K_F Kp_Z: at 1 the process has no steady state (more heat, more force,
+    more heat), beyond it none that holds; and the resonance of a controllers' model must lie
+    below the Nyquist frequency of the control rate, where its sampled model still sees it.
+    """
+    g = m.Kp_T * m.Kp_W * m.K_F * m.Kp_Z
+    if abs(g) >= 1.0:
+        raise ConfigError(
+            source,
+            f"[{section}] Kp_Z",
+            f"the coupling loop's static gain Kp_T Kp_W K_F Kp_Z is {g:.3g}: temperature and force drive each"
+            f" other without a steady state; allowed: |Kp_T Kp_W K_F Kp_Z| < 1, here |Kp_Z| <"
+            f" {abs(m.Kp_Z / g):.3g} mm/degC",
+        )
+    if control_rate_hz is not None:
+        nyquist = control_rate_hz / 2.0
+        _require(
+            m.fn_hz < nyquist,
+            source,
+            f"[{section}] fn_hz",
+            f"{m.fn_hz:g} Hz is not below the control rate's Nyquist frequency ({nyquist:g} Hz at [cell]"
+            f" control_rate_hz = {control_rate_hz:g}): sampled at the control rate the resonance aliases;"
+            f" allowed: fn_hz < {nyquist:g} Hz (or raise control_rate_hz)",
+        )
 
 
 def _require(ok: bool, source: str, where: str, problem: str) -> None:
