@@ -14,14 +14,16 @@ on every output whether its loop is closed or not, in two parts:
   the recipe's soften onset, solidus and ``[supervisor] T_max_degC``; how long z* sat at a
   limit of ``[limits]``; a force collapse; a runaway; the controller's fallback steps.
 
-A **runaway** is Fig. 3's failure: a plunge that keeps going while the force falls. On
+A **runaway** is Fig. 3's failure: a force loop that keeps plunging while the force falls. On
 the real process a deeper plunge raises the force (eq. 8); only softening near the solidus
-(or a surface falling away faster than the loop follows) reverses that. Over any
+(or a surface falling away faster than the loop follows) reverses that. It is judged only
+where the force loop is closed: an open loop's plunge is its program's, and what it does to
+the process is judged by the collapse and the temperature. Over any
 :data:`RUNAWAY_WINDOW_S`, the plunge's force by the recipe's model, ``K_F * dz*``, and the
 fall of the process force, ``-dF``, must both exceed :data:`RUNAWAY_WINDOWS` force quality
 windows. On the paper's recipe the healthy runs of every scenario and controller reach at
-most 0.8 windows (the MPC on fig25 against a hotter plant), the MPC's runaway on fig22
-over 7 windows.
+most 0.42 windows (fig23b); against the plant Kp_T 0.06, K_F 700, fn_hz 0.5 the MPC's healthy
+fig25 run 0.73, its fig22 runaway 7.3.
 
 A **force collapse**: the process force more than :data:`COLLAPSE_WINDOWS` force windows
 below every force set-point of the last ``[weld] window_grace_s`` (a set-point step up is
@@ -212,7 +214,8 @@ def weld_verdict(trace, observed: Iterable[tuple[float, str, str]] = (), stopped
     above_soften_s = float(np.count_nonzero(T > cell.soften_onset_degC) * Ts)
     run_N, run_t = _runaway_index(t, z, F, recipe.model.K_F, Ts)
     run_windows = run_N / weld.F_window_N
-    runaway = run_windows >= RUNAWAY_WINDOWS
+    force_loop = bool(getattr(trace.scenario, "force_loop", True))  # a log without its scenario: closed
+    runaway = force_loop and run_windows >= RUNAWAY_WINDOWS
     grace = max(1, int(round(weld.window_grace_s / Ts)))
     ref = trace.column("F_ref_N")
     shortfall = _recent_lowest(ref, grace) - F if n else np.zeros(0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import types
+from pathlib import Path
 
 import pytest
 import tomli_w
@@ -15,6 +16,7 @@ from fswmpc.robustness.summary import BadRun, ControllerSummary
 from fswmpc.schema import load_toml
 from fswmpc.verdict import allowed, rule_events
 
+DATA = Path(__file__).parent / "data" / "recipes"
 #: The hotter, stiffer, slower plant the MPC runs away on in fig22 (the paper's controller does not).
 HOT_PLANT = {"Kp_T": 0.06, "K_F": 700.0, "fn_hz": 0.5}
 
@@ -41,6 +43,20 @@ def test_the_mpc_runs_away_on_fig22_against_a_hot_soft_plant_and_the_papers_cont
     assert paper["runaway_windows"] < 0.5 < 2.0 < mpc["runaway_windows"]
     assert main(["simulate", "--scenario", "fig22", "--duration", "12", "--recipe", str(hot_plant_path)]) == 0
     assert "  verdict: ok: peak process T 566" in capsys.readouterr().out
+
+
+def test_an_open_loop_is_judged_on_what_the_process_did():
+    """fig20's 0.5 mm z* step, open loop, on a hotter and stiffer process: the plunge heats it past the
+    solidus and the force collapses; no runaway, since no loop plunged after it."""
+    from fswmpc.loop import simulate
+    from fswmpc.recipe import load_recipe
+    from fswmpc.scenarios import get_scenario
+
+    hot = load_recipe(DATA / "hot_stiff_c.toml")
+    v = simulate(hot, get_scenario("fig20", hot).with_duration(26.0), "integral").verdict
+    assert not v.ok and v.force_collapse and not v.runaway and v.runaway_windows > 2.0
+    assert v.abort_rule == "P03" and v.peak_process_T_degC > v.solidus_degC
+    assert "collapse" in v.kinds and "T_max" in v.kinds
 
 
 def test_the_verdict_takes_every_rule_code_the_supervisor_writes_and_no_other():
