@@ -6,6 +6,7 @@ from fswmpc.controllers.base import Controller, Plan, StepResult
 from fswmpc.controllers.integral import IntegralController
 from fswmpc.controllers.integral_ff import IntegralFeedforward
 from fswmpc.controllers.mpc import MPCController, RobustMPCController
+from fswmpc.controllers.nmpc import NMPCController
 from fswmpc.controllers.smith import SmithPredictor
 from fswmpc.recipe import Recipe
 
@@ -14,6 +15,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
     SmithPredictor.name: SmithPredictor,
     MPCController.name: MPCController,
     RobustMPCController.name: RobustMPCController,
+    NMPCController.name: NMPCController,
     IntegralFeedforward.name: IntegralFeedforward,
 }
 

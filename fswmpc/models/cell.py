@@ -75,9 +75,17 @@ def delay_budget(recipe: Recipe, loop: str, which: str = "plant", rpm: float | N
     return DelayBudget(total, link, robot, filt, total - link - robot - filt)
 
 
-def softening_factor(T_degC: np.ndarray, onset: float, solidus: float, depth: float) -> np.ndarray:
-    """Fraction of the force left as the material softens towards the solidus (smooth step)."""
-    x = np.clip((np.asarray(T_degC) - onset) / (solidus - onset), 0.0, 1.0)
+def softening_factor(T_degC, onset: float, solidus: float, depth: float, clip=None):
+    """Fraction of the force left as the material softens towards the solidus (smooth step).
+
+    The one description of the softening: the simulated cell applies it to the process force and
+    the nonlinear MPC (:mod:`fswmpc.controllers.nmpc`) predicts with it. ``clip`` clamps the
+    fraction of the way from onset to solidus to [0, 1]: numpy's by default; a symbolic caller
+    passes its own (CasADi's ``fmin``/``fmax``), the rest is arithmetic.
+    """
+    x = (np.asarray(T_degC) if clip is None else T_degC) - onset
+    x = x / (solidus - onset)
+    x = np.clip(x, 0.0, 1.0) if clip is None else clip(x)
     return 1.0 - depth * x * x * (3.0 - 2.0 * x)
 
 

@@ -471,6 +471,82 @@ class RobustMPCParams(MPCParams):
 
 
 @dataclass(frozen=True)
+class NMPCParams(MPCParams):
+    """The nonlinear MPC (:mod:`fswmpc.controllers.nmpc`): the MPC's settings, its prediction model
+    the [model]'s plus the [cell]'s softening of the force, solved by one SQP step per period.
+
+    The MPC's fields keep their meaning (cost, scales, ceilings, observer, OSQP); ``robust`` must stay
+    ``"off"``. ``T_ceiling_degC`` is the process (probe) temperature the force may not heat past: with
+    ``ceiling_T_by_z`` also through z* when the temperature loop is open, since the heat of a deeper
+    plunge is what softens the material.
+
+    Defaults that differ from ``[controller.mpc]``, measured on fig22 against the plant Kp_T 0.06,
+    K_F 700, fn_hz 0.5 (hotter, stiffer and slower than Table 1; docs/nmpc.md): ``F_ramp_N_s`` = 500
+    (the tracked force ramps over 2 s per 500 N step: with steps the force overshoots into the
+    softening there; at 400 N/s the nominal fig22 force IAE is 1.34x the MPC's, at 500 1.11x); a heat
+    observer of level 20 / slope 5 while the temperature loop is open (with the MPC's 2 / 50 the heat
+    slope, extrapolated over the horizon, swings the temperature ceiling and z* with it into a lasting
+    oscillation through the softening); OSQP tolerances 1e-4 and 4000 iterations (at 1e-5 / 400 the
+    QPs linearised in the softening end at the iteration limit).
+    """
+
+    section: ClassVar[str] = "nmpc"
+
+    sqp_iterations: int = spec(
+        1,
+        doc="SQP (Gauss-Newton) steps per control period from the shifted last solution; 1: real-time iteration",
+        ge=1,
+        le=20,
+    )
+    ceiling_T_by_z: bool = spec(
+        True, doc="the temperature ceiling also acts through z* when the temperature loop is open (force only)"
+    )
+    F_ramp_N_s: float = spec(
+        500.0,
+        unit="N/s",
+        doc="the force set-points the cost tracks change at most at this rate, forward and backward in time,"
+        " averaged (a step becomes a centred ramp at half the rate); 0: as scheduled",
+        ge=0,
+        le=100000.0,
+    )
+    eps_abs: float = spec(1e-4, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
+    eps_rel: float = spec(1e-4, doc="OSQP relative tolerance", gt=0, le=1e-2)
+    max_iter: int = spec(
+        4000, doc="OSQP iteration limit per SQP step (the softening's slope conditions it worse)", ge=10, le=100000
+    )
+    obs_heat_level_open_rpm: float = spec(
+        20.0,
+        unit="rpm/sqrt(s)",
+        doc="observer with the temperature loop open: random walk of the heat-input disturbance level",
+        gt=0,
+        le=10000.0,
+    )
+    obs_heat_slope_open_rpm: float = spec(
+        5.0,
+        unit="rpm/s/sqrt(s)",
+        doc="observer with the temperature loop open: random walk of the heat-input disturbance slope",
+        gt=0,
+        le=10000.0,
+    )
+    hold_margin_N: float = spec(
+        25.0,
+        unit="N",
+        doc="a force set-point missed by more at the horizon's end, at the ceiling, is reported held",
+        gt=0,
+        le=10000.0,
+    )
+
+    def check(self, recipe: Recipe, source: str) -> None:
+        super().check(recipe, source)
+        if self.robust != "off":
+            raise ConfigError(
+                source,
+                f"[controller.{self.section}] robust",
+                f"{self.robust!r}: the nonlinear MPC is nominal; give 'off'",
+            )
+
+
+@dataclass(frozen=True)
 class IntegralFFParams(IntegralParams):
     """The paper's law with the MPC's set-point preview (:mod:`fswmpc.controllers.integral_ff`): the
     paper's gains and decoupling; the preview's smoothing is ``[controller.mpc] ref_smoothing_s``."""
@@ -484,4 +560,5 @@ CONTROLLER_PARAMS: dict[str, type] = {
     "mpc": MPCParams,
     "mpc_robust": RobustMPCParams,
     "integral_ff": IntegralFFParams,
+    "nmpc": NMPCParams,
 }

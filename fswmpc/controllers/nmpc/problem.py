@@ -1,0 +1,330 @@
+"""The nonlinear MPC's problem: written once with CasADi, linearised per step by matrix products.
+
+The prediction model is the recipe's linear model (delay lines as states, drifting input
+disturbances: :mod:`fswmpc.controllers.observer`) followed by the material's softening, a static
+map of the model's temperature and unsoftened force onto the force the cell measures:
+
+    F = s(T_probe) (F_lin0 + y_Flin) - F0,     s = fswmpc.models.cell.softening_factor
+
+(deviations from the values at start; ``F_lin0`` is the unsoftened force at start). That is the
+simulated cell's own description: the heat input follows the unsoftened force of eq. (8), the
+softening scales what the dynamometer feels. So the states stay linear in the moves, and the
+only nonlinearity is a map sample by sample over the horizon. Written once:
+
+* the affine maps of the linear part, extracted with CasADi: the model outputs over the horizon
+  ``Y = G w + M p + c``, the residuals of every linear cost term (temperature error, moves
+  against the reference moves, slacks) ``R = Rw w + Rp p + rc``, and the linear constraint rows
+  (rate limits, bounds at block ends, temperature ceilings, slacks >= 0);
+* one CasADi function of the softening over the horizon, with its derivatives.
+
+A Gauss-Newton SQP step at the moves ``w_bar`` then costs a few small matrix products: the force
+and its Jacobian ``J_F = diag(dF/dT) G_T + diag(dF/dFlin) G_Flin`` at ``Y(w_bar)``, the Hessian
+``Rw'Rw + c_F^2 J_F'J_F`` and the force ceiling rows ``J_F w <= ...``. Below the soften onset
+s = 1 and its slope is 0: the problem is exactly the linear MPC's, with the same cost
+(:func:`fswmpc.controllers.mpc.build_qp`, whose unconstrained law the linear analysis uses).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from fswmpc.controllers.mpc.qp import move_block_lengths, reach_table
+from fswmpc.controllers.mpc.scenarios import scenario_models
+from fswmpc.models.cell import softening_factor
+from fswmpc.recipe import Limits, ModelParams
+from fswmpc.recipe.controllers import NMPCParams
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each group sits in the parameter vector p (all deviations from the values at start).
+
+    p = [x_a (nxa), u_prev (2), T* (Ny), F* (Ny), w program (Nu), z program (Nu), u_lo (2),
+    u_hi (2), y_hi (2)]. The softening's own parameters (probe temperature, unsoftened and
+    measured force at start) are :data:`ORIGIN` = 3 values passed beside p.
+    """
+
+    nxa: int
+    Ny: int
+    Nu: int
+
+    @property
+    def xa(self) -> slice:
+        return slice(0, self.nxa)
+
+    @property
+    def u_prev(self) -> slice:
+        return slice(self.nxa, self.nxa + 2)
+
+    @property
+    def r_T(self) -> slice:
+        return slice(self.nxa + 2, self.nxa + 2 + self.Ny)
+
+    @property
+    def r_F(self) -> slice:
+        return slice(self.nxa + 2 + self.Ny, self.nxa + 2 + 2 * self.Ny)
+
+    def program(self, ch: int) -> slice:
+        i = self.nxa + 2 + 2 * self.Ny + ch * self.Nu
+        return slice(i, i + self.Nu)
+
+    @property
+    def u_lo(self) -> slice:
+        i = self.nxa + 2 + 2 * self.Ny + 2 * self.Nu
+        return slice(i, i + 2)
+
+    @property
+    def u_hi(self) -> slice:
+        i = self.nxa + 4 + 2 * self.Ny + 2 * self.Nu
+        return slice(i, i + 2)
+
+    @property
+    def y_hi(self) -> slice:
+        i = self.nxa + 6 + 2 * self.Ny + 2 * self.Nu
+        return slice(i, i + 2)
+
+    @property
+    def size(self) -> int:
+        return self.nxa + 8 + 2 * self.Ny + 2 * self.Nu
+
+
+#: (probe temperature degC, unsoftened force N, measured force N) at start: the softening's origin
+ORIGIN = 3
+
+
+@dataclass(frozen=True)
+class Softening:
+    """The [cell]'s softening (onset, solidus, depth): the simulator's, read from the same recipe."""
+
+    onset_degC: float
+    solidus_degC: float
+    depth: float
+
+    def factor(self, T_degC):
+        """The force fraction left at ``T_degC`` (numbers or arrays; :func:`softening_factor`)."""
+        return softening_factor(T_degC, self.onset_degC, self.solidus_degC, self.depth)
+
+    def symbolic(self, T: ca.SX) -> ca.SX:
+        """The same factor of a CasADi expression (the clamp by fmin/fmax)."""
+        clip = lambda x: ca.fmin(ca.fmax(x, 0.0), 1.0)  # noqa: E731
+        return softening_factor(T, self.onset_degC, self.solidus_degC, self.depth, clip=clip)
+
+
+@dataclass(frozen=True)
+class NMPCProblem:
+    """The problem's constant parts (module docstring); w = [moves of the closed loops, s_T, s_F]."""
+
+    layout: Layout
+    blocks: tuple[int, ...]
+    n: int  # decision variables
+    first: tuple[int | None, int | None]  # index of the first move (w*, z*) of a closed loop
+    slack: tuple[int, int]  # indices of s_T, s_F
+    scale: np.ndarray  # (rpm, mm) per unit move
+    G: np.ndarray  # (2 Ny, n): model outputs (T, F_lin) over the horizon per unit w
+    M: np.ndarray  # (2 Ny, np)
+    c: np.ndarray  # (2 Ny,)
+    Rw: np.ndarray  # linear residuals
+    Rp: np.ndarray
+    rc: np.ndarray
+    A_lin: np.ndarray  # (m_lin, n) linear rows; bounds lo/hi = L p + lc (+-inf where open)
+    L_lo: np.ndarray
+    c_lo: np.ndarray
+    L_hi: np.ndarray
+    c_hi: np.ndarray
+    F_rows: np.ndarray  # horizon samples with a force ceiling row (a free command reaches them)
+    w_F: float  # sqrt(weight_F) / F_scale when the force loop is closed, else 0
+    F_scale: float
+    shift: np.ndarray  # (n, n): the last solution moved one period on (warm start of the next step)
+    soften: ca.Function  # (Y_T, Y_Flin, origin) -> (F, dF/dY_T, dF/dY_Flin), each (Ny,)
+
+    @property
+    def H_lin(self) -> np.ndarray:
+        return self.Rw.T @ self.Rw
+
+
+def _shift_matrix(blocks: tuple[int, ...]) -> np.ndarray:
+    """Per channel: moves per block -> per period, one period on (the last repeated), re-blocked."""
+    nb, N = len(blocks), sum(blocks)
+    expand = np.zeros((N, nb))
+    j = 0
+    for b, L in enumerate(blocks):
+        expand[j : j + L, b] = 1.0
+        j += L
+    ahead = np.zeros((N, N))
+    ahead[np.arange(N - 1), np.arange(1, N)] = 1.0
+    ahead[N - 1, N - 1] = 1.0
+    average = expand.T / np.array(blocks, float)[:, None]
+    return average @ ahead @ expand
+
+
+def _affine(expr: ca.SX, w: ca.SX, p: ca.SX) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(d expr/dw, d expr/dp, expr at 0) of an expression affine in both."""
+    f = ca.Function("aff", [w, p], [ca.jacobian(expr, w), ca.jacobian(expr, p), expr])
+    Jw, Jp, e0 = f(ca.DM.zeros(w.numel()), ca.DM.zeros(p.numel()))
+    return np.array(Jw), np.array(Jp), np.array(e0).ravel()
+
+
+@functools.lru_cache(maxsize=16)
+def build_problem(
+    model: ModelParams,
+    params: NMPCParams,
+    limits: Limits,
+    Ts: float,
+    temperature_loop: bool,
+    force_loop: bool,
+    softening: Softening,
+) -> NMPCProblem:
+    """Write the problem (once per model, tuning and loop set). The move parameterisation, the
+    reference moves and the cost are the linear MPC's (:func:`fswmpc.controllers.mpc.build_qp`)."""
+    if not (temperature_loop or force_loop):
+        raise ValueError("no closed loop: nothing to optimise")
+    aug = scenario_models((model,), Ts)[0]
+    Ny = int(round(params.horizon_s / Ts))
+    reach = reach_table(aug, Ny)
+    seen = reach.any(axis=0)
+    if not seen[:, -1].all():
+        raise ValueError(f"a horizon of {Ny} samples does not reach beyond the delays")
+    dead = int(max(np.argmax(seen[o]) for o in (0, 1)))
+    Nu = Ny - dead
+    blocks = move_block_lengths(Nu, params.move_blocks)
+    nb = len(blocks)
+    lay = Layout(aug.nx, Ny, Nu)
+    closed = (temperature_loop, force_loop)
+    scale = np.array([limits.rpm_rate * Ts, limits.z_rate * Ts])
+    w_move = (params.weight_move_rpm, params.weight_move_z)
+    T_sc, F_sc = params.T_scale_degC, params.F_scale_N
+
+    p = ca.SX.sym("p", lay.size)
+    v = [ca.SX.sym(f"v{ch}", nb) if closed[ch] else None for ch in (0, 1)]
+    s = ca.SX.sym("s", 2)
+    w = ca.vertcat(*[x for x in v if x is not None], s)
+    u_prev, refs = p[lay.u_prev], (p[lay.r_T], p[lay.r_F])
+    xa0 = p[lay.xa]
+    ff = -Ts * xa0[aug.slope.start : aug.slope.stop]  # moves that follow the disturbance ramps
+    nxp = aug.nx_plant
+    G0 = aug.C[:, :nxp] @ np.linalg.solve(np.eye(nxp) - aug.A[:nxp, :nxp], aug.B[:nxp])
+    lag = [int(np.argmax(seen[o])) for o in (0, 1)]
+
+    def u_ref(j: int) -> ca.SX:
+        """Commands that hold the set-points reached j samples after now, statically (linear model)."""
+        r = [refs[o][min(max(j + lag[o], 0), Ny - 1)] for o in (0, 1)]
+        other = [p[lay.program(ch)][min(max(j, 0), Nu - 1)] if j >= 0 else u_prev[ch] for ch in (0, 1)]
+        if closed[0] and closed[1]:
+            return ca.mtimes(ca.DM(np.linalg.inv(G0)), ca.vertcat(*r))
+        if closed[0]:
+            return ca.vertcat((r[0] - G0[0, 1] * other[1]) / G0[0, 0], 0)
+        return ca.vertcat(0, (r[1] - G0[1, 0] * other[0]) / G0[1, 1])
+
+    h = int(round(params.ref_smoothing_s / (2 * Ts)))
+    du_ref = [(u_ref(j + h) - u_ref(j - h - 1)) / (2 * h + 1) + ff for j in range(Nu)]
+    residuals: list[ca.SX] = []
+    rows: list[tuple[ca.SX, ca.SX | None, ca.SX | None]] = []
+    traj: list[list[ca.SX]] = [[], []]
+    for ch in (0, 1):
+        if not closed[ch]:
+            prog = p[lay.program(ch)]
+            traj[ch] = [prog[min(j, Nu - 1)] for j in range(Ny)]
+            continue
+        prev = u_prev[ch]
+        for b, L in enumerate(blocks):
+            du = scale[ch] * v[ch][b]
+            end = prev + L * du
+            rows.append((v[ch][b], ca.SX(-1.0), ca.SX(1.0)))
+            rows.append((end, p[lay.u_lo][ch], p[lay.u_hi][ch]))
+            for step in range(L):
+                traj[ch].append(prev + (step + 1) * du)
+                j = len(traj[ch]) - 1
+                residuals.append(np.sqrt(w_move[ch]) * (du - du_ref[j][ch]) / scale[ch])
+            prev = end
+        for k in range(Ny - Nu):
+            traj[ch].append(prev + (k + 1) * ff[ch])
+    A, B, C = ca.DM(aug.A), ca.DM(aug.B), ca.DM(aug.C)
+    x = xa0
+    Y_T, Y_F = [], []
+    for j in range(Ny):
+        x = ca.mtimes(A, x) + ca.mtimes(B, ca.vertcat(traj[0][j], traj[1][j]))
+        y = ca.mtimes(C, x)
+        Y_T.append(y[0])
+        Y_F.append(y[1])
+        if temperature_loop:
+            residuals.append(np.sqrt(params.weight_T) * (y[0] - refs[0][j]) / T_sc)
+        # a temperature ceiling row where a free command reaches it; through z* alone only with
+        # ceiling_T_by_z (heat from a deeper plunge is what softens the material)
+        by = [
+            closed[0] and reach[0, 0, j],
+            closed[1] and reach[1, 0, j] and (temperature_loop or params.ceiling_T_by_z),
+        ]
+        if any(by):
+            rows.append((y[0] - T_sc * s[0] - p[lay.y_hi][0], None, ca.SX(0.0)))
+    w_slack = params.slack_weights
+    residuals += [np.sqrt(w_slack[0]) * s[0], np.sqrt(w_slack[1]) * s[1]]
+    rows.append((s, ca.SX.zeros(2), None))
+
+    Y = ca.vertcat(*Y_T, *Y_F)
+    G, M, c = _affine(Y, w, p)
+    Rw, Rp, rc = _affine(ca.vertcat(*residuals), w, p)
+    g = ca.vertcat(*[r[0] for r in rows])
+    A_lin, Gp, g0 = _affine(g, w, p)
+    lo_parts, hi_parts = [], []
+    for gi, lo, hi in rows:
+        k = gi.numel()
+        lo_parts.append(-np.inf * ca.SX.ones(k) if lo is None else lo * ca.SX.ones(k) if lo.numel() == 1 else lo)
+        hi_parts.append(np.inf * ca.SX.ones(k) if hi is None else hi * ca.SX.ones(k) if hi.numel() == 1 else hi)
+    # rows g(w, p) = A_lin w + Gp p + g0 in [lo(p), hi(p)]: A_lin w in [lo(p) - Gp p - g0, hi(p) - ...]
+    L_lo, c_lo = _bounds(ca.vertcat(*lo_parts), p)
+    L_hi, c_hi = _bounds(ca.vertcat(*hi_parts), p)
+    L_lo, L_hi = L_lo - Gp, L_hi - Gp
+    c_lo, c_hi = c_lo - g0, c_hi - g0
+
+    # force rows: where z* (force loop) or w* (through the softening's temperature) reaches the force
+    reach_F = (closed[1] and reach[1, 1]) | (closed[0] and reach[0, 0])
+    F_rows = np.flatnonzero(reach_F) if force_loop else np.zeros(0, int)
+
+    yT, yF, org = ca.SX.sym("yT", Ny), ca.SX.sym("yF", Ny), ca.SX.sym("org", ORIGIN)
+    soft = softening.symbolic(org[0] + yT)
+    F = soft * (org[1] + yF) - org[2]
+    dT = ca.diag(ca.jacobian(F, yT))
+    dF = ca.diag(ca.jacobian(F, yF))
+    soften = ca.Function("soften", [yT, yF, org], [F, dT, dF])
+
+    n_moves = sum(x.numel() for x in v if x is not None)
+    first = (0 if closed[0] else None, (nb if closed[0] else 0) if closed[1] else None)
+    shift = np.eye(w.numel())
+    S1 = _shift_matrix(blocks)
+    for k in range(n_moves // nb):
+        shift[k * nb : (k + 1) * nb, k * nb : (k + 1) * nb] = S1
+    return NMPCProblem(
+        layout=lay,
+        blocks=blocks,
+        n=w.numel(),
+        first=first,
+        slack=(n_moves, n_moves + 1),
+        scale=scale,
+        G=G,
+        M=M,
+        c=c,
+        Rw=Rw,
+        Rp=Rp,
+        rc=rc,
+        A_lin=A_lin,
+        L_lo=L_lo,
+        c_lo=c_lo,
+        L_hi=L_hi,
+        c_hi=c_hi,
+        F_rows=F_rows,
+        w_F=float(np.sqrt(params.weight_F) / F_sc) if force_loop else 0.0,
+        F_scale=F_sc,
+        shift=shift,
+        soften=soften,
+    )
+
+
+def _bounds(expr: ca.SX, p: ca.SX) -> tuple[np.ndarray, np.ndarray]:
+    """(d expr/dp, expr at p = 0) of a bound vector affine in p (open entries: +-inf constants)."""
+    f = ca.Function("bounds", [p], [ca.jacobian(expr, p), expr])
+    Jp, e0 = f(ca.DM.zeros(p.numel()))
+    return np.array(Jp), np.array(e0).ravel()
