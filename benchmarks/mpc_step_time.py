@@ -19,13 +19,17 @@ defaults were chosen from. ``--scenarios 1,4,8,16`` measures the multi-stage MPC
 scenario, so the count is exact; 1 = the multi-stage code path with one plant), with
 ``[controller.mpc_robust]``'s solver settings; ``--band-stride 1,3`` compares soft rows
 on every sample against every 3rd, ``--weights fixed,adaptive`` the fixed scenario weights
-against the adaptive ones.
+against the adaptive ones. ``--controller nmpc`` measures the nonlinear MPC instead
+(``[controller.nmpc]``: one Gauss-Newton SQP step per period, the QP on OSQP), ``--plant``
+another ``[plant]`` (``'Kp_T=0.06;K_F=700;fn_hz=0.5'``: the hot, stiff plant whose force steps
+reach the softening).
 Other processes on the machine distort timings: the 1-minute load average is printed, and ``--repeat`` runs each variant
 several times (the best run is the least disturbed one).
 
     python benchmarks/mpc_step_time.py
     python benchmarks/mpc_step_time.py --formulation condensed,sparse --duration 10
     python benchmarks/mpc_step_time.py --scenarios 1,4,8,16 --repeat 1
+    python benchmarks/mpc_step_time.py --controller nmpc --scenario fig22 --plant "Kp_T=0.06;K_F=700;fn_hz=0.5"
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fswmpc.controllers.mpc import MPCController  # noqa: E402
+from fswmpc.controllers.nmpc import NMPCController  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import load_recipe  # noqa: E402
 from fswmpc.scenarios import get_scenario  # noqa: E402
@@ -51,7 +56,9 @@ SCENARIO_KEYS = ("Kp_T", "K_F", "fn_hz", "Td_F")
 
 
 def measure(recipe, scenario, params) -> dict:
-    ctrl = MPCController(recipe, params)  # robust = 'multistage' in params: the multi-stage MPC
+    nonlinear = params.section == "nmpc"
+    # robust = 'multistage' in params: the multi-stage MPC
+    ctrl = NMPCController(recipe, params) if nonlinear else MPCController(recipe, params)
     iters: list[int] = []
     excess: list[float] = []
     step = ctrl.step
@@ -60,7 +67,7 @@ def measure(recipe, scenario, params) -> dict:
         res = step(t, meas)
         if res.iterations is not None:
             iters.append(res.iterations)
-            if res.status != "fallback":
+            if res.status != "fallback" and not nonlinear:  # the nmpc's moves are clipped the same way
                 x = ctrl.solver._solver.solution.x
                 raw = [abs(x[i]) for i in ctrl.qp.first if i is not None]
                 excess.append(max(raw) - 1.0)
@@ -102,22 +109,30 @@ def main(argv: list[str] | None = None) -> int:
         "--weights", default="fixed", help="comma list of multi-stage robust_weights: fixed,adaptive (default fixed)"
     )
     ap.add_argument("--recipe", help="recipe TOML (default: the paper's)")
+    ap.add_argument("--controller", default="mpc", choices=("mpc", "nmpc"), help="the MPC measured (default mpc)")
+    ap.add_argument("--plant", default="", help="[plant] keys, ';'-separated: 'Kp_T=0.06;K_F=700' (default: [model])")
     args = ap.parse_args(argv)
     weights = args.weights.split(",")
     if not set(weights) <= {"fixed", "adaptive"}:
         ap.error(f"--weights: {args.weights!r}; allowed: fixed, adaptive")
 
     recipe = load_recipe(args.recipe)
+    if args.plant:
+        try:
+            plant = {k.strip(): float(v) for k, v in (item.split("=") for item in args.plant.split(";") if item)}
+            recipe = dataclasses.replace(recipe, plant=recipe.model.replace(**plant))
+        except (ValueError, TypeError) as exc:
+            ap.error(f"--plant: {args.plant!r}: {exc}")
     sc = get_scenario(args.scenario, recipe)
     if args.duration <= sc.settle_s:  # timing only: metrics' settling window does not matter
         sc = dataclasses.replace(sc, settle_s=0.0)
     sc = sc.with_duration(args.duration)
-    base = recipe.controller("mpc")
+    base = recipe.controller(args.controller)
     blocks = [base.move_blocks] if args.move_blocks is None else [int(b) for b in args.move_blocks.split(",")]
     steps = int(round(sc.duration_s / recipe.control_period_s))
     load = os.getloadavg()[0]
     print(
-        f"MPC per-step time, {sc.name} for {sc.duration_s:g} s ({steps} steps), "
+        f"{args.controller} per-step time, {sc.name} for {sc.duration_s:g} s ({steps} steps), "
         f"horizon {base.horizon_s:g} s, eps {base.eps_abs:g}/{base.eps_rel:g} "
         f"(mpc_robust {recipe.controller('mpc_robust').eps_abs:g}); "
         f"load average {load:.2f} on {os.cpu_count()} cores"

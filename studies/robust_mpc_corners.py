@@ -63,7 +63,7 @@ from fswmpc.schema import load_toml  # noqa: E402
 
 #: the acceptance's spreads (relative half-widths)
 SPREADS = {"Kp_T": 0.5, "K_F": 0.4, "fn_hz": 0.3, "Td_T": 0.25, "Td_F": 0.25}
-CONTROLLERS = ("integral", "mpc", "mpc_robust")
+CONTROLLERS = ("integral", "mpc", "mpc_robust", "nmpc")
 #: the figures judged: worst errors, fallbacks, violations, IAE
 FIELDS = (
     "max_abs_err_T",
@@ -109,6 +109,8 @@ def run_pair(job: tuple[dict, str, dict, str, tuple[str, ...], TwoDof]) -> dict:
         run = simulate(recipe, SCENARIOS[name], make_study_controller(c, recipe, two_dof))
         for f in FIELDS:
             row[f"{c}.{f}"] = getattr(run.metrics, f)
+        v = run.verdict
+        row |= {f"{c}.runaway": v.runaway, f"{c}.would_abort": v.would_abort, f"{c}.peak_T": v.peak_process_T_degC}
         row.update({f"{c}.{k}": v for k, v in step_summary(run.trace).items()})
     return row
 
@@ -153,6 +155,69 @@ def failed_outputs(row: dict, errors: str = "measured", candidate: str = "mpc_ro
     if row[f"{c}.limit_violations"] > 0:
         out.append("violation")
     return out
+
+
+#: The fair verdict's tolerances: worse than the paper's law only beyond these in worst error (the
+#: sensors' noise is below them), fig22's process-force overshoot beyond max(25 N, the paper's law's
+#: + 10 N), and its mean |F* - F| over 9-10 s after each step beyond 10 N.
+FAIR_T_DEGC, FAIR_F_N = 0.5, 25.0
+FAIR_OVERSHOOT_N, FAIR_OVERSHOOT_OVER_N, FAIR_LATE_N = 25.0, 10.0, 10.0
+
+
+def fair_failures(row: dict, candidate: str) -> list[str]:
+    """What keeps the candidate's row from passing the fair verdict: 'runaway', 'abort', 'fallback',
+    'violation'; on fig22 'overshoot' and 'late' (its open temperature is not compared); elsewhere
+    'T' / 'F' (worse than the paper's law beyond FAIR_T_DEGC / FAIR_F_N in measured worst error)."""
+    c = candidate
+    out = []
+    if row[f"{c}.runaway"]:
+        out.append("runaway")
+    if row[f"{c}.would_abort"]:
+        out.append("abort")
+    if row[f"{c}.fallback_steps"] > 0:
+        out.append("fallback")
+    if row[f"{c}.limit_violations"] > 0:
+        out.append("violation")
+    if row["scenario"] == "fig22":
+        bar = max(FAIR_OVERSHOOT_N, row["integral.step_overshoot_max_F"] + FAIR_OVERSHOOT_OVER_N)
+        if row[f"{c}.step_overshoot_max_F"] > bar:
+            out.append("overshoot")
+        if row[f"{c}.step_err_after_max_F"] > FAIR_LATE_N:
+            out.append("late")
+        return out
+    for o, tol in (("T", FAIR_T_DEGC), ("F", FAIR_F_N)):
+        if row[f"{c}.max_abs_err_{o}"] > row[f"integral.max_abs_err_{o}"] + tol:
+            out.append(o)
+    return out
+
+
+def print_fair(rows: list[dict], controllers: list[str]) -> None:
+    """The fair verdict's count per controller, its failures by kind, and the failing pairs."""
+    print(
+        f"fair verdict (no runaway, abort, fallback or violation; fig22: overshoot <= max({FAIR_OVERSHOOT_N:g} N,"
+        f" the paper's law's + {FAIR_OVERSHOOT_OVER_N:g} N), |F* - F| 9-10 s after a step <= {FAIR_LATE_N:g} N;"
+        f" elsewhere worst error within {FAIR_T_DEGC:g} degC / {FAIR_F_N:g} N of the paper's law's):"
+    )
+    for c in controllers:
+        if c == "integral":
+            continue
+        fails = [(r, fair_failures(r, c)) for r in rows]
+        bad = [(r, f) for r, f in fails if f]
+        kinds: dict[str, int] = {}
+        for _, f in bad:
+            for k in f:
+                kinds[k] = kinds.get(k, 0) + 1
+        tally = ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())) or "none"
+        print(f"  {c}: {len(rows) - len(bad)} of {len(rows)} pairs pass; failures: {tally}")
+        for r, f in bad:
+            print(
+                f"    {c} fails: {r['plant']:<34} {r['scenario']:<7} {','.join(f)}:"
+                f" T {r[f'{c}.max_abs_err_T']:.1f} vs {r['integral.max_abs_err_T']:.1f} degC,"
+                f" F {r[f'{c}.max_abs_err_F']:.0f} vs {r['integral.max_abs_err_F']:.0f} N,"
+                f" overshoot {r[f'{c}.step_overshoot_max_F']:.0f} vs {r['integral.step_overshoot_max_F']:.0f} N,"
+                f" late {r[f'{c}.step_err_after_max_F']:.1f} N, peak T {r[f'{c}.peak_T']:.1f} degC,"
+                f" fallbacks {r[f'{c}.fallback_steps']}"
+            )
 
 
 def _closed_outputs(scenario: str) -> dict[str, bool]:
@@ -389,6 +454,8 @@ def main(argv: list[str] | None = None) -> int:
             "failures above fail on the measured errors only (the sensors' noise decides them)"
         )
         print_failures(rows, "process", cand)
+    if "integral" in controllers and rows:
+        print_fair(rows, [c for c in controllers if c != TwoDofIntegral.name])
     if args.steps and rows:
         print_steps(rows, controllers)
     if "mpc" in controllers and judged and cand != "mpc" and rows:

@@ -180,7 +180,7 @@ def closed_loop(recipe: Recipe, controller: str, plant: ModelParams, loops: tupl
     """``controller`` (tuned on ``recipe.model``) closed around ``plant``, with its noise input."""
     if controller in ("integral", "smith", "integral_ff"):  # integral_ff: the set-point path is outside the loop
         return _integral_loop(recipe, controller, plant, loops)
-    if controller in ("mpc", "mpc_robust"):
+    if controller in ("mpc", "mpc_robust", "nmpc"):  # nmpc: below the soften onset its cost is the MPC's
         return _mpc_loop(recipe, plant, loops, controller)
     raise KeyError(f"no linear law for controller {controller!r}")
 
