@@ -132,3 +132,28 @@ def test_select_allow_words_are_checked(capsys):
     assert "no such safety rule" in capsys.readouterr().err
     assert main(["select", "--allow", "hot", "--samples", "1"]) == 2
     assert "--allow hot: unknown" in capsys.readouterr().err
+
+
+def test_select_with_no_clean_candidate_writes_the_least_bad_with_a_warning_and_exits_3(tmp_path, capsys, monkeypatch):
+    from fswmpc.recipe import load_recipe
+    from fswmpc.robustness import selection
+    from fswmpc.robustness.sweep import SweepResult, SweepSpec
+
+    paper = load_recipe()
+    bad = (BadRun(0, "fig22", "runaway", ("runaway: ...",), ("runaway",)),)
+    ranked = [_summary("mpc", 0.9, bad), _summary("integral", 0.8, bad + bad)]
+    table = {**paper.raw, "weld": {**paper.raw["weld"], "controller": "mpc"}}
+    spec = SweepSpec(table, paper.source, ("integral", "mpc"), ("fig22",), 1, 1)
+
+    def fake_select(recipe, scenarios, samples, seed, run, allow):
+        return selection.Selection(table, {}, {}, SweepResult(spec), ranked, ranked, "mpc", False, allow)
+
+    monkeypatch.setattr(selection, "select", fake_select)
+    out = tmp_path / "chosen.toml"
+    args = ["select", "--samples", "1", "--scenarios", "fig22", "--json", "--out", str(out)]
+    assert main(args) == 3
+    data = json.loads(capsys.readouterr().out)
+    assert data["chosen"] == "mpc" and data["clean"] is False
+    assert any(w.startswith("WARNING: no candidate is free of bad weld verdicts") for w in data["why"])
+    first = out.read_text().splitlines()[0]
+    assert "chosen: mpc" in first and "WARNING: the least bad" in first
