@@ -224,6 +224,9 @@ WELDS = {
     "P05": Weld(duration_s=2.5, faults="spike:force@1.2+0.12,value=2000"),
     "P06": Weld(duration_s=4.0, faults="tc_open:probe@1.2"),
     "P07": Weld(duration_s=6.0, faults=";".join(f"drop:force@{1.0 + 0.6 * i:.1f}+0.4" for i in range(7))),
+    # the probe stuck at 540 degC with its noise on it (a std of 1 degC per sample): no range, jump or
+    # frozen check sees it; the shoulder, still following the tool, does (P09)
+    "P09": Weld(duration_s=5.0, faults="freeze:probe@3.0,value=540,noise=1"),
 }
 
 
@@ -487,6 +490,12 @@ def test_lasting_sensor_fault_holds_then_aborts(welds):
     t = _assert_aborted(w, "P06", (1.2, 1.2 + 0.5 + 0.2))
     assert t - t_hold == pytest.approx(w.recipe.supervisor.hold_timeout_s, abs=0.06)
     _assert_exit(w)
+
+
+def test_a_probe_stuck_with_noise_is_caught_by_the_shoulder_through_the_virtual_cell(welds):
+    w = welds["P09"]
+    _assert_aborted(w, "P09", (3.0, 3.0 + w.recipe.supervisor.residual_hold_s + 0.3))
+    _assert_exit(w, ramp_down=True)
 
 
 def test_flapping_force_signal_aborts(welds):
