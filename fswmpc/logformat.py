@@ -41,7 +41,6 @@ import io
 import json
 import math
 import os
-import stat
 from array import array
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -50,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from fswmpc.schema import ConfigError, brief
+from fswmpc.schema import ConfigError, brief, read_regular_file
 
 #: ``action`` values of the rows a live weld log adds after its control periods (fswmpc.runtime.log).
 NON_PERIOD_ROWS = ("exit", "end")
@@ -81,80 +80,9 @@ PERIOD_RTOL = 0.2
 #: Largest run manifest read [bytes]: it holds the recipe's and the cell file's text (tens of kB).
 MAX_MANIFEST_BYTES = 4 * 2**20
 
-_NOT_REGULAR = (
-    (stat.S_ISDIR, "a directory"),
-    (stat.S_ISFIFO, "a FIFO (named pipe)"),
-    (stat.S_ISCHR, "a character device"),
-    (stat.S_ISBLK, "a block device"),
-    (stat.S_ISSOCK, "a socket"),
-)
-
-
-def _not_regular(mode: int, expected: str) -> str | None:
-    """Why a file of this ``st_mode`` is not read (None for a regular file)."""
-    if stat.S_ISREG(mode):
-        return None
-    what = next((name for test, name in _NOT_REGULAR if test(mode)), "not a regular file")
-    if what == "a directory":
-        return f"is a directory; {expected}"
-    return f"is {what}, not a regular file; fswmpc reads logs and manifests from regular files only: {expected}"
-
-
 def read_file_bytes(path: str | Path, kind: str, max_bytes: int, error: type[ConfigError] = LogFormatError) -> bytes:
-    """The bytes of the regular file at ``path`` (at most ``max_bytes``), or ``error`` naming it.
-
-    The one way the log readers open a file. A FIFO, a device (``/dev/zero``), a socket or a
-    directory is refused from its status before it is opened, and again from the open file's
-    (opened non-blocking, so a file swapped for a FIFO meanwhile cannot make it wait); a file over
-    ``max_bytes`` is refused from its size, and reading stops one byte past the limit whatever the
-    file does meanwhile. ``error`` is called as ``error(source, "file", problem)``; ``kind`` says
-    what was expected ("CSV", "JSON").
-    """
-    path = Path(path)
-    source = str(path)
-    expected = f"give the path of an existing {kind} file"
-
-    def fail(exc: OSError) -> ConfigError:
-        if isinstance(exc, FileNotFoundError):
-            return error(source, "file", f"not found; {expected}")
-        if isinstance(exc, PermissionError):
-            return error(source, "file", "cannot be read: permission denied; allow reading it or copy it")
-        return error(source, "file", f"cannot be read: {exc.strerror or exc}; {expected}")
-
-    def check(st: os.stat_result) -> None:
-        problem = _not_regular(st.st_mode, expected)
-        if problem:
-            raise error(source, "file", problem)
-        if st.st_size > max_bytes:
-            raise too_large()
-
-    def too_large() -> ConfigError:
-        return error(
-            source, "file", f"larger than {max_bytes / 2**20:g} MiB; not a {kind} file fswmpc reads (wrong file?)"
-        )
-
-    try:
-        check(os.stat(path))
-        flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
-        fd = os.open(path, flags)
-    except OSError as exc:
-        raise fail(exc) from None
-    try:
-        check(os.fstat(fd))
-        chunks, size = [], 0
-        while size <= max_bytes:
-            chunk = os.read(fd, min(2**20, max_bytes + 1 - size))
-            if not chunk:
-                break
-            chunks.append(chunk)
-            size += len(chunk)
-    except OSError as exc:
-        raise fail(exc) from None
-    finally:
-        os.close(fd)
-    if size > max_bytes:
-        raise too_large()
-    return b"".join(chunks)
+    """:func:`fswmpc.schema.read_regular_file` with the log readers' error type."""
+    return read_regular_file(path, kind, max_bytes, error)
 
 
 def decode_text(

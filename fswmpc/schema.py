@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -213,6 +215,83 @@ def key_name(key: str) -> str:
 MAX_TOML_BYTES = 64 * 2**20
 
 
+_NOT_REGULAR = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def _not_regular(mode: int, expected: str) -> str | None:
+    """Why a file of this ``st_mode`` is not read (None for a regular file)."""
+    if stat.S_ISREG(mode):
+        return None
+    what = next((name for test, name in _NOT_REGULAR if test(mode)), "not a regular file")
+    if what == "a directory":
+        return f"is a directory; {expected}"
+    return f"is {what}, not a regular file; fswmpc reads regular files only: {expected}"
+
+
+def read_regular_file(path: str | Path, kind: str, max_bytes: int, error: type[Exception] = ConfigError) -> bytes:
+    """The bytes of the regular file at ``path`` (at most ``max_bytes``), or ``error`` naming it.
+
+    The one way fswmpc opens a user's file (recipes, cell files, logs, manifests). A FIFO, a
+    device (``/dev/zero``), a socket or a directory is refused from its status before it is opened,
+    and again from the open file's (opened non-blocking, so a file swapped for a FIFO meanwhile
+    cannot make it wait); a file over
+    ``max_bytes`` is refused from its size, and reading stops one byte past the limit whatever the
+    file does meanwhile. ``error`` is called as ``error(source, "file", problem)``; ``kind`` says
+    what was expected ("CSV", "JSON").
+    """
+    path = Path(path)
+    source = str(path)
+    expected = f"give the path of an existing {kind} file"
+
+    def fail(exc: OSError) -> Exception:
+        if isinstance(exc, FileNotFoundError):
+            return error(source, "file", f"not found; {expected}")
+        if isinstance(exc, PermissionError):
+            return error(source, "file", "cannot be read: permission denied; allow reading it or copy it")
+        return error(source, "file", f"cannot be read: {exc.strerror or exc}; {expected}")
+
+    def check(st: os.stat_result) -> None:
+        problem = _not_regular(st.st_mode, expected)
+        if problem:
+            raise error(source, "file", problem)
+        if st.st_size > max_bytes:
+            raise too_large()
+
+    def too_large() -> Exception:
+        return error(
+            source, "file", f"larger than {max_bytes / 2**20:g} MiB; not a {kind} file fswmpc reads (wrong file?)"
+        )
+
+    try:
+        check(os.stat(path))
+        flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise fail(exc) from None
+    try:
+        check(os.fstat(fd))
+        chunks, size = [], 0
+        while size <= max_bytes:
+            chunk = os.read(fd, min(2**20, max_bytes + 1 - size))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as exc:
+        raise fail(exc) from None
+    finally:
+        os.close(fd)
+    if size > max_bytes:
+        raise too_large()
+    return b"".join(chunks)
+
+
 def read_user_file(path: str | Path, kind: str, max_bytes: int, error: type[Exception] = ConfigError) -> str:
     """The text of a user's file (UTF-8, a leading BOM dropped), or ``error`` naming the file.
 
@@ -222,24 +301,8 @@ def read_user_file(path: str | Path, kind: str, max_bytes: int, error: type[Exce
     UnicodeDecodeError. ``error`` is called as ``error(source, "file", problem)``
     (ConfigError, or e.g. LogFormatError for logs).
     """
-    path = Path(path)
     source = str(path)
-    expected = f"give the path of an existing {kind} file"
-    try:
-        with path.open("rb") as fh:
-            data = fh.read(max_bytes + 1)
-    except FileNotFoundError:
-        raise error(source, "file", f"not found; {expected}") from None
-    except IsADirectoryError:
-        raise error(source, "file", f"is a directory; {expected}") from None
-    except PermissionError:
-        raise error(source, "file", "cannot be read: permission denied; allow reading it or copy it") from None
-    except OSError as exc:
-        raise error(source, "file", f"cannot be read: {exc.strerror or exc}; {expected}") from None
-    if len(data) > max_bytes:
-        raise error(
-            source, "file", f"larger than {max_bytes / 2**20:g} MiB; not a {kind} file fswmpc reads (wrong file?)"
-        )
+    data = read_regular_file(path, kind, max_bytes, error)  # a FIFO or a device is refused, never waited on
     if b"\0" in data:
         raise error(source, "file", f"not a text file (UTF-8 {kind} expected): NUL byte at offset {data.index(0)}")
     try:

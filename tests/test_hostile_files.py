@@ -345,6 +345,26 @@ def test_the_program_neither_hangs_nor_reads_a_device(tmp_path, weld, command, m
     _assert_one_line(done.returncode, done.stdout, done.stderr, 0.0, named, [], argv)
 
 
+@pytest.mark.parametrize(
+    "argv", [["recipe", "check", "{fifo}"], ["simulate", "--scenario", "fig20", "--recipe", "{fifo}"]]
+)
+def test_a_recipe_that_is_a_fifo_is_refused_at_once(tmp_path, argv):
+    """Recipes are opened by the same regular-file reader as logs: a FIFO never makes a command wait."""
+    fifo = tmp_path / "recipe.toml"
+    os.mkfifo(fifo)
+    argv = [a.format(fifo=fifo) for a in argv]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "fswmpc", *argv], capture_output=True, text=True, timeout=10, env=env
+        )
+    except subprocess.TimeoutExpired:
+        _unblock(fifo)
+        pytest.fail(f"fswmpc {' '.join(argv)} hangs on a FIFO")
+    assert done.returncode == 2 and "FIFO" in done.stderr and str(fifo) in done.stderr
+    assert "Traceback" not in done.stderr
+
+
 # ----------------------------------------------------------------------------- the readers, fuzzed
 
 
