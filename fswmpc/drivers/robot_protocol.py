@@ -26,18 +26,15 @@ from dataclasses import dataclass
 
 from fswmpc.drivers.framing import crc16
 from fswmpc.drivers.interfaces import WELD_PHASES, MalformedFrame
+from fswmpc.recipe.supervisor import RET_RATE_DECIMALS, RET_Z_DECIMALS, SPN_RATE_DECIMALS, SPN_RPM_DECIMALS
 from fswmpc.schema import on_step
 
 MAX_LINE = 96  # bytes, '$' to '\n' inclusive
 SEQ_MOD = 65536
 NAK_CODES = ("RANGE", "PHASE", "SYNTAX")
-#: Decimals of the safe stop's fields: ``RET`` z_mm and rate [mm/s], ``SPN`` rpm and rate [rpm/s].
-#: These frames carry recipe values, which must arrive exactly (the recipe's fields that go
-#: into them declare these resolutions as their steps): a value with more decimals is not sent.
-RET_Z_DECIMALS = 3
-RET_RATE_DECIMALS = 2
-SPN_RPM_DECIMALS = 1
-SPN_RATE_DECIMALS = 1
+# Decimals of the safe stop's fields (RET z_mm and rate, SPN rpm and rate): these frames carry
+# recipe values, which must arrive exactly, so the recipe owns the resolutions and its fields
+# declare them as their steps; a value with more decimals is not sent.
 
 _SEQ = r"(0|[1-9][0-9]{0,4})"
 _NUM = r"(-?[0-9]{1,6}(?:\.[0-9]{1,4})?)"

@@ -4,9 +4,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fswmpc.drivers.robot_protocol import RET_RATE_DECIMALS, RET_Z_DECIMALS, SPN_RATE_DECIMALS
 from fswmpc.recipe.sections import MAX_TEMPERATURE_DEGC, MAX_Z_MM, CellParams, Limits, _require
 from fswmpc.schema import spec
+
+#: Decimals the robot line protocol's safe-stop frames carry (docs/protocols/robot.md): ``RET``
+#: z_mm and rate [mm/s], ``SPN`` rpm and rate [rpm/s]. They carry recipe values, which must arrive
+#: exactly, so the fields below declare these resolutions as their steps and the protocol
+#: (fswmpc.drivers.robot_protocol) reads them from here.
+RET_Z_DECIMALS = 3
+RET_RATE_DECIMALS = 2
+SPN_RPM_DECIMALS = 1
+SPN_RATE_DECIMALS = 1
 
 #: Longest retract from the deepest z* ([limits] z_max_mm) to the clearance, and longest
 #: spindle stop from [limits] rpm_max, a recipe may ask for [s]. With ``exit_margin_s`` at
