@@ -151,6 +151,34 @@ def step_responses(tr, output: str = "F", min_step: float | None = None, after_s
     return out
 
 
+def _varies(profile) -> bool:
+    """The profile changes over time (a step, a ramp or a sine)."""
+    return profile.sine is not None or len({v for _, v in profile.points}) > 1
+
+
+def _nonzero(profile) -> bool:
+    return profile.sine is not None or any(v != 0.0 for _, v in profile.points)
+
+
+def scenario_purpose(scenario) -> str:
+    """What a scenario measures of a closed loop: ``tracking`` (set-point changes on a closed loop,
+    where a controller that sees the set-points ahead gains most), ``disturbance rejection`` (heat
+    or surface disturbances under constant set-points), ``both``, or ``open loop``.
+
+    Read from the scenario's own data, so a gain measured on fig21 (a temperature sinusoid) is
+    tracking and one on fig29 (the backing plate) disturbance rejection.
+    """
+    if not (scenario.temperature_loop or scenario.force_loop):
+        return "open loop"
+    tracking = (scenario.temperature_loop and _varies(scenario.T_ref)) or (
+        scenario.force_loop and _varies(scenario.F_ref)
+    )
+    disturbed = _nonzero(scenario.heat_rpm) or _nonzero(scenario.surface_mm)
+    if tracking and disturbed:
+        return "both"
+    return "tracking" if tracking else "disturbance rejection" if disturbed else "regulation"
+
+
 def _grace_mask(t: np.ndarray, ref: np.ndarray, jump: float, grace_s: float) -> np.ndarray:
     """True where a set-point step of at least ``jump`` happened within the last ``grace_s``."""
     steps = t[_step_starts(ref, jump)]

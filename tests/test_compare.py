@@ -28,7 +28,7 @@ def test_compare_json_lists_simulate_objects_with_solve_times(capsys):
     assert main(["compare", "--scenario", "fig21", "--controllers", "integral,mpc", "--json"]) == 0
     objs = json.loads(capsys.readouterr().out)
     assert [o["controller"] for o in objs] == ["integral", "mpc"]
-    assert all(o["scenario"] == "fig21" and "metrics" in o for o in objs)
+    assert all(o["scenario"] == "fig21" and "metrics" in o and o["purpose"] == "tracking" for o in objs)
     assert objs[0]["solve_ms_p50"] is None and objs[0]["solve_ms_p99"] is None
     assert 0 < objs[1]["solve_ms_p50"] <= objs[1]["solve_ms_p99"]
     # the same runs as `simulate` (same seed): identical metrics for the integral law; the

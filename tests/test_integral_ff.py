@@ -23,3 +23,14 @@ def test_the_preview_changes_only_the_set_point_path(recipe):
     # the feedback loop is the paper's: the same linear closed loop on a plant off the model
     stiff = recipe.model.replace(K_F=1.3 * recipe.model.K_F)
     assert linear_verdict(recipe, "integral_ff", stiff).radius == linear_verdict(recipe, "integral", stiff).radius
+
+
+def test_each_scenario_says_whether_a_gain_there_is_tracking_or_disturbance_rejection():
+    from fswmpc.metrics import scenario_purpose
+    from fswmpc.scenarios import SCENARIOS
+
+    purpose = {name: scenario_purpose(sc) for name, sc in SCENARIOS.items()}
+    assert {n for n, p in purpose.items() if p == "tracking"} == {"fig21", "fig22", "fig25", "fig26"}
+    assert {n for n, p in purpose.items() if p == "disturbance rejection"} == {"fig23a", "fig23b", "fig29", "corner"}
+    assert purpose["fig27"] == "both" and purpose["fig20"] == "open loop"
+    assert scenario_purpose(SCENARIOS["fig21"].with_loops("force")) == "regulation"  # its sinusoid is T*'s

@@ -144,7 +144,10 @@ def solve_percentiles(result) -> tuple[float | None, float | None]:
 
 
 def result_json(result) -> dict:
+    from fswmpc.metrics import scenario_purpose
+
     obj = result.to_json()
+    obj["purpose"] = scenario_purpose(result.scenario)  # tracking or disturbance rejection: what a gain there is
     obj["solve_ms_p50"], obj["solve_ms_p99"] = solve_percentiles(result)
     return obj
 
@@ -187,6 +190,7 @@ def format_table(results) -> str:
 
 def run(args) -> int:
     from fswmpc.loop import simulate
+    from fswmpc.metrics import scenario_purpose
 
     check_seed(args.seed)
     check_plot_path(args.plot)
@@ -207,7 +211,8 @@ def run(args) -> int:
             objects += [result_json(r) for r in results]
             continue
         wall = sum(r.wall_s for r in results)
-        print(f"{sc.title}  [{sc.duration_s:g} s each, {len(results)} controllers in {wall:.1f} s]")
+        purpose = scenario_purpose(sc)
+        print(f"{sc.title}  [{purpose}; {sc.duration_s:g} s each, {len(results)} controllers in {wall:.1f} s]")
         print(format_table(results))
         if path:
             print(f"plot: {path}")

@@ -173,8 +173,13 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 def summarize(result: SweepResult) -> list[ControllerSummary]:
     """One summary per controller, in the order of the sweep's controllers."""
-    weld = result.spec.recipe().weld
+    from fswmpc.metrics import scenario_purpose
+    from fswmpc.scenarios import get_scenario
+
+    recipe = result.spec.recipe()
+    weld = recipe.weld
     Tw, Fw = weld.T_window_degC, weld.F_window_N
+    purposes = {sc: scenario_purpose(get_scenario(sc, recipe)) for sc in result.spec.scenarios}
     out = []
     for name in result.spec.controllers:
         runs = [r for r in result.runs if r.controller == name]
@@ -190,6 +195,7 @@ def summarize(result: SweepResult) -> list[ControllerSummary]:
             rs = [r for r in runs if r.scenario == sc]
             m = max(len(rs), 1)
             per_sc[sc] = {
+                "purpose": purposes.get(sc, ""),
                 "ok": sum(r.ok for r in rs) / m,
                 "runaway": sum(r.runaway for r in rs) / m,
                 "would_abort": sum(r.would_abort for r in rs) / m,
