@@ -64,3 +64,103 @@ def test_crossover_map_trends(recipe):
     kc, _ = max_stable_crossover(recipe.model)
     L = integral_loops(recipe.model, recipe.controller("integral"))["force"]
     assert kc == pytest.approx(recipe.controller("integral").Kc_F * 10 ** (analyze_loop(L).gain_margin_db / 20))
+
+
+# ---------------------------------------------------------------- per-controller figures (analyze --controller)
+def _cli_json(capsys, *args):
+    import json
+
+    from fswmpc.cli import main
+
+    assert main(list(args)) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_paper_law_loop_at_a_time_keeps_its_numbers(recipe):
+    """With the other loop closed the paper's law keeps its SISO margins (K_pZ = 0), to 0.01."""
+    from fswmpc.analysis.controllers import controller_figures
+
+    f = controller_figures(recipe, "integral")
+    T, F = f.loops["temperature"], f.loops["force"]
+    assert (round(T.gain_margin_db, 2), round(T.phase_margin_deg, 2)) == (13.08, 69.84)
+    assert (round(F.gain_margin_db, 2), round(F.phase_margin_deg, 2)) == (9.65, 82.68)
+    siso = analyze_paper_controller(recipe)
+    for name in ("temperature", "force"):
+        assert f.loops[name].bandwidth_hz == pytest.approx(siso[name].bandwidth_hz, rel=1e-6)
+        assert 1.0 < f.loops[name].ms < 2.0
+    assert f.stable
+
+
+def test_sensitivity_peak_is_the_inverse_distance_to_minus_one(recipe):
+    """Ms bounds the margins from below: GM >= Ms/(Ms-1), PM >= 2 asin(1/(2 Ms))."""
+    from fswmpc.analysis.controllers import controller_figures
+
+    for c in ("integral", "smith"):
+        for a in controller_figures(recipe, c).loops.values():
+            assert 10 ** (a.gain_margin_db / 20) >= a.ms / (a.ms - 1) - 1e-6
+            assert a.phase_margin_deg >= math.degrees(2 * math.asin(1 / (2 * a.ms))) - 1e-6
+
+
+@pytest.mark.parametrize("controller", ["smith", "mpc"])
+def test_analyze_controller_json(capsys, controller):
+    d = _cli_json(capsys, "analyze", "--controller", controller, "--json")
+    assert d["controller"] == controller and d["stable"] is True
+    assert d["evaluation"] == ("sampled" if controller == "mpc" else "continuous")
+    for loop in ("temperature", "force"):
+        a = d["loops"][loop]
+        for key in ("gain_margin_db", "phase_margin_deg", "ms", "bandwidth_hz", "crossover_hz"):
+            assert isinstance(a[key], float) and math.isfinite(a[key]), (loop, key)
+        assert a["gain_margin_db"] > 0 and a["phase_margin_deg"] > 0 and a["ms"] > 1.0
+
+
+def test_smith_continuous_and_sampled_agree_and_beat_the_paper_law(recipe):
+    """The predictor's continuous law and its discrete implementation give close figures (sampling
+    costs a little phase), and it buys bandwidth for margin over the paper's law."""
+    from fswmpc.analysis.controllers import controller_figures
+
+    c, s = controller_figures(recipe, "smith"), controller_figures(recipe, "smith", "sampled")
+    p = controller_figures(recipe, "integral")
+    for name in ("temperature", "force"):
+        assert s.loops[name].gain_margin_db == pytest.approx(c.loops[name].gain_margin_db, abs=0.3)
+        assert s.loops[name].phase_margin_deg == pytest.approx(c.loops[name].phase_margin_deg, abs=1.0)
+        assert c.loops[name].bandwidth_hz > 1.3 * p.loops[name].bandwidth_hz
+        assert c.loops[name].gain_margin_db < p.loops[name].gain_margin_db
+
+
+def test_sampled_margin_predicts_the_sampled_stability_limit(recipe):
+    """Scaling the MPC's force-loop law by its gain margin puts the sampled loop at the edge:
+    the loop at a time and the closed loop's eigenvalues say the same thing."""
+    from fswmpc.analysis.controllers import discrete_law, loop_at_a_time, loop_figures, sampled_input_loops
+
+    law, pm, _ = discrete_law(recipe, "mpc")
+    Ts = recipe.control_period_s
+
+    def L(w, k=1.0):
+        Li = sampled_input_loops(law, pm, Ts, w)
+        Li[..., 1, :] *= k  # a gain k on the z* command
+        return loop_at_a_time(Li, 1)
+
+    gm = loop_figures(L, "force", 0.999 * math.pi / Ts).gain_margin_db
+    k = 10 ** (gm / 20)
+
+    def radius(kk):
+        n = pm.nx
+        Dk, Ck = law.Dc.copy(), law.Cc.copy()
+        Dk[1] *= kk
+        Ck[1] *= kk
+        A = np.block([[pm.A + pm.B @ Dk @ pm.C, pm.B @ Ck], [law.Bc @ pm.C, law.Ac]])
+        assert A.shape[0] == n + law.Ac.shape[0]
+        return np.abs(np.linalg.eigvals(A)).max()
+
+    assert radius(0.97 * k) < 1.0 < radius(1.03 * k)
+
+
+def test_compare_prints_the_frequency_figures_beside_the_table(recipe):
+    from fswmpc.commands.compare import format_frequency, frequency_figures
+
+    figs = frequency_figures(recipe, ["integral", "integral_ff", "nmpc"])
+    assert figs["nmpc"] is None
+    text = format_frequency(figs)
+    rows = {line.split()[0]: line.split()[1:] for line in text.splitlines()[1:-1]}
+    assert rows["integral"][:3] == ["continuous", "13.08", "69.8"] == rows["integral_ff"][:3]
+    assert rows["integral"][5:7] == ["9.65", "82.7"] and rows["nmpc"] == ["-"]

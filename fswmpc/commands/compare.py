@@ -188,6 +188,34 @@ def format_table(results) -> str:
     return "\n".join(out)
 
 
+def frequency_figures(recipe, controllers) -> dict:
+    """Each controller's loop figures (:mod:`fswmpc.analysis.controllers`), None where it has no
+    linear law analysed there; computed once, they do not depend on the scenario."""
+    from fswmpc.analysis.controllers import CONTROLLERS, controller_figures
+
+    return {c: (controller_figures(recipe, c) if c in CONTROLLERS else None) for c in controllers}
+
+
+def format_frequency(figs: dict) -> str:
+    """The frequency-domain figures beside the table: GM dB / PM deg / Ms / bandwidth Hz per loop."""
+    width = max(10, *(len(c) for c in figs))
+    out = [
+        f"{'controller':<{width}} {'eval':<10} {'T: GM dB':>8} {'PM deg':>6} {'Ms':>5} {'bw Hz':>6}"
+        f"   {'F: GM dB':>8} {'PM deg':>6} {'Ms':>5} {'bw Hz':>6}"
+    ]
+    for c, f in figs.items():
+        if f is None:
+            out.append(f"{c:<{width}} {'-':<10}")
+            continue
+        cells = [
+            f"{a.gain_margin_db:8.2f} {a.phase_margin_deg:6.1f} {a.ms:5.2f} {a.bandwidth_hz:6.3f}"
+            for a in (f.loops["temperature"], f.loops["force"])
+        ]
+        out.append(f"{c:<{width}} {f.evaluation:<10} {cells[0]}   {cells[1]}")
+    out.append("(each loop broken at its command with the other closed, exact delays; the MPC sampled at its period)")
+    return "\n".join(out)
+
+
 def run(args) -> int:
     from fswmpc.loop import simulate
     from fswmpc.metrics import scenario_purpose
@@ -198,6 +226,7 @@ def run(args) -> int:
     controllers = parse_controllers(args.controllers)
     scenarios = scenarios_for(args.scenario, recipe, args.duration)
     many = len(scenarios) > 1
+    freq = frequency_figures(recipe, controllers)
     objects = []
     for sc in scenarios:
         results = [simulate(recipe, sc, c, seed=args.seed, feedback=args.feedback) for c in controllers]
@@ -208,12 +237,17 @@ def run(args) -> int:
             path = plot_path(args.plot, sc.name, many)
             plot_runs(results, path)
         if args.json:
-            objects += [result_json(r) for r in results]
+            for r in results:
+                obj = result_json(r)
+                f = freq.get(r.controller)
+                obj["frequency"] = f.as_dict() if f is not None else None
+                objects.append(obj)
             continue
         wall = sum(r.wall_s for r in results)
         purpose = scenario_purpose(sc)
         print(f"{sc.title}  [{purpose}; {sc.duration_s:g} s each, {len(results)} controllers in {wall:.1f} s]")
         print(format_table(results))
+        print(format_frequency(freq))
         if path:
             print(f"plot: {path}")
         if many:
