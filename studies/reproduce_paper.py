@@ -52,7 +52,27 @@ def delay_section(recipe) -> list[str]:
         "revolution-average filter; a test measures the command-to-measurement delay of the simulated cell and "
         "finds Td.",
         "",
+        cross_path_note(recipe),
+        "",
     ]
+
+
+def cross_path_note(recipe) -> str:
+    """The z* -> temperature path: the cell's sum against eqs. (7)-(8)'s Td_F + Td_T."""
+    bT, bF = delay_budget(recipe, "T"), delay_budget(recipe, "F")
+    to_force = bF.link_s + bF.robot_wait_s + bF.transport_s  # z* sent -> the process force
+    cross = to_force + bT.transport_s + bT.filter_s  # -> heat input -> the measured temperature
+    eq = recipe.model.Td_F + recipe.model.Td_T
+    return (
+        f"The cross path z* -> temperature is shorter in the simulated cell than in the equations: "
+        f"{cross:.3f} s (link {bF.link_s:.3f} + robot wait {bF.robot_wait_s:.3f} + force transport "
+        f"{bF.transport_s:.3f} to the process force, then temperature transport {bT.transport_s:.3f} + filter "
+        f"{bT.filter_s:.3f}), because the heat input follows the process force, not the measured one (the "
+        "force filter is not on this path), and the temperature loop's link and robot tick act on w* only. "
+        f"Equations (7)-(8), the controllers' models and the linear analysis chain the two whole-cell delays, "
+        f"Td_F + Td_T = {eq:.3f} s: on this path the models are {eq - cross:.3f} s late. Kept as a known "
+        "model error (the paper's equations are what the controllers are built on)."
+    )
 
 
 def main() -> None:

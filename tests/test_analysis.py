@@ -164,3 +164,20 @@ def test_compare_prints_the_frequency_figures_beside_the_table(recipe):
     rows = {line.split()[0]: line.split()[1:] for line in text.splitlines()[1:-1]}
     assert rows["integral"][:3] == ["continuous", "13.08", "69.8"] == rows["integral_ff"][:3]
     assert rows["integral"][5:7] == ["9.65", "82.7"] and rows["nmpc"] == ["-"]
+
+
+def test_lumped_tau_z_is_two_zeta_over_wn(recipe):
+    """tau_z = c/k of the lumped mechanics built from (K_F, fn, zeta) is 2 zeta/wn: 0.091 s for Table 1."""
+    from fswmpc.models.mechanics import LumpedMechanics
+
+    m = recipe.model
+    lm = LumpedMechanics.from_model(m)
+    tau_lumped = lm.c_Ns_per_m / lm.k_N_per_m
+    assert tau_lumped == pytest.approx(2 * m.zeta / m.wn, rel=1e-12)
+    assert round(tau_lumped, 4) == 0.0909 and abs(tau_lumped - m.zeta / m.wn) > 0.04
+    for fn, zeta in ((0.5, 0.1), (3.0, 0.3)):  # the formula, not one number
+        lm = LumpedMechanics.from_model(m.replace(fn_hz=fn, zeta=zeta))
+        assert lm.c_Ns_per_m / lm.k_N_per_m == pytest.approx(2 * zeta / (2 * math.pi * fn), rel=1e-12)
+    import fswmpc.models.mechanics as mech
+
+    assert "2 zeta / wn = 0.091 s" in mech.__doc__ and "zeta / wn = 0.045" not in mech.__doc__

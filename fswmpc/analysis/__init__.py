@@ -238,7 +238,7 @@ def machine_points(recipe: Recipe) -> tuple[tuple[str, float, float], ...]:
     """Fig. 32's machines as (label, force delay Td_F s, fn Hz): ``recipe`` (the robot) and the CNC mill.
 
     The CNC mill's numbers come from the shipped ``cnc_mill.toml`` (the paper's 85 ms delay,
-    0.05 mm/kN), the one place they are kept.
+    0.05 mm/kN per spring, K_F = 10000 N/mm = 0.1 mm/kN at the tool), the one place they are kept.
     """
     from fswmpc.recipe import default_recipe_path, load_recipe
 

@@ -1,12 +1,14 @@
 """Lumped 1-DOF mechanics behind the force model (paper section 3.2).
 
 A mass m between two springs k and two dampers c (robot and workpiece):
-F/z* = (c s + k)^2 / (m s^2 + 2 c s + 2 k). Hence K_F = k/2 (the robot's
-~1 mm/kN compliance), wn = sqrt(2k/m), zeta = c / (m wn), tau_z = c / k.
+F/z* = (c s + k)^2 / (m s^2 + 2 c s + 2 k). Hence K_F = k/2, wn = sqrt(2k/m),
+zeta = c / (m wn), tau_z = c / k. The paper's "~1 mm/kN" robot compliance is one
+spring's, 1/k = 1/(2 K_F): K_F = 500 N/mm is 2 mm/kN at the tool (the two springs in
+series), and the CNC mill's 0.05 mm/kN spring gives K_F = 10000 N/mm, 0.1 mm/kN.
 
 Table 1 gives four numbers for three physical parameters: taking m and c from
-(K_F, fn_hz, zeta) implies tau_z = zeta / wn = 0.045 s rather than the fitted
-0.07 s. Stiffness studies therefore scale k with m and c fixed and scale the
+(K_F, fn_hz, zeta) implies tau_z = c/k = zeta m wn / k = 2 zeta / wn = 0.091 s
+(0.2 and 0.7 Hz) rather than the fitted 0.07 s. Stiffness studies therefore scale k with m and c fixed and scale the
 recipe's own tau_z by the same 1/k factor, so that factor 1 returns the recipe
 exactly.
 """

@@ -86,7 +86,8 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
             f"fn {cnc.model.fn_hz:g} Hz, K_F {cnc.model.K_F:g} N/mm, zeta {cnc.model.zeta:g}; thermal model "
             "and Kc_T as the robot's",
             ASSUMED,
-            "the paper gives the mill's 85 ms and 0.05 mm/kN only; fn etc. by the lumped mechanics; moves the "
+            "the paper gives the mill's 85 ms and 0.05 mm/kN (one spring: K_F = k/2 is 0.1 mm/kN) only; "
+            "fn etc. by the lumped mechanics; moves the "
             "section 5.2 numbers and the mill's point on Fig. 32",
         ),
         (

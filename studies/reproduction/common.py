@@ -24,7 +24,9 @@ def fmt(x, nd: int = 1) -> str:
 
 
 def cnc_recipe() -> Recipe:
-    """The shipped stiff-machine recipe (section 5.2's 85 ms, 0.05 mm/kN): the one place its numbers live."""
+    """The shipped stiff-machine recipe (section 5.2's 85 ms, 0.05 mm/kN per spring, so K_F 0.1 mm/kN).
+
+    The one place its numbers live."""
     return load_recipe(default_recipe_path().with_name("cnc_mill.toml"))
 
 

@@ -65,7 +65,9 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         "there is no limit (hatched). The machines on the map come from their recipes: the robot "
         f"(`paper.toml`: {fn_rob:g} Hz, {d_rob:g} s) and the CNC mill (`cnc_mill.toml`: {fn_cnc:g} Hz, the "
         f"paper's {d_cnc * 1e3:.0f} ms delay; its fn is {ASSUMED} from the 0.05 mm/kN compliance by the "
-        "lumped mechanics).",
+        "lumped mechanics). The paper's compliances are one spring's, 1/k: the robot's 1 mm/kN gives "
+        "K_F = k/2 = 500 N/mm (2 mm/kN at the tool, two springs in series), the mill's 0.05 mm/kN "
+        "K_F = 10000 N/mm (0.1 mm/kN at the tool).",
         "",
         "The paper's reading of Fig. 32 -- stiffness limits the robot, delay limits a stiff machine -- tested "
         f"on the map (largest stable crossover [Hz]; {REPRODUCED} from Table 1 at the listed fn and delay, the "
