@@ -10,6 +10,7 @@ import pytest
 
 from fswmpc.controllers import make_controller
 from fswmpc.controllers.mpc import MPCController, build_qp, move_block_lengths
+from fswmpc.controllers.mpc.handover import SofteningRule, SofteningWatch
 from fswmpc.controllers.observer import (
     DisturbanceObserver,
     augment_input_disturbances,
@@ -300,3 +301,86 @@ def test_fig29_halves_the_temperature_dip_and_holds_the_force():
 
 def test_fig23b_ramp_leaves_no_lasting_force_error():
     assert run("fig23b", "mpc").metrics.mean_abs_err_F_end < 30.0
+
+
+#: the plant of the runaway: hotter, stiffer and slower than Table 1
+HOT_PLANT = {"Kp_T": 0.06, "K_F": 700.0, "fn_hz": 0.5}
+
+
+def test_softening_watch_fires_past_the_onset_on_a_force_fall_without_retreat():
+    """A force falling by more than a window within 1 s while z* does not retreat: the softening's
+    sign, past the onset only; z* backs off to its shallowest command of the last 2 s."""
+    r = paper_recipe()
+    Ts, onset, window = r.control_period_s, r.cell.soften_onset_degC, r.weld.F_window_N
+
+    def feed(T, fall_N, dz_mm, valid=None, z0=10.5):
+        watch = SofteningWatch(r, Ts)
+        n = 60
+        answers = []
+        for k in range(n):
+            late = max(0, k - (n - 21)) / 20  # the last 21 samples: the change over 1 s
+            z = z0 + dz_mm * late - (0.3 if k < 5 else 0.0)  # shallower 2.75 s ago: outside the back-off
+            ok = True if valid is None else valid(k)
+            answers.append(watch.update(k * Ts, z, z, 4500.0 - fall_N * late, T, ok))
+        return answers
+
+    hot = feed(onset + 5.0, 1.2 * window, 0.0)
+    first = next(k for k, a in enumerate(hot) if a is not None)
+    assert first == 56  # the first sample whose fall over 1 s exceeds a window: 1.2 x 17/20 > 1
+    assert hot[-1].z_backoff_mm == pytest.approx(10.5)
+    assert "softening" in hot[-1].reason
+    plunging = feed(onset + 5.0, 1.2 * window, 0.5)[-1]
+    assert plunging is not None and plunging.z_backoff_mm == pytest.approx(10.5)
+    assert feed(onset - 0.5, 1.2 * window, 0.5)[-1] is None  # below the onset: the model's own
+    assert feed(onset + 5.0, 0.8 * window, 0.5)[-1] is None  # less than a window
+    assert feed(onset + 5.0, 1.2 * window, -0.05)[-1] is None  # z* backing off: the force may fall
+    assert feed(onset + 5.0, 1.2 * window, 0.0, valid=lambda k: k != 39)[-1] is None  # a gap: no window
+    assert SofteningWatch(r, Ts, SofteningRule(fall_windows=np.inf)).fall_N == np.inf
+
+
+def _bare_mpc(recipe):
+    c = make_controller("mpc", recipe)
+    c.watch = SofteningWatch(recipe, c.Ts, SofteningRule(fall_windows=np.inf))  # the check off
+    return c
+
+
+def test_the_mpc_hands_over_to_the_paper_law_before_it_runs_away():
+    """On the hot, stiff, slow plant fig22's first force step overshoots into the softening; without
+    its check the MPC plunges to a runaway. With it, the MPC hands over when the force falls past
+    the onset, backs z* off to before the step, and the paper's law holds the force from there."""
+    r = recipe_with(plant=HOT_PLANT)
+    sc = SCENARIOS["fig22"].with_duration(12.0)
+    bare = simulate(r, sc, _bare_mpc(r))
+    assert bare.verdict.runaway  # the bar
+    c = make_controller("mpc", r)
+    said: list[str | None] = []
+    step = c.step
+
+    def recording_step(t_s, meas):
+        out = step(t_s, meas)
+        said.append(out.solver_status)
+        return out
+
+    c.step = recording_step
+    res = simulate(r, sc, c)
+    assert not res.verdict.runaway
+    i = next(i for i, t in enumerate(res.terms) if t["handed_over"] == 1.0)
+    assert res.trace["t_s"][i] == pytest.approx(6.0)  # the step at 5 s, the softening 1 s later
+    assert set(res.statuses[i:]) == {"fallback"} and res.metrics.fallback_steps == len(res.statuses) - i
+    assert all(w.startswith("handed over to the paper's law at 6.00 s: softening") for w in said[i:])
+    assert "z* backs off" in said[i] and "z* backs off" not in said[-1]
+    z = res.trace["z_cmd_mm"]
+    assert c.handover.z_backoff_mm < r.operating_point.z_mm + 0.1  # back to before the step
+    assert z[i:].max() <= z[i - 1] + 1e-9  # no plunge after the hand-over
+    assert np.isclose(z[i:], c.handover.z_backoff_mm).sum() >= 40  # waits there 2 s
+    T, F = res.trace["T_true_degC"], res.trace["F_true_N"]
+    assert np.nanmax(T[i + 40 :]) < r.cell.soften_onset_degC  # out of the softening for good
+    assert abs(F[-20:].mean() - 4500.0) < 200.0  # the paper's law on its way to the set-point
+
+
+def test_nominal_plants_never_hand_over():
+    """The check never fires on the paper's plant (the hottest scenario, fig26, peaks at ~567 degC)."""
+    for name in ("fig20", "fig21", "fig22", "fig23b", "fig25", "fig26", "fig29"):
+        res = run(name, "mpc")
+        assert res.metrics.fallback_steps == 0, name
+        assert not any(t["handed_over"] for t in res.terms), name

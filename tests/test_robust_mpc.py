@@ -520,3 +520,19 @@ def test_corner_study_names_a_bad_candidate_two_dof_setting_or_spread(argv, word
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert all(w in err for w in words), err
+
+
+@pytest.mark.slow
+def test_the_multistage_mpc_hands_over_on_a_plant_outside_the_shipped_uncertainty():
+    """The plant Kp_T 0.06, K_F 700, fn_hz 0.5 lies outside the shipped [uncertainty] (+-20 %): the
+    multi-stage MPC's fig22 ran away there (163.7 degC, 2499 N, no fallback step). Its softening
+    check hands the weld over to the paper's law, z* backed off, and the verdict has no runaway."""
+    r = recipe_with(plant={"Kp_T": 0.06, "K_F": 700.0, "fn_hz": 0.5})
+    res = simulate(r, SCENARIOS["fig22"].with_duration(11.0), "mpc_robust")
+    assert not res.verdict.runaway
+    i = next(i for i, t in enumerate(res.terms) if t["handed_over"] == 1.0)
+    assert set(res.statuses[i:]) == {"fallback"} and set(res.statuses[:i]) <= {"ok", "limited"}
+    z, T = res.trace["z_cmd_mm"], res.trace["T_true_degC"]
+    assert z[i:].max() <= z[i - 1] + 1e-9 and z[-1] < z[i - 1]
+    assert np.nanmax(T) < r.cell.solidus_degC
+    assert np.nanmax(T[i + 40 :]) < r.cell.soften_onset_degC

@@ -63,6 +63,16 @@ status "fallback" and the solver's status. Commands always pass the
 recipe's limiter, so bounds and rate limits hold exactly whatever the solver
 returned.
 
+The softening check (:mod:`fswmpc.controllers.mpc.handover`): no linear prediction model
+represents the material's softening past the recipe's soften onset, where a deeper plunge lowers
+the force and the loop runs away (on the plant Kp_T 0.06, K_F 700, fn_hz 0.5, fig22, both the MPC
+and the multi-stage MPC did). With the force loop closed, every step checks for its sign: the probe
+past the onset and the force fallen by more than a force window within 1 s while z* did not
+retreat. Then the weld is handed over to the paper's law for its remainder: z* backs off at the
+rate limit to its shallowest command of the last 2 s, waits there 2 s, and the law runs from it,
+its integrators tracking the applied commands; every step from then on is a "fallback" whose
+solver status says "handed over to the paper's law" and why.
+
 Multi-stage (robust) MPC, ``robust = "multistage"`` (``[controller.mpc_robust]``,
 or ``[controller.mpc] robust``): the scenario-tree idea of do-mpc's robust MPC,
 written as one QP. Scenarios (:mod:`fswmpc.controllers.mpc.scenarios`): the

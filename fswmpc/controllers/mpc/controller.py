@@ -9,6 +9,7 @@ import osqp
 
 from fswmpc.controllers.base import Controller, StepResult
 from fswmpc.controllers.integral import DecoupledIntegral
+from fswmpc.controllers.mpc.handover import Handover, SofteningWatch
 from fswmpc.controllers.mpc.qp import QPData, build_qp
 from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_observer_gains, scenario_set
 from fswmpc.controllers.observer import AugmentedModel, DisturbanceObserver
@@ -88,6 +89,10 @@ class MPCController(Controller):
         self.obs = self.observers[0]  # the first scenario's (the nominal's when it is one): reported
         self.Ny = int(round(self.params.horizon_s / self.Ts))
         self.fallback_law = DecoupledIntegral(recipe.controller("integral"), self.Ts)
+        # the softening the linear model cannot represent: detected, handed over to the paper's law
+        self.watch = SofteningWatch(recipe, self.Ts)
+        self.handover: Handover | None = None
+        self._hold_until = -np.inf  # s: z* is held at the hand-over's back-off until then (inf: backing off)
         # Derive the QPs of every loop configuration now (cached per process), so
         # that start() -- when the weld is already running -- only sets OSQP up.
         for loops in ((True, True), (True, False), (False, True)):
@@ -140,6 +145,8 @@ class MPCController(Controller):
         self._P_weights[:] = self.prior
         self._P_pending = False
         self.fallback_law.start(*self.own_last)
+        self.watch.reset()
+        self.handover, self._hold_until = None, -np.inf
         self.closed = (plan.temperature_loop, plan.force_loop)
         self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
         self.hi_dev = np.array([L.rpm_max, L.z_max_mm]) - self.u0
@@ -336,7 +343,16 @@ class MPCController(Controller):
         slack = (0.0, 0.0)
         at_rate = [False, False]
         cmd = self._cmd
-        if self.solver is None:  # both loops open: follow the programs
+        if self.handover is None and plan.force_loop:
+            self.handover = self.watch.update(
+                t_s, self.z_last, self.own_last[1], meas.F_N, meas.T_probe_degC, meas.tc_ok and meas.force_ok
+            )
+            if self.handover is not None:
+                self._hold_until = np.inf
+        if self.handover is not None:  # the rest of the weld is the paper's law's
+            status = "fallback"
+            solver_status = f"handed over to the paper's law at {self.handover.t_s:.2f} s: {self.handover.reason}"
+        elif self.solver is None:  # both loops open: follow the programs
             cmd[0] = self.prog[0].window(k)[0]
             cmd[1] = self.prog[1].window(k)[0]
         else:
@@ -359,11 +375,15 @@ class MPCController(Controller):
             law = self.fallback_law
             e_T = plan.T_ref.value(t_s) - plan.temperature(meas)
             e_F = plan.F_ref.value(t_s) - meas.F_N
-            law.integrate(e_T if plan.temperature_loop else None, e_F if plan.force_loop else None)
-            rpm, z = law.command(
-                None if plan.temperature_loop else self.u0[0] + self.prog[0].window(k)[0],
-                None if plan.force_loop else self.u0[1] + self.prog[1].window(k)[0],
-            )
+            z_open = None if plan.force_loop else self.u0[1] + self.prog[1].window(k)[0]
+            if t_s < self._hold_until:  # z* back to before the softening, held there, then the law
+                if self._hold_until == np.inf and self.own_last[1] <= self.handover.z_backoff_mm + 1e-9:
+                    self._hold_until = t_s + self.watch.rule.hold_s
+                if t_s < self._hold_until:
+                    z_open = self.handover.z_backoff_mm
+                    solver_status += f"; z* backs off to {z_open:.2f} mm and waits there"
+            law.integrate(e_T if plan.temperature_loop else None, e_F if z_open is None else None)
+            rpm, z = law.command(None if plan.temperature_loop else self.u0[0] + self.prog[0].window(k)[0], z_open)
         else:  # the QP's command is the whole command: its own part is it less the feedforward
             rpm, z = self.u0[0] + cmd[0] - ff_now[0], self.u0[1] + cmd[1] - ff_now[1]
         rpm, z, flags = self._limit(rpm, z, ff_now)
@@ -386,6 +406,7 @@ class MPCController(Controller):
             "s_surface_mm_s": float(xa[slp + 1]),
             "slack_T_degC": slack[0],
             "slack_F_N": slack[1],
+            "handed_over": float(self.handover is not None),
         }
         if self.adaptive:  # which plant the scenario tree believes it welds on (scenarios.labels[i])
             top = int(np.argmax(self.weights))
