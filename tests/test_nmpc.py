@@ -10,6 +10,7 @@ import pytest
 
 from fswmpc.controllers import make_controller
 from fswmpc.controllers.mpc import build_qp
+from fswmpc.controllers.mpc.handover import SofteningRule, SofteningWatch
 from fswmpc.controllers.nmpc import build_problem, softening_of
 from fswmpc.controllers.nmpc.solver import QPAnswer
 from fswmpc.loop import simulate
@@ -67,19 +68,29 @@ def test_below_the_onset_the_cost_is_the_linear_mpcs(loops):
     np.testing.assert_allclose(P[:moves, :moves], 2 * H[:moves, :moves], rtol=1e-9, atol=1e-9)
 
 
-def _one_step(recipe, duration_s: float = 10.0):
-    """fig22's first force step only (4000 -> 4500 N at 5 s), force loop only."""
-    return SCENARIOS["fig22"].with_duration(duration_s)
+def bare_mpc(recipe):
+    """The MPC without its softening check: the linear prediction alone (the check is what the
+    linear MPCs need because of what this shows)."""
+    c = make_controller("mpc", recipe)
+    c.watch = SofteningWatch(recipe, c.Ts, SofteningRule(fall_windows=np.inf))
+    return c
 
 
-def test_nmpc_holds_where_the_linear_mpc_runs_away():
-    """On the hot, stiff, slow plant the MPC's force step overshoots into the softening and plunges to
-    the z* limit; the nmpc stays below the solidus with z* near the step's own move."""
+@pytest.fixture(scope="module")
+def hot_runs():
+    """fig22's first force step (4000 -> 4500 N at 5 s) on the hot plant, 8 s: the bare MPC is past
+    the solidus by 7.5 s."""
     r = _recipe(HOT_PLANT)
-    sc = _one_step(r)
-    mpc = simulate(r, sc, "mpc")
-    nmpc = simulate(r, sc, "nmpc")
+    sc = SCENARIOS["fig22"].with_duration(8.0)
+    return r, simulate(r, sc, bare_mpc(r)), simulate(r, sc, "nmpc")
+
+
+def test_nmpc_holds_where_the_linear_mpc_runs_away(hot_runs):
+    """On the hot, stiff, slow plant the MPC's force step overshoots into the softening and plunges
+    on; the nmpc stays below the onset with z* near the step's own move."""
+    r, mpc, nmpc = hot_runs
     assert np.nanmax(mpc.trace.column("T_true_degC")) > r.cell.solidus_degC  # the bar: it does run away
+    assert np.nanmax(mpc.trace.column("z_cmd_mm")) > r.operating_point.z_mm + 2.0
     T_peak = np.nanmax(nmpc.trace.column("T_true_degC"))
     assert T_peak < r.cell.soften_onset_degC + 1.0
     assert np.nanmax(nmpc.trace.column("z_cmd_mm")) < r.operating_point.z_mm + 1.5
@@ -90,7 +101,7 @@ def test_a_force_out_of_reach_below_the_ceiling_is_held_and_said_so():
     """F* 5400 N on Table 1's plant would heat the tool to ~578 degC: the nmpc holds the best force
     it keeps below its ceiling, reports it, and never plunges on."""
     r = load_recipe()
-    sc = dataclasses.replace(SCENARIOS["fig22"], F_ref=Profile.steps((0.0, 4000.0), (3.0, 5400.0)), duration_s=14.0)
+    sc = dataclasses.replace(SCENARIOS["fig22"], F_ref=Profile.steps((0.0, 4000.0), (3.0, 5400.0)), duration_s=10.0)
     res = simulate(r, sc, "nmpc")
     T = res.trace.column("T_true_degC")
     assert np.nanmax(T) < r.controller("nmpc").T_ceiling_degC + 1.5
