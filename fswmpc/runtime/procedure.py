@@ -1,8 +1,9 @@
 """The weld procedure on a cell: open the drivers, run the supervised loop, always end safely.
 
 :func:`weld_on_cell` is what ``fswmpc weld`` runs: against a virtual cell
-started in this process (default) or against the real cell a cell file
-describes. The drivers cannot tell the two apart. The procedure is:
+in its own child process (default: :class:`~fswmpc.drivers.virtual.process.CellProcess`,
+stopped on every way out, its robot's own safe stop if this process is killed) or against the
+real cell a cell file describes. The drivers cannot tell the two apart. The procedure is:
 prepare (plunge, tare, traverse), arm, weld, exit sequence, end row; the
 operator's SIGINT / SIGTERM, and any other signal that would end the process
 (SIGHUP, SIGQUIT, ...), become a stop request that the loop honours at its
@@ -196,12 +197,13 @@ def weld_on_cell(
     try:
         with ExitStack() as stack:
             if config is None:
-                from fswmpc.drivers.virtual.cell import VirtualCell, VirtualOptions
+                from fswmpc.drivers.virtual.cell import VirtualOptions
+                from fswmpc.drivers.virtual.process import CellProcess
 
                 opts = VirtualOptions(approach_s=approach_s, traverse_s=duration_s + 1.0)
-                try:
-                    virtual = stack.enter_context(VirtualCell(recipe, sc, faults=faults, options=opts))
-                except RuntimeError as exc:  # its Modbus server did not come up
+                try:  # in its own process, as a real cell is other hardware; it stops when this one ends
+                    virtual = stack.enter_context(CellProcess(recipe, sc, faults=list(faults), options=opts))
+                except RuntimeError as exc:  # its Modbus server or its process did not come up
                     raise CellOpenError(f"cannot start the virtual cell: {exc}") from exc
                 config = virtual.cell_config()
             log = stack.enter_context(WeldLogWriter(log_path, reserve_bytes=LOG_RESERVE_BYTES))
