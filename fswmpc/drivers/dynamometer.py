@@ -94,10 +94,13 @@ class Dynamometer(StreamDriver, ForceSensor):
 
     def read(self, rpm: float, t_s: float | None = None) -> ForceReading:
         """Revolution averages at host time ``t_s`` (default now) for spindle speed ``rpm``."""
-        now = time.monotonic() if t_s is None else t_s
+        now = time.monotonic() if t_s is None else t_s  # when the reading is asked for
+        # drains what arrived (stamped by the frame counter): what the device sent until now is in,
+        # however late this thread got to look, and the reading's age is judged at `now`
         self.check_link()
         period = 60.0 / max(abs(rpm), 1e-6)
-        t, x = self.buffer.window(now - 2.0 * period - self.config.stale_after_s, now)
+        t1 = max(now, self.buffer.latest_t()) if t_s is None else now
+        t, x = self.buffer.window(now - 2.0 * period - self.config.stale_after_s, t1)
         latest = float(t[-1]) if len(t) else self.buffer.latest_t()
         if not len(t):
             state = ChannelState("stale" if math.isfinite(latest) else "no_data")

@@ -13,16 +13,18 @@
   (a 2500 Hz stream cannot wait for the control loop), decodes, stamps and
   buffers the frames, and supervises the link: no valid frame for
   ``link_timeout_s`` raises :class:`LinkLost` on every read until frames come
-  back (each episode counted); a failed port raises it until reopened. The
-  silence is the one the reader thread saw at the port: when the host itself
-  stalled (a garbage collection, a loaded machine) and the reader has not
-  looked since, the frames may be waiting unread; that is a stale reading
-  (``stale_after_s``), not a lost link.
+  back (each episode counted); a failed port raises it until reopened. Every
+  read from the control thread first drains the port itself
+  (:meth:`StreamDriver.drain`): when the host stalled (a garbage collection, a
+  loaded machine) and the reader thread has not run since, the frames waiting
+  unread are taken then, stamped by their counters, so a busy host is not a
+  stale or a silent sensor; what is still stale after that is the device's.
 """
 
 from __future__ import annotations
 
 import math
+import select
 import threading
 import time
 
@@ -33,6 +35,10 @@ from fswmpc.drivers.config import SerialSettings, StreamConfig
 from fswmpc.drivers.interfaces import LinkLost, LinkStats
 
 DRIFT_PPM = 100.0
+_WAIT_S = 0.02  # the reader thread's longest wait for bytes (also how soon it sees a stop)
+_FULL_CHUNK = 3072  # a read this large may have emptied a full line buffer: look for more behind it
+_MORE_CHUNKS = 64  # at most this many more reads per drain (256 kB)
+_MORE_WAIT_S = 0.002  # for the kernel to move the next queued chunk into the line buffer
 
 
 def open_serial(settings: SerialSettings, timeout_s: float = 0.02) -> serial.Serial:
@@ -198,6 +204,7 @@ class StreamDriver:
         self._last_look = 0.0  # when the reader last looked at the port
         self._opened_at = 0.0
         self._silent = False
+        self._rx_lock = threading.Lock()  # one reader of the port at a time: the thread or a read
         self._decoder = self._make_decoder()
 
     # ------------------------------------------------------------------ subclass hooks
@@ -245,17 +252,63 @@ class StreamDriver:
         st.bad_frames = c.bad_frames + self.clock.out_of_order
         return st
 
-    # ------------------------------------------------------------------ reader thread
+    # ------------------------------------------------------------------ reading the port
     def _run(self) -> None:
+        """The reader thread: wait for bytes at the port, then take what it holds (:meth:`drain`)."""
         port = self._port
-        timeout = self.config.link_timeout_s
+        try:
+            fd = port.fileno()
+        except Exception as exc:
+            self._failure = LinkLost(f"{self.name}: serial port {self.config.port!r} failed: {exc}")
+            return
         while not self._stop.is_set():
             try:
-                data = read_chunk(port, self.name, self.config.port)
+                select.select([fd], [], [], _WAIT_S)
+            except (OSError, ValueError) as exc:  # closed under us
+                if not self._stop.is_set():
+                    self._failure = LinkLost(f"{self.name}: serial port {self.config.port!r} failed: {exc}")
+                return
+            try:
+                self.drain(block=True)
             except LinkLost as exc:
                 if not self._stop.is_set():
                     self._failure = exc
                 return
+
+    def drain(self, block: bool = False) -> None:
+        """Decode, stamp and buffer every byte the port holds now; never waits for more.
+
+        The reader thread calls it whenever the port is readable, and every read from the control
+        thread calls it first: after a late wake-up of the reader (a loaded host, a collection),
+        what arrived meanwhile is taken then, stamped by the device's frame counter
+        (:class:`FrameClock`), so lateness of the host is never read as a stale sensor.
+        ``block`` (the reader thread): a port readable with nothing in its buffer is read, so a
+        hung-up port fails here. :class:`LinkLost` when the port failed.
+        """
+        port = self._port
+        if port is None or self._failure is not None:
+            return
+        with self._rx_lock:
+            data = b""
+            try:
+                n = port.in_waiting
+                if n:
+                    data = port.read(n)
+                    # a terminal's line buffer holds 4 kB (0.12 s of the force stream); behind it the
+                    # kernel queues more, moved in as the buffer empties: take that too
+                    for _ in range(_MORE_CHUNKS):
+                        if n < _FULL_CHUNK or not select.select([port.fileno()], [], [], _MORE_WAIT_S)[0]:
+                            break
+                        n = port.in_waiting
+                        if not n:
+                            break
+                        data += port.read(n)
+                elif block and select.select([port.fileno()], [], [], 0)[0]:
+                    data = port.read(1)  # readable yet empty: a hang-up raises here
+            except (serial.SerialException, OSError, TypeError, AttributeError, ValueError) as exc:
+                if self._stop.is_set():
+                    return
+                raise LinkLost(f"{self.name}: serial port {self.config.port!r} failed: {exc}") from exc
             t = time.monotonic()
             if data:
                 frames = self._decoder.feed(data)
@@ -266,7 +319,7 @@ class StreamDriver:
                     self._ingest(frames, t)
                     self._last_rx = t
             self._last_look = t
-            if not self._silent and t - self._last_rx > timeout:
+            if not self._silent and t - self._last_rx > self.config.link_timeout_s:
                 self._silent = True
                 self._stats.link_losses += 1
 
@@ -276,6 +329,11 @@ class StreamDriver:
             raise self._failure
         if self._port is None:
             raise LinkLost(f"{self.name}: not open")
+        try:
+            self.drain()  # what arrived while the reader thread waited for the CPU
+        except LinkLost as exc:
+            self._failure = exc
+            raise
         if self._thread is None or not self._thread.is_alive():
             raise LinkLost(f"{self.name}: the reader of {self.config.port!r} stopped")
         now = time.monotonic() if now is None else now

@@ -12,6 +12,8 @@ import pytest
 from fswmpc.drivers.dynamometer import Dynamometer
 from fswmpc.drivers.interfaces import LinkLost
 from fswmpc.drivers.thermocouples import ThermocoupleReceiver
+from fswmpc.drivers.virtual import VirtualOptions
+from fswmpc.scenarios import get_scenario
 
 RPM = 2000.0
 
@@ -176,24 +178,53 @@ def test_force_frame_faults(make_cell, wait_until):
         assert fs.stats.link_losses >= 1
 
 
-def test_a_stalled_host_is_a_stale_reading_not_a_lost_link(make_cell):
-    """The host process stops for 0.25 s (as in a garbage collection): the reader has not looked at
-    the port since, so the silence is the host's, not the link's. (The virtual ADC lives in this
-    process and stopped too, so once the reader looks it may rightly count that silence.)"""
+def test_a_stalled_host_reads_what_arrived_meanwhile(recipe):
+    """The host process stops for 0.25 s (5x the link timeout, as in a long garbage collection),
+    while the ADC, in its own process as real hardware is, goes on streaming: the first read after
+    the stall takes what arrived meanwhile, stamped by the frame counter, so it is fresh, not a
+    stale reading and not a lost link, and no frame is missed."""
+    from fswmpc.drivers.virtual.process import CellProcess
+
+    with CellProcess(recipe, get_scenario("fig20", recipe), options=VirtualOptions(approach_s=0.0)) as cell:
+        with Dynamometer(cell.cell_config().force) as fs:
+            time.sleep(0.2)
+            assert fs.read(RPM).ok
+            interval = sys.getswitchinterval()
+            sys.setswitchinterval(5.0)  # no other thread of this process runs until this one blocks
+            try:
+                t_end = time.monotonic() + 0.25
+                while time.monotonic() < t_end:
+                    pass
+                t_read = time.monotonic()
+                r = fs.read(RPM)
+            finally:
+                sys.setswitchinterval(interval)
+            assert r.ok, (r.axial, t_read - r.t_s)
+            assert t_read - r.t_s < fs.config.stale_after_s  # the newest sample is as fresh as the stream
+            assert fs.stats.missed_frames == 0 and fs.stats.link_losses == 0
+
+
+def test_a_stalled_in_process_device_is_stale_or_silent_not_fresh(make_cell):
+    """Against the in-process virtual cell, whose ADC stops with the host (one interpreter), the same
+    stall leaves no fresh sample: the read says so (stale or a lost link), it never reads as fresh."""
     cell = make_cell()
     with Dynamometer(cell.cell_config().force) as fs:
         time.sleep(0.1)
         assert fs.read(RPM).ok
         interval = sys.getswitchinterval()
-        sys.setswitchinterval(5.0)  # no other thread runs until this one blocks
+        sys.setswitchinterval(5.0)
         try:
             t_end = time.monotonic() + 0.25
             while time.monotonic() < t_end:
                 pass
-            r = fs.read(RPM)  # 5x the link timeout since the last frame was read
+            try:
+                r = fs.read(RPM)
+                fresh = r.ok
+            except LinkLost:
+                fresh = False
         finally:
             sys.setswitchinterval(interval)
-        assert r.axial.state == "stale" and not r.ok
+        assert not fresh
         time.sleep(0.1)
         assert fs.read(RPM).ok
 
