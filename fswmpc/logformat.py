@@ -53,6 +53,8 @@ from fswmpc.schema import ConfigError, brief, read_regular_file
 
 #: ``action`` values of the rows a live weld log adds after its control periods (fswmpc.runtime.log).
 NON_PERIOD_ROWS = ("exit", "end")
+#: What a period row's ``action`` may be (the supervisor's decision; blank in a log without one).
+PERIOD_ACTIONS = ("", "continue", "hold", "degrade", "abort")
 #: Free-text columns whose (quoted) cells may span lines: a weld log's events quote error messages.
 MULTILINE_COLUMNS = ("event",)
 REQUIRED_COLUMNS = ("t_s", "rpm_cmd", "z_cmd_mm", "T_probe_degC", "F_N")
@@ -79,6 +81,7 @@ MIN_ROWS = 10
 PERIOD_RTOL = 0.2
 #: Largest run manifest read [bytes]: it holds the recipe's and the cell file's text (tens of kB).
 MAX_MANIFEST_BYTES = 4 * 2**20
+
 
 def read_file_bytes(path: str | Path, kind: str, max_bytes: int, error: type[ConfigError] = LogFormatError) -> bytes:
     """:func:`fswmpc.schema.read_regular_file` with the log readers' error type."""
@@ -442,6 +445,13 @@ def read_weld_log(path: str | Path, required: Sequence[str] = WELD_LOG_COLUMNS) 
     for line, fields in table.rows(periods_only=False):
         t = table.number(fields, line, "t_s", f"every row of a weld log has its time; {_WELD_LOG_FIX}", required=True)
         period = action is None or action >= len(fields) or fields[action].strip() not in NON_PERIOD_ROWS
+        if period and action is not None and action < len(fields) and fields[action].strip() not in PERIOD_ACTIONS:
+            raise LogFormatError(
+                source,
+                f"line {line}, column action",
+                f"{fields[action].strip()[:40]!r} is none of a weld log's actions "
+                f"({', '.join((*PERIOD_ACTIONS[1:], *NON_PERIOD_ROWS))}); {_WELD_LOG_FIX}",
+            )
         if period:
             if not t > t_prev:
                 raise LogFormatError(

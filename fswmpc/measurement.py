@@ -23,6 +23,10 @@ class Measurement:
     tc_ok: bool = True
     force_ok: bool = True
     position_mm: float = math.nan  # along the seam (the robot's report); NaN: unknown
+    #: why a sensor was unusable, as its driver saw it ("force stale: newest sample 84 ms old", "force
+    #: silent: ...", "probe open"): for the log's attribution only; no rule reads it
+    tc_why: str = ""
+    force_why: str = ""
 
 
 @dataclass(frozen=True)

@@ -291,8 +291,8 @@ def compute_metrics(run) -> Metrics:
         mean_abs_err_F_end=float(np.mean(e_F[end_F])) if end_F.any() else math.nan,
         limit_hits=count_limit_hits(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts),
         limit_violations=count_violations(tr["rpm_cmd"], tr["z_cmd_mm"], recipe.limits, Ts, tr.get("t_cmd_s")),
-        guard_interventions=int(np.sum(tr["guard_acted"])),
-        fallback_steps=int(np.sum(tr["fallback"])),
+        guard_interventions=int(np.nansum(tr["guard_acted"])),  # a blank cell of a log: none
+        fallback_steps=int(np.nansum(tr["fallback"])),
         z_cmd_max_mm=float(np.max(tr["z_cmd_mm"])),
         rpm_cmd_min=float(np.min(tr["rpm_cmd"])),
         rpm_cmd_max=float(np.max(tr["rpm_cmd"])),

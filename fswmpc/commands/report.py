@@ -36,6 +36,10 @@ def run(args) -> int:
     print(f"  periods {rep.periods}, held {rep.held}, degraded {rep.degraded}, late {rep.late}, skipped {rep.skipped}")
     print(f"  period jitter [ms]      {_ms(rep.jitter_ms)}")
     print(f"  measure -> command [ms] {_ms(rep.latency_ms)}")
+    if rep.wakeup_late_ms:
+        print(f"  loop wake-up late [ms]  {_ms(rep.wakeup_late_ms)}")
+    if rep.held_causes:
+        print("  held/degraded/aborted periods by cause: " + ", ".join(f"{k} {n}" for k, n in rep.held_causes.items()))
     for e in rep.events:
         print(f"  {e['t_s']:8.3f} s  {e['action']:<8} {e['event']}")
     for s in rep.exit_steps:

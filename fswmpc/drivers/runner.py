@@ -42,6 +42,22 @@ _MAX_ERRORS = 10_000
 EXIT_ACK_WAIT_S = 0.4
 
 
+def _channel_why(name: str, state, cfg) -> str:
+    """Why a channel's reading is unusable, for the log: stale (how old its newest sample is, by
+    the device's frame counter, against the limit), frozen, open, no data."""
+    if state.state == "stale":
+        limit = f"(limit {cfg.stale_after_s * 1e3:.0f} ms)"
+        if not math.isfinite(state.since_s):
+            return f"{name} stale: no sample in its window {limit}"
+        age = time.monotonic() - state.since_s
+        return f"{name} stale: newest sample {age * 1e3:.0f} ms old {limit}"
+    if state.state == "frozen":
+        return f"{name} frozen (identical samples for {cfg.frozen_after_s:g} s or more)"
+    if state.state == "no_data":
+        return f"{name}: no sample yet"
+    return f"{name} {state.state}"
+
+
 class DriverCell:
     """The robot link, spindle drive, thermocouple receiver and dynamometer of one cell."""
 
@@ -174,19 +190,28 @@ class DriverCell:
         except DriverError as exc:
             self._error(exc)
             return Measurement(t_s, nan, nan, nan, nan, nan, tc_ok=False, force_ok=False)
+        tc_why = force_why = ""
         try:
             tc = self.thermocouples.read(rpm)
             probe, shoulder, tc_ok = tc.probe_degC, tc.shoulder_degC, tc.channel(self.feedback).ok
+            if not tc_ok:
+                tc_why = _channel_why(self.feedback, tc.channel(self.feedback), self.config.thermocouples)
         except DriverError as exc:
-            self._error(exc)
+            tc_why = f"thermocouples silent: {self._error(exc)}"
             probe, shoulder, tc_ok = nan, nan, False
         try:
             f = self.force.read(rpm)
             F, force_ok = f.F_N, f.ok
+            if not force_ok:
+                force_why = _channel_why("force", f.axial, self.config.force)
+                if f.saturated:
+                    force_why = "force saturated" + ("" if f.axial.ok else f"; {force_why}")
         except DriverError as exc:
-            self._error(exc)
+            force_why = f"force silent: {self._error(exc)}"
             F, force_ok = nan, False
-        return Measurement(t_s, probe, shoulder, F, rpm, z, tc_ok=tc_ok, force_ok=force_ok)
+        return Measurement(
+            t_s, probe, shoulder, F, rpm, z, tc_ok=tc_ok, force_ok=force_ok, tc_why=tc_why, force_why=force_why
+        )
 
     def status(self) -> CellStatus:
         """Robot state, acknowledgements since the last call, newest drive reading (never blocks)."""

@@ -34,6 +34,7 @@ class LiveView:
         self.console = console or Console(stderr=True)
         self._row: dict | None = None
         self._last_event = ("", "")
+        self._last_cause = ("", "")
         self._prev_t: float | None = None
         self._jitter_max_ms = 0.0
         self._live: Live | None = None
@@ -46,6 +47,8 @@ class LiveView:
         self._prev_t = t if isinstance(t, float) else self._prev_t
         if row.get("event"):
             self._last_event = (_num(t, ".2f"), str(row["event"]))
+        if row.get("cause") and row.get("action") != "continue":  # why it is held, as attributed
+            self._last_cause = (_num(t, ".2f"), str(row["cause"]))
         self._row = row
 
     def render(self) -> Group:
@@ -88,10 +91,14 @@ class LiveView:
             f"{self._jitter_max_ms:.1f} ms",
             ("   ack ", "dim"),
             f"{_num(r.get('ack_ms'), '.1f')} ms",
+            ("   woke late ", "dim"),
+            f"{_num(r.get('late_ms'), '.1f')} ms",
         )
         t_ev, ev = self._last_event
         event = Text.assemble(("last event ", "dim"), f"{t_ev} s  {ev}" if ev else "-")
-        return Group(head, table, status, timing, event)
+        t_c, c = self._last_cause
+        cause = Text.assemble(("last held because ", "dim"), f"{t_c} s  {c}" if c else "-")
+        return Group(head, table, status, timing, event, cause)
 
     def __enter__(self) -> LiveView:
         self._live = Live(get_renderable=self.render, console=self.console, refresh_per_second=4, transient=False)

@@ -49,6 +49,8 @@ RUNTIME_COLUMNS = (
     "shadow_status",
     "guard_acted",
     "fallback",
+    "late_ms",  # how late the loop woke up for this period (its own scheduling lateness) [ms]
+    "cause",  # why a period was held, degraded, aborted or late: host late, device silent/stale/... (one line)
     "state",
     "status",
     "action",

@@ -221,6 +221,27 @@ class _Recorder:
         )
 
 
+#: A period whose loop woke up later than this is attributed "host late" in the log's ``cause`` [ms].
+HOST_LATE_MS = 10.0
+
+
+def attribute(verdict: Verdict, meas: Measurement, late_ms: float) -> str:
+    """Why a period was not a plain one, for the log's ``cause`` column: ``host late N ms`` (the loop's
+    own wake-up lateness), then what the drivers said of an unusable sensor (``force stale: newest
+    sample 84 ms old``, ``force silent: ...``, ``probe open``), then, for a held, degraded or aborted
+    period, the rules that decided it (out of range, lost acknowledgements, ...). Empty for a period
+    on time with nothing to say."""
+    parts = []
+    if late_ms > HOST_LATE_MS:
+        parts.append(f"host late {late_ms:.0f} ms")
+    for why in (meas.tc_why, meas.force_why):
+        if why and not (meas.tc_ok if why is meas.tc_why else meas.force_ok):
+            parts.append(why)
+    if verdict.action != "continue":
+        parts.append(verdict.text)
+    return "; ".join(p.replace("\n", " ") for p in parts)
+
+
 def _log_failure(exc: BaseException) -> str:
     return str(exc) if isinstance(exc, LogWriteError) else f"weld log: {type(exc).__name__}: {exc}"
 
@@ -337,6 +358,7 @@ def run_weld(
         first = first_shadow = True
         while True:
             clock.sleep_until(next_t)
+            late_ms = max(clock.now() - next_t, 0.0) * 1e3  # the host's scheduling delay of this period
             if stop.requested:
                 status, why = "interrupted", rule_reason("S02", stop.reason)
                 break
@@ -370,7 +392,22 @@ def run_weld(
                     status, why, ramp_down = "aborted", verdict.text, verdict.ramp_down
                     rpm, z = loop.rpm_sent, loop.z_sent
                     try:
-                        rec.commit(rec.row(t, now(), meas, st, rpm, z, "abort", "abort", why, sup.state))
+                        rec.commit(
+                            rec.row(
+                                t,
+                                now(),
+                                meas,
+                                st,
+                                rpm,
+                                z,
+                                "abort",
+                                "abort",
+                                why,
+                                sup.state,
+                                late_ms=late_ms,
+                                cause=attribute(verdict, meas, late_ms),
+                            )
+                        )
                     except Exception:  # noted in the log's error; the abort's own reason stands
                         pass
                     break
@@ -413,6 +450,8 @@ def run_weld(
                     "z_ff_mm": tick.result.terms.get("z_ff_mm", math.nan),
                 }
             extra["controller"] = loop.controller.name
+            extra["late_ms"] = late_ms
+            extra["cause"] = attribute(verdict, meas, late_ms)
             row = rec.row(t, t_cmd, meas, st, rpm, z, step_status, verdict.action, event, sup.state, **extra)
             with exit_seq.lock:  # nothing is sent once the exit has started, and what is sent is logged
                 if exiting():

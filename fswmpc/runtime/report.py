@@ -47,6 +47,11 @@ class WeldReport:
     exit_steps: list[dict] = field(default_factory=list)
     metrics: dict | None = None
     shadow: dict | None = None
+    #: what held (or degraded, or aborted) periods were attributed to, from the log's ``cause``:
+    #: kind ("host late", "force stale", "probe open", a rule's code, ...) -> periods
+    held_causes: dict[str, int] = field(default_factory=dict)
+    #: the loop's wake-up lateness (``late_ms``) over the periods that logged it [ms]
+    wakeup_late_ms: dict[str, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         """The report as JSON-able values (a figure with no sample, NaN here, is None)."""
@@ -85,6 +90,34 @@ def shadow_summary(trace) -> dict | None:
         "z_diff_mean_mm": float(dz.mean()),
         "z_diff_max_mm": float(dz.max()),
     }
+
+
+def cause_kinds(cause: str) -> list[str]:
+    """The kinds of a period's ``cause`` (``host late 42 ms; force stale: newest ...`` ->
+    ``["host late", "force stale"]``); a rule's text counts by its code (``P01``)."""
+    out = []
+    for part in (p.strip() for p in (cause or "").split(";")):
+        if not part:
+            continue
+        words = part.replace(":", " ").split()
+        if part.startswith("host late"):
+            out.append("host late")
+        elif len(words) >= 2 and words[1] in ("silent", "stale", "frozen", "open", "saturated"):
+            out.append(f"{words[0]} {words[1]}")
+        elif words and len(words[0]) == 3 and words[0][0].isalpha() and words[0][1:].isdigit():
+            out.append(words[0])
+        else:
+            out.append(part[:40])
+    return list(dict.fromkeys(out))
+
+
+def _held_causes(periods: list[dict]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for r in periods:
+        if r.get("action") in ("hold", "degrade", "abort"):
+            for kind in cause_kinds(r.get("cause") or "") or ["(not attributed)"]:
+                counts[kind] = counts.get(kind, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
 def weld_report(log_path: str | Path) -> WeldReport:
@@ -128,6 +161,8 @@ def weld_report(log_path: str | Path) -> WeldReport:
             if r["action"] == "exit"
         ],
         metrics=m.as_dict() if m is not None else None,
+        held_causes=_held_causes(periods),
+        wakeup_late_ms=_pct(np.array([v for r in periods if (v := log_number(r.get("late_ms") or "")) == v])),
         shadow=shadow_summary(trace),
     )
 
