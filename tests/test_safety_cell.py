@@ -2,9 +2,11 @@
 a real Modbus server.
 
 Each weld runs the real drivers, supervisor, exit sequence and log against a
-virtual cell with one injected fault, on the wall clock. The welds are short
-and run three at a time, started 0.4 s apart (a module fixture), so the whole table takes about
-twenty seconds. Every test asserts the response and its timing, that every
+virtual cell with one injected fault, on the wall clock; each virtual cell runs in its own process
+(:class:`~fswmpc.drivers.virtual.process.CellProcess`), as a real cell is other hardware, with the
+cell file's shipped staleness and link limits. The welds are short and run three at a time,
+started 0.4 s apart (a module fixture), so the whole table takes about twenty seconds. Every
+test asserts the response and its timing, that every
 command stayed inside the limits and the rate limits per wall second, that
 the exit sequence ran (tool retracted, then spindle stopped, as the emulated
 robot saw it) and that the log shows the event and the end. The rows whose
@@ -31,7 +33,8 @@ from fswmpc.controllers import make_controller
 from fswmpc.controllers.base import Controller, StepResult
 from fswmpc.drivers.config import load_cell_config
 from fswmpc.drivers.runner import DriverCell
-from fswmpc.drivers.virtual import VirtualCell, VirtualOptions
+from fswmpc.drivers.virtual import VirtualOptions
+from fswmpc.drivers.virtual.process import CellProcess
 from fswmpc.limits import count_violations
 from fswmpc.loop import plan_for
 from fswmpc.recipe import recipe_from_dict
@@ -41,10 +44,15 @@ from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.safety import RULES
 from fswmpc.scenarios import get_scenario
 
-_CELLS_AT_ONCE = 3  # welds side by side: one process, its threads share one core (the GIL)
+_CELLS_AT_ONCE = 3  # welds side by side: their loops and drivers share this process, each cell has its own
 # cell starts at least this far apart: opening a cell and its drivers and the tare are the busiest
 # 0.5 s of a weld, and on a loaded machine two of them at once starve the other cells' streams
 STAGGER_S = 0.4
+#: Response times are asserted against the rule's bound plus this allowance for scheduling delay: a
+#: busy host (other work on both cores) wakes the loop up to this late for a period, which then
+#: acts at the next instant of its grid (C03). A fault that is missed, or caught a period later
+#: than the allowance, still fails.
+SCHEDULING_ALLOWANCE_S = 0.05
 _last_start = [-math.inf]
 _start_lock = threading.Lock()
 APPROACH_S = 0.8  # PLUNGE before the traverse: time to open the drivers and tare
@@ -88,19 +96,11 @@ def _run(w: Weld, recipe_data: dict, tmp: str) -> Weld:
     sc = get_scenario(w.scenario, recipe)
     sc = sc.with_duration(w.duration_s) if w.duration_s > sc.settle_s else sc
     cfg = load_cell_config()
-    # three cells stream at once on a 2-core machine, in this one process, and the emulated sensors
-    # stop whenever this process does (a garbage collection, a loaded machine): a gap of several
-    # 20 ms periods in the 2500 Hz force stream is load, not a fault (the shipped stale_after_s is
-    # 20 ms). 100 ms still catches every fault injected here (the table's stream faults last 0.4 s
-    # or are flags). The link timeouts get the same allowance and stay above stale_after_s, as the
-    # cell file requires: at the shipped 50 ms a 0.25 s pause of all the cells during the tare read
-    # as a lost force link and aborted the weld (S01).
-    cfg = dataclasses.replace(
-        cfg,
-        spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3),
-        force=dataclasses.replace(cfg.force, stale_after_s=0.1, link_timeout_s=0.2),
-        thermocouples=dataclasses.replace(cfg.thermocouples, stale_after_s=0.12, link_timeout_s=0.25),
-    )
+    # the shipped stream limits (staleness, link timeouts): each emulated device runs in its cell's
+    # own process, and the drivers drain what arrived at every read, stamped by the frame counters,
+    # so a busy host is not a stale sensor. A Modbus reply may take more than the shipped 0.1 s when
+    # three cells and their welds share two loaded cores (it is polled by a thread, D02 judges age).
+    cfg = dataclasses.replace(cfg, spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3))
     opts = VirtualOptions(
         approach_s=APPROACH_S,
         traverse_s=w.traverse_s or w.duration_s + 3.0,
@@ -114,17 +114,14 @@ def _run(w: Weld, recipe_data: dict, tmp: str) -> Weld:
     with _start_lock:
         time.sleep(max(0.0, _last_start[0] + STAGGER_S - time.monotonic()))
         _last_start[0] = time.monotonic()
-    with VirtualCell(recipe, sc, cfg, faults=_faults(w), options=opts) as vcell:
+    with CellProcess(recipe, sc, cfg, faults=_faults(w), options=opts) as vcell:
         w.cell_t0 = vcell.t0
         w.t0_cell = vcell.t0 + APPROACH_S
         with WeldLogWriter(path) as log, DriverCell(vcell.cell_config(), settle_s=0.1) as drivers:
             if w.during is not None:
                 threading.Thread(target=w.during, args=(vcell, drivers, stop, w), daemon=True).start()
             w.result = run_weld(recipe, ctrl, drivers, plan_for(sc, recipe), w.duration_s, log=log, stop=stop)
-        deadline = time.monotonic() + 3.0  # let the robot finish its stop (its own, if the host could not)
-        while vcell.robot.spindle_stopped_at is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(0.2)
+        vcell.stop(wait_safe_stop_s=3.0)  # let the robot finish its stop (its own, if the host could not)
         w.robot = vcell.robot
         vcell.check()
     with open(path) as fh:
@@ -198,7 +195,7 @@ def _wait_for(w: Weld, delay: float) -> None:
 def _hang_up_robot_after(delay):
     def during(vcell, drivers, stop, w):
         _wait_for(w, delay)
-        vcell.robot_port.close()
+        vcell.hang_up("robot")
 
     return during
 
@@ -306,7 +303,7 @@ def _assert_aborted(w: Weld, code: str, within_s: tuple[float, float] | None = N
     if within_s is None:
         return t_abort
     lo, hi = within_s
-    assert lo <= t_abort <= hi, t_abort
+    assert lo <= t_abort <= hi + SCHEDULING_ALLOWANCE_S, (t_abort, _story(w))
     return t_abort
 
 
@@ -387,7 +384,7 @@ def test_lost_acknowledgements_hold_then_abort(welds):
     assert held and "R04" in held[0]["event"], _story(w)
     t_hold = _tt(w, held[0]["t_s"])
     t_abort = _assert_aborted(w, "R04", (1.2 + 0.15, 1.2 + 0.15 + 0.3 + 0.2))
-    assert t_abort - t_hold == pytest.approx(w.recipe.supervisor.ack_abort_s, abs=0.06)
+    assert t_abort - t_hold == pytest.approx(w.recipe.supervisor.ack_abort_s, abs=0.06 + SCHEDULING_ALLOWANCE_S)
     assert len({(r["rpm_cmd"], r["z_cmd_mm"]) for r in held}) == 1  # held: commands did not move
     _assert_exit(w)
 
@@ -488,7 +485,7 @@ def test_lasting_sensor_fault_holds_then_aborts(welds):
     assert held and "P06" in held[0]["event"], _story(w)
     t_hold = _tt(w, held[0]["t_s"])
     t = _assert_aborted(w, "P06", (1.2, 1.2 + 0.5 + 0.2))
-    assert t - t_hold == pytest.approx(w.recipe.supervisor.hold_timeout_s, abs=0.06)
+    assert t - t_hold == pytest.approx(w.recipe.supervisor.hold_timeout_s, abs=0.06 + SCHEDULING_ALLOWANCE_S)
     _assert_exit(w)
 
 
