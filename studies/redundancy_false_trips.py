@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import math
 import sys
 from pathlib import Path
 
@@ -32,8 +33,9 @@ from fswmpc.scenarios import get_scenario, scenario_names  # noqa: E402
 WATCHED = ("P06", "P08", "P09", "P10", "R06")
 
 
-def margins(recipe, trace) -> dict[str, float]:
-    """Replay a run's trace through the redundancy tests: the largest excess of each (< 0: margin left)."""
+def margins(recipe, trace, until_s: float = float("inf")) -> dict[str, float]:
+    """Replay a run's trace through the redundancy tests: the largest excess of each (< 0: margin left),
+    up to ``until_s`` (where the supervisor would have aborted for another rule: a cell stops there)."""
     ar = AnalyticalRedundancy(recipe)
     cols = ("t_s", "rpm_applied", "z_applied_mm", "T_probe_degC", "T_shoulder_degC", "F_N", "rpm_cmd", "z_cmd_mm")
     c = {k: trace[k] for k in cols}
@@ -41,6 +43,8 @@ def margins(recipe, trace) -> dict[str, float]:
     worst = {"T_drift": -1e9, "T_stuck": -1e9, "F_drift": -1e9, "F_stuck": -1e9, "shoulder": -1e9}
     b = ar.bounds
     for i in range(1, len(c["t_s"])):
+        if c["t_s"][i] >= until_s:
+            break
         args = [float(c[k][i]) for k in cols[:6]]
         ar.update(*args, True, float(c["rpm_cmd"][i - 1]), float(c["z_cmd_mm"][i - 1]), True)
         for key, band, least in (("T", b.flat_T_degC, b.stuck_T_degC), ("F", b.flat_F_N, b.stuck_F_N)):
@@ -68,7 +72,8 @@ def run_one(job: tuple[str, dict, str, str]) -> dict:
         "scenario": scenario,
         "controller": controller,
         "trips": trips,
-        **margins(recipe, res.trace),
+        "aborted_by": next((why.split(" ", 1)[0] for _, a, why in res.observed if a == "abort"), ""),
+        **margins(recipe, res.trace, next((t for t, a, _ in res.observed if a == "abort"), math.inf)),
     }
 
 
@@ -92,6 +97,10 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             if row["trips"]:
                 print(f"TRIP {row['controller']} {row['plant']} {row['scenario']}: {row['trips'][:2]}", flush=True)
+    other = [r for r in rows if r["aborted_by"] and not r["trips"]]
+    if other:
+        rules = ", ".join(sorted({r["aborted_by"] for r in other}))
+        print(f"{len(other)} runs a cell would have aborted by another rule ({rules}): margins up to there")
     print(
         f"{len(rows)} healthy runs ({len(plants)} plants x {len(args.scenarios.split(','))} scenarios x "
         f"{args.controllers}); runs with a watched rule acting: {sum(bool(r['trips']) for r in rows)}"
