@@ -22,7 +22,8 @@ on every sample against every 3rd, ``--weights fixed,adaptive`` the fixed scenar
 against the adaptive ones. ``--controller nmpc`` measures the nonlinear MPC instead
 (``[controller.nmpc]``: one Gauss-Newton SQP step per period, the QP on OSQP), ``--plant``
 another ``[plant]`` (``'Kp_T=0.06;K_F=700;fn_hz=0.5'``: the hot, stiff plant whose force steps
-reach the softening).
+reach the softening). do-mpc (IPOPT) on the nmpc's nonlinear problem, in the same run as the nmpc:
+``benchmarks/dompc_compare.py --controller nmpc``.
 Other processes on the machine distort timings: the 1-minute load average is printed, and ``--repeat`` runs each variant
 several times (the best run is the least disturbed one).
 
