@@ -181,3 +181,47 @@ def test_lumped_tau_z_is_two_zeta_over_wn(recipe):
     import fswmpc.models.mechanics as mech
 
     assert "2 zeta / wn = 0.091 s" in mech.__doc__ and "zeta / wn = 0.045" not in mech.__doc__
+
+
+def _isolated(a: np.ndarray, rel: float = 0.3) -> list[tuple[int, int]]:
+    """Cells differing from both neighbours along delay or along fn by more than ``rel``."""
+    out = []
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            for lo, hi in (((i - 1, j), (i + 1, j)), ((i, j - 1), (i, j + 1))):
+                if min(*lo, *hi) < 0 or hi[0] >= a.shape[0] or hi[1] >= a.shape[1]:
+                    continue
+                x, left, right = a[i, j], a[lo], a[hi]
+                if np.all(np.isfinite([x, left, right])) and all(abs(x - y) > rel * min(x, y) for y in (left, right)):
+                    out.append((i, j))
+    return out
+
+
+def test_fig32_quantity_is_smooth_where_the_crossover_was_not(recipe):
+    """Fig. 32's mapped limit has no cell differing from both neighbours by more than 30 % (delays from
+    0.05 s: towards zero delay it rises like 1/delay to the no-limit edge); the crossover at the
+    critical gain has such cells on the same grid (the 0.7 Hz ridge, isolated cells)."""
+    from fswmpc.analysis import integral_limit_hz
+
+    delays = np.linspace(0.05, 0.35, 13)
+    fns = np.array([0.6, 0.7, 0.8, 1.0, 1.3, 1.66, 2.1, 2.7, 3.4])
+    m = crossover_map(recipe.model, delays, fns)
+    assert np.all(np.isfinite(m.limit_hz))
+    assert _isolated(m.limit_hz) == []
+    assert len(_isolated(m.crossover_hz)) > 0
+    assert m.limit_hz[0, 0] == pytest.approx(integral_limit_hz(recipe.model.replace(Td_F=0.05, fn_hz=0.6)))
+    # the limit is the critical gain: the paper's loop sits its gain margin below it
+    L = integral_loops(recipe.model, recipe.controller("integral"))["force"]
+    gm = 10 ** (analyze_loop(L).gain_margin_db / 20)
+    lim = integral_limit_hz(recipe.model)
+    assert lim == pytest.approx(recipe.controller("integral").Kc_F * gm * recipe.model.K_F / (2 * math.pi))
+
+
+def test_fig32_default_view_holds_the_papers_axes_and_the_recipes_point(recipe):
+    from fswmpc.analysis import machine_points, map_axes
+
+    d, f = map_axes(machine_points(recipe))
+    assert d[0] == 0.0 and d[-1] >= 0.25 and f[0] <= 1.0 and f[-1] >= 4.0
+    assert d[-1] > recipe.model.Td_F and f[0] < recipe.model.fn_hz
+    d2, f2 = map_axes((("stiff", 0.1, 2.0),))
+    assert (d2[-1], f2[0], f2[-1]) == (0.25, 1.0, 4.0)  # the paper's axes when every point is inside

@@ -169,17 +169,27 @@ def solve_for(metric, target: float, lo: float, hi: float) -> float | None:
 # ---------------------------------------------------------------- Fig. 32 map
 @dataclass(frozen=True)
 class CrossoverMap:
-    """Largest crossover frequency [Hz] of a stable integral force loop, per (delay, fn)."""
+    """The integral force loop's stability limit per (delay, fn); shapes (len(delays_s), len(fn_hz)).
+
+    ``limit_hz`` is what Fig. 32 maps: the critical gain in loop units, Kc_crit K_F / (2 pi) [Hz],
+    the crossover of the loop's integral asymptote Kc K_F / s at the stability limit. It is as
+    smooth as the critical gain. ``crossover_hz``, the lowest unity-gain crossing at the critical
+    gain, is kept but not mapped: where the lightly damped resonance lifts |L| back above 1 it
+    jumps between crossings (at fn 0.7 Hz from 0.727 to 0.393 Hz between 0.095 and 0.100 s of
+    delay, while Kc_crit goes from 0.00350 to 0.00346 mm/(N s)).
+    """
 
     delays_s: np.ndarray
     fn_hz: np.ndarray
-    crossover_hz: np.ndarray  # shape (len(delays_s), len(fn_hz))
+    crossover_hz: np.ndarray  # lowest crossover at the critical gain [Hz]
     Kc_max: np.ndarray  # critical integral gain [mm/(N s)]
+    limit_hz: np.ndarray  # Kc_max K_F / (2 pi) [Hz]
 
     def as_dict(self) -> dict:
         return {
             "delays_s": self.delays_s.tolist(),
             "fn_hz": self.fn_hz.tolist(),
+            "limit_hz": _finite_or_none(self.limit_hz),
             "crossover_hz": _finite_or_none(self.crossover_hz),
             "Kc_max_mm_per_Ns": _finite_or_none(self.Kc_max),
         }
@@ -210,15 +220,27 @@ def max_stable_crossover(model: ModelParams) -> tuple[float, float]:
     return Kc, (wc[0] / (2 * math.pi) if wc else math.nan)
 
 
-def crossover_map(model: ModelParams, delays_s: np.ndarray, fn_hz: np.ndarray) -> CrossoverMap:
-    """Fig. 32: the largest stable crossover over delay and natural frequency.
+def integral_limit_hz(model: ModelParams) -> float:
+    """Kc_crit K_F / (2 pi) [Hz]: the stability limit of an integral force loop on eq. (8) as the
+    crossover of its integral asymptote (inf: no limit). The quantity Fig. 32 maps."""
+    return max_stable_crossover(model)[0] * model.K_F / (2 * math.pi)
 
-    Only the two axes change: Td_F and fn_hz, with the force gain, damping
-    ratio and zero of ``model`` kept. Where the phase never reaches -180 deg
-    (no delay, high fn: the double zero's lead wins) an integral loop has no
-    stability limit and the entry is inf. The light damping makes the surface
-    irregular at higher fn: where the resonance's phase happens to align
-    near a multiple of 360 deg, a higher gain stays stable.
+
+def map_axes(points, n_delays: int = 34, n_fn: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Fig. 32's default view: the paper's axes (delay 0-0.25 s, fn 1-4 Hz), widened to hold ``points``
+    ((label, delay s, fn Hz), e.g. :func:`machine_points`) with a margin: delays linear, fn log."""
+    d_hi = max(0.25, *(1.1 * d for _, d, _ in points))
+    f_lo = min(1.0, *(0.9 * f for _, _, f in points))
+    f_hi = max(4.0, *(1.1 * f for _, _, f in points))
+    return np.linspace(0.0, round(d_hi, 3), n_delays), np.geomspace(round(f_lo, 3), round(f_hi, 3), n_fn)
+
+
+def crossover_map(model: ModelParams, delays_s: np.ndarray, fn_hz: np.ndarray) -> CrossoverMap:
+    """Fig. 32: the integral force loop's stability limit over delay and natural frequency.
+
+    Only the two axes change: Td_F and fn_hz, with the force gain, damping ratio and zero of
+    ``model`` kept. Where the phase never reaches -180 deg (no delay, high fn: the double zero's
+    lead wins) an integral loop has no stability limit and the entry is inf.
     """
     delays_s = np.asarray(delays_s, float)
     fn_hz = np.asarray(fn_hz, float)
@@ -226,8 +248,9 @@ def crossover_map(model: ModelParams, delays_s: np.ndarray, fn_hz: np.ndarray) -
     kc = np.zeros_like(out)
     for i, d in enumerate(delays_s):
         for j, f in enumerate(fn_hz):
-            kc[i, j], out[i, j] = max_stable_crossover(model.replace(Td_F=float(d), fn_hz=float(f)))
-    return CrossoverMap(delays_s, fn_hz, out, kc)
+            cell = model.replace(Td_F=float(d), fn_hz=float(f))
+            kc[i, j], out[i, j] = max_stable_crossover(cell)
+    return CrossoverMap(delays_s, fn_hz, out, kc, kc * model.K_F / (2 * math.pi))
 
 
 #: The shipped recipe of the stiff machine Fig. 32 compares the robot with (section 5.2 / 5.5).

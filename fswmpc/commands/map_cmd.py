@@ -1,4 +1,9 @@
-"""``fswmpc map``: Fig. 32, the largest stable crossover vs delay and natural frequency."""
+"""``fswmpc map``: Fig. 32, the integral force loop's stability limit vs delay and natural frequency.
+
+The mapped value is Kc_crit K_F / (2 pi) [Hz], the crossover of the loop's integral asymptote at
+the critical gain (:class:`fswmpc.analysis.CrossoverMap`). The default view is the paper's axes
+(0-0.25 s, 1-4 Hz), widened to hold the recipe's point and the CNC mill's.
+"""
 
 from __future__ import annotations
 
@@ -11,18 +16,19 @@ from fswmpc.schema import brief
 
 
 def register(sub) -> None:
-    p = sub.add_parser("map", help="Fig. 32: largest stable crossover of an integral force loop vs delay and fn")
+    p = sub.add_parser("map", help="Fig. 32: stability limit of an integral force loop vs delay and fn")
     p.add_argument("--recipe", help="recipe TOML file (default: the paper's)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", metavar="PNG", help="write the map as a contour plot")
     p.add_argument(
-        "--delays", default="0:0.35:36", help="delay grid start:stop:count in s (default 0:0.35:36; stop <= 5 s)"
+        "--delays",
+        help="delay grid start:stop:count in s (default: 0 to 0.25 s, or 1.1 x the longest machine delay, "
+        "34 points; stop <= 5 s)",
     )
     p.add_argument(
         "--fn",
-        default="0.5:5:24",
-        help="natural frequency grid start:stop:count in Hz, log-spaced (stop <= 50 Hz; count <= 100 "
-        "per axis, 2500 points in all)",
+        help="natural frequency grid start:stop:count in Hz, log-spaced (default: 1-4 Hz widened to the "
+        "machines' fn, 24 points; stop <= 50 Hz; count <= 100 per axis, 2500 points in all)",
     )
     p.set_defaults(func=run)
 
@@ -52,28 +58,35 @@ def _grid(text: str, name: str, log: bool) -> np.ndarray:
 
 
 def run(args) -> int:
-    from fswmpc.analysis import crossover_map, machine_points
+    from pathlib import Path
 
-    delays = _grid(args.delays, "delays", log=False)
-    fns = _grid(args.fn, "fn", log=True)
+    from fswmpc.analysis import crossover_map, machine_points, map_axes
+
+    delays = _grid(args.delays, "delays", log=False) if args.delays else None
+    fns = _grid(args.fn, "fn", log=True) if args.fn else None
+    recipe = load_recipe_arg(args.recipe) if delays is None or fns is None else None
+    if recipe is not None:
+        d0, f0 = map_axes(machine_points(recipe))
+        delays = d0 if delays is None else delays
+        fns = f0 if fns is None else fns
     if len(delays) * len(fns) > MAX_GRID_CELLS:
         raise CLIError(
             f"--delays {args.delays} --fn {args.fn}: {len(delays)} x {len(fns)} = {len(delays) * len(fns)} "
             f"grid points; allowed: at most {MAX_GRID_CELLS}"
         )
     check_plot_path(args.plot)
-    recipe = load_recipe_arg(args.recipe)
+    recipe = recipe or load_recipe_arg(args.recipe)
     m = crossover_map(recipe.model, delays, fns)
     if args.plot:
         from fswmpc.plots.crossover_map import plot_crossover_map
 
-        plot_crossover_map(m, machine_points(recipe), args.plot)
+        plot_crossover_map(m, machine_points(recipe), args.plot, recipe.model.K_F, Path(str(recipe.source)).name)
     if args.json:
         print_json(m.as_dict())
         return 0
-    print("largest stable crossover [Hz] of an integral force loop (rows: delay s, columns: fn Hz)")
+    print("stability limit Kc_crit K_F / (2 pi) [Hz] of an integral force loop (rows: delay s, columns: fn Hz)")
     print("delay\\fn " + " ".join(f"{f:6.2f}" for f in fns))
-    for d, row in zip(delays, m.crossover_hz, strict=True):
+    for d, row in zip(delays, m.limit_hz, strict=True):
         print(f"{d:8.3f} " + " ".join(f"{v:6.3f}" for v in row))
     if args.plot:
         print(f"plot: {args.plot}")

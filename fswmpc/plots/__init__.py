@@ -9,7 +9,7 @@ One module per kind of figure, on shared style and layout helpers:
 * :mod:`~fswmpc.plots.ripple` -- Fig. 20's raw samples with the ripple at spindle frequency;
 * :mod:`~fswmpc.plots.bode` -- Figs. 12, 14, 15, 17, 18 and 31: Bode plots with the paper's
   margins and bandwidths beside the model's;
-* :mod:`~fswmpc.plots.crossover_map` -- Fig. 32, the largest stable crossover over delay and
+* :mod:`~fswmpc.plots.crossover_map` -- Fig. 32, the integral force loop's stability limit over delay and
   natural frequency;
 * :mod:`~fswmpc.plots.identification` -- measured vs identified model.
 

@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-import numpy as np
-
-from fswmpc.analysis import crossover_map, machine_points, max_stable_crossover
+from fswmpc.analysis import crossover_map, integral_limit_hz, machine_points, map_axes, max_stable_crossover
 from fswmpc.models.mechanics import with_stiffness
 from fswmpc.plots.bode import plot_force_bode
 from fswmpc.plots.crossover_map import plot_crossover_map
 from fswmpc.recipe import Recipe
 
 from .common import ASSUMED, REPRODUCED, Figures, fmt, row
-
-MAP_DELAYS_S = np.linspace(0.0, 0.35, 36)
-MAP_FN_HZ = np.geomspace(0.5, 5.0, 24)
 
 
 def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
@@ -37,16 +32,20 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         "Fig. 31b: F/z* for varying stiffness k (lumped 1-DOF model, mass and dampers fixed)",
         legend_loc="upper right",
     )
-    cm = crossover_map(m, MAP_DELAYS_S, MAP_FN_HZ)
     points = machine_points(recipe)
-    plot_crossover_map(cm, points, figs.path("fig32"))
+    delays_s, fn_hz = map_axes(points)
+    cm = crossover_map(m, delays_s, fn_hz)
+    plot_crossover_map(cm, points, figs.path("fig32"), m.K_F, "paper.toml")
     (_, d_rob, fn_rob), (_, d_cnc, fn_cnc) = points
 
     def wc(fn: float, d: float, **kw) -> float:
-        return max_stable_crossover(m.replace(fn_hz=fn, Td_F=d, **kw))[1]
+        return integral_limit_hz(m.replace(fn_hz=fn, Td_F=d, **kw))
 
     def wc_lumped(fn: float, d: float) -> float:
-        return max_stable_crossover(with_stiffness(m, (fn / m.fn_hz) ** 2).replace(Td_F=d))[1]
+        return integral_limit_hz(with_stiffness(m, (fn / m.fn_hz) ** 2).replace(Td_F=d))
+
+    kc_a, xo_a = max_stable_crossover(m.replace(Td_F=0.095))
+    kc_b, xo_b = max_stable_crossover(m.replace(Td_F=0.100))
 
     cases = [
         ("robot fn, robot delay", fn_rob, d_rob),
@@ -59,10 +58,18 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         "",
         f"Fig. 31 ({REPRODUCED} in shape) comes from the same model: delays varied directly, stiffness through "
         "the lumped 1-DOF mechanics (springs scaled, mass and dampers fixed, so K_F, fn, zeta and tau_z move "
-        "together). Fig. 32 (`fswmpc map`) is the largest crossover frequency of a stable integral force loop "
-        "over delay and natural frequency, the other parameters (K_F, zeta = 0.2, tau_z) from Table 1. At "
-        "(near) zero delay and higher fn the phase never reaches -180 deg (the double zero's lead wins), so "
-        "there is no limit (hatched). The machines on the map come from their recipes: the robot "
+        "together). Fig. 32 (`fswmpc map`) maps the stability limit of an integral force loop over delay and "
+        "natural frequency, the other parameters (K_F, zeta = 0.2, tau_z) from Table 1, as a frequency: the "
+        "critical gain times K_F / (2 pi), the crossover of the loop's integral asymptote Kc K_F / s at the "
+        "limit (the paper's axis is 'maximum crossover frequency'). The loop's own lowest crossover at the "
+        "critical gain is not mapped: it jumps where the resonance's hump crosses unity gain (at "
+        f"fn {m.fn_hz:g} Hz from {xo_a:.3f} Hz at 0.095 s to {xo_b:.3f} Hz at 0.100 s of delay, while the "
+        f"critical gain goes from {kc_a:.5f} to {kc_b:.5f} mm/(N s)), which would make the map ridged and leave "
+        "isolated cells (a test checks that no cell of the mapped quantity differs from both neighbours by "
+        "more than 30 % away from the no-limit edge). The default view is the paper's axes (0-0.25 s, "
+        "1-4 Hz) widened to hold the robot's point. At (near) zero delay and higher fn the phase never "
+        "reaches -180 deg (the double zero's lead wins), so there is no limit (hatched; the limit rises "
+        "like 1/delay towards that edge). The machines on the map come from their recipes: the robot "
         f"(`paper.toml`: {fn_rob:g} Hz, {d_rob:g} s) and the CNC mill (`cnc_mill.toml`: {fn_cnc:g} Hz, the "
         f"paper's {d_cnc * 1e3:.0f} ms delay; its fn is {ASSUMED} from the 0.05 mm/kN compliance by the "
         "lumped mechanics). The paper's compliances are one spring's, 1/k: the robot's 1 mm/kN gives "
@@ -70,8 +77,9 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         "K_F = 10000 N/mm (0.1 mm/kN at the tool).",
         "",
         "The paper's reading of Fig. 32 -- stiffness limits the robot, delay limits a stiff machine -- tested "
-        f"on the map (largest stable crossover [Hz]; {REPRODUCED} from Table 1 at the listed fn and delay, the "
-        f"mill's fn {ASSUMED}; the lumped-scaling and zeta 0.7 columns are what-ifs the paper does not give):",
+        f"on the map (stability limit Kc_crit K_F / (2 pi) [Hz]; {REPRODUCED} from Table 1 at the listed fn "
+        f"and delay, the mill's fn {ASSUMED}; the lumped-scaling and zeta 0.7 columns are what-ifs the paper "
+        "does not give):",
         "",
         row("case", "fn [Hz]", "delay [s]", "Table 1 (zeta 0.2)", "lumped scaling (zeta, tau_z with k)", "zeta 0.7"),
         row(*["---"] * 6),
@@ -84,19 +92,20 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         )
     lines += [
         "",
-        f"At the robot's fn the map agrees with the paper in direction: the mill's stiffness at the robot's delay "
-        f"gives {wc(fn_cnc, d_rob):.2f} Hz against {wc(fn_rob, d_rob):.2f} Hz. At the mill's fn it does not: "
-        f"the map allows {wc(fn_cnc, d_cnc):.2f} Hz at {d_cnc:g} s but {wc(fn_cnc, d_rob):.2f} Hz at {d_rob:g} s, "
-        f"more delay allowing a faster loop. The reason is the lightly damped resonance (zeta = {m.zeta:g}, and "
-        f"{with_stiffness(m, (fn_cnc / fn_rob) ** 2).zeta:.3f} with the lumped scaling): the stability limit is "
-        "set where the phase crosses -180 deg, and "
-        f"with {d_cnc:g} s of delay that crossing falls onto the resonance peak at fn, where |F/z*| is about "
-        "1/(2 zeta) times higher, so the integral gain must stay low; with 0.3 s the crossing moves below the "
-        "resonance, where the plant's gain is near K_F. The map is therefore ridged wherever the resonance's "
-        "phase lines up with a multiple of 360 deg. With a well-damped resonance (zeta 0.7, last column) "
-        "the map is monotone and behaves as the paper describes (delay dominates on the stiff machine). The "
-        "paper's smooth Fig. 32 is consistent with a better-damped stiff machine than Table 1's zeta implies; "
-        "it does not follow from Table 1 with zeta = 0.2.",
+        f"Stiffness limits the robot, as the paper says: at the robot's fn, cutting the delay from {d_rob:g} s "
+        f"to {d_cnc:g} s raises the limit only from {wc(fn_rob, d_rob):.2f} to {wc(fn_rob, d_cnc):.2f} Hz, "
+        f"while the mill's fn at the robot's delay gives {wc(fn_cnc, d_rob):.2f} Hz. (The loop's own lowest "
+        f"crossover at the critical gain reads {max_stable_crossover(m.replace(fn_hz=fn_rob, Td_F=d_cnc))[1]:.2f} Hz "
+        "in the 'robot fn, mill delay' case: the hump's crossing, not a faster loop.) On the stiff machine "
+        "the map agrees with the paper only with the lumped scaling: "
+        f"there the mill's zeta is {with_stiffness(m, (fn_cnc / fn_rob) ** 2).zeta:.3f} and its zero "
+        f"tau_z/20, and the delay dominates ({wc_lumped(fn_cnc, d_cnc):.2f} Hz at {d_cnc:g} s against "
+        f"{wc_lumped(fn_cnc, d_rob):.2f} Hz at {d_rob:g} s), as it does with a well-damped resonance "
+        f"(zeta 0.7: {wc(fn_cnc, d_cnc, zeta=0.7):.2f} against {wc(fn_cnc, d_rob, zeta=0.7):.2f} Hz). With "
+        f"Table 1's zeta = {m.zeta:g} and tau_z kept at the mill's fn it does not: the map allows "
+        f"{wc(fn_cnc, d_cnc):.2f} Hz at {d_cnc:g} s but {wc(fn_cnc, d_rob):.2f} Hz at {d_rob:g} s, more delay "
+        "allowing a faster loop, because with the short delay the -180 deg crossing falls onto the resonance "
+        "peak, where |F/z*| is about 1/(2 zeta) times K_F, and with 0.3 s it moves below the resonance.",
         "",
         figs.link("fig31a", "Fig. 31a"),
         figs.link("fig31b", "Fig. 31b"),
