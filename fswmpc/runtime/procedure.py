@@ -187,6 +187,10 @@ def weld_on_cell(
 
     stop = stop or StopRequest()
     ctrl = make_controller(controller, recipe)
+    # built before the cell starts: its robot program's plunge runs from then on, and an MPC takes
+    # seconds to build on a loaded machine
+    shadow_ctrl = make_controller(shadow, recipe) if shadow else None
+    switch_ctrl = make_controller(switch_to, recipe) if switch_to else None
     # a weld shorter than the settling window keeps the scenario's window: it has no metrics
     sc = scenario.with_duration(duration_s) if duration_s > scenario.settle_s else scenario
     result: WeldResult | None = None
@@ -245,8 +249,8 @@ def weld_on_cell(
                 duration_s,
                 log=log,
                 stop=stop,
-                shadow=make_controller(shadow, recipe) if shadow else None,
-                switch_to=make_controller(switch_to, recipe) if switch_to else None,
+                shadow=shadow_ctrl,
+                switch_to=switch_ctrl,
                 switch_at_s=switch_at_s if switch_to else None,
                 on_period=view.update if view is not None else None,
             )
