@@ -7,8 +7,8 @@ mid-weld: the kernel's SIGHUP and EIO), a log that cannot grow (a real file-size
 real full disk (a small tmpfs in a user and mount namespace, filled by another program mid-weld;
 skipped where such namespaces are not allowed), and a robot link cut that makes the exit sequence
 fail. A module fixture runs the welds two at a time with the fastest exit the paper's recipe
-allows; one that ended before its point (a start-up check failed on a loaded machine) is welded
-again. Which signals become a stop is checked in a child process that sends itself each of them.
+allows, each weld once (its virtual cell runs in its own process, so a loaded machine no longer
+fails the start-up check). Which signals become a stop is checked in a child process that sends itself each of them.
 """
 
 from __future__ import annotations
@@ -88,20 +88,6 @@ class _Weld:
         self.dir = self.tmp / f"{self.key}-{self.attempt}"
         self.dir.mkdir()
         self.log = self.dir / "w.csv"
-
-    def missed_its_point(self) -> bool:
-        """The weld ended before what it is here for: the cell's start-up check failed (S01: a sensor
-        stream late at the start on a loaded machine, the loops never closed), or, for a log that cannot
-        grow, the weld stopped (sensor streams starved, P06 / P07) before its log reached the limit."""
-        log = self.dir / "w.csv"
-        rows = _rows(log) if log.exists() else []
-        if rows and rows[-1]["event"].startswith("aborted: S01 start-up check"):
-            return True
-        return self.limit_bytes is not None and log.exists() and log.stat().st_size < self.limit_bytes - 1000
-
-    def again(self) -> None:
-        self._new_dir()
-        self.start()
 
     def _preexec(self):
         if self.limit_bytes is None:
@@ -295,10 +281,7 @@ def welds(tmp_path_factory, fast_exit):
                 running.append(job)
             for job in list(running):
                 job.tick()
-                if job.done():
-                    if job.missed_its_point() and job.attempt < 3:
-                        job.again()
-                        continue
+                if job.done():  # once: each weld's virtual cell runs in its own process, none is retried
                     running.remove(job)
                     out[job.key] = job.result()
             time.sleep(0.05)
