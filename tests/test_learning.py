@@ -233,7 +233,8 @@ def test_live_virtual_weld_reads_the_table_by_the_robots_reported_position(tmp_p
     """The robot reports positions from where the traverse starts; shifting the start shifts the offsets."""
     from fswmpc.controllers import make_controller
     from fswmpc.drivers.runner import DriverCell
-    from fswmpc.drivers.virtual import VirtualCell, VirtualOptions
+    from fswmpc.drivers.virtual import VirtualOptions
+    from fswmpc.drivers.virtual.process import CellProcess
     from fswmpc.loop import plan_for
     from fswmpc.runtime.log import WeldLogWriter
     from fswmpc.runtime.loop import run_weld
@@ -248,7 +249,7 @@ def test_live_virtual_weld_reads_the_table_by_the_robots_reported_position(tmp_p
     sc = SCENARIOS["fig25"].with_duration(4.0)
     opts = VirtualOptions(approach_s=0.8, traverse_s=5.0, start_mm=start_mm)
     path = tmp_path / "live.csv"
-    with VirtualCell(recipe, sc, options=opts) as vcell:
+    with CellProcess(recipe, sc, options=opts) as vcell:  # its own process, as a real cell is
         with WeldLogWriter(path) as log, DriverCell(vcell.cell_config(), settle_s=0.1) as cell:
             res = run_weld(recipe, make_controller("integral", recipe), cell, plan_for(sc, recipe), 3.0, log=log)
     assert res.status == "completed", res.reason
