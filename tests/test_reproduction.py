@@ -131,6 +131,6 @@ def test_open_loops_are_labelled_no_control_without_set_points(recipe, tmp_path)
     runs = [simulate(recipe, sc.with_loops("none"), "integral"), simulate(recipe, sc, "integral")]
     labels = plot_runs(runs, str(tmp_path / "fig23a.png"))
     assert labels["T"] == ["probe, no control", "probe, integral (paper): no temperature control"]
-    assert labels["F"] == ["no control", "integral (paper)", "desired"]
+    assert labels["F"] == ["no control", "integral (paper)", "desired", "quality window ±250 N"]
     assert labels["rpm"] == ["no control", "integral (paper): no temperature control"]
     assert (tmp_path / "fig23a.png").stat().st_size > 10_000

@@ -48,18 +48,39 @@ def legend_above_data(ax, max_cols: int = 3, fontsize: float = 7) -> list[str]:
 def limit_lines(ax, lo: float, hi: float, unit: str) -> None:
     """Dotted command limits, labelled, drawn only where they fall inside the panel's range.
 
-    The label sits above its line, or below it where the line runs along the panel's top edge.
+    The label goes to the end of the panel (right or left) and the side of its line (above or
+    below) where the curves already drawn run farthest from it, so it does not sit on a curve
+    that rides along the limit.
     """
     y0, y1 = ax.get_ylim()
+    x0, x1 = ax.get_xlim()
+    curves = [(np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)) for ln in ax.get_lines()]
     for value in (lo, hi):
-        if y0 <= value <= y1:
-            ax.axhline(value, color="0.45", lw=0.9, ls=":")
-            ax.annotate(
-                f"limit {value:g} {unit}",
-                (1.0, value),
-                xycoords=("axes fraction", "data"),
-                ha="right",
-                va="top" if value > y0 + 0.9 * (y1 - y0) else "bottom",
-                fontsize=7,
-                color="0.35",
-            )
+        if not y0 <= value <= y1:
+            continue
+        ax.axhline(value, color="0.45", lw=0.9, ls=":")
+        best = None
+        for end, (a, b) in (("right", (x1 - 0.18 * (x1 - x0), x1)), ("left", (x0, x0 + 0.18 * (x1 - x0)))):
+            for side, sign in (("bottom", 1.0), ("top", -1.0)):
+                near_top, near_bottom = value > y0 + 0.9 * (y1 - y0), value < y0 + 0.1 * (y1 - y0)
+                if (side == "bottom" and near_top) or (side == "top" and near_bottom):
+                    continue
+                # the label's box: 18 % of the width, about 7 % of the height on its side of the line
+                band = sorted((value, value + sign * 0.07 * (y1 - y0)))
+                hits = sum(
+                    int(np.count_nonzero((x >= a) & (x <= b) & (y >= band[0]) & (y <= band[1]))) for x, y in curves
+                )
+                if best is None or hits < best[0]:
+                    best = (hits, end, side)
+        _, end, side = best
+        ax.annotate(
+            f"limit {value:g} {unit}",
+            (1.0 if end == "right" else 0.0, value),
+            xycoords=("axes fraction", "data"),
+            xytext=(-2 if end == "right" else 2, 1 if side == "bottom" else -1),
+            textcoords="offset points",
+            ha=end,
+            va=side,
+            fontsize=7,
+            color="0.35",
+        )

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import textwrap
 from collections.abc import Sequence
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -57,6 +58,7 @@ def plot_runs(
     raw: bool | None = None,
     note: str | None = None,
     tolerance_degC: float | None = None,
+    T_top_degC: float | None = None,
 ) -> dict[str, list[str]]:
     """Overlay ``results`` (SimResult of one scenario) in one figure written to ``path``.
 
@@ -67,8 +69,11 @@ def plot_runs(
     (the y-range includes them, so the ripple band is readable), with the shoulder thermocouple beside
     the probe. Command panels fit their data, so a 1 mm move of z* is visible. Legends sit in a band
     above the curves. ``note`` (e.g. the model's numbers against the paper's) goes under the title,
-    " | " starting a new line; ``tolerance_degC`` shades that band around the temperature set-point.
-    Returns the legend labels per panel (``T``, ``F``, ``rpm``, ``z``).
+    " | " starting a new line. The recipe's quality windows (``[weld]`` T_window_degC, F_window_N,
+    the paper's +-10 degC; ``tolerance_degC`` overrides the first) are shaded around each set-point
+    of a closed loop, and the heading names the recipe. ``T_top_degC`` caps the temperature axis (a
+    run leaving it is marked with its peak), so a run far above the solidus does not flatten the
+    others. Returns the legend labels per panel (``T``, ``F``, ``rpm``, ``z``).
     """
     if not results:
         raise ValueError("nothing to plot")
@@ -103,6 +108,7 @@ def plot_runs(
         axF.plot(t, tr["F_N"] / 1e3, color=c, lw=1.4, label=f"{lab_F}{avg}")
         axW.step(t, tr["rpm_cmd"], where="post", color=c, lw=1.2, label=lab_T)
         axZ.step(t, tr["z_cmd_mm"], where="post", color=c, lw=1.2, label=lab_F)
+    tolerance_degC = recipe.weld.T_window_degC if tolerance_degC is None else tolerance_degC
     if any(r.scenario.temperature_loop for r in results):
         axT.plot(t, tr0["T_ref_degC"], "k--", lw=1.1, label="desired (probe)")
         if tolerance_degC:
@@ -113,10 +119,20 @@ def plot_runs(
                 color="k",
                 alpha=0.07,
                 lw=0,
-                label=f"desired ±{tolerance_degC:g} °C",
+                label=f"quality window ±{tolerance_degC:g} °C",
             )
     if any(r.scenario.force_loop for r in results):
         axF.plot(t, tr0["F_ref_N"] / 1e3, "k--", lw=1.1, label="desired")
+        w = recipe.weld.F_window_N
+        axF.fill_between(
+            t,
+            (tr0["F_ref_N"] - w) / 1e3,
+            (tr0["F_ref_N"] + w) / 1e3,
+            color="k",
+            alpha=0.07,
+            lw=0,
+            label=f"quality window ±{w:g} N",
+        )
     for ax in axes:
         ax.yaxis.set_major_locator(MaxNLocator(nbins=8, steps=[1, 2, 2.5, 5, 10]))
         ax.axvspan(t[0], sc.settle_s, color="0.93", zorder=0)
@@ -131,15 +147,36 @@ def plot_runs(
     axZ.set_ylabel("Vertical tool position\ncommand z* [mm]")
     axZ.set_xlabel("Time [s]   (grey: settling window, not scored)")
     axZ.set_xlim(t[0], t[-1])
-    zoom(axT, [r.trace["T_degC"] for r in results] + [tr0["T_ref_degC"]] + bands_T, 20.0)
+    series_T = [r.trace["T_degC"] for r in results] + [tr0["T_ref_degC"]] + bands_T
+    if T_top_degC is not None:
+        series_T = [np.minimum(s, T_top_degC) for s in series_T]
+    zoom(axT, series_T, 20.0)
+    if T_top_degC is not None:
+        axT.set_ylim(axT.get_ylim()[0], T_top_degC)
+        for res, c in zip(results, _run_colors(results), strict=True):
+            peak = float(np.nanmax(res.trace["T_degC"]))
+            if peak > T_top_degC:
+                k = int(np.nanargmax(res.trace["T_degC"] > T_top_degC))
+                axT.annotate(
+                    f"off scale: peaks at {peak:.0f} °C",
+                    (t[k], T_top_degC),
+                    xytext=(6, -4),
+                    textcoords="offset points",
+                    ha="left",
+                    va="top",
+                    fontsize=8,
+                    color=c,
+                )
     zoom(axF, [r.trace["F_N"] / 1e3 for r in results] + [tr0["F_ref_N"] / 1e3] + bands_F, 0.5)
     zoom(axW, [r.trace["rpm_cmd"] for r in results], 100.0)
     zoom(axZ, [r.trace["z_cmd_mm"] for r in results], 0.5)
     solidus = recipe.cell.solidus_degC
     if axT.get_ylim()[1] > solidus:
         axT.axhline(solidus, color="#d62728", lw=0.9, ls=":", label=f"6061 solidus {solidus:g} °C")
+        ylim = axT.get_ylim()
         axT.axhspan(solidus, 10 * solidus, color="#d62728", alpha=0.05, lw=0, label="above solidus: outside the model")
-    heading = pretty(title or sc.title)
+        axT.set_ylim(*ylim)  # the band runs off the top; it must not widen the range
+    heading = pretty(title or sc.title) + f"  [recipe {Path(str(recipe.source)).name}]"
     if note:
         heading += "".join(
             "\n" + textwrap.fill(part, 120, break_on_hyphens=False) for part in pretty(note).split(" | ")

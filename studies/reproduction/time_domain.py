@@ -67,8 +67,9 @@ def figure_notes(recipe: Recipe, runs: dict, open_loop: dict, force_only) -> dic
     for name in ("fig23a", "fig23b"):
         tr = open_loop[name].trace
         notes[name] = (
-            f"fswmpc: without control F {tr['F_true_N'].min():.0f}-{tr['F_true_N'].max():.0f} N, T up to "
-            f"{tr['T_true_degC'].max():.0f} degC; with control largest force error {m[name].max_abs_err_F:.0f} N"
+            f"fswmpc: without control F {tr['F_true_N'].min():.0f}-{tr['F_true_N'].max():.0f} N, T "
+            f"{tr['T_true_degC'].min():.0f}-{tr['T_true_degC'].max():.0f} degC; "
+            f"with control largest force error {m[name].max_abs_err_F:.0f} N"
         )
     return {name: f"{text} | paper: {PAPER_SAYS[name]}" for name, text in notes.items()}
 
@@ -86,7 +87,8 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
             plot_runs([open_loop[name], res], figs.path(name), title=title, note=notes[name], tolerance_degC=tol)
         elif name == "corner":
             title = "Corner: combined control vs force control only"
-            plot_runs([res, force_only], figs.path(name), title=title, note=notes[name])
+            top = recipe.cell.solidus_degC + 20.0  # the model's range and a little: force-only runs far past it
+            plot_runs([res, force_only], figs.path(name), title=title, note=notes[name], T_top_degC=top)
         else:
             plot_runs([res], figs.path(name), note=notes[name])
     plot_runs(
@@ -178,6 +180,12 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         f"{runs['fig25'].metrics.max_abs_err_T:.1f} degC / {runs['fig25'].metrics.max_abs_err_F:.0f} N and "
         f"{runs['fig27'].metrics.max_abs_err_T:.1f} degC / {runs['fig27'].metrics.max_abs_err_F:.0f} N, the largest "
         "at the set-point steps themselves).",
+        ramp_offset_line(recipe, runs),
+        f"* Fig. 26's force set-point starts with a step: the scenario's F* sine has its 90 deg phase from its "
+        f"start at {SCENARIOS['fig26'].F_ref.sine.start_s:g} s, so F* jumps by "
+        f"{SCENARIOS['fig26'].F_ref.sine.amplitude:g} N there (the paper's figure does not show how its sine "
+        f"starts); the phase lags are fitted after the {SCENARIOS['fig26'].settle_s:g} s settling window, ten "
+        "seconds after the step.",
         "",
         "Every scenario: no command outside the limits or rate limits "
         f"(limit_violations = {sum(r.metrics.limit_violations for r in runs.values())} in total).",
@@ -188,8 +196,12 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         "behind the revolution average, axial force with the raw 2500 Hz samples, and the two commands; "
         "a loop that is open is labelled 'no control' (named by its run where runs are overlaid) and has no "
         "set-point line; under the title the model's numbers and the paper's; grey: the settling window "
-        "excluded from the metrics; Fig. 29 shades the paper's +-10 degC window, and a temperature axis that "
-        "reaches the 6061 solidus marks the region above it as outside the model.",
+        "excluded from the metrics; the recipe's quality windows (+-10 degC, +-250 N, `[weld]`) are shaded "
+        "around the set-points of closed loops and the title names the recipe; a temperature axis that "
+        "reaches the 6061 solidus marks the region above it as outside the model (the corner figure's axis "
+        "stops 20 degC above the solidus, the force-only run's peak written where it leaves it). "
+        "The `report` figure (`fswmpc/runtime/report.py`) still writes degC without the degree sign, "
+        "titles itself with the log's file name and repeats its legend in every panel.",
         "",
         figs.link("fig20_ripple", "Fig. 20 detail: ripple"),
     ]
@@ -197,6 +209,30 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         lines.append(figs.link(name, sc.title))
     lines += [figs.link("fig29_with_control", "Fig. 29 with control, single run"), ""]
     return lines, sweep
+
+
+def ramp_offset_line(recipe: Recipe, runs) -> str:
+    """The steady temperature offset on a ramp: the decoupling acts on z*, which ramps, the force does not."""
+    g = recipe.controller("integral")
+    parts = []
+    for name, window in (("fig27", (12.0, 15.0)), ("fig29", (8.0, 20.0))):
+        tr = runs[name].trace
+        t = tr["t_s"]
+        k = (t >= window[0]) & (t < window[1])
+        offset = float(np.mean(tr["T_ref_degC"][k] - tr["T_true_degC"][k]))
+        z_rate = float(np.polyfit(t[k], tr["z_cmd_mm"][k], 1)[0])
+        parts.append(
+            f"{name} {offset:.2f} degC over {window[0]:g}-{window[1]:g} s (z* ramps at {z_rate:.3f} mm/s: "
+            f"Khat_W dz*/dt / Kc_T = {g.Khat_W * z_rate / g.Kc_T:.2f} degC)"
+        )
+    return (
+        f"* The steady temperature offset of Figs. 27 and 29 ({REPRODUCED}, the paper's law): the decoupling "
+        "subtracts Khat_W z* from w*, and on a ramp z* keeps rising to hold the force, while the force (and "
+        "the heat input Kp_W F it is meant to cancel) stays at F*. The temperature integrator must "
+        "then ramp w* back up at Khat_W dz*/dt, and a type-1 loop does that only with a constant error "
+        f"Khat_W (dz*/dt) / Kc_T: {'; '.join(parts)}. Decoupling on the force (or its set-point) instead of "
+        "z* would remove it; fswmpc keeps the paper's law."
+    )
 
 
 def fig23_line(recipe: Recipe, name: str, open_run, closed) -> str:
@@ -215,7 +251,13 @@ def fig23_line(recipe: Recipe, name: str, open_run, closed) -> str:
             f"the {ASSUMED} softening range (from {cell.soften_onset_degC:g} degC), where the force falls to "
             f"{tr['F_true_N'].min():.0f} N. The largest error without control, {mo.max_abs_err_F:.0f} N, is "
             f"therefore the {ASSUMED} softening's, not the ramp's (K_F x {abs(total_mm):g} mm = "
-            f"{m.K_F * abs(total_mm):.0f} N)"
+            f"{m.K_F * abs(total_mm):.0f} N). The end goes the other way from the paper's: its force keeps "
+            "rising (its axis runs to 8 kN; Fig. 24a: plunged too deep), the simulated force peaks at "
+            f"{tr['t_s'][int(np.argmax(tr['F_true_N']))]:.0f} s and ends at {tr['F_true_N'][-1]:.0f} N, so only "
+            "the rise is reproduced, not the end. The cause is the model: the softening lowers the force a plunge "
+            "gives, while the heat input keeps following the unsoftened force of eq. (8) "
+            "(`fswmpc/models/cell.py`), so the temperature stays in the softening range "
+            f"({tr['T_true_degC'][-1]:.0f} degC at the end) while the force falls"
         )
     else:
         uncontrolled = (
