@@ -225,3 +225,19 @@ def test_fig32_default_view_holds_the_papers_axes_and_the_recipes_point(recipe):
     assert d[-1] > recipe.model.Td_F and f[0] < recipe.model.fn_hz
     d2, f2 = map_axes((("stiff", 0.1, 2.0),))
     assert (d2[-1], f2[0], f2[-1]) == (0.25, 1.0, 4.0)  # the paper's axes when every point is inside
+
+
+def test_paper_measured_recipe_meets_the_measurements_it_was_fitted_to():
+    """The calibrated force model gives the paper's 7 dB force margin and a Fig. 22 time constant as near
+    0.9 s as a 7 dB margin allows; the paper's law keeps its temperature loop."""
+    from fswmpc.loop import simulate
+    from fswmpc.recipe import load_recipe
+    from fswmpc.scenarios import SCENARIOS
+
+    r = load_recipe("paper_measured")
+    res = analyze_paper_controller(r)
+    assert res["force"].gain_margin_db == pytest.approx(7.0, abs=0.05)
+    assert res["temperature"].gain_margin_db == pytest.approx(13.08, abs=0.01)
+    tau = simulate(r, SCENARIOS["fig22"].with_duration(30.0), "integral").metrics.time_constant_F_s
+    assert 0.9 <= tau <= 1.0
+    assert 1000 <= r.model.K_F <= 1300  # the ~1 mm/kN the measurements point to, not Table 1's 500

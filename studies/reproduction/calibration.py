@@ -2,10 +2,33 @@
 
 from __future__ import annotations
 
-from fswmpc.recipe import Recipe
+from fswmpc.recipe import Recipe, load_recipe
 from fswmpc.scenarios import FIG29_HEAT_LOSS_RPM, FIG29_ONSET_S, SCENARIOS
 
 from .common import ASSUMED, CALIBRATED, cnc_recipe, row
+
+
+def measured_row() -> tuple[str, str, str, str]:
+    """``paper_measured.toml``: the force model fitted to the paper's measured force loop.
+
+    The fit is studies/paper_measured_fit.py; the numbers here are recomputed from the recipe."""
+    from fswmpc.analysis import analyze_loop, integral_loops
+    from fswmpc.loop import simulate
+
+    r = load_recipe("paper_measured")
+    force = analyze_loop(integral_loops(r.model, r.controller("integral"))["force"])
+    gm = force.gain_margin_db
+    tau = simulate(r, SCENARIOS["fig22"], "integral").metrics.time_constant_F_s
+    return (
+        "`paper_measured.toml` force model",
+        f"K_F {r.model.K_F:g} N/mm ({1e3 / r.model.K_F:.2f} mm/kN at the tool), zeta {r.model.zeta:g}",
+        CALIBRATED,
+        f"fitted to the paper's measured force loop: gain margin {gm:.2f} dB (paper 7 dB), Fig. 22 time "
+        f"constant {tau:.3f} s (paper ~0.9 s; with a 7 dB margin the delay keeps it above 0.97 s); its force "
+        f"loop's -3 dB bandwidth is then {force.bandwidth_hz:.2f} Hz against the paper's ~0.1 Hz, so the "
+        "paper's three numbers do not fit one model; not used by the reproduction, which runs Table 1; "
+        "`compare --recipe paper_measured` runs on it",
+    )
 
 
 def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
@@ -90,6 +113,7 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
             "fn etc. by the lumped mechanics; moves the "
             "section 5.2 numbers and the mill's point on Fig. 32",
         ),
+        measured_row(),
         (
             "rate limits",
             f"{L.rpm_rate:g} rpm/s, {L.z_rate:g} mm/s",
