@@ -218,20 +218,22 @@ class SupervisorParams:
         ge=0.0,
         le=0.9,
     )
-    residual_T_degC: float = spec(
-        40.0,
-        unit="degC",
-        doc="noise and disturbance allowance of the temperature residual's change in one window"
-        " (fig29's backing plate moves it up to 33 degC in 2 s)",
-        gt=0,
-        le=200.0,
-    )
-    residual_F_N: float = spec(
-        300.0,
-        unit="N",
-        doc="noise and disturbance allowance of the force residual's change in one window",
+    residual_heat_rpm: float = spec(
+        670.0,
+        unit="rpm",
+        doc="disturbance allowance of the temperature residual within one window, as heat input in rpm"
+        " (x Kp_T, x 1 + the gain tolerance: 40 degC on the paper's process; fig29's backing plate moves"
+        " the residual up to 37.7 degC in 2 s on the robustness study's corner plants)",
         gt=0,
         le=5000.0,
+    )
+    residual_surface_mm: float = spec(
+        0.4,
+        unit="mm",
+        doc="disturbance allowance of the force residual within one window, as surface height in mm"
+        " (x K_F, x 1 + the gain tolerance: 300 N on the paper's process)",
+        gt=0,
+        le=10.0,
     )
     flat_T_degC: float = spec(
         2.0,

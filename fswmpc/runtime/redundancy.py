@@ -9,6 +9,8 @@ applied. The supervisor therefore runs the recipe's ``[model]`` (Table 1,
 delays included, :func:`fswmpc.models.discrete.discretize`) from the robot's
 *applied* commands, from the instant the loops close, and watches the
 residual ``r = y_measured - y_model`` of the probe temperature and the force.
+The two blocks run apart, each with the other output as measured for its
+coupling input, so a disturbance of one loop is no residual of the other.
 
 Model mismatch and disturbances make ``r`` wander; a healthy plant bounds how
 fast. Over a window of ``W = residual_window_s`` the residual's change is
@@ -20,8 +22,10 @@ compared with the largest change a healthy plant can give::
   a plant whose gain is off by up to ``g`` moves that much more or less;
 * ``R_d`` -- the model output's largest change within ``d``: a plant whose
   delay is off by up to ``d`` is that far ahead of or behind the model;
-* ``A`` -- the allowance for noise and disturbances (``residual_T_degC``,
-  ``residual_F_N``): what a backing plate, a ramp or a corner can do in ``W``.
+* ``A`` -- the allowance for noise and disturbances: what a backing plate, a
+  ramp or a corner can do in ``W``, given as process inputs (``residual_heat_rpm``,
+  ``residual_surface_mm``) and turned into degC and N by the recipe's gains, so a
+  stiffer or hotter process gets its own allowance.
 
 ``g`` and ``d`` are the recipe's ``[uncertainty]`` half-widths of the loop's
 gain and delay, and at least ``residual_gain_tol`` and ``residual_delay_tol``
@@ -88,6 +92,10 @@ class ResidualBounds:
 
         gain_T = max(p.residual_gain_tol, rel("Kp_T"))
         gain_F = max(p.residual_gain_tol, rel("K_F"))
+        # the disturbance allowances are given as process inputs (heat as rpm, surface as mm); the most
+        # responsive plant the tolerances allow turns them into degC and N
+        allow_T = p.residual_heat_rpm * m.Kp_T * (1.0 + gain_T)
+        allow_F = p.residual_surface_mm * m.K_F * (1.0 + gain_F)
         delay_T = max(p.residual_delay_tol, rel("Td_T")) * m.Td_T
         delay_F = max(p.residual_delay_tol, rel("Td_F")) * m.Td_F
         c = recipe.cell
@@ -98,8 +106,8 @@ class ResidualBounds:
             gain_F,
             delay_T,
             delay_F,
-            p.residual_T_degC,
-            p.residual_F_N,
+            allow_T,
+            allow_F,
             p.flat_T_degC,
             p.flat_F_N,
             p.stuck_T_degC,
@@ -156,7 +164,12 @@ class AnalyticalRedundancy:
         self.recipe = recipe
         self.Ts = recipe.control_period_s
         self.bounds = ResidualBounds.from_recipe(recipe)
-        dm = discretize(recipe.model, self.Ts)
+        # the two blocks apart: each output's coupling input is the other output as measured (Kp_W F into
+        # the temperature, Kp_Z T into the force), so a disturbance of one loop, seen by its own sensor,
+        # is no residual of the other
+        m = recipe.model
+        self._Kp_W, self._Kp_Z = m.Kp_W, m.Kp_Z
+        dm = discretize(m.replace(Kp_W=0.0, Kp_Z=0.0), self.Ts)
         self._A, self._B, self._C = dm.A, dm.B, dm.C
         b = self.bounds
         self._nW = max(2, int(round(b.window_s / self.Ts)))
@@ -176,6 +189,7 @@ class AnalyticalRedundancy:
         self.sent: collections.deque[tuple[float, float]] = collections.deque(maxlen=self._nlag)
         self._since = {"T": None, "F": None, "shoulder": None, "applied": None}
         self._u = np.zeros(2)
+        self._coupling = (0.0, 0.0)  # Kp_W dF, Kp_Z dT from the last usable measurement
         self.last: dict[str, ResidualCheck] = {}
         self.started = all(math.isfinite(v) for v in (rpm_applied, z_applied, T, F))
         c = self.recipe.cell
@@ -216,9 +230,11 @@ class AnalyticalRedundancy:
         if math.isfinite(T):  # the material softens past the onset: the force the model expects falls with it
             c = self.recipe.cell
             y[1] *= float(softening_factor(T, c.soften_onset_degC, c.solidus_degC, c.soften_depth)) / self._soft0
+        if usable and math.isfinite(T) and math.isfinite(F):
+            self._coupling = (self._Kp_W * (F - self.y0[1]), self._Kp_Z * (T - self.y0[0]))
         if math.isfinite(rpm_applied) and math.isfinite(z_applied):
-            self._u[0] = rpm_applied - self.u0[0]
-            self._u[1] = z_applied - self.u0[1]
+            self._u[0] = rpm_applied - self.u0[0] + self._coupling[0]
+            self._u[1] = z_applied - self.u0[1] + self._coupling[1]
         out: list[tuple[str, str]] = []
         names = (("T", "P08", "probe temperature", "degC", T), ("F", "P10", "axial force", "N", F))
         for i, (key, code, what, unit, value) in enumerate(names):

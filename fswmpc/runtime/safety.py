@@ -202,8 +202,9 @@ RULES: tuple[Rule, ...] = (
         "P08",
         "the probe temperature does not follow the model of the applied commands (analytical redundancy,"
         " fswmpc/runtime/redundancy.py): it moves less than the least a healthy plant of the recipe's"
-        " [uncertainty] moves with them, by more than flat_T_degC (stuck, even with noise on it), or its residual"
-        " moves more than such a plant's and residual_T_degC allow (drifting) within residual_window_s",
+        " [uncertainty] moves with them by stuck_T_degC while it stays within its noise band flat_T_degC (stuck, even"
+        " with noise on it), or its residual moves more than such a plant's and a disturbance of residual_heat_rpm"
+        " allow (drifting) within residual_window_s",
         "abort",
         "after residual_hold_s (0.25 s) of it; the exit sequence ramps the spindle down at rpm_rate before retracting",
         "test_redundancy.py::test_a_thermocouple_stuck_with_noise_aborts_before_the_true_temperature_passes_T_max",
@@ -218,9 +219,9 @@ RULES: tuple[Rule, ...] = (
     ),
     Rule(
         "P10",
-        "the axial force does not follow the model of the applied z*: it moves less than a healthy plant by more"
-        " than flat_F_N (stuck), or its residual moves more than such a plant's and residual_F_N allow (drifting)"
-        " within residual_window_s",
+        "the axial force does not follow the model of the applied z*: it stays within flat_F_N while a healthy"
+        " plant moves by stuck_F_N (stuck), or its residual moves more than such a plant's and a surface of"
+        " residual_surface_mm allow (drifting) within residual_window_s",
         "abort",
         "after residual_hold_s (0.25 s) of it",
         "test_redundancy.py::test_a_drifting_force_sensor_aborts_before_the_true_temperature_passes_T_max",
