@@ -444,7 +444,7 @@ def test_any_json_is_a_run_manifest_or_the_one_clear_error(weld, data):
             assert m.scenario.name == m.data["scenario"] and m.recipe is not None
 
 
-@_FUZZ
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # a report per example
 @given(data=st.data())
 def test_any_bytes_beside_a_manifest_are_a_report_or_the_one_clear_error(weld, data):
     """Whatever the log holds, ``fswmpc report`` reports it or names what is wrong (the metrics too)."""
@@ -459,5 +459,5 @@ def test_any_bytes_beside_a_manifest_are_a_report_or_the_one_clear_error(weld, d
             rep = weld_report(path)
         except LogFormatError as exc:
             assert str(path) in str(exc) and "\n" not in str(exc)
-        else:
-            assert rep.periods <= 160
+        else:  # no more periods than the bytes hold lines (a mutation may turn an exit row into one)
+            assert rep.periods <= raw.count(b"\n")
