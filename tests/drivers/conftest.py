@@ -57,6 +57,29 @@ def make_cell(recipe) -> Iterator[Callable[..., VirtualCell]]:
     assert len(os.listdir("/proc/self/fd")) <= fds_before
 
 
+@pytest.fixture
+def make_cell_process(recipe):
+    """Start virtual cells each in its own process (as a weld runs them); stops them after and checks
+    that no process is left."""
+    from fswmpc.drivers.virtual.process import CellProcess
+
+    cells: list[CellProcess] = []
+
+    def make(approach_s: float = 0.0, scenario: str = "fig20", **kw) -> CellProcess:
+        opts = kw.pop("options", None) or VirtualOptions(approach_s=approach_s)
+        cfg = kw.pop("config", None) or load_cell_config()
+        kw["config"] = dataclasses.replace(cfg, spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3))
+        cell = CellProcess(recipe, get_scenario(scenario, recipe), options=opts, **kw).start()
+        cells.append(cell)
+        return cell
+
+    yield make
+    for cell in cells:
+        cell.stop()
+        cell.check()
+        assert cell.proc.poll() is not None, "a virtual cell process was left running"
+
+
 def _wait_until(cond: Callable[[], bool], timeout_s: float = 2.0, step_s: float = 0.01) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

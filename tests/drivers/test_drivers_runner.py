@@ -23,8 +23,8 @@ def recipe(recipe_data):
     return recipe_from_dict({**recipe_data, "supervisor": sup}, "<fast exit>")
 
 
-def test_integral_controller_closes_both_loops_through_the_drivers(make_cell, recipe, tmp_path):
-    cell = make_cell(approach_s=0.8, scenario="recipe")
+def test_integral_controller_closes_both_loops_through_the_drivers(make_cell_process, recipe, tmp_path):
+    cell = make_cell_process(approach_s=0.8, scenario="recipe")  # its own process, as a real cell is
     sc = get_scenario("recipe", recipe)
     path = tmp_path / "weld.csv"
     with DriverCell(cell.cell_config(), tare_s=0.2) as drivers:  # prepare: tare in the plunge, wait for TRAVERSE
@@ -43,12 +43,14 @@ def test_integral_controller_closes_both_loops_through_the_drivers(make_cell, re
     assert np.allclose(tr["rpm_applied"][10:], tr["rpm_cmd"][8:-2], atol=30.0)
     with path.open() as fh:
         rows = list(csv.DictReader(fh))
-    assert len([r for r in rows if r["action"] not in ("exit", "end")]) == len(res.rows) == 50
+    # every period logged; one a busy host made late is skipped and counted (C03)
+    assert len([r for r in rows if r["action"] not in ("exit", "end")]) == len(res.rows)
+    assert len(res.rows) + res.skipped == 50
     assert res.exit_ok and rows[-1]["action"] == "end"
 
 
-def test_a_cut_robot_link_aborts_the_weld(make_cell, recipe):
-    cell = make_cell(approach_s=0.8, scenario="recipe")
+def test_a_cut_robot_link_aborts_the_weld(make_cell_process, recipe):
+    cell = make_cell_process(approach_s=0.8, scenario="recipe")
     sc = get_scenario("recipe", recipe)
     with DriverCell(cell.cell_config()) as drivers:
         cell.inject("cut", "robot", after_s=1.8, duration_s=1.0)  # about 1 s into the traverse
@@ -58,6 +60,7 @@ def test_a_cut_robot_link_aborts_the_weld(make_cell, recipe):
     assert res.status == "aborted" and res.reason.startswith("R04")
     assert res.ticks < 5.0 / recipe.control_period_s
     assert [s.name for s in res.exit_steps][-2:] == ["retract", "stop_spindle"]
+    cell.stop(wait_safe_stop_s=3.0)
     assert cell.robot.retracted_at is not None and cell.robot.spindle_stopped_at is not None
 
 
