@@ -51,8 +51,8 @@ def test_thermocouple_dropped_and_corrupted_frames_are_counted(make_cell):
         assert tc.read(RPM).probe.ok
 
 
-def test_thermocouple_delay_is_late_and_stale(make_cell, wait_until):
-    cell = make_cell()
+def test_thermocouple_delay_is_late_and_stale(make_cell_process, wait_until):
+    cell = make_cell_process()  # its own process: a stall of this one is not the device's delay
     with ThermocoupleReceiver(cell.cell_config().thermocouples) as tc:
         time.sleep(0.1)
         # held back longer than stale_after_s (0.05 s) but shorter than the link timeout (0.1 s)
