@@ -30,19 +30,42 @@ def hot_plant_path(tmp_path_factory):
     return path
 
 
-def test_the_mpc_runs_away_on_fig22_against_a_hot_soft_plant_and_the_papers_controller_does_not(hot_plant_path, capsys):
+def test_the_mpc_would_abort_on_fig22_against_a_hot_soft_plant_and_the_papers_controller_does_not(
+    hot_plant_path, capsys
+):
+    """The MPC as shipped hands over to the paper's law when it sees the softening (no runaway), but its
+    overshoot before that still takes the probe past T_max: the verdict says the weld would have been
+    aborted (P03). The paper's controller welds the same plant cleanly."""
     args = ["compare", "--scenario", "fig22", "--duration", "12", "--recipe", str(hot_plant_path)]
     assert main([*args, "--controllers", "integral,mpc", "--json"]) == 0
     paper, mpc = (r["verdict"] for r in json.loads(capsys.readouterr().out))
-    assert mpc["runaway"] and mpc["would_abort"] and not mpc["ok"]
+    assert mpc["would_abort"] and not mpc["ok"]
     assert mpc["abort_rule"] == "P03" and "P03" in mpc["rules"]  # the over-temperature rule, from the supervisor
-    assert mpc["peak_process_T_degC"] > mpc["solidus_degC"]
-    assert mpc["z_at_limit_s"] > 0.5 and mpc["force_collapse"]
     assert paper["ok"] and not paper["runaway"] and not paper["would_abort"] and paper["rules"] == []
     assert paper["peak_process_T_degC"] < paper["T_max_degC"] and paper["z_at_limit_s"] == 0.0
-    assert paper["runaway_windows"] < 0.5 < 2.0 < mpc["runaway_windows"]
+    assert paper["runaway_windows"] < 0.5
     assert main(["simulate", "--scenario", "fig22", "--duration", "12", "--recipe", str(hot_plant_path)]) == 0
     assert "  verdict: ok: peak process T 566" in capsys.readouterr().out
+
+
+def test_a_linear_mpc_without_its_softening_check_is_judged_a_runaway(hot_plant_path):
+    """The runaway the softening check exists for: with the check off the MPC keeps plunging while the
+    force falls, past the solidus, z* at its limit; the verdict names it."""
+    import numpy as np
+
+    from fswmpc.controllers import make_controller
+    from fswmpc.controllers.mpc.handover import SofteningRule, SofteningWatch
+    from fswmpc.loop import simulate
+    from fswmpc.recipe import load_recipe
+    from fswmpc.scenarios import get_scenario
+
+    recipe = load_recipe(hot_plant_path)
+    ctrl = make_controller("mpc", recipe)
+    ctrl.watch = SofteningWatch(recipe, ctrl.Ts, SofteningRule(fall_windows=np.inf))  # the check off
+    v = simulate(recipe, get_scenario("fig22", recipe).with_duration(12.0), ctrl).verdict
+    assert v.runaway and v.would_abort and not v.ok and v.abort_rule == "P03"
+    assert v.peak_process_T_degC > v.solidus_degC and v.z_at_limit_s > 0.5 and v.force_collapse
+    assert v.runaway_windows > 2.0
 
 
 def test_an_open_loop_is_judged_on_what_the_process_did():
