@@ -26,10 +26,9 @@ import numpy as np
 
 from fswmpc.controllers.base import StepResult
 from fswmpc.controllers.integral import IntegralController
-from fswmpc.controllers.smith import _ModelRun
 from fswmpc.limits import toward
 from fswmpc.measurement import Measurement
-from fswmpc.models.discrete import discretize
+from fswmpc.models.discrete import ModelRun, discretize
 from fswmpc.models.process import steady_state_gain
 from fswmpc.recipe import Recipe
 
@@ -42,7 +41,7 @@ class IntegralFeedforward(IntegralController):
     def __init__(self, recipe: Recipe, gains=None):
         super().__init__(recipe, gains or recipe.controller("integral_ff"))
         m = recipe.model
-        self.reference = _ModelRun(discretize(m, self.Ts))
+        self.reference = ModelRun(discretize(m, self.Ts))
         self.G0 = steady_state_gain(m)
         half = int(round(recipe.controller("mpc").ref_smoothing_s / (2 * self.Ts)))
         self._offsets = self.Ts * np.arange(-half, half + 1)

@@ -31,7 +31,7 @@ import numpy as np
 from fswmpc.controllers.base import StepResult
 from fswmpc.controllers.integral import IntegralController
 from fswmpc.measurement import Measurement
-from fswmpc.models.discrete import DiscreteModel, discretize
+from fswmpc.models.discrete import DiscreteModel, ModelRun, discretize
 from fswmpc.recipe import ModelParams, Recipe, SmithParams
 
 
@@ -45,25 +45,6 @@ def delay_free_model(model: ModelParams, Ts: float) -> DiscreteModel:
     return discretize(delay_free_params(model, Ts), Ts)
 
 
-class _ModelRun:
-    """A discrete model advanced by the applied commands (deviations)."""
-
-    def __init__(self, m: DiscreteModel):
-        self.A = np.ascontiguousarray(m.A)
-        self.B = np.ascontiguousarray(m.B)
-        self.C = np.ascontiguousarray(m.C)
-        self.x = np.zeros(m.nx)
-
-    def reset(self) -> None:
-        self.x[:] = 0.0
-
-    def output(self) -> np.ndarray:
-        return self.C @ self.x
-
-    def advance(self, u: np.ndarray) -> None:
-        self.x = self.A @ self.x + self.B @ u
-
-
 class SmithPredictor(IntegralController):
     """Decoupled integral control on Smith-corrected errors, ``[controller.smith]``."""
 
@@ -71,8 +52,8 @@ class SmithPredictor(IntegralController):
 
     def __init__(self, recipe: Recipe, gains: SmithParams | None = None):
         super().__init__(recipe, gains or recipe.controller("smith"))
-        self.delayed = _ModelRun(discretize(recipe.model, self.Ts))
-        self.fast = _ModelRun(delay_free_model(recipe.model, self.Ts))
+        self.delayed = ModelRun(discretize(recipe.model, self.Ts))
+        self.fast = ModelRun(delay_free_model(recipe.model, self.Ts))
         self.u0 = np.zeros(2)  # (rpm, mm) at start: the model's origin
         self.y0 = np.zeros(2)  # (degC, N) at start
         self._u = np.zeros(2)

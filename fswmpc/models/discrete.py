@@ -237,3 +237,23 @@ def discretize(model: ModelParams, Ts: float) -> DiscreteModel:
     if np.any(np.abs(D) > 0):
         raise AssertionError("outputs have no direct feedthrough when delays >= Ts")
     return DiscreteModel(A, B, B.copy(), C, D, Ts, tuple(names))
+
+
+class ModelRun:
+    """A :class:`DiscreteModel` run from its origin by the inputs it is given (deviations): the Smith
+    predictor's models, the feedforward's reference model, the supervisor's analytical redundancy."""
+
+    def __init__(self, m: DiscreteModel):
+        self.A = np.ascontiguousarray(m.A)
+        self.B = np.ascontiguousarray(m.B)
+        self.C = np.ascontiguousarray(m.C)
+        self.x = np.zeros(m.nx)
+
+    def reset(self) -> None:
+        self.x[:] = 0.0
+
+    def output(self) -> np.ndarray:
+        return self.C @ self.x
+
+    def advance(self, u: np.ndarray) -> None:
+        self.x = self.A @ self.x + self.B @ u

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fswmpc.models.cell import softening_factor
-from fswmpc.models.discrete import discretize
+from fswmpc.models.discrete import ModelRun, discretize
 from fswmpc.recipe import Recipe
 
 #: The applied values the robot reports carry 1 decimal of rpm and 3 of mm, and the host's
@@ -170,7 +170,7 @@ class AnalyticalRedundancy:
         m = recipe.model
         self._Kp_W, self._Kp_Z = m.Kp_W, m.Kp_Z
         dm = discretize(m.replace(Kp_W=0.0, Kp_Z=0.0), self.Ts)
-        self._A, self._B, self._C = dm.A, dm.B, dm.C
+        self.model = ModelRun(dm)
         b = self.bounds
         self._nW = max(2, int(round(b.window_s / self.Ts)))
         self._nd = (max(1, int(math.ceil(b.delay_T_s / self.Ts))), max(1, int(math.ceil(b.delay_F_s / self.Ts))))
@@ -179,7 +179,7 @@ class AnalyticalRedundancy:
 
     # ------------------------------------------------------------------ life cycle
     def start(self, t: float, rpm_applied: float, z_applied: float, T: float, T_shoulder: float, F: float) -> None:
-        self.x = np.zeros(self._A.shape[0])
+        self.model.reset()
         self.u0 = np.array([rpm_applied, z_applied], float)
         self.y0 = np.array([T, F], float)
         self.t_last = t
@@ -201,7 +201,7 @@ class AnalyticalRedundancy:
         """Advance the model to ``t`` with the input held since the last period (skipped periods too)."""
         steps = max(1, int(round((t - self.t_last) / self.Ts)))
         for _ in range(min(steps, self._n)):
-            self.x = self._A @ self.x + self._B @ self._u
+            self.model.advance(self._u)
         self.t_last = t
 
     # ------------------------------------------------------------------ every period
@@ -226,7 +226,7 @@ class AnalyticalRedundancy:
         if not self.started:
             return []
         self._advance(t)
-        y = self._C @ self.x + self.y0
+        y = self.model.output() + self.y0
         if math.isfinite(T):  # the material softens past the onset: the force the model expects falls with it
             c = self.recipe.cell
             y[1] *= float(softening_factor(T, c.soften_onset_degC, c.solidus_degC, c.soften_depth)) / self._soft0
