@@ -113,8 +113,9 @@ ACK_OUTCOME_KINDS = ("ok", "refused", "lost", "late")
 class AckOutcome:
     """The fate of one robot command (``CMD``, ``RET`` or ``SPN``), known at host time ``t_s``.
 
-    ``kind``: ``ok`` (acknowledged within the link's ``ack_timeout_s``;
-    ``latency_s`` is sent -> ACK), ``refused`` (NAK; ``code`` is its code),
+    ``kind``: ``ok`` (acknowledged within the link's ``ack_timeout_s``, judged by
+    when the ACK could have arrived, not when a busy host read it; ``latency_s`` is
+    sent -> read, an upper bound), ``refused`` (NAK; ``code`` is its code),
     ``lost`` (no acknowledgement by ``sent + ack_timeout_s``, which is ``t_s``)
     and ``late`` (informational: an ACK, or a NAK with its ``code``, that came
     for a command already reported lost). Heartbeats have no outcome.

@@ -14,12 +14,23 @@ out whenever nothing was sent for ``heartbeat_s``, so the robot's watchdog
 sees the host even between welds. No frame from the robot for
 ``link_timeout_s`` (its heartbeat is 5 Hz) is :class:`LinkLost` on every call
 until frames come back; each episode is counted.
+
+A busy host is not a lost acknowledgement. The protocol carries no time of
+its own, so a reply's fate is judged by when it *could* have arrived, not by
+when the host got round to reading it: every call from the control thread
+first drains the port itself (:meth:`SerialRobotLink.drain`), a command is
+lost only when a look at the port made after its deadline did not find its
+reply, and a reply counts in time when the look before the one that found
+it was made by the deadline. The reader looks at least every 20 ms, so a
+reply may be judged in time up to 20 ms past its deadline; the latency it
+records is an upper bound (sent -> read).
 """
 
 from __future__ import annotations
 
 import collections
 import math
+import select
 import threading
 import time
 from dataclasses import dataclass, field
@@ -46,10 +57,11 @@ from fswmpc.drivers.robot_protocol import (
     encode_spindle,
     parse_robot_frame,
 )
-from fswmpc.drivers.stream import open_serial, read_chunk, stop_reader
+from fswmpc.drivers.stream import open_serial, stop_reader
 
 _KEEP = 512  # acknowledgements / send times / lost commands remembered
 _KEEP_OUTCOMES = 4096  # outcomes not yet collected by ack_outcomes() (the oldest are dropped)
+_WAIT_S = 0.02  # the reader thread's longest wait for bytes (the in-time judgement's slack)
 
 
 @dataclass
@@ -90,9 +102,11 @@ class SerialRobotLink(RobotLink):
         self._outcomes: collections.deque[AckOutcome] = collections.deque(maxlen=_KEEP_OUTCOMES)
         self._latest: RobotAck | None = None
         self._failure: LinkLost | None = None
-        self._last_rx = 0.0
+        self._last_rx = 0.0  # when the latest valid frame was read
         self._last_tx = 0.0
+        self._looked_at = 0.0  # every byte that arrived before this had been read and decoded
         self._silent = False
+        self._rx_lock = threading.Lock()  # one reader of the port at a time; taken before _cond
         self._decoder = LineDecoder(parse_robot_frame)
 
     # ------------------------------------------------------------------ life cycle
@@ -103,7 +117,7 @@ class SerialRobotLink(RobotLink):
         self._failure = None
         self._silent = False
         self._decoder.buf.clear()
-        self._last_rx = self._last_tx = time.monotonic()
+        self._last_rx = self._last_tx = self._looked_at = time.monotonic()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="robot-link", daemon=True)
         self._thread.start()
@@ -126,7 +140,11 @@ class SerialRobotLink(RobotLink):
             raise self._failure
         if self._port is None:
             raise LinkLost("robot: link not open")
-        silent = time.monotonic() - self._last_rx
+        self.drain()
+        if self._failure is not None:
+            raise self._failure
+        # silent as the port was seen: what waits unread because the host was late is not silence
+        silent = self._looked_at - self._last_rx
         if silent > self.config.link_timeout_s:
             raise LinkLost(f"robot: no frame for {silent:.3f} s (link timeout {self.config.link_timeout_s} s)")
 
@@ -195,20 +213,32 @@ class SerialRobotLink(RobotLink):
         """
         timeout = self.config.ack_timeout_s if timeout_s is None else timeout_s
         deadline = self._sent_at.get(seq, time.monotonic()) + timeout
-        with self._cond:
-            while True:
-                reply = self._acks.get(seq)
-                if isinstance(reply, RobotNak):
-                    raise CommandRefused(seq, reply.code)
+        while True:
+            with self._cond:
+                reply = self._reply_to(seq)
                 if reply is not None:
                     return reply
-                self.check_link()
-                now = time.monotonic()
-                left = deadline - now
-                if left <= 0:
-                    self._sweep(now)
-                    raise DeviceTimeout(f"robot: no acknowledgement of command {seq} within {timeout} s")
-                self._cond.wait(min(left, 0.05))
+                if self._failure is not None:
+                    raise self._failure
+                left = deadline - time.monotonic()
+                if left > 0:
+                    self._cond.wait(min(left, 0.05))
+                    continue
+            # past the wait: the reply may be waiting unread (a late reader); look before deciding
+            self.check_link()  # drains the port
+            with self._cond:
+                reply = self._reply_to(seq)
+                if reply is not None:
+                    return reply
+                self._sweep()
+                raise DeviceTimeout(f"robot: no acknowledgement of command {seq} within {timeout} s")
+
+    def _reply_to(self, seq: int) -> RobotAck | None:
+        """The acknowledgement of ``seq`` if one came (hold ``_cond``); a NAK is CommandRefused."""
+        reply = self._acks.get(seq)
+        if isinstance(reply, RobotNak):
+            raise CommandRefused(seq, reply.code)
+        return reply
 
     def ack_outcomes(self) -> list[AckOutcome]:
         """The fates that became known since the previous call, in time order; never blocks.
@@ -219,8 +249,9 @@ class SerialRobotLink(RobotLink):
         and ``late`` for a reply to a command already reported lost. The newest
         4096 uncollected outcomes are kept.
         """
+        self.drain()  # replies waiting unread are taken first
         with self._cond:
-            self._sweep(time.monotonic())
+            self._sweep()
             out = list(self._outcomes)
             self._outcomes.clear()
         return sorted(out, key=lambda o: o.t_s)
@@ -233,21 +264,21 @@ class SerialRobotLink(RobotLink):
             self._lost.popitem(last=False)
         self._outcomes.append(AckOutcome(seq, "lost", sent + self.config.ack_timeout_s))
 
-    def _sweep(self, now: float) -> None:
-        """Declare lost every pending command whose acknowledgement deadline has passed."""
+    def _sweep(self) -> None:
+        """Declare lost every pending command whose reply a look after its deadline did not find."""
         timeout = self.config.ack_timeout_s
         while self._pending:
             seq, sent = next(iter(self._pending.items()))
-            if sent + timeout > now:
+            if sent + timeout >= self._looked_at:
                 break  # sent in order, so deadlines are in order
             del self._pending[seq]
             self._mark_lost(seq, sent)
 
-    def _reply(self, seq: int, t: float, code: str = "") -> None:
-        """An ACK (``code`` empty) or NAK for ``seq`` arrived at ``t``: record its fate."""
+    def _reply(self, seq: int, t: float, since: float, code: str = "") -> None:
+        """An ACK (``code`` empty) or NAK for ``seq`` read at ``t``, arrived after ``since``: its fate."""
         sent = self._pending.pop(seq, None)
         if sent is not None:
-            if t - sent <= self.config.ack_timeout_s:
+            if since <= sent + self.config.ack_timeout_s:  # it may have come in time
                 kind = "refused" if code else "ok"
                 self._outcomes.append(AckOutcome(seq, kind, t, t - sent, code))
                 return
@@ -270,15 +301,57 @@ class SerialRobotLink(RobotLink):
 
     # ------------------------------------------------------------------ reader thread
     def _run(self) -> None:
+        """The reader thread: wait for bytes (at most 20 ms), take them, keep the host heartbeat."""
         port = self._port
+        try:
+            fd = port.fileno()
+        except Exception as exc:
+            self._failure = LinkLost(f"robot: serial port {self.config.port!r} failed: {exc}")
+            return
         while not self._stop.is_set():
             try:
-                data = read_chunk(port, "robot", self.config.port)
-            except LinkLost as exc:
-                if not self._stop.is_set():
-                    self._failure = exc
+                readable = bool(select.select([fd], [], [], _WAIT_S)[0])
+                self.drain(block=readable)
+            except (OSError, ValueError) as exc:  # closed under us
+                if not self._stop.is_set() and self._failure is None:
+                    self._failure = LinkLost(f"robot: serial port {self.config.port!r} failed: {exc}")
+            if self._failure is not None:
                 with self._cond:
                     self._cond.notify_all()
+                return
+            if time.monotonic() - self._last_tx >= self.config.heartbeat_s:
+                with self._cond:
+                    self._seq = self._seq % (SEQ_MOD - 1) + 1
+                    seq = self._seq
+                try:
+                    self._write(encode_host_heartbeat(seq))
+                except LinkLost:
+                    with self._cond:
+                        self._cond.notify_all()
+                    return
+                self.stats.heartbeats_sent += 1
+
+    def drain(self, block: bool = False) -> None:
+        """Decode every byte the port holds now and settle the fates it tells; never waits.
+
+        The reader thread calls it whenever it wakes, and every call from the control thread
+        calls it first, so replies that waited unread while the host was busy are taken and
+        judged by when they could have arrived (module docstring). ``block`` (the reader
+        thread): a port readable with nothing in its buffer is read, so a hung-up port fails.
+        A failed port sets the link's failure (:class:`LinkLost` on every call).
+        """
+        port = self._port
+        if port is None or self._failure is not None:
+            return
+        with self._rx_lock:
+            since = self._looked_at
+            t_look = time.monotonic()
+            try:
+                n = port.in_waiting
+                data = port.read(n) if n else (port.read(1) if block else b"")
+            except (serial.SerialException, OSError, TypeError, AttributeError, ValueError) as exc:
+                if not self._stop.is_set():
+                    self._failure = LinkLost(f"robot: serial port {self.config.port!r} failed: {exc}")
                 return
             t = time.monotonic()
             if data:
@@ -292,30 +365,21 @@ class SerialRobotLink(RobotLink):
                 if frames:
                     self._last_rx = t
                     self._silent = False
-                    self._on_frames(frames, t)
+                    self._on_frames(frames, t, since)
+            # every byte that was there at t_look is now read (a blocking 1-byte read: none was)
+            self._looked_at = t_look
             if self._pending:
                 with self._cond:
-                    self._sweep(t)
-            if not self._silent and t - self._last_rx > self.config.link_timeout_s:
+                    self._sweep()
+            if not self._silent and self._looked_at - self._last_rx > self.config.link_timeout_s:
                 self._silent = True
                 self.stats.link_losses += 1
-            if t - self._last_tx >= self.config.heartbeat_s:
-                with self._cond:
-                    self._seq = self._seq % (SEQ_MOD - 1) + 1
-                    seq = self._seq
-                try:
-                    self._write(encode_host_heartbeat(seq))
-                except LinkLost:
-                    with self._cond:
-                        self._cond.notify_all()
-                    return
-                self.stats.heartbeats_sent += 1
 
-    def _on_frames(self, frames: list, t: float) -> None:
+    def _on_frames(self, frames: list, t: float, since: float) -> None:
         with self._cond:
             for fr in frames:
                 if isinstance(fr, RobotNak):
-                    self._reply(fr.seq, t, fr.code)  # a repeated reply finds no command left
+                    self._reply(fr.seq, t, since, fr.code)  # a repeated reply finds no command left
                     self._acks[fr.seq] = fr
                     self.stats.refused += 1
                     continue
@@ -338,7 +402,7 @@ class SerialRobotLink(RobotLink):
                     if sent is not None and fr.seq not in self._acks:
                         self.stats.acked += 1
                         self.stats.latencies_s.append(t - sent)
-                    self._reply(fr.seq, t)
+                    self._reply(fr.seq, t, since)
                     self._acks[fr.seq] = ack
                 else:
                     self.stats.heartbeats_received += 1

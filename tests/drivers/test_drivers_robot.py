@@ -161,3 +161,51 @@ def test_host_heartbeat_keeps_the_robot_watchdog_fed(make_cell):
         assert state.seq is None and state.host_link_ok  # a robot heartbeat, host heard
         assert robot.stats.heartbeats_sent >= 5 and robot.stats.heartbeats_received >= 5
         assert robot.stats.sent == 0
+
+
+def _hold_the_interpreter(seconds: float) -> None:
+    """Keep this thread running Python for ``seconds`` without letting another thread in (a busy
+    host as a reader thread sees it: woken, but not scheduled)."""
+    import sys
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(10.0)
+    try:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pass
+    finally:
+        sys.setswitchinterval(interval)
+
+
+def test_a_reply_read_late_by_a_starved_host_is_not_lost(make_cell_process):
+    """The robot (its own process) acknowledges at once; the host's reader cannot run for 0.4 s,
+    far past the 0.15 s deadline. The reply waited in the port in time: ok, not lost or late."""
+    cell = make_cell_process()
+    with SerialRobotLink(cell.cell_config().robot) as robot:
+        robot.command(2000.0, 10.5)
+        robot.ack_outcomes()
+        seq = robot.send(2000.0, 10.5)
+        _hold_the_interpreter(0.4)
+        outcomes = robot.ack_outcomes()
+        assert [(o.seq, o.kind) for o in outcomes] == [(seq, "ok")]
+        assert outcomes[0].latency_s > robot.config.ack_timeout_s  # read that late, yet in time
+        assert robot.wait_ack(seq).seq == seq
+        assert robot.stats.lost == 0 and robot.stats.late == 0
+
+
+def test_a_reply_that_truly_came_late_is_still_lost(make_cell_process):
+    """The same starved host, and a robot that really answers 0.3 s late: lost, then late."""
+    cell = make_cell_process()
+    with SerialRobotLink(cell.cell_config().robot) as robot:
+        robot.command(2000.0, 10.5)
+        robot.ack_outcomes()
+        cell.inject("delay", "robot", count=1, delay_s=0.3)
+        seq = robot.send(2000.0, 10.5)
+        time.sleep(0.2)  # the host looks at the port past the deadline: nothing there
+        with pytest.raises(DeviceTimeout):
+            robot.wait_ack(seq)
+        _hold_the_interpreter(0.3)  # the reply comes meanwhile, read only after
+        kinds = [o.kind for o in robot.ack_outcomes() if o.seq == seq]
+        assert kinds == ["lost", "late"]
+        assert robot.stats.lost == 1 and robot.stats.late == 1
