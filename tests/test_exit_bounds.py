@@ -18,10 +18,10 @@ from hypothesis import strategies as st
 
 from fswmpc.cli import main
 from fswmpc.drivers.robot_protocol import encode_retract, encode_spindle, parse_host_frame
-from fswmpc.loop import plan_for
 from fswmpc.models.cell import SimulatedCell
 from fswmpc.recipe import Limits, SupervisorParams, recipe_from_dict
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
+from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.exit import ExitSequence
 from fswmpc.runtime.loop import run_weld
 from fswmpc.scenarios import SCENARIOS

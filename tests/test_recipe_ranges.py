@@ -22,7 +22,6 @@ import tomli_w
 
 from fswmpc.cli import main
 from fswmpc.controllers import make_controller
-from fswmpc.loop import plan_for
 from fswmpc.models.cell import SimulatedCell
 from fswmpc.recipe import (
     CONTROLLER_PARAMS,
@@ -36,6 +35,7 @@ from fswmpc.recipe import (
     shipped_recipes,
 )
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
+from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.loop import run_weld
 from fswmpc.scenarios import SCENARIOS
 

@@ -19,10 +19,11 @@ import pytest
 from closed_loop_runs import recipe_with
 
 from fswmpc.controllers import make_controller
-from fswmpc.loop import plan_for, simulate
+from fswmpc.loop import simulate
 from fswmpc.models.cell import SimulatedCell
 from fswmpc.recipe import load_recipe
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
+from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.redundancy import AnalyticalRedundancy
 from fswmpc.scenarios import get_scenario

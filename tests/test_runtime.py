@@ -19,10 +19,10 @@ from hypothesis import strategies as st
 from fswmpc.controllers import make_controller
 from fswmpc.controllers.base import Controller, StepResult
 from fswmpc.limits import count_violations
-from fswmpc.loop import plan_for
 from fswmpc.measurement import CellStatus
 from fswmpc.models.cell import SimulatedCell
 from fswmpc.runtime.cellio import SimulatedIO, StopRequest, VirtualClock
+from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import LogExists, WeldLogWriter
 from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.supervisor import Supervisor, SupervisorStateError

@@ -36,9 +36,9 @@ from fswmpc.drivers.runner import DriverCell
 from fswmpc.drivers.virtual import VirtualOptions
 from fswmpc.drivers.virtual.process import CellProcess
 from fswmpc.limits import count_violations
-from fswmpc.loop import plan_for
 from fswmpc.recipe import recipe_from_dict
 from fswmpc.runtime.cellio import StopRequest
+from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.safety import RULES

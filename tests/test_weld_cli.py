@@ -262,7 +262,7 @@ def test_shadow_mpc_on_a_live_fig29_weld_is_the_offline_mpc_and_the_hand_over_is
     import numpy as np
 
     from fswmpc.controllers import make_controller
-    from fswmpc.loop import plan_for
+    from fswmpc.runtime.control import plan_for
     from fswmpc.runtime.replay import read_runtime_rows, replay
     from fswmpc.scenarios import get_scenario
 

@@ -15,9 +15,9 @@ import json
 from pathlib import Path
 
 from fswmpc.controllers import make_controller
-from fswmpc.loop import plan_for
 from fswmpc.models.cell import SimulatedCell
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
+from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.manifest import finish_manifest, manifest_path, start_manifest

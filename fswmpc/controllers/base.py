@@ -6,7 +6,7 @@ loops are closed; then ``step`` is called every control period with the latest
 filtered measurement and returns a :class:`StepResult`: the command, a status
 the caller checks, internal terms for logging and, for optimising
 controllers, solver statistics. The offline simulator and the live runtime
-drive controllers through exactly this interface (:mod:`fswmpc.loop`).
+drive controllers through exactly this interface (:mod:`fswmpc.runtime.control`).
 """
 
 from __future__ import annotations

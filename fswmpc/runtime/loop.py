@@ -28,7 +28,6 @@ import traceback
 from dataclasses import dataclass, field
 
 from fswmpc.controllers import Controller, Plan
-from fswmpc.loop import ControllerFailed, ControlLoop, Shadow
 from fswmpc.measurement import CellStatus, Measurement
 from fswmpc.realtime import FrozenHeap
 from fswmpc.recipe import Recipe
@@ -41,6 +40,7 @@ from fswmpc.runtime.cellio import (
     VirtualClock,
     WallClock,
 )
+from fswmpc.runtime.control import ControllerFailed, ControlLoop, Shadow
 from fswmpc.runtime.exit import ExitSequence, ExitStep
 from fswmpc.runtime.log import LogWriteError, WeldLogWriter
 from fswmpc.runtime.safety import reason as rule_reason

@@ -24,9 +24,9 @@ from pathlib import Path
 from fswmpc.controllers import make_controller
 from fswmpc.drivers.config import CellConfig
 from fswmpc.drivers.interfaces import DriverError
-from fswmpc.loop import plan_for
 from fswmpc.recipe import Recipe
 from fswmpc.runtime.cellio import StopRequest
+from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.loop import WeldResult, run_weld
 from fswmpc.runtime.manifest import finish_manifest, start_manifest

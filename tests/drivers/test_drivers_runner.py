@@ -9,8 +9,8 @@ import pytest
 
 from fswmpc.controllers import make_controller
 from fswmpc.drivers.runner import DriverCell
-from fswmpc.loop import plan_for
 from fswmpc.recipe import recipe_from_dict
+from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.loop import run_weld
 from fswmpc.scenarios import get_scenario
