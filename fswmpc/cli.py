@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from fswmpc import __version__
 from fswmpc.commands import COMMAND_MODULES, CLIError
 from fswmpc.schema import ConfigError, one_line
 from fswmpc.threads import one_blas_thread
@@ -26,6 +27,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fswmpc", description="Closed-loop control of robotic friction stir welding.")
+    parser.add_argument("--version", action="version", version=f"fswmpc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for module in COMMAND_MODULES:
         module.register(sub)

@@ -69,6 +69,30 @@ class Trace(Mapping[str, np.ndarray]):
         rows, _ = read_log_rows(path)
         return cls.from_rows([r for r in rows if is_period(r)], scenario, recipe, controller)
 
+    @property
+    def units(self) -> dict[str, str]:
+        """Each column's unit, read from its name (``T_degC`` degC, ``z_cmd_mm`` mm, ``rpm_cmd`` rpm;
+        "" for flags and counts), as python-control labels its signals."""
+        return {name: column_unit(name) for name in self._cols}
+
+    def to_pandas(self):
+        """The run as a pandas ``DataFrame``: one row per control period indexed by ``t_s``, one
+        column per signal; ``attrs`` hold the units, the scenario, the controller and the recipe's
+        file (pandas is optional: ``pip install pandas``)."""
+        try:
+            import pandas as pd
+        except ImportError as exc:  # not a dependency of the package: only this export needs it
+            raise ImportError("Trace.to_pandas needs pandas: pip install pandas") from exc
+        index = pd.Index(self.column("t_s"), name="t_s")
+        frame = pd.DataFrame({k: v for k, v in self._cols.items() if k != "t_s"}, index=index)
+        frame.attrs.update(
+            units=self.units,
+            scenario=getattr(self.scenario, "name", str(self.scenario)),
+            controller=self.controller,
+            recipe=getattr(self.recipe, "source", ""),
+        )
+        return frame
+
     def metrics(self):
         """The metrics of :mod:`fswmpc.metrics` (None before the settling window is over)."""
         from fswmpc.metrics import compute_metrics
@@ -90,3 +114,15 @@ def _numeric_column(rows: list[Mapping], name: str) -> bool:
         if not isinstance(v, str | int | float | type(None)):
             return False
     return True
+
+
+#: Units by the end of a column's name, longest first (``z_cmd_mm`` is mm, ``t_s`` s, ``step_ms`` ms).
+_UNIT_SUFFIXES = (("_degC", "degC"), ("_Nm", "N m"), ("_ms", "ms"), ("_mm", "mm"), ("_N", "N"), ("_s", "s"))
+
+
+def column_unit(name: str) -> str:
+    """The unit of a run's column by the house's naming (a unit suffix; spindle speeds start with rpm)."""
+    for suffix, unit in _UNIT_SUFFIXES:
+        if name.endswith(suffix):
+            return unit
+    return "rpm" if name.startswith("rpm") or name == "drive_rpm" else ""

@@ -13,10 +13,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fswmpc.recipe import ModelParams
-
 if TYPE_CHECKING:  # python-control costs about 1 s to import: only where a transfer function is asked for
     import control
+
+    # Only read for its numbers: the recipe's [model] exports this model (ModelParams.to_statespace),
+    # so the equations sit below the recipe and never import it.
+    from fswmpc.recipe import ModelParams
+
+#: The coupled model's signals, named as a run's columns (:class:`fswmpc.trace.Trace`): deviations
+#: from ``[operating_point]``.
+INPUTS = ("rpm_cmd", "z_cmd_mm")
+OUTPUTS = ("T_degC", "F_N")
 
 
 @dataclass(frozen=True)
@@ -144,3 +151,47 @@ def temperature_state_space(m: ModelParams) -> tuple[np.ndarray, np.ndarray, np.
         np.array([[1.0]]),
         np.array([[0.0]]),
     )
+
+
+def to_statespace(m: ModelParams) -> control.StateSpace:
+    """The coupled model (7)-(8) without its delays as one python-control state space.
+
+    Inputs ``rpm_cmd`` (w*) and ``z_cmd_mm`` (z*), outputs ``T_degC`` and ``F_N``, all deviations
+    from the operating point: the two blocks of :func:`temperature_state_space` and
+    :func:`force_state_space` closed through the couplings (Kp_W F into the spindle-speed input,
+    Kp_Z T into the z* input), so it has three states. The delays are left out because a rational
+    model cannot hold them exactly; :func:`to_frd` has them.
+    """
+    import control
+
+    blocks = control.append(control.ss(*temperature_state_space(m)), control.ss(*force_state_space(m)))
+    coupling = np.array([[0.0, m.Kp_W], [m.Kp_Z, 0.0]])
+    sys = control.feedback(blocks, coupling, sign=1)
+    return control.ss(sys, inputs=list(INPUTS), outputs=list(OUTPUTS), name="fsw_process")
+
+
+def to_tf(m: ModelParams) -> control.TransferFunction:
+    """:func:`to_statespace` as a 2x2 python-control transfer function (each entry minimal)."""
+    import control
+
+    g = control.minreal(control.tf(to_statespace(m)), verbose=False)
+    return control.tf(g, inputs=list(INPUTS), outputs=list(OUTPUTS), name="fsw_process")
+
+
+def default_omega(m: ModelParams) -> np.ndarray:
+    """Frequencies [rad/s] from a hundredth of the slowest corner to ten times the resonance."""
+    lo = 0.01 / max(m.tau_T, 1.0 / m.wn)
+    return np.logspace(np.log10(lo), np.log10(10.0 * m.wn), 500)
+
+
+def to_frd(m: ModelParams, omega: np.ndarray | None = None) -> control.FrequencyResponseData:
+    """The coupled model's exact frequency response, delays as exp(-j w Td) (no Pade), as a
+    python-control ``FrequencyResponseData`` at ``omega`` rad/s (default :func:`default_omega`).
+
+    It is :func:`frequency_response`, so margins and Bode plots from it agree with ``fswmpc analyze``.
+    """
+    import control
+
+    w = default_omega(m) if omega is None else np.asarray(omega, dtype=float)
+    G = frequency_response(m, w).transpose(1, 2, 0)  # (outputs, inputs, frequencies)
+    return control.FrequencyResponseData(G, w, inputs=list(INPUTS), outputs=list(OUTPUTS), name="fsw_process")

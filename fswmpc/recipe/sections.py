@@ -6,8 +6,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
+from fswmpc.models import process
 from fswmpc.schema import ConfigError, spec
+
+if TYPE_CHECKING:  # python-control and numpy only where the model is exported
+    import control
+    import numpy as np
 
 DEFAULT_RECIPE_NAME = "paper.toml"
 
@@ -98,6 +104,19 @@ class ModelParams:
 
     def replace(self, **changes: float) -> ModelParams:
         return dataclasses.replace(self, **changes)
+
+    def to_statespace(self) -> control.StateSpace:
+        """The model without its delays as a python-control state space (inputs ``rpm_cmd``,
+        ``z_cmd_mm``; outputs ``T_degC``, ``F_N``; deviations): :func:`fswmpc.models.process.to_statespace`."""
+        return process.to_statespace(self)
+
+    def to_tf(self) -> control.TransferFunction:
+        """The model without its delays as a 2x2 python-control transfer function."""
+        return process.to_tf(self)
+
+    def frequency_response(self, omega: np.ndarray | None = None) -> control.FrequencyResponseData:
+        """The model's exact-delay frequency response (exp(-j w Td), no Pade) at ``omega`` rad/s."""
+        return process.to_frd(self, omega)
 
 
 @dataclass(frozen=True)
