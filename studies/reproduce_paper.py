@@ -18,8 +18,8 @@ from reproduction.limits import limits_section
 from reproduction.time_domain import time_domain_section
 from reproduction.upgrade import upgrade_section
 
-from fswmpc.models.cell import delay_budget
 from fswmpc.recipe import load_recipe
+from fswmpc.recipe.delays import delay_budget
 
 
 def delay_section(recipe) -> list[str]:

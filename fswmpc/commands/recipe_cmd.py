@@ -36,8 +36,8 @@ def _show(args) -> int:
 
 
 def _check(args) -> int:
-    from fswmpc.models.cell import delay_budget
     from fswmpc.recipe.decoupling import stale_decoupling
+    from fswmpc.recipe.delays import delay_budget
 
     r = load_recipe_arg(args.recipe)
     print(f"{r.source}: ok")

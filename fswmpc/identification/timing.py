@@ -18,7 +18,7 @@ it comes from:
 
 In every mode the fitted Td_T / Td_F keep their meaning: the whole cell's
 mean delay from the logged command to the revolution-averaged measurement
-(what :func:`fswmpc.models.cell.delay_budget` splits and the controllers
+(what :func:`fswmpc.recipe.delays.delay_budget` splits and the controllers
 face). The timing changes only the shape around that mean: the robot's
 staircase, and the coupling path between T and F, which runs between the
 process signals and so is shorter than Td_T + Td_F by ``io_delay_s`` (the

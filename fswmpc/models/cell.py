@@ -9,7 +9,7 @@ Signal path, as in the paper's cell (section 2)::
 
 Table 1's delays are the whole cell's, so the process transport delay is what
 is left of Td after the link latency, the robot's mean wait for its tick and
-the filter's half revolution (:func:`delay_budget`). The process blocks are
+the filter's half revolution (:func:`fswmpc.recipe.delays.delay_budget`). The process blocks are
 advanced in chunks no longer than their delay, so their inputs are already in
 the history and each chunk is a vectorised recursion.
 
@@ -38,41 +38,9 @@ from fswmpc.measurement import Measurement
 from fswmpc.models.discrete import DelayedBlock
 from fswmpc.models.process import force_state_space, temperature_state_space
 from fswmpc.recipe import Recipe
+from fswmpc.recipe.delays import delay_budget
 from fswmpc.scenarios import Scenario
 from fswmpc.signals import revolution_average
-
-
-@dataclass(frozen=True)
-class DelayBudget:
-    """How a whole-cell delay Td splits in the simulated cell [s]."""
-
-    total_s: float
-    link_s: float
-    robot_wait_s: float
-    filter_s: float
-    transport_s: float
-
-    @property
-    def fixed_s(self) -> float:
-        return self.link_s + self.robot_wait_s + self.filter_s
-
-
-def delay_budget(recipe: Recipe, loop: str, which: str = "plant", rpm: float | None = None) -> DelayBudget:
-    """Split Td_T (loop ``"T"``) or Td_F (``"F"``) of the plant (or ``"model"``).
-
-    The robot waits on average half its period for the next tick; the
-    revolution average lags by half a revolution at ``rpm`` (default: the
-    operating point) plus, on average, half a sample period of its sensor.
-    """
-    params = recipe.plant if which == "plant" else recipe.model
-    total = params.Td_T if loop == "T" else params.Td_F
-    rpm = recipe.operating_point.rpm if rpm is None else rpm
-    cell = recipe.cell
-    link = cell.link_latency_s
-    robot = 0.5 / cell.robot_rate_hz
-    sensor_rate = cell.tc_rate_hz if loop == "T" else cell.force_rate_hz
-    filt = 0.5 * 60.0 / rpm + 0.5 / sensor_rate
-    return DelayBudget(total, link, robot, filt, total - link - robot - filt)
 
 
 def softening_factor(T_degC, onset: float, solidus: float, depth: float, clip=None):

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from fswmpc.recipe.controllers import CONTROLLER_PARAMS, IntegralParams, MPCParams, SmithParams
+from fswmpc.recipe.delays import delay_budget
 from fswmpc.recipe.feedforward import FeedforwardParams, check_feedforward
 from fswmpc.recipe.sections import (
     DEFAULT_RECIPE_NAME,
@@ -297,9 +298,6 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     for params in controllers.values():  # cross-field checks of controller sections
         if hasattr(params, "check"):
             params.check(recipe, source)
-    # Imported here: the delay budget lives with the simulated cell, one place.
-    from fswmpc.models.cell import delay_budget
-
     for loop in ("T", "F"):
         fixed_s = delay_budget(recipe, loop, which="model").fixed_s
         shortest = uncertainty[f"Td_{loop}"].support[0]

@@ -173,7 +173,7 @@ class CellParams:
     robot period on average), the revolution-average filter (half a revolution
     at the operating speed) and the remaining process transport delay, so that
     command-to-measurement delay equals Td_T / Td_F exactly (see
-    :func:`fswmpc.models.cell.delay_budget`).
+    :func:`fswmpc.recipe.delays.delay_budget`).
     """
 
     control_rate_hz: float = spec(20.0, unit="Hz", doc="controller rate (commands sent)", gt=0, le=1000)
