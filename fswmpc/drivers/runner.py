@@ -1,7 +1,7 @@
 """The cell behind its drivers, as the live weld loop's cell I/O.
 
 :class:`DriverCell` opens the four drivers of a cell and implements
-:class:`fswmpc.runtime.cellio.CellIO`, so :func:`fswmpc.runtime.loop.run_weld`
+:class:`fswmpc.cellio.CellIO`, so :func:`fswmpc.runtime.loop.run_weld`
 (controller, guard, supervisor, exit sequence and log) runs on the real cell
 and on the virtual cell with this same code:
 
@@ -29,6 +29,7 @@ import math
 import threading
 import time
 
+from fswmpc.cellio import CellNotReady
 from fswmpc.drivers.config import CellConfig
 from fswmpc.drivers.dynamometer import Dynamometer
 from fswmpc.drivers.interfaces import DeviceTimeout, DriverError, LinkLost, SpindleReading
@@ -149,8 +150,6 @@ class DriverCell:
     # ------------------------------------------------------------------ CellIO
     def prepare(self, stop, clock) -> None:
         """Wait for PLUNGE, tare the dynamometer (tool out of contact), wait for TRAVERSE."""
-        from fswmpc.runtime.cellio import CellNotReady
-
         for phase, timeout in (("PLUNGE", self.plunge_timeout_s), ("TRAVERSE", self.traverse_timeout_s)):
             deadline = time.monotonic() + timeout
             while True:
