@@ -81,6 +81,16 @@ class CommandLimiter:
         )
         return r, z, flags
 
+    def clamp_batch(
+        self, rpm: np.ndarray, z_mm: np.ndarray, prev_rpm: np.ndarray, prev_z_mm: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`clamp` over a period for arrays of commands (the batched simulator's draws, one each):
+        the same rate limit towards the target, then the same bounds, element by element."""
+        L = self.limits
+        r = np.clip(np.clip(rpm, prev_rpm - self.d_rpm, prev_rpm + self.d_rpm), L.rpm_min, L.rpm_max)
+        z = np.clip(np.clip(z_mm, prev_z_mm - self.d_z, prev_z_mm + self.d_z), L.z_min_mm, L.z_max_mm)
+        return r, z
+
     def clamp_position(self, rpm: float, z_mm: float) -> tuple[float, float]:
         """Bounds only (for a start value that has no predecessor)."""
         L = self.limits

@@ -108,6 +108,11 @@ class DelayedBlock:
         x = np.linalg.solve(np.eye(self.n) - self.z.Phi, (self.z.G0 + self.z.G1).ravel() * u0)
         self.reset(x)
 
+    def chunk_matrices(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(O, M, P, R) of a chunk of ``n`` samples (class docstring): the batched simulator stacks
+        them over its draws to advance every plant by the same recursion."""
+        return self._matrices(n)
+
     def _matrices(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         mats = self._mats.get(n)
         if mats is not None:
