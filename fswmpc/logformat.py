@@ -256,6 +256,41 @@ class LogTable:
         return value
 
 
+def read_log_rows(path: str | Path) -> tuple[list[dict[str, str | None]], bool]:
+    """Every whole row of a weld log, as text by column, and whether a last row cut short by a crash was left out.
+
+    Read leniently (bytes that are not UTF-8 are replaced, no size limit), since the log of a weld
+    that crashed must still be reported; the header and the rows are read as every log is
+    (:class:`LogTable`: ``#`` comments skipped). Cells a short row lacks are None.
+    """
+    text = Path(path).read_text(encoding="utf-8", errors="replace")
+    cut = bool(text) and not text.endswith("\n")
+    if cut:
+        text = text[: text.rfind("\n") + 1]
+    table = LogTable(text, str(path))
+    names, n = table.names, len(table.names)
+    rows: list[dict[str, str | None]] = []
+    for _, fields in table.rows(periods_only=False):
+        cells: list[str | None] = fields if len(fields) >= n else [*fields, *[None] * (n - len(fields))]
+        rows.append(dict(zip(names, cells, strict=False)))  # fields past the header's are left out
+    return rows, cut
+
+
+def is_period(row: dict) -> bool:
+    """A control-period row (not one of the exit sequence's rows, nor the end row)."""
+    return row.get("action", "") not in NON_PERIOD_ROWS
+
+
+def log_number(v: object) -> float:
+    """A numeric cell of a row (logged text or the loop's own value); empty or not a number: NaN."""
+    if v is None or v == "":
+        return math.nan
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
 def check_row_count(source: str, rows: int) -> None:
     """LogFormatError for a log of fewer than ``MIN_ROWS`` data rows."""
     if rows < MIN_ROWS:
@@ -483,10 +518,14 @@ class RunManifest:
         return self.data.get("status")
 
 
+def manifest_path(log_path: str | Path) -> Path:
+    """Where a weld log's run manifest is: ``weld.csv`` -> ``weld.manifest.json`` beside it."""
+    p = Path(log_path)
+    return p.with_name(p.stem + ".manifest.json")
+
+
 def has_run_manifest(log_path: str | Path) -> bool:
     """Whether anything (a file, a FIFO, a broken link) is where the log's manifest would be."""
-    from fswmpc.runtime.manifest import manifest_path
-
     return os.path.lexists(manifest_path(log_path))
 
 
@@ -520,7 +559,6 @@ def read_run_manifest(log_path: str | Path) -> RunManifest:
 
     from fswmpc.controllers import controller_names
     from fswmpc.recipe import MAX_DURATION_S, recipe_from_dict
-    from fswmpc.runtime.manifest import manifest_path
     from fswmpc.scenarios import get_scenario, scenario_names
 
     path = manifest_path(log_path)

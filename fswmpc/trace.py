@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fswmpc.runtime.log import is_period, log_number, read_log_rows
+from fswmpc.logformat import is_period, log_number, read_log_rows
 
 
 class Trace(Mapping[str, np.ndarray]):

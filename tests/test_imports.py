@@ -89,10 +89,7 @@ KNOWN_CIRCLES: set[frozenset[str]] = {
 }
 
 #: imports from a lower layer up to a higher one still in the code: (importer, imported)
-KNOWN_UPWARD: set[tuple[str, str]] = {
-    ("fswmpc.trace", "fswmpc.runtime.log"),  # reading a log's rows
-    ("fswmpc.logformat", "fswmpc.runtime.manifest"),  # the run manifest beside a log
-}
+KNOWN_UPWARD: set[tuple[str, str]] = set()
 
 
 def _module_name(path: Path) -> str:

@@ -88,7 +88,7 @@ def test_missing_file_and_short_log(tmp_path):
 
 def test_weld_rows_read_as_every_log_comments_names_and_csv_errors(tmp_path):
     """A live weld's rows (report, replay, Trace.from_log) go through the one reader of every log."""
-    from fswmpc.runtime.log import read_log_rows
+    from fswmpc.logformat import read_log_rows
 
     p = tmp_path / "weld.csv"
     p.write_text("# fswmpc weld log\n t_s , rpm_cmd,action\n0.05,1700,control\n# a note\n0.10,1710\n")

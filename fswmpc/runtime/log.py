@@ -28,7 +28,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from fswmpc.logformat import EXTRA_COLUMNS, NON_PERIOD_ROWS, PUBLIC_COLUMNS, LogTable
+from fswmpc.logformat import EXTRA_COLUMNS, PUBLIC_COLUMNS
 
 RUNTIME_COLUMNS = (
     "T_degC",  # the regulated temperature (probe or shoulder thermocouple, --feedback)
@@ -230,41 +230,6 @@ def _reserve(log: Path, size: int) -> int | None:
             raise LogWriteError(exc.errno, why, str(log)) from None
         return None
     return fd
-
-
-def read_log_rows(path: str | Path) -> tuple[list[dict[str, str | None]], bool]:
-    """Every whole row of a weld log, as text by column, and whether a last row cut short by a crash was left out.
-
-    Read leniently (bytes that are not UTF-8 are replaced, no size limit), since the log of a weld
-    that crashed must still be reported; the header and the rows are read as every log is
-    (:class:`~fswmpc.logformat.LogTable`: ``#`` comments skipped). Cells a short row lacks are None.
-    """
-    text = Path(path).read_text(encoding="utf-8", errors="replace")
-    cut = bool(text) and not text.endswith("\n")
-    if cut:
-        text = text[: text.rfind("\n") + 1]
-    table = LogTable(text, str(path))
-    names, n = table.names, len(table.names)
-    rows: list[dict[str, str | None]] = []
-    for _, fields in table.rows(periods_only=False):
-        cells: list[str | None] = fields if len(fields) >= n else [*fields, *[None] * (n - len(fields))]
-        rows.append(dict(zip(names, cells, strict=False)))  # fields past the header's are left out
-    return rows, cut
-
-
-def is_period(row: dict) -> bool:
-    """A control-period row (not one of the exit sequence's rows, nor the end row)."""
-    return row.get("action", "") not in NON_PERIOD_ROWS
-
-
-def log_number(v: object) -> float:
-    """A numeric cell of a row (logged text or the loop's own value); empty or not a number: NaN."""
-    if v is None or v == "":
-        return math.nan
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 def _fmt(column: str, v: object) -> str:

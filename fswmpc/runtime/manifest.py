@@ -22,6 +22,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+from fswmpc.logformat import manifest_path
 from fswmpc.recipe import Recipe, recipe_from_dict
 from fswmpc.scenarios import Scenario, get_scenario
 
@@ -30,11 +31,6 @@ VERSIONED = ("fswmpc", "numpy", "scipy", "casadi", "osqp", "control", "pymodbus"
 
 class ManifestError(ValueError):
     """A manifest that is missing or cannot be read; the message names the file and the fix."""
-
-
-def manifest_path(log_path: str | Path) -> Path:
-    p = Path(log_path)
-    return p.with_name(p.stem + ".manifest.json")
 
 
 def _versions() -> dict[str, str]:

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from fswmpc.controllers import Controller, Plan
+from fswmpc.logformat import is_period, log_number, read_log_rows
 from fswmpc.measurement import Measurement
-from fswmpc.runtime.log import is_period, log_number, read_log_rows
 
 
 def read_runtime_rows(path: str | Path) -> list[dict[str, str]]:

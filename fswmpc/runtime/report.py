@@ -20,8 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fswmpc.logformat import read_run_manifest, read_weld_log
-from fswmpc.runtime.log import log_number
+from fswmpc.logformat import log_number, read_run_manifest, read_weld_log
 from fswmpc.trace import Trace
 
 #: Columns of a weld log the report reads (the metrics' and the timing's).
