@@ -8,6 +8,7 @@ process is left behind. And an ordinary weld leaves none either.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -101,3 +102,28 @@ def test_a_weld_that_ends_leaves_no_process(tmp_path):
     assert weld.returncode == 0, (out, err)
     assert seen, "the virtual cell was not a child process"
     assert not [p for p in seen if _alive(p)]
+
+
+def test_a_burst_of_stop_signals_still_ends_the_cell():
+    """The parent's death arrives as SIGTERM (PR_SET_PDEATHSIG) while the cell may itself be
+    noting its host gone: a handler that took a lock there deadlocked, and the cell outlived its
+    weld. SIGTERM after SIGTERM, in the middle of whatever the cell does: it still ends."""
+    from fswmpc.drivers.virtual import VirtualOptions
+    from fswmpc.drivers.virtual.process import CellProcess
+    from fswmpc.recipe import load_recipe
+    from fswmpc.scenarios import get_scenario
+
+    recipe = load_recipe()
+    cell = CellProcess(recipe, get_scenario("fig20", recipe), options=VirtualOptions(approach_s=0.0)).start()
+    try:
+        end = time.monotonic() + 2.0  # a flood: some land while the handler of the one before runs
+        while time.monotonic() < end and cell.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(cell.pid, signal.SIGTERM)
+        cell.proc.wait(timeout=30)
+    finally:
+        if cell.proc.poll() is None:
+            cell.proc.kill()
+            cell.proc.wait()
+            raise AssertionError("the virtual cell hung on its stop signals")
+    assert cell.proc.returncode == 0

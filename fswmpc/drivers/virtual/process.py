@@ -282,6 +282,21 @@ def _safe_stop_after_host(cell, wait_s: float) -> None:
         time.sleep(0.02)
 
 
+class _Flag:
+    """Set once, read by the loop that polls it: safe to set from a signal handler (no lock)."""
+
+    __slots__ = ("_set",)
+
+    def __init__(self) -> None:
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+
 def _child(parent_pid: int) -> int:
     from fswmpc.drivers.virtual.cell import VirtualCell
 
@@ -291,7 +306,9 @@ def _child(parent_pid: int) -> int:
     requests = os.fdopen(0, "rb", buffering=0)
     for s in (signal.SIGINT, signal.SIGHUP):
         signal.signal(s, signal.SIG_IGN)  # the weld's to handle; it stops the cell through the pipe
-    gone = threading.Event()
+    # a plain flag, not a threading.Event: a handler that takes a lock deadlocks when the signal
+    # lands while this thread holds it (in Event.set, or in the handler itself on a second SIGTERM)
+    gone = _Flag()
 
     def on_term(signum, frame) -> None:  # the parent died (PR_SET_PDEATHSIG), or was told to stop us
         gone.set()
