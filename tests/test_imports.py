@@ -50,15 +50,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 
 #: circles still in the code (each a set of modules that import each other), to be opened
 KNOWN_CIRCLES: set[frozenset[str]] = {
-    # the four files of the virtual cell reach into VirtualCell's state and it into them
-    frozenset(
-        {
-            "fswmpc.drivers.virtual.cell",
-            "fswmpc.drivers.virtual.robot",
-            "fswmpc.drivers.virtual.spindle",
-            "fswmpc.drivers.virtual.streams",
-        }
-    ),
     # the commands' shared helpers live in fswmpc/commands/__init__.py, which imports every command
     frozenset(
         {

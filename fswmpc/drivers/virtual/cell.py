@@ -41,7 +41,10 @@ import numpy as np
 from fswmpc.drivers.config import CellConfig, load_cell_config
 from fswmpc.drivers.virtual.faults import Fault, FaultSet
 from fswmpc.drivers.virtual.pty import PtyPort
-from fswmpc.models.cell import WARMUP_S, SimulatedCell
+from fswmpc.drivers.virtual.robot import VirtualRobot
+from fswmpc.drivers.virtual.spindle import VirtualSpindleDrive
+from fswmpc.drivers.virtual.streams import VirtualStreams
+from fswmpc.models.cell import SimulatedCell
 from fswmpc.realtime import FrozenHeap
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
@@ -145,9 +148,6 @@ class VirtualCell:
 
     # ------------------------------------------------------------------ life cycle
     def start(self) -> VirtualCell:
-        from fswmpc.drivers.virtual.robot import VirtualRobot
-        from fswmpc.drivers.virtual.spindle import VirtualSpindleDrive
-        from fswmpc.drivers.virtual.streams import VirtualStreams
 
         if self.started:
             raise RuntimeError("virtual cell already started")
@@ -246,6 +246,11 @@ class VirtualCell:
         return cfg
 
     # ------------------------------------------------------------------ time and phase
+    @property
+    def stop_event(self) -> threading.Event:
+        """Set when the cell stops: the devices' threads end on it."""
+        return self._stop
+
     def now_s(self) -> float:
         """Virtual-cell time [s] (0 at start)."""
         return time.monotonic() - self.t0
@@ -333,10 +338,3 @@ class VirtualCell:
     def restore(self, fault: Fault | None = None) -> None:
         """End ``fault`` now (all if None): a cut link is restored, a frozen sensor thaws."""
         self.faults.clear(fault)
-
-
-def stream_grid(t0: float, t1: float, rate_hz: float) -> np.ndarray:
-    """The simulator's sample times ``j / rate - warm-up`` that lie in (t0, t1], any integer j."""
-    j0 = math.floor((t0 + WARMUP_S) * rate_hz + 1e-9) + 1
-    j1 = math.floor((t1 + WARMUP_S) * rate_hz + 1e-9)
-    return np.arange(j0, j1 + 1) / rate_hz - WARMUP_S

@@ -52,8 +52,8 @@ from fswmpc.drivers.robot_protocol import (
     encode_state,
     parse_host_frame,
 )
-from fswmpc.drivers.virtual.cell import VirtualCell
 from fswmpc.drivers.virtual.pty import PtyPort
+from fswmpc.drivers.virtual.state import CellState
 from fswmpc.limits import Ramp
 
 _EPS = 1e-9
@@ -87,7 +87,7 @@ class ProgramExit:
 
 
 class VirtualRobot:
-    def __init__(self, cell: VirtualCell, port: PtyPort):
+    def __init__(self, cell: CellState, port: PtyPort):
         self.cell = cell
         self.port = port
         self.decoder = LineDecoder(parse_host_frame)

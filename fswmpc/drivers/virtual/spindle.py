@@ -34,8 +34,8 @@ from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
 from fswmpc.drivers.config import RegisterSpec
-from fswmpc.drivers.virtual.cell import VirtualCell
 from fswmpc.drivers.virtual.pty import PtyPort
+from fswmpc.drivers.virtual.state import CellState
 
 _TABLE_OF_FC = {3: "holding", 4: "input"}
 
@@ -55,7 +55,7 @@ def encode_register(spec: RegisterSpec, value: float) -> list[int]:
 class VirtualSpindleDrive:
     """pymodbus server thread plus the drive's state (updated by the plant step)."""
 
-    def __init__(self, cell: VirtualCell, port: int = 0, rtu: bool = False):
+    def __init__(self, cell: CellState, port: int = 0, rtu: bool = False):
         self.cell = cell
         self.cfg = cell.config.spindle
         self.requested_port = port
@@ -213,7 +213,7 @@ class VirtualSpindleDrive:
         import select
 
         a, b = self._rtu_server_side, self._rtu_client_side
-        stop = self.cell._stop
+        stop = self.cell.stop_event
         while not stop.is_set():
             r, _, _ = select.select([a.master, b.master], [], [], 0.05)
             for src, dst in ((a, b), (b, a)):

@@ -19,15 +19,15 @@ import numpy as np
 
 from fswmpc.drivers.force_protocol import encode_force_frame, volts_to_counts
 from fswmpc.drivers.thermocouple_protocol import encode_tc_frame
-from fswmpc.drivers.virtual.cell import VirtualCell, stream_grid
 from fswmpc.drivers.virtual.faults import ActiveFault
 from fswmpc.drivers.virtual.pty import PtyPort
+from fswmpc.drivers.virtual.state import CellState, stream_grid
 
 
 class _Output:
     """Frame-level faults of one stream (drop, corrupt, delay, cut) and an order-keeping FIFO."""
 
-    def __init__(self, cell: VirtualCell, target: str, port: PtyPort):
+    def __init__(self, cell: CellState, target: str, port: PtyPort):
         self.cell, self.target, self.port = cell, target, port
         self.fifo: deque[tuple[float, bytes]] = deque()
         self.last_due = 0.0
@@ -62,7 +62,7 @@ class _Output:
 class VirtualStreams:
     """Drives the plant and both sensor streams at the pacing step."""
 
-    def __init__(self, cell: VirtualCell, tc_port: PtyPort, force_port: PtyPort):
+    def __init__(self, cell: CellState, tc_port: PtyPort, force_port: PtyPort):
         self.cell = cell
         rc = cell.recipe.cell
         self.tc_rate = rc.tc_rate_hz
