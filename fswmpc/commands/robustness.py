@@ -29,7 +29,18 @@ def add_sweep_args(p, samples: int = DEFAULT_SAMPLES) -> None:
         help="run on a dask.distributed cluster, e.g. tcp://10.0.0.5:8786 (default: every local core)",
     )
     p.add_argument("--workers", type=int, help="local worker processes (default: every core; 1 = this process)")
+    add_engine_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of tables (no progress bar)")
+
+
+def add_engine_arg(p) -> None:
+    """``--engine``: the batched simulator (default) or the per-draw one (the reference)."""
+    p.add_argument(
+        "--engine",
+        choices=("batched", "single"),
+        default="batched",
+        help="batched: draws advanced together (fswmpc.batch, default); single: the per-draw simulator",
+    )
 
 
 def register(sub) -> None:
@@ -138,7 +149,7 @@ def run_with_progress(spec, args, label: str = "draws"):
             file=sys.stderr,
         )
     try:
-        return run_sweep(spec, scheduler=args.scheduler, workers=args.workers, progress=progress)
+        return run_sweep(spec, scheduler=args.scheduler, workers=args.workers, progress=progress, engine=args.engine)
     except OSError as exc:  # e.g. no scheduler at the address
         raise CLIError(f"--scheduler {args.scheduler}: {exc}") from None
     finally:

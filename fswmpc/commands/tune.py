@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from fswmpc.commands import CLIError, check_output_path, load_recipe_arg, print_json
+from fswmpc.commands.robustness import add_engine_arg
 
 
 def register(sub) -> None:
@@ -26,6 +27,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="mpc: seed of the finalists' sweeps (default 1)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="mpc: run the sweeps on a Dask cluster")
     p.add_argument("--workers", type=int, help="mpc: local worker processes (default: every core)")
+    add_engine_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--out", metavar="RECIPE", help="write the recipe with the tuned section to this file")
     p.set_defaults(func=run)
@@ -120,7 +122,7 @@ def _run_mpc(args, recipe) -> int:
         raise CLIError(f"--samples {args.samples}: allowed: 1 <= N <= 1000")
 
     def run_spec(spec):
-        return run_sweep(spec, scheduler=args.scheduler, workers=args.workers)
+        return run_sweep(spec, scheduler=args.scheduler, workers=args.workers, engine=args.engine)
 
     best, candidates = tune_mpc(recipe, samples=args.samples, seed=args.seed, run=run_spec)
     if args.out:
