@@ -37,7 +37,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "fswmpc.cellio",
     ),
     ("fswmpc.recipe",),  # the one description of a weld cell and its controllers
-    ("fswmpc.limits", "fswmpc.scenarios"),
+    ("fswmpc.limits", "fswmpc.scenarios", "fswmpc.process_scale"),
     ("fswmpc.models", "fswmpc.metrics"),  # the discrete model, the simulated cell; a run's metrics
     ("fswmpc.controllers", "fswmpc.plots", "fswmpc.logformat"),
     ("fswmpc.trace", "fswmpc.drivers"),  # the record of a run; the devices and the virtual cell
@@ -180,7 +180,8 @@ def layer_of(module: str) -> int | None:
     best: tuple[int, int] | None = None  # (prefix length, layer)
     for i, prefixes in enumerate(LAYERS):
         for prefix in prefixes:
-            if module == prefix or module.startswith(prefix + "."):
+            # the package's own face, "fswmpc", is one module: it holds no other by its prefix
+            if module == prefix or (prefix != "fswmpc" and module.startswith(prefix + ".")):
                 if best is None or len(prefix) > best[0]:
                     best = (len(prefix), i)
     return None if best is None else best[1]
