@@ -21,11 +21,13 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "studies"))
+
+import learning_fair  # noqa: E402
 
 from fswmpc.learning.floor import misalignment_floor_degC  # noqa: E402
 from fswmpc.learning.plots import plot_convergence  # noqa: E402
-from fswmpc.learning.repeat import Variation, repeat_welds, varied, with_feedforward  # noqa: E402
-from fswmpc.loop import simulate  # noqa: E402
+from fswmpc.learning.repeat import repeat_welds, with_feedforward  # noqa: E402
 from fswmpc.recipe import default_recipe_path, recipe_from_dict  # noqa: E402
 from fswmpc.scenarios import SCENARIOS  # noqa: E402
 from fswmpc.schema import load_toml  # noqa: E402
@@ -190,32 +192,6 @@ def seed_study(n: int, seeds: int, reach: float, out: list[str]) -> None:
     out += ["", *verdicts]
 
 
-def floor_study(out: list[str]) -> None:
-    """A table learned with the part in place (no jitter), welded with the part shifted."""
-    recipe = recipe_with_plant({})
-    sc = SCENARIOS["fig29"]
-    shifts = (0.0, 0.25, 0.5, 0.75, 1.0)
-    tables = {}
-    for c in CONTROLLERS:
-        res = repeat_welds(recipe, sc, c, 5, jitter_mm=0.0, plate_degC=0.0, seed=7, keep_traces=False)
-        tables[c] = with_feedforward(recipe, res.feedforward)
-    out += [
-        "| shift [mm] | floor [degC] | " + " | ".join(f"{c} [degC]" for c in CONTROLLERS) + " |",
-        "| --- | --- | " + " | ".join("---" for _ in CONTROLLERS) + " |",
-    ]
-    for d in shifts:
-        floor = max(misalignment_floor_degC(sc, recipe, d), misalignment_floor_degC(sc, recipe, -d))
-        cells = []
-        for c in CONTROLLERS:
-            dips = [
-                simulate(tables[c], varied(sc, recipe, Variation(11, sign * d, 0.0)), c, seed=11).metrics.max_abs_err_T
-                for sign in ((1.0,) if d == 0 else (1.0, -1.0))
-            ]
-            cells.append(f"{max(dips):.2f}")
-        out.append(f"| {d:g} | {floor:.2f} | " + " | ".join(cells) + " |")
-        print(f"  floor {d:g} mm: {floor:.2f}; " + ", ".join(cells), flush=True)
-
-
 _DIP_VS_FLOOR: list[tuple[str, np.ndarray, np.ndarray]] = []
 
 
@@ -341,7 +317,11 @@ row did not beat the best by 5 %, or at once when a weld is three times worse th
 stopped table stays until `fswmpc learn --restart`.
 
 **What learning cannot know**: the part's position jitter. The table is read by the position the
-robot reports; the disturbance sits up to +-1 mm off it from weld to weld. A table that cancels the
+robot reports; the part, and what sits on it (the backing plate, clamps, a corner), sits up to
++-1 mm off it from weld to weld. The surface ramps do not move with the part: the paper makes
+fig29's -3 mm ramp by offsetting the programmed end point of the weld (section 5.3), so it belongs
+to the robot's path and stays where the program puts it (a model that moved it with the part would
+hand a learner 0.018 mm of z* per mm of shift, 20 s before the plate, to read the shift from). A table that cancels the
 disturbance where it was learned leaves, on a weld whose part sits s mm further on, the residual
 heat input h(t - s/v) - h(t). A controller learns of it only from the measured temperature, and
 its answer reaches the measurement one whole-cell delay Td_T later, so the error that follows the
@@ -351,7 +331,8 @@ any causal controller with that table (`fswmpc.learning.floor.misalignment_floor
 {slope:.0f} rpm-equivalent per second, times Kp_T, times 0.2 s). So **3 degC cannot be reached on
 a weld whose part sits more than {reach:.2f} mm off** (a uniform +-1 mm jitter does that on
 {share:.0%} of welds), whatever the table and the controller. With the table learned in place, every
-controller's measured dip sits above the floor (the floor table below).
+controller's measured dip sits above the floor (the fair test below); told where the part sits,
+a weld reads the table by part position and the floor is that of what it is not told.
 
 ## Convergence per controller, on the model and off it
 
@@ -361,11 +342,22 @@ One seed, {n} welds per series; the plants are the mismatch corners of `tests/te
 """
 
 FLOOR = """
-## The floor: a table learned in place, welded with the part shifted
+## The fair test: a table learned in place, welded with the part shifted
 
-Each controller learns fig29 over 5 welds with the part in place (no jitter, no plate offset),
-then welds with that table and the part shifted by +-s mm (the larger dip of the two signs). The
-floor is the bound of the section above, for the larger of the two signs.
+Each controller learns fig29 over 5 welds with the part in place (noise and the +-1 degC plate
+variation on, no jitter), then welds with that table and the part shifted by s mm, 3 noise seeds
+each (`fswmpc.learning.fair`, `studies/learning_fair.py`). It passes if {criterion}. Bold: above
+the allowance.
+
+"""
+
+REGISTERED = """
+### Registration: the part's place told to the weld
+
+`fswmpc weld --part-offset MM` (and `fswmpc simulate --part-offset MM`) tells the weld where the
+part sits; the table is then read by part position, and a series learns in part positions. Weld 6
+of {seeds} jittered series (the part +-1 mm off on every weld), without and with the place known
+to within +-{reg:g} mm:
 
 """
 
@@ -394,6 +386,7 @@ changes), averaged over the seeds, with its 95 % interval (Student t over the se
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--jobs", type=int, default=1, help="processes for the fair test and the registered series")
     args = ap.parse_args()
     n, seeds = (3, 2) if args.quick else (6, 20)
     t0 = time.time()
@@ -415,8 +408,10 @@ def main() -> None:
         )
     ]
     convergence_tables(n, out, figs, args.quick)
-    out.append(FLOOR)
-    floor_study(out)
+    out.append(FLOOR.format(criterion=learning_fair.CRITERION))
+    out += learning_fair.fair_section(args.jobs)
+    out.append(REGISTERED.format(seeds=seeds, reg=learning_fair.REGISTRATION_MM))
+    out += learning_fair.registered_section(seeds, args.jobs)
     out.append(
         SEEDS.format(
             seeds=seeds,

@@ -47,6 +47,19 @@ def register(sub) -> None:
         "the disturbances shifted by up to +-1 mm, a slightly different plate temperature",
     )
     p.add_argument("--learn", action="store_true", help="with --repeat: learn the feedforward between welds")
+    p.add_argument(
+        "--shift",
+        metavar="MM",
+        type=float,
+        help="the part sits MM further along the seam than programmed (with --repeat: the welds before the last "
+        "in place, only the last shifted; the JSON gives that weld's dip_degC and floor_degC)",
+    )
+    p.add_argument(
+        "--part-offset",
+        metavar="MM",
+        type=float,
+        help="registration: the weld is told the part sits MM further on, and reads the table by part position",
+    )
     p.set_defaults(func=run)
 
 
@@ -106,7 +119,18 @@ def _repeat(args) -> int:
     sc = prepared_scenario(args, recipe)
     controller = args.controller or "integral"
     check_controller(controller)
-    res = repeat_welds(recipe, sc, controller, args.repeat, learning=args.learn, seed=args.seed, feedback=args.feedback)
+    if args.part_offset is not None:
+        raise CLIError("--part-offset applies to one weld; a --repeat series draws each part's place itself")
+    res = repeat_welds(
+        recipe,
+        sc,
+        controller,
+        args.repeat,
+        learning=args.learn,
+        seed=args.seed,
+        feedback=args.feedback,
+        last_shift_mm=args.shift,
+    )
     if args.plot:
         from fswmpc.learning.plots import plot_convergence
 
@@ -133,9 +157,37 @@ def _repeat(args) -> int:
     stop = next((it for it in res.iterations if it.stopped), None)
     if stop is not None:
         print(f"  after weld {stop.index + 1}: {stop.message}")
+    if args.shift is not None:
+        last = res.iterations[-1]
+        print(
+            f"  weld {last.index + 1}, the part {args.shift:+g} mm off: dip {last.metrics.max_abs_err_T:.2f} degC, "
+            f"floor {last.floor_degC:.2f} degC"
+        )
     if args.plot:
         print(f"plot: {args.plot}")
     return 0
+
+
+def _check_mm(value: float | None, option: str) -> None:
+    import math
+
+    if value is not None and not (math.isfinite(value) and abs(value) <= MAX_SHIFT_MM):
+        raise CLIError(f"{option} {value:g}: allowed: -{MAX_SHIFT_MM:g} to {MAX_SHIFT_MM:g} mm")
+
+
+def _placed(args, recipe, sc):
+    """``--shift`` (where the part sits) and ``--part-offset`` (where the weld is told it sits)."""
+    from fswmpc.learning.repeat import Variation, registered, varied
+
+    if args.shift:
+        sc = varied(sc, recipe, Variation(0, args.shift, 0.0))
+    if args.part_offset is not None:
+        recipe = registered(recipe, args.part_offset)
+    return recipe, sc
+
+
+#: Largest --shift or --part-offset [mm].
+MAX_SHIFT_MM = 50.0
 
 
 def run(args) -> int:
@@ -144,6 +196,8 @@ def run(args) -> int:
     if args.learn and not args.repeat:
         raise CLIError("--learn needs --repeat N: learning happens between welds of the same part")
     check_seed(args.seed)
+    _check_mm(args.shift, "--shift")
+    _check_mm(args.part_offset, "--part-offset")
     if args.repeat is not None:
         check_plot_path(args.plot)
         return _repeat(args)
@@ -156,6 +210,7 @@ def run(args) -> int:
         sc = prepared_scenario(args, recipe)
         controller, feedback = controller_for(args.controller, recipe), args.feedback
     check_controller(controller)
+    recipe, sc = _placed(args, recipe, sc)
     try:
         res = simulate(recipe, sc, controller, seed=args.seed, feedback=feedback, log=args.log)
     except FileExistsError as exc:  # LogExists: logs are never overwritten

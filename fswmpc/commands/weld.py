@@ -68,6 +68,13 @@ def register(sub) -> None:
     p.add_argument("--shadow", metavar="NAME", help="also run this controller in shadow mode (logged, never sent)")
     p.add_argument("--switch-to", metavar="NAME", help="hand over to this controller during the traverse (bumpless)")
     p.add_argument("--switch-at", metavar="S", help="when to hand over [s from the first period]")
+    p.add_argument(
+        "--part-offset",
+        metavar="MM",
+        type=float,
+        help="registration: the part sits MM further along the seam than programmed (measured, e.g. by touch "
+        "sensing); the recipe's [feedforward] is read by part position",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON (no live view)")
     p.add_argument("--quiet", action="store_true", help="no live view while welding (it is off when not on a terminal)")
     p.set_defaults(func=run)
@@ -92,6 +99,12 @@ def _run(args, stop) -> int:
     sc = resolve_scenario(args.scenario, recipe)
     args.controller = controller_for(args.controller, recipe)
     check_controller(args.controller)
+    if args.part_offset is not None:
+        from fswmpc.commands.simulate import _check_mm
+        from fswmpc.learning.repeat import registered
+
+        _check_mm(args.part_offset, "--part-offset")
+        recipe = registered(recipe, args.part_offset)
     if args.config and args.faults:
         raise CLIError("--faults injects faults into the virtual cell; it cannot be used with --config")
     try:

@@ -1,12 +1,18 @@
 """The same part welded N times in the simulated cell, learning between welds.
 
-Welds differ as they do on a cell: another sensor-noise seed each time, the disturbances
-(backing plate, clamps, ramps: the scenario's ``heat_rpm`` and ``surface_mm``) shifted along the
+Welds differ as they do on a cell: another sensor-noise seed each time, the part shifted along the
 seam by up to +-``jitter_mm`` (a part never sits in its fixture to the millimetre), and a
 slightly different plate temperature at the start (a heat-input offset worth up to +-``plate_degC``
 that fades over the first ``PLATE_FADE_S`` of the seam).
-The feedforward is read by the position the cell reports (nominal: the part is where the program
-says; only the disturbance moves), so the jitter is what learning can never know in advance.
+
+A part shift moves what sits on the part -- the scenario's ``heat_rpm``, the backing plate, clamps,
+a corner -- and nothing else: the surface ramps (``surface_mm``, fig29's -3 mm) are made by
+offsetting the programmed end point of the weld (the paper's section 5.3), so they belong to the
+robot's path and stay where the program puts them. (Moving them too would put 0.018 mm of z* per mm
+of shift into the applied command long before the plate, from which a learner could read the shift.)
+The feedforward is read by the position the cell reports, less the part's offset where the weld is
+told it (:attr:`Variation.registered_mm`, registration); otherwise the jitter is what learning can
+never know in advance.
 """
 
 from __future__ import annotations
@@ -35,8 +41,9 @@ class Variation:
     """What differs in one weld of the same part."""
 
     seed: int  # sensor noise
-    jitter_mm: float  # the disturbances' shift along the seam (+ = later)
+    jitter_mm: float  # the part's shift along the seam [mm] (+ = later)
     plate_degC: float  # plate temperature offset at the start (+ = hotter)
+    registered_mm: float | None = None  # where the weld was told the part sits [mm] (None: not told)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -52,13 +59,32 @@ def shifted(profile: Profile, dt_s: float, offset: float = 0.0) -> Profile:
 
 
 def varied(scenario: Scenario, recipe: Recipe, v: Variation) -> Scenario:
-    """The scenario as this weld meets it: disturbances shifted, the plate warmer or cooler."""
+    """The scenario as this weld meets it: what sits on the part (the heat input) shifted with it,
+    the plate warmer or cooler; the surface ramps, the robot's path, stay (see the module)."""
     dt = v.jitter_mm / (scenario.travel_mm_min / 60.0)
     heat = shifted(scenario.heat_rpm, dt)
     if v.plate_degC:  # the warmer (cooler) plate's offset fades over the first PLATE_FADE_S
         warm = Profile.ramp((0.0, v.plate_degC / recipe.plant.Kp_T), (PLATE_FADE_S, 0.0))
         heat = Profile.ramp(*((t, heat(t) + warm(t)) for t in sorted({*heat._tl, *warm._tl})))
-    return dataclasses.replace(scenario, heat_rpm=heat, surface_mm=shifted(scenario.surface_mm, dt))
+    return dataclasses.replace(scenario, heat_rpm=heat)
+
+
+def at_part(ff: FeedforwardParams | None, offset_mm: float) -> FeedforwardParams | None:
+    """The table read by part position on a part ``offset_mm`` further on: its grid moved with it
+    (reading it at the robot's position is reading the original at the position less the offset)."""
+    if ff is None or offset_mm == 0.0:
+        return ff
+    return dataclasses.replace(ff, position_mm=[p + offset_mm for p in ff.position_mm])
+
+
+def registered(recipe: Recipe, offset_mm: float) -> Recipe:
+    """The recipe welding a part told to sit ``offset_mm`` off: its table read by part position."""
+    return with_feedforward(recipe, at_part(recipe.feedforward, offset_mm))
+
+
+def in_part_frame(rec: WeldRecord, offset_mm: float) -> WeldRecord:
+    """The record with its positions on the part (the robot's less the part's told offset)."""
+    return dataclasses.replace(rec, position_mm=rec.position_mm - offset_mm) if offset_mm else rec
 
 
 def draw_variations(n: int, seed: int, jitter_mm: float = 1.0, plate_degC: float = 1.0) -> list[Variation]:
@@ -94,7 +120,8 @@ class Iteration:
     metrics: Metrics
     error: float  # normalised RMS error (the stopping rule's measure)
     feedforward: FeedforwardParams | None  # the table this weld was made with
-    floor_degC: float = 0.0  # least max |T* - T| a table learned in place leaves for this weld's jitter
+    floor_degC: float = 0.0  # least max |T* - T| a table learned in place leaves for this weld's
+    # jitter (less its told offset, with registration)
     learned: bool = False  # the table was updated after this weld
     stopped: bool = False  # learning had stopped after this weld
     message: str = ""
@@ -125,12 +152,16 @@ class RepeatResult:
     learning: bool
 
     def to_json(self) -> dict:
+        last = self.iterations[-1]
         return {
             "scenario": self.scenario.name,
             "controller": self.controller,
             "learning": self.learning,
             "iterations": [it.as_dict() for it in self.iterations],
             "stopped": next((it.message for it in self.iterations if it.stopped), ""),
+            "shift_mm": last.variation.jitter_mm,  # the last weld's
+            "dip_degC": last.metrics.max_abs_err_T,
+            "floor_degC": last.floor_degC,
         }
 
 
@@ -148,23 +179,43 @@ def repeat_welds(
     feedback: str = "probe",
     keep_traces: bool = True,
     memory: int = 3,
+    last_shift_mm: float | None = None,
+    registration_mm: float | None = None,
 ) -> RepeatResult:
     """Weld ``scenario`` ``n`` times, learning between welds (``learning``), from the recipe's table.
 
     Each update learns from the last ``memory`` welds (their disturbances' positions average out);
-    the stopping rule compares the newest weld's error.
+    the stopping rule compares the newest weld's error. ``last_shift_mm``: the welds before the
+    last with the part in place, the last with the part that far off (the fair test's weld).
+    ``registration_mm``: each weld is told where its part sits to within +-that (uniform), reads the
+    table by part position and is learned from in part positions.
     """
     params = params or LearningParams()
     base = recipe.cell.seed if seed is None else seed
     ff = recipe.feedforward
     iterations: list[Iteration] = []
     records: list[WeldRecord] = []
-    for i, v in enumerate(draw_variations(n, base, jitter_mm, plate_degC)):
+    variations = draw_variations(n, base, jitter_mm, plate_degC)
+    if last_shift_mm is not None:
+        variations = [dataclasses.replace(v, jitter_mm=0.0) for v in variations]
+        variations[-1] = dataclasses.replace(variations[-1], jitter_mm=last_shift_mm)
+    if registration_mm is not None:  # its own stream: the same parts and noise with or without it
+        rng = np.random.default_rng([base, 1])
+        variations = [
+            dataclasses.replace(v, registered_mm=v.jitter_mm + float(rng.uniform(-registration_mm, registration_mm)))
+            for v in variations
+        ]
+    for i, v in enumerate(variations):
+        told = v.registered_mm or 0.0
         res = simulate(
-            with_feedforward(recipe, ff), varied(scenario, recipe, v), controller, seed=v.seed, feedback=feedback
+            with_feedforward(recipe, at_part(ff, told)),
+            varied(scenario, recipe, v),
+            controller,
+            seed=v.seed,
+            feedback=feedback,
         )
-        rec: WeldRecord = record_from_trace(res.trace, f"weld {i}")
-        floor = misalignment_floor_degC(scenario, recipe, v.jitter_mm)
+        rec: WeldRecord = in_part_frame(record_from_trace(res.trace, f"weld {i}"), told)
+        floor = misalignment_floor_degC(scenario, recipe, v.jitter_mm - told)
         it = Iteration(i, v, res.metrics, weld_error(rec), ff, floor, trace=res.trace if keep_traces else None)
         records = [*records[-(memory - 1) :], rec] if memory > 1 else [rec]
         if learning:
