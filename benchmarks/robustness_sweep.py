@@ -1,17 +1,25 @@
-"""Wall time of a robustness sweep: N draws x every closed-loop scenario x three controllers.
+"""Wall time of a robustness sweep on both engines: N draws x every closed-loop scenario x three controllers.
 
-Runs the sweep of ``fswmpc robustness`` on every local core (or ``--scheduler``), then the
-first ``--serial`` draws one by one in this process (what a sweep without workers does) and
-reports both rates, the speed-up, and the sweep's own figures (the MPC's stability and limit
-violations, the acceptance of the robustness study).
+Runs, in one process and on the same workers, per controller: the sweep of ``--samples`` draws
+on the batched engine (:mod:`fswmpc.batch`, the default of ``fswmpc robustness``), then the first
+``--serial`` draws on the per-draw simulator (``--engine single``, the reference), and reports
+each engine's cost per draw per controller, their ratio for the whole sweep, that the draws both
+engines ran agree (the records' metrics to 1e-6), the peak memory of a worker, and the sweep's
+own figures (the acceptance of the robustness study). The issue's targets: 200 draws x 3
+controllers x 9 scenarios within 60 s on 2 cores, a ratio single / batched of at least 9,
+1000 draws within 1 GiB (``--memory 1000`` runs that sweep's largest task alone and reports it).
 
     python benchmarks/robustness_sweep.py                  # 200 draws, paper recipe
-    python benchmarks/robustness_sweep.py --samples 50 --serial 5 --recipe cnc_mill
+    python benchmarks/robustness_sweep.py --samples 20 --serial 4 --scenarios fig22,fig29,corner
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
+import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -21,59 +29,98 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fswmpc.commands.robustness import format_summary, scenario_list  # noqa: E402
 from fswmpc.recipe import load_recipe, recipe_path  # noqa: E402
 from fswmpc.robustness.summary import summarize  # noqa: E402
-from fswmpc.robustness.sweep import SweepSpec, run_sweep  # noqa: E402
-from fswmpc.scenarios import SCENARIOS  # noqa: E402
+from fswmpc.robustness.sweep import SweepResult, SweepSpec, chunks, run_chunk, run_sweep  # noqa: E402
+from fswmpc.scenarios import get_scenario  # noqa: E402
 from fswmpc.schema import load_toml  # noqa: E402
 from fswmpc.threads import one_blas_thread  # noqa: E402
+
+
+def peak_mib() -> tuple[float, float]:
+    """(this process's, the largest finished worker's) peak resident memory [MiB] so far."""
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return own, kids
+
+
+def agree(a, b) -> bool:
+    """The draws both engines ran have the same records (metrics to 1e-6 relative, same verdicts)."""
+    for da, db in zip(a.draws, b.draws, strict=False):
+        for ra, rb in zip(da.runs, db.runs, strict=True):
+            if ra.ok != rb.ok or ra.verdict.get("kinds") != rb.verdict.get("kinds"):
+                return False
+            for k, v in rb.metrics.items():
+                if not math.isclose(ra.metrics[k], v, rel_tol=1e-6, abs_tol=1e-6):
+                    return False
+    return True
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--recipe", default=None)
     ap.add_argument("--samples", type=int, default=200)
-    ap.add_argument("--serial", type=int, default=10, help="draws timed one by one (default 10)")
+    ap.add_argument("--serial", type=int, default=10, help="draws run on the per-draw engine (default 10)")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--scenarios", default="all")
+    ap.add_argument("--controllers", default="integral,smith,mpc")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--scheduler", default=None)
+    ap.add_argument("--memory", type=int, default=0, help="also run the largest task of a sweep of N draws alone")
     args = ap.parse_args(argv)
     one_blas_thread()
     recipe = load_recipe(args.recipe)
-    scenarios, skipped = scenario_list("all", recipe)
+    scenarios, skipped = scenario_list(args.scenarios, recipe)
     for name, why in skipped.items():
         print(f"note: {name} left out: {why}")
-    controllers = ("integral", "smith", "mpc")
-    spec = SweepSpec(
-        load_toml(recipe_path(args.recipe)), recipe.source, controllers, scenarios, args.samples, args.seed
-    )
-    runs = args.samples * len(scenarios) * len(controllers)
-    simulated = args.samples * len(controllers) * sum(SCENARIOS[s].duration_s for s in scenarios)
-    t0 = time.perf_counter()
-    res = run_sweep(spec, workers=args.workers, scheduler=args.scheduler)
-    wall = time.perf_counter() - t0
+    controllers = tuple(args.controllers.split(","))
+    table = load_toml(recipe_path(args.recipe))
+    workers = args.workers or os.cpu_count() or 1
+    load = os.getloadavg()
+    print(f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
+    simulated_s = sum(get_scenario(s, recipe).duration_s for s in scenarios)
+    cost = {"batched": {}, "single": {}}
+    results = {}
+    for engine, samples in (("batched", args.samples), ("single", args.serial)):
+        for c in controllers:
+            spec = SweepSpec(table, recipe.source, (c,), scenarios, samples, args.seed)
+            t0 = time.perf_counter()
+            res = run_sweep(spec, workers=args.workers, scheduler=args.scheduler, engine=engine)
+            wall = time.perf_counter() - t0
+            cost[engine][c] = wall * workers / samples  # worker-seconds per draw (all scenarios)
+            results[engine, c] = res
+            print(
+                f"{engine:8s} {c:12s} {samples:5d} draws x {len(scenarios)} scenarios: {wall:7.1f} s wall, "
+                f"{cost[engine][c]:.3f} worker-s per draw ({simulated_s / (cost[engine][c]):.0f}x real time per worker)"
+            )
+        own, kids = peak_mib()
+        print(f"  peak memory after the {engine} sweeps: this process {own:.0f} MiB, largest worker {kids:.0f} MiB")
+    total_b, total_s = sum(cost["batched"].values()), sum(cost["single"].values())
     print(
-        f"sweep: {args.samples} draws x {len(scenarios)} scenarios x {len(controllers)} controllers = {runs} runs "
-        f"({simulated / 3600:.1f} h of welding) in {wall:.1f} s on {res.workers} "
-        f"({wall / args.samples:.3f} s per draw, {simulated / wall:.0f}x real time)"
+        f"whole sweep per draw ({len(controllers)} controllers x {len(scenarios)} scenarios): batched "
+        f"{total_b:.2f} worker-s, single {total_s:.2f} worker-s, ratio single/batched {total_s / total_b:.1f} "
+        f"(target >= 9); {args.samples} draws batched: {total_b * args.samples / workers:.0f} s on {workers} workers "
+        f"(target <= 60 s for 200 draws x 3 x 9 on 2 cores)"
     )
-    summaries = summarize(res)
-    print(format_summary(summaries))
-    for s in summaries:
-        unstable = s.runs - round(s.linear_stable * s.runs)
-        violating = s.runs - round(s.violation_free * s.runs)
-        print(
-            f"  {s.controller}: unstable runs {unstable}, runs with a limit violation {violating}, "
-            f"least damping {s.least_damping:.3f}"
-        )
-    if args.serial:
-        serial_spec = SweepSpec(spec.recipe_table, spec.source, controllers, scenarios, args.serial, args.seed)
+    same = all(agree(results["batched", c], results["single", c]) for c in controllers)
+    print(f"the first {args.serial} draws agree between the engines: {same}")
+    load = os.getloadavg()
+    print(f"load average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    first = results["batched", controllers[0]]
+    draws = [
+        dataclasses.replace(d, runs=tuple(r for c in controllers for r in results["batched", c].draws[i].runs))
+        for i, d in enumerate(first.draws)
+    ]
+    print(format_summary(summarize(SweepResult(dataclasses.replace(first.spec, controllers=controllers), draws))))
+    if args.memory:
+        spec = SweepSpec(table, recipe.source, controllers, scenarios, args.memory, args.seed)
+        task = max(chunks(args.memory, workers), key=len)
         t0 = time.perf_counter()
-        one = run_sweep(serial_spec, workers=1)
-        per_draw = (time.perf_counter() - t0) / args.serial
-        assert one.draws == res.draws[: args.serial], "the serial draws differ from the sweep's"
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        run_chunk(spec, task)
+        after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
         print(
-            f"one by one: {per_draw:.3f} s per draw (first {args.serial} draws, identical results): "
-            f"{args.samples} draws would take {per_draw * args.samples:.0f} s; "
-            f"speed-up {per_draw * args.samples / wall:.2f}x"
+            f"memory: the largest task of {args.memory} draws ({len(task)} draws) ran in "
+            f"{time.perf_counter() - t0:.0f} s, peak {after:.0f} MiB in this process (was {before:.0f}); "
+            f"{workers} workers: about {after * workers:.0f} MiB for the sweep (target 1024)"
         )
     return 0
 
