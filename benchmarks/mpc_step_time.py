@@ -1,16 +1,20 @@
 """Per-step time of the MPC in a closed loop: measurement in, command out, observer included.
 
 Runs the MPC for ``--duration`` seconds (default 60) on a scenario in the
-simulated cell and prints the median, 99th percentile and maximum of
+simulated cell, once per QP solver (``--solvers``, default both: DAQP and OSQP in
+the same run), and prints the median, 99th percentile and maximum of
 
 * ``step``  -- the whole ``Controller.step`` as timed by the control loop
-  (observer correction, parameter maps, OSQP update + solve, limiter,
+  (observer correction, parameter maps, QP update + solve, limiter,
   observer prediction): the figure the real-time budget is about;
-* ``solve`` -- the OSQP part alone (vector update + warm-started solve);
+* ``solve`` -- the QP part as the controller times it (vector maps, update, solve, its Python);
+* ``own``   -- the solver's own time per step, as it reports it (its C code: update + solve);
 
-plus OSQP iterations, fallback steps and how far the solver's first move
+plus the solver's iterations, fallback steps and how far the solver's first move
 exceeded a rate limit before it was clipped (relative to the limit), which
-shows that the tolerance keeps the rate limits exact.
+shows that the tolerance keeps the rate limits exact. After each variant, the
+ratios OSQP / DAQP of the step p50 and p99 and of the solver's own p50, from the
+best run of each (the least disturbed).
 
 Variants (``--formulation``, ``--move-blocks``) measure the alternatives the
 defaults were chosen from. ``--scenarios 1,4,8,16`` measures the multi-stage MPC
@@ -20,7 +24,7 @@ scenario, so the count is exact; 1 = the multi-stage code path with one plant), 
 ``[controller.mpc_robust]``'s solver settings; ``--band-stride 1,3`` compares soft rows
 on every sample against every 3rd, ``--weights fixed,adaptive`` the fixed scenario weights
 against the adaptive ones. ``--controller nmpc`` measures the nonlinear MPC instead
-(``[controller.nmpc]``: one Gauss-Newton SQP step per period, the QP on OSQP), ``--plant``
+(``[controller.nmpc]``: one Gauss-Newton SQP step per period, its QP on the solver), ``--plant``
 another ``[plant]`` (``'Kp_T=0.06;K_F=700;fn_hz=0.5'``: the hot, stiff plant whose force steps
 reach the softening). do-mpc (IPOPT) on the nmpc's nonlinear problem, in the same run as the nmpc:
 ``benchmarks/dompc_compare.py --controller nmpc``.
@@ -28,7 +32,7 @@ Other processes on the machine distort timings: the 1-minute load average is pri
 several times (the best run is the least disturbed one).
 
     python benchmarks/mpc_step_time.py
-    python benchmarks/mpc_step_time.py --formulation condensed,sparse --duration 10
+    python benchmarks/mpc_step_time.py --formulation condensed,sparse --duration 10   # sparse: OSQP only
     python benchmarks/mpc_step_time.py --scenarios 1,4,8,16 --repeat 1
     python benchmarks/mpc_step_time.py --controller nmpc --scenario fig22 --plant "Kp_T=0.06;K_F=700;fn_hz=0.5"
 """
@@ -50,6 +54,7 @@ from fswmpc.controllers.mpc import MPCController  # noqa: E402
 from fswmpc.controllers.nmpc import NMPCController  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
 from fswmpc.recipe import load_recipe  # noqa: E402
+from fswmpc.recipe.controllers import QP_SOLVERS  # noqa: E402
 from fswmpc.scenarios import get_scenario  # noqa: E402
 
 #: keys whose corners make the multi-stage variants' scenarios, in this order
@@ -61,6 +66,7 @@ def measure(recipe, scenario, params) -> dict:
     # robust = 'multistage' in params: the multi-stage MPC
     ctrl = NMPCController(recipe, params) if nonlinear else MPCController(recipe, params)
     iters: list[int] = []
+    own: list[float] = []
     excess: list[float] = []
     step = ctrl.step
 
@@ -68,8 +74,9 @@ def measure(recipe, scenario, params) -> dict:
         res = step(t, meas)
         if res.iterations is not None:
             iters.append(res.iterations)
+            own.append(ctrl.solver_ms)
             if res.status != "fallback" and not nonlinear:  # the nmpc's moves are clipped the same way
-                x = ctrl.solver._solver.solution.x
+                x = ctrl.x_last
                 raw = [abs(x[i]) for i in ctrl.qp.first if i is not None]
                 excess.append(max(raw) - 1.0)
         return res
@@ -81,6 +88,7 @@ def measure(recipe, scenario, params) -> dict:
     return {
         "step": tr["step_ms"],
         "solve": solve,
+        "own": np.array(own)[np.isfinite(own)],
         "iters": np.array(iters),
         "excess": max(0.0, max(excess, default=0.0)),
         "fallback": res.metrics.fallback_steps,
@@ -111,9 +119,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--recipe", help="recipe TOML (default: the paper's)")
     ap.add_argument("--controller", default="mpc", choices=("mpc", "nmpc"), help="the MPC measured (default mpc)")
+    ap.add_argument("--solvers", default="daqp,osqp", help="comma list of QP solvers (default daqp,osqp)")
     ap.add_argument("--plant", default="", help="[plant] keys, ';'-separated: 'Kp_T=0.06;K_F=700' (default: [model])")
     args = ap.parse_args(argv)
     weights = args.weights.split(",")
+    solvers = args.solvers.split(",")
+    if not set(solvers) <= set(QP_SOLVERS):
+        ap.error(f"--solvers: {args.solvers!r}; allowed: {', '.join(QP_SOLVERS)}")
     if not set(weights) <= {"fixed", "adaptive"}:
         ap.error(f"--weights: {args.weights!r}; allowed: fixed, adaptive")
 
@@ -162,16 +174,29 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 tag = "" if w == "fixed" else " adaptive"
                 variants.append((f"multistage S={count} rows/{stride}{tag}", prm))
-    head = "step ms p50     p99     max  solve ms p50     p99     max  iter p50 p99 max"
-    print(f"{'variant':<34} {'run':>3}  {head} fallb viol rate excess")
+    head = "step ms p50     p99     max  solve ms p50     p99     max   own ms p50     p99     max  iter p50 p99 max"
+    print(f"{'variant':<40} {'run':>3}  {head} fallb viol rate excess")
     for name, prm in variants:
-        for i in range(args.repeat):
-            m = measure(recipe, sc, prm)
-            it = m["iters"]
-            its = f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}" if len(it) else "-"
+        best: dict[str, dict] = {}
+        for solver in ["osqp"] if prm.formulation == "sparse" else solvers:  # the sparse form is OSQP's only
+            sprm = dataclasses.replace(prm, solver=solver)
+            for i in range(args.repeat):
+                m = measure(recipe, sc, sprm)
+                it = m["iters"]
+                its = f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}" if len(it) else "-"
+                print(
+                    f"{name + ' ' + solver:<40} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}     {fmt(m['own'])}"
+                    f"      {its:<16} {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
+                )
+                if solver not in best or np.percentile(m["step"], 99) < np.percentile(best[solver]["step"], 99):
+                    best[solver] = m
+        if {"daqp", "osqp"} <= set(best):
+            d, o = best["daqp"], best["osqp"]
+            ratio = [np.percentile(o["step"], q) / np.percentile(d["step"], q) for q in (50, 99)]
+            own = np.median(o["own"]) / np.median(d["own"]) if len(d["own"]) and len(o["own"]) else float("nan")
             print(
-                f"{name:<34} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}      {its:<16}"
-                f" {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
+                f"{name:<40}      osqp/daqp: step p50 {ratio[0]:.2f}x, p99 {ratio[1]:.2f}x; "
+                f"solver's own p50 {own:.1f}x; load average {os.getloadavg()[0]:.2f}"
             )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0

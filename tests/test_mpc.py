@@ -214,7 +214,8 @@ def test_a_simulation_has_no_wall_time_budget():
 
 
 def test_iteration_limit_is_reported_and_limits_still_hold():
-    r = recipe_with(controller={"mpc": {"max_iter": 10, "eps_abs": 1e-9, "eps_rel": 1e-9}})
+    # OSQP: DAQP needs 1-2 active-set iterations here, never the least limit allowed (10)
+    r = recipe_with(controller={"mpc": {"solver": "osqp", "max_iter": 10, "eps_abs": 1e-9, "eps_rel": 1e-9}})
     ctrl = MPCController(r)
     statuses = []
     orig = ctrl.step

@@ -12,7 +12,7 @@ from fswmpc.controllers import make_controller
 from fswmpc.controllers.mpc import build_qp
 from fswmpc.controllers.mpc.handover import SofteningRule, SofteningWatch
 from fswmpc.controllers.nmpc import build_problem, softening_of
-from fswmpc.controllers.nmpc.solver import QPAnswer
+from fswmpc.controllers.qp_solver import QPAnswer
 from fswmpc.loop import simulate
 from fswmpc.models.cell import softening_factor
 from fswmpc.recipe import default_recipe_path, load_recipe, recipe_from_dict

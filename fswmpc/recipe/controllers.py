@@ -11,6 +11,8 @@ from fswmpc.schema import ConfigError, spec
 
 #: ``[controller.mpc] robust``: the nominal MPC, or the multi-stage (scenario tree) one.
 ROBUST_CHOICES = ("off", "multistage")
+#: ``[controller.mpc] solver``: the QP solver, the default first (``fswmpc.controllers.qp_solver``).
+QP_SOLVERS = ("daqp", "osqp")
 #: At most 2^5 = 32 scenarios: beyond, the QP no longer fits a 20 Hz step.
 MAX_ROBUST_KEYS = 5
 #: Largest MPC weight or penalty: the costs are normalised by physical scales (a weight of 1 makes
@@ -266,10 +268,16 @@ class MPCParams:
         gt=0,
         le=100.0,
     )
-    formulation: str = spec("condensed", doc="QP form given to OSQP", choices=("condensed", "sparse"))
+    solver: str = spec(
+        QP_SOLVERS[0],
+        doc="QP solver: 'daqp' (dual active set, exact, warm-started from the last active set; the faster "
+        "one here, benchmarks/mpc_step_time.py) or 'osqp' (ADMM, to eps_abs/eps_rel)",
+        choices=QP_SOLVERS,
+    )
+    formulation: str = spec("condensed", doc="QP form given to the solver", choices=("condensed", "sparse"))
     eps_abs: float = spec(1e-5, doc="OSQP absolute tolerance (scaled moves, rate limit = 1)", gt=0, le=1e-2)
     eps_rel: float = spec(1e-5, doc="OSQP relative tolerance", gt=0, le=1e-2)
-    max_iter: int = spec(400, doc="OSQP iteration limit per step", ge=10, le=100000)
+    max_iter: int = spec(400, doc="solver iteration limit per step (OSQP's or DAQP's)", ge=10, le=100000)
     time_budget_ms: float = spec(
         20.0,
         unit="ms",
@@ -334,6 +342,13 @@ class MPCParams:
 
     def check(self, recipe: Recipe, source: str) -> None:
         self._check_robust(recipe, source)
+        if self.formulation == "sparse" and self.solver != "osqp":
+            raise ConfigError(
+                source,
+                f"[controller.{self.section}] solver",
+                f"{self.solver!r} with formulation = 'sparse': the sparse form (about 900 variables, a "
+                "singular Hessian) is for OSQP; give solver = 'osqp' or formulation = 'condensed'",
+            )
         Ts = recipe.control_period_s
         longest = max(recipe.model.Td_T, recipe.model.Td_F)
         if self.horizon_s < longest + 10 * Ts:

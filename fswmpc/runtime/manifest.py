@@ -26,7 +26,7 @@ from fswmpc.logformat import manifest_path
 from fswmpc.recipe import Recipe, recipe_from_dict
 from fswmpc.scenarios import Scenario, get_scenario
 
-VERSIONED = ("fswmpc", "numpy", "scipy", "casadi", "osqp", "control", "pymodbus", "pyserial")
+VERSIONED = ("fswmpc", "numpy", "scipy", "casadi", "daqp", "osqp", "control", "pymodbus", "pyserial")
 
 
 class ManifestError(ValueError):

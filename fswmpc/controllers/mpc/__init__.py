@@ -134,9 +134,10 @@ the scenario count: ``benchmarks/mpc_step_time.py --scenarios 1,4,8,16`` measure
 every corner plant.
 """
 
-from fswmpc.controllers.mpc.controller import SOLVED, MPCController, RobustMPCController, build_observer_gain
+from fswmpc.controllers.mpc.controller import MPCController, RobustMPCController, build_observer_gain
 from fswmpc.controllers.mpc.qp import ParamLayout, QPData, build_qp, move_block_lengths, reach_table
 from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_set
+from fswmpc.controllers.qp_solver import SOLVED
 
 __all__ = [
     "SOLVED",

@@ -1,11 +1,10 @@
-"""The MPC controller: observer(s), preview, OSQP set up once per weld, warm-started steps, fallback."""
+"""The MPC controller: observer(s), preview, the QP solver set up once per weld, warm-started steps, fallback."""
 
 from __future__ import annotations
 
 import time
 
 import numpy as np
-import osqp
 
 from fswmpc.controllers.base import Controller, StepResult
 from fswmpc.controllers.integral import DecoupledIntegral
@@ -13,13 +12,11 @@ from fswmpc.controllers.mpc.handover import Handover, SofteningWatch
 from fswmpc.controllers.mpc.qp import QPData, build_qp
 from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_observer_gains, scenario_set
 from fswmpc.controllers.observer import AugmentedModel, DisturbanceObserver
+from fswmpc.controllers.qp_solver import QPSolver, SolverSettings, qp_solver
 from fswmpc.limits import LimitFlags, bounded, toward
 from fswmpc.measurement import Measurement
 from fswmpc.recipe import ModelParams, MPCParams, Recipe
 from fswmpc.signals import Profile
-
-#: OSQP status that counts as a usable answer.
-SOLVED = "solved"
 
 
 def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tuple[AugmentedModel, np.ndarray]:
@@ -28,7 +25,7 @@ def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tup
 
 
 #: adaptive weights: the QP takes the current weights once one has moved by more than this since
-#: it last did (each time, OSQP refactors its KKT matrix)
+#: it last did (each time, the solver refactors its KKT matrix)
 WEIGHT_STEP = 0.05
 
 
@@ -94,11 +91,13 @@ class MPCController(Controller):
         self.handover: Handover | None = None
         self._hold_until = -np.inf  # s: z* is held at the hand-over's back-off until then (inf: backing off)
         # Derive the QPs of every loop configuration now (cached per process), so
-        # that start() -- when the weld is already running -- only sets OSQP up.
+        # that start() -- when the weld is already running -- only sets the solver up.
         for loops in ((True, True), (True, False), (False, True)):
             self._build(*loops)
         self.qp: QPData | None = None
-        self.solver: osqp.OSQP | None = None
+        self.solver: QPSolver | None = None
+        self.solver_ms = float("nan")  # the solver's own time in the last step (its C code)
+        self.x_last: np.ndarray | None = None  # the last usable QP solution
         self.closed = (True, True)
         self.u0 = np.zeros(2)  # (rpm, mm) at start: origin of the command deviations
         self.y0 = np.zeros(2)  # (degC, N) at start: origin of the output deviations
@@ -118,7 +117,7 @@ class MPCController(Controller):
         self.adaptive = len(self.scenarios) > 1 and self.params.robust_weights == "adaptive"
         self.weights = self.prior.copy()
         self._evidence = np.zeros(len(self.scenarios))  # faded log-likelihood of each scenario's filter
-        self._P_weights = self.prior.copy()  # the weights OSQP's P was last given
+        self._P_weights = self.prior.copy()  # the weights the solver's P was last given
         prm = self.params
         self._inv_var = prm.robust_adapt_temper / np.array([prm.obs_T_std_degC, prm.obs_F_std_N]) ** 2
         self._P_pending = False
@@ -183,25 +182,16 @@ class MPCController(Controller):
         self._n, self._m = qp.n, qp.m
         self._fill_vectors(np.array(self.ff_last), self._fwd_preview(t_s, meas))
         n, m = self._n, self._m
-        solver = osqp.OSQP()
-        solver.setup(
-            qp.P,
-            self._vec[:n].copy(),
-            qp.A,
-            self._vec[n : n + m].copy(),
-            self._vec[n + m :].copy(),
-            verbose=False,
+        settings = SolverSettings(
+            prm.solver,
             eps_abs=prm.eps_abs,
             eps_rel=prm.eps_rel,
             max_iter=prm.max_iter,
-            polishing=False,
-            warm_starting=True,
-            adaptive_rho=True,
-            adaptive_rho_interval=25,
-            check_termination=5,
-            time_limit=prm.time_budget_ms * 1e-3 if self.wall_time_limits else 1e10,  # OSQP default: none
+            time_limit_s=prm.time_budget_ms * 1e-3 if self.wall_time_limits else None,
+            rho_interval=25,
         )
-        self.solver = solver
+        vec = self._vec
+        self.solver = qp_solver(qp.P, vec[:n], qp.A, vec[n : n + m], vec[n + m :], settings)
 
     # ------------------------------------------------------------------ step
     def _program(self, ch: int, u_prev: float) -> np.ndarray:
@@ -267,21 +257,20 @@ class MPCController(Controller):
         vec = self._vec
         if self._P_pending:
             wp = qp.weight_parts
-            self.solver.update(Px=wp.P0 + self._P_weights @ wp.P_s)
+            self.solver.update(P_data=wp.P0 + self._P_weights @ wp.P_s)
             self._P_pending = False
         self.solver.update(q=vec[:n], l=vec[n : n + m], u=vec[n + m :])
-        res = self.solver.solve(raise_error=False)
-        info = res.info
-        iterations, solver_status = int(info.iter), str(info.status)
-        x = res.x
-        if solver_status != SOLVED or not np.all(np.isfinite(x)):
-            return None, (0.0, 0.0), iterations, solver_status
+        ans = self.solver.solve()
+        self.solver_ms = ans.solver_ms
+        x = self.x_last = ans.x
+        if x is None:
+            return None, (0.0, 0.0), ans.iterations, ans.status
         first = np.array([0.0 if i is None else qp.scale[ch] * x[i] for ch, i in enumerate(qp.first)])
         slack = (  # the largest over the scenarios
             float(x[qp.slack[0]].max(initial=0.0)) * self.params.T_scale_degC,
             float(x[qp.slack[1]].max(initial=0.0)) * self.params.F_scale_N,
         )
-        return first, slack, iterations, solver_status
+        return first, slack, ans.iterations, ans.status
 
     def _fill_bands(self, p: np.ndarray, lay) -> None:
         """Multi-stage: each output's band over the horizon, between the output measured now and the

@@ -12,8 +12,8 @@ from fswmpc.controllers.integral import DecoupledIntegral
 from fswmpc.controllers.mpc.controller import _Preview
 from fswmpc.controllers.mpc.scenarios import scenario_observer_gains
 from fswmpc.controllers.nmpc.problem import NMPCProblem, Softening, build_problem
-from fswmpc.controllers.nmpc.solver import PatternQP
 from fswmpc.controllers.observer import DisturbanceObserver
+from fswmpc.controllers.qp_solver import PatternQP, SolverSettings
 from fswmpc.limits import LimitFlags, bounded, toward
 from fswmpc.measurement import Measurement
 from fswmpc.recipe import Recipe
@@ -95,6 +95,7 @@ class NMPCController(Controller):
         self._k = 0
         self.t0 = 0.0
         self._predict_pending = False
+        self.solver_ms = float("nan")  # the solver's own time in the last step (its C code, all SQP steps)
 
     def _build(self, temperature_loop: bool, force_loop: bool) -> NMPCProblem:
         return build_problem(
@@ -153,16 +154,13 @@ class NMPCController(Controller):
         self.qp = PatternQP(
             prob.n,
             mask,
-            {
-                "eps_abs": prm.eps_abs,
-                "eps_rel": prm.eps_rel,
-                "max_iter": prm.max_iter,
-                "polishing": False,
-                "warm_starting": True,
-                "adaptive_rho": True,
-                "check_termination": 5,
-                "time_limit": prm.time_budget_ms * 1e-3 if self.wall_time_limits else 1e10,
-            },
+            SolverSettings(
+                prm.solver,
+                eps_abs=prm.eps_abs,
+                eps_rel=prm.eps_rel,
+                max_iter=prm.max_iter,
+                time_limit_s=prm.time_budget_ms * 1e-3 if self.wall_time_limits else None,
+            ),
         )
 
     # ------------------------------------------------------------------ the SQP
@@ -185,7 +183,7 @@ class NMPCController(Controller):
         return Y[:Ny], np.asarray(F).ravel(), np.asarray(dT).ravel(), np.asarray(dF).ravel()
 
     def _sqp(self, p: np.ndarray) -> tuple[np.ndarray | None, int, str]:
-        """``sqp_iterations`` Gauss-Newton steps from the shifted last solution: (moves or None, OSQP
+        """``sqp_iterations`` Gauss-Newton steps from the shifted last solution: (moves or None, solver
         iterations, status)."""
         prob = self.prob
         base = prob.M @ p + prob.c
@@ -198,6 +196,7 @@ class NMPCController(Controller):
         wF2 = prob.w_F**2
         w = self._w
         iterations, status = 0, "solved"
+        self.solver_ms = 0.0
         for _ in range(self.params.sqp_iterations):
             _, F, dT, dF = self._predict(w, base)
             JF = dT[:, None] * self._GT + dF[:, None] * self._GF
@@ -211,6 +210,7 @@ class NMPCController(Controller):
             ans = self.qp.solve(H, q, self._A, self._lo, self._hi, w)
             iterations += ans.iterations
             status = ans.status
+            self.solver_ms += ans.solver_ms
             if ans.x is None:
                 return None, iterations, status
             w = ans.x
