@@ -613,11 +613,12 @@ def read_run_manifest(log_path: str | Path) -> RunManifest:
         raise LogFormatError(exc.source, exc.where, f"{exc.problem}; {fix}") from None
     name = data.get("scenario")
     if not isinstance(name, str):
-        raise key("scenario", f"{_json_kind(name)}, not a scenario name (one of {', '.join(scenario_names())})")
+        raise key("scenario", f"{_json_kind(name)}, not a scenario name (one of {', '.join(scenario_names(recipe))})")
     try:
         scenario = get_scenario(name, recipe)
     except KeyError:
-        raise key("scenario", f"unknown scenario {brief(name)}; fswmpc knows {', '.join(scenario_names())}") from None
+        known = ", ".join(scenario_names(recipe))
+        raise key("scenario", f"unknown scenario {brief(name)}; fswmpc knows {known}") from None
     d = data.get("duration_s")
     if isinstance(d, bool) or not isinstance(d, int | float):
         raise key("duration_s", f"{brief(d)} is not a number of seconds")

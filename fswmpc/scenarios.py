@@ -19,7 +19,9 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from fswmpc.recipe import OperatingPoint, Recipe
+from fswmpc.process_scale import on_recipe
+from fswmpc.recipe import OperatingPoint, Recipe, ScenarioSpec
+from fswmpc.recipe.experiments import BUILT_IN, load_scenarios_file
 from fswmpc.signals import Profile, Sine
 
 LOOPS = ("none", "temperature", "force", "both")
@@ -305,15 +307,66 @@ def scenario_from_recipe(recipe: Recipe) -> Scenario:
     )
 
 
-def scenario_names() -> list[str]:
-    return [*SCENARIOS, "recipe"]
+if tuple(SCENARIOS) != BUILT_IN:  # the recipe's check of its own scenarios' names reads BUILT_IN
+    raise RuntimeError(f"fswmpc.recipe.experiments.BUILT_IN must list {tuple(SCENARIOS)}")
+
+
+def scenario_from_spec(name: str, spec: ScenarioSpec, recipe: Recipe) -> Scenario:
+    """A recipe's own ``[scenario.NAME]`` (absolute units, defaults from its operating point)."""
+    op = recipe.operating_point
+
+    def steps(points, default: float) -> Profile:
+        return Profile.steps(*[tuple(p) for p in points]) if points else Profile.constant(default)
+
+    def ramp(points) -> Profile:
+        return Profile.ramp(*[tuple(p) for p in points]) if points else Profile()
+
+    return Scenario(
+        name=name,
+        title=spec.title or name,
+        duration_s=spec.duration_s,
+        settle_s=spec.settle_s,
+        loops=spec.loops,
+        T_ref=steps(spec.T_ref_degC, op.T_degC),
+        F_ref=steps(spec.F_ref_N, op.F_N if spec.op_F_N is None else spec.op_F_N),
+        rpm_program=steps(spec.rpm_program, 0.0) if spec.rpm_program else None,
+        z_program=steps(spec.z_program_mm, 0.0) if spec.z_program_mm else None,
+        heat_rpm=ramp(spec.heat_rpm),
+        surface_mm=ramp(spec.surface_mm),
+        travel_mm_min=spec.travel_mm_min,
+        op_rpm=spec.op_rpm,
+        op_z_mm=spec.op_z_mm,
+        op_F_N=spec.op_F_N,
+        paper=f"the recipe's own experiment ({recipe.source})",
+    )
+
+
+def scenario_names(recipe: Recipe | None = None) -> list[str]:
+    """Every scenario name: the built-ins, ``recipe`` and, given a recipe, its ``[scenario.NAME]``."""
+    return [*SCENARIOS, "recipe", *(recipe.scenarios if recipe is not None else ())]
 
 
 def get_scenario(name: str, recipe: Recipe) -> Scenario:
-    """A scenario by name; ``recipe`` gives the recipe's own weld."""
+    """A scenario by name, on ``recipe``'s process.
+
+    ``recipe`` is the recipe's own [weld]; a built-in (the paper's experiments, in the paper's
+    units) is mapped onto the recipe's operating point, windows and gains
+    (:mod:`fswmpc.process_scale`; the paper's recipe gets it unchanged); a recipe's
+    ``[scenario.NAME]`` is taken as written, and so is ``FILE.toml:NAME`` from a scenarios file.
+    """
     if name == "recipe":
         return scenario_from_recipe(recipe)
-    try:
-        return SCENARIOS[name]
-    except KeyError:
-        raise KeyError(f"unknown scenario {name!r}; choose one of: {', '.join(scenario_names())}") from None
+    if name in SCENARIOS:
+        return on_recipe(SCENARIOS[name], recipe)
+    if name in recipe.scenarios:
+        return scenario_from_spec(name, recipe.scenarios[name], recipe)
+    file, sep, inner = name.rpartition(":")
+    if sep and file.endswith(".toml"):
+        specs = load_scenarios_file(file)
+        if inner not in specs:
+            raise KeyError(f"no scenario {inner!r} in {file}; it has: {', '.join(specs)}")
+        return scenario_from_spec(inner, specs[inner], recipe)
+    raise KeyError(
+        f"unknown scenario {name!r}; choose one of: {', '.join(scenario_names(recipe))}, or FILE.toml:NAME"
+        " from a scenarios file"
+    )

@@ -15,7 +15,8 @@ import stat
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar, get_args, get_origin, get_type_hints
+from types import UnionType
+from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 
 T = TypeVar("T")
 
@@ -113,6 +114,9 @@ def _type_name(tp: Any) -> str:
 
 def _coerce(value: Any, tp: Any, source: str, where: str) -> Any:
     origin = get_origin(tp)
+    if origin in (Union, UnionType) and type(None) in get_args(tp):  # optional: TOML has no null, so a value
+        (inner,) = [a for a in get_args(tp) if a is not type(None)]
+        return _coerce(value, inner, source, where)
     if origin is list:
         (inner,) = get_args(tp) or (Any,)
         if not isinstance(value, list):

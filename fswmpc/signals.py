@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -72,6 +73,18 @@ class Profile:
 
     def with_sine(self, sine: Sine) -> Profile:
         return Profile(self.points, self.linear, sine)
+
+    def mapped(self, scale: float, about: float = 0.0, to: float = 0.0) -> Profile:
+        """The profile with every value v as ``to + scale (v - about)`` (its sine's amplitude x scale).
+
+        The identity map returns the profile itself, so a scenario mapped onto the process it was
+        written for is the same object, value for value.
+        """
+        if scale == 1.0 and about == to:
+            return self
+        points = tuple((t, to + scale * (v - about)) for t, v in self.points)
+        sine = None if self.sine is None else dataclasses.replace(self.sine, amplitude=scale * self.sine.amplitude)
+        return Profile(points, self.linear, sine)
 
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
         t = np.asarray(t, float)

@@ -198,7 +198,7 @@ def weld_verdict(trace, observed: Iterable[tuple[float, str, str]] = (), stopped
     did not finish ("" if it did)."""
     recipe = trace.recipe
     Ts = recipe.control_period_s
-    cell, sup, L, weld = recipe.cell, recipe.supervisor, recipe.limits, recipe.weld
+    mat, sup, L, weld = recipe.material, recipe.supervisor, recipe.limits, recipe.weld
     events = rule_events(observed)
     codes = tuple(dict.fromkeys(e.code for e in events))
     aborts = [e for e in events if e.action == "abort"]
@@ -211,7 +211,7 @@ def weld_verdict(trace, observed: Iterable[tuple[float, str, str]] = (), stopped
     min_F = float(np.nanmin(F)) if np.isfinite(F).any() else math.nan
     tol = 1e-6 * (L.z_max_mm - L.z_min_mm)
     z_limit_s = float(np.count_nonzero((z >= L.z_max_mm - tol) | (z <= L.z_min_mm + tol)) * Ts)
-    above_soften_s = float(np.count_nonzero(T > cell.soften_onset_degC) * Ts)
+    above_soften_s = float(np.count_nonzero(T > mat.soften_onset_degC) * Ts)
     run_N, run_t = _runaway_index(t, z, F, recipe.model.K_F, Ts)
     run_windows = run_N / weld.F_window_N
     force_loop = bool(getattr(trace.scenario, "force_loop", True))  # a log without its scenario: closed
@@ -243,8 +243,8 @@ def weld_verdict(trace, observed: Iterable[tuple[float, str, str]] = (), stopped
         )
     if math.isfinite(peak_T) and peak_T >= sup.T_max_degC:
         where = (
-            f"above the solidus ({cell.solidus_degC:g} degC)"
-            if peak_T >= cell.solidus_degC
+            f"above the solidus ({mat.solidus_degC:g} degC)"
+            if peak_T >= mat.solidus_degC
             else f"at or above [supervisor] T_max_degC ({sup.T_max_degC:g} degC)"
         )
         kinds.append("T_max")
@@ -263,8 +263,8 @@ def weld_verdict(trace, observed: Iterable[tuple[float, str, str]] = (), stopped
         abort_rule=aborts[0].code if aborts else "",
         abort_t_s=aborts[0].t_s if aborts else math.nan,
         peak_process_T_degC=peak_T,
-        soften_onset_degC=cell.soften_onset_degC,
-        solidus_degC=cell.solidus_degC,
+        soften_onset_degC=mat.soften_onset_degC,
+        solidus_degC=mat.solidus_degC,
         T_max_degC=sup.T_max_degC,
         above_soften_s=above_soften_s,
         z_at_limit_s=z_limit_s,
@@ -299,8 +299,8 @@ def stopped_verdict(recipe, why: str) -> WeldVerdict:
         abort_rule="",
         abort_t_s=nan,
         peak_process_T_degC=nan,
-        soften_onset_degC=recipe.cell.soften_onset_degC,
-        solidus_degC=recipe.cell.solidus_degC,
+        soften_onset_degC=recipe.material.soften_onset_degC,
+        solidus_degC=recipe.material.solidus_degC,
         T_max_degC=recipe.supervisor.T_max_degC,
         above_soften_s=nan,
         z_at_limit_s=nan,

@@ -104,7 +104,7 @@ def test_softening_lowers_force_near_solidus(recipe):
     cell = SimulatedCell(recipe, sc, horizon_s=6.0)
     cell.advance_to(6.0)
     tr = cell.truth()
-    assert tr["T_degC"][-1] > recipe.cell.soften_onset_degC
+    assert tr["T_degC"][-1] > recipe.material.soften_onset_degC
     assert tr["F_N"][-1] < 4000.0 - 500.0  # softer material, same z*
 
 

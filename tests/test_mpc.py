@@ -312,7 +312,7 @@ def test_softening_watch_fires_past_the_onset_on_a_force_fall_without_retreat():
     """A force falling by more than a window within 1 s while z* does not retreat: the softening's
     sign, past the onset only; z* backs off to its shallowest command of the last 2 s."""
     r = paper_recipe()
-    Ts, onset, window = r.control_period_s, r.cell.soften_onset_degC, r.weld.F_window_N
+    Ts, onset, window = r.control_period_s, r.material.soften_onset_degC, r.weld.F_window_N
 
     def feed(T, fall_N, dz_mm, valid=None, z0=10.5):
         watch = SofteningWatch(r, Ts)
@@ -375,7 +375,7 @@ def test_the_mpc_hands_over_to_the_paper_law_before_it_runs_away():
     assert z[i:].max() <= z[i - 1] + 1e-9  # no plunge after the hand-over
     assert np.isclose(z[i:], c.handover.z_backoff_mm).sum() >= 40  # waits there 2 s
     T, F = res.trace["T_true_degC"], res.trace["F_true_N"]
-    assert np.nanmax(T[i + 40 :]) < r.cell.soften_onset_degC  # out of the softening for good
+    assert np.nanmax(T[i + 40 :]) < r.material.soften_onset_degC  # out of the softening for good
     assert abs(F[-20:].mean() - 4500.0) < 200.0  # the paper's law on its way to the set-point
 
 

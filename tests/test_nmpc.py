@@ -37,7 +37,7 @@ def test_the_prediction_softens_the_force_as_the_cell_does():
     """The problem's CasADi softening is the simulator's ``softening_factor`` (one description)."""
     r = load_recipe()
     prob = build_problem(r.model, r.controller("nmpc"), r.limits, r.control_period_s, False, True, softening_of(r))
-    c = r.cell
+    c = r.material
     T = np.linspace(c.soften_onset_degC - 10, c.solidus_degC + 10, prob.layout.Ny)
     origin = np.array([550.0, 4000.0, 4000.0])
     yF = np.linspace(-300.0, 600.0, prob.layout.Ny)
@@ -89,10 +89,10 @@ def test_nmpc_holds_where_the_linear_mpc_runs_away(hot_runs):
     """On the hot, stiff, slow plant the MPC's force step overshoots into the softening and plunges
     on; the nmpc stays below the onset with z* near the step's own move."""
     r, mpc, nmpc = hot_runs
-    assert np.nanmax(mpc.trace.column("T_true_degC")) > r.cell.solidus_degC  # the bar: it does run away
+    assert np.nanmax(mpc.trace.column("T_true_degC")) > r.material.solidus_degC  # the bar: it does run away
     assert np.nanmax(mpc.trace.column("z_cmd_mm")) > r.operating_point.z_mm + 2.0
     T_peak = np.nanmax(nmpc.trace.column("T_true_degC"))
-    assert T_peak < r.cell.soften_onset_degC + 1.0
+    assert T_peak < r.material.soften_onset_degC + 1.0
     assert np.nanmax(nmpc.trace.column("z_cmd_mm")) < r.operating_point.z_mm + 1.5
     assert nmpc.metrics.fallback_steps == 0 and not nmpc.verdict.runaway
 

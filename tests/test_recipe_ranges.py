@@ -27,6 +27,7 @@ from fswmpc.recipe import (
     CONTROLLER_PARAMS,
     CellParams,
     IntegralParams,
+    MaterialParams,
     ModelParams,
     SmithParams,
     SupervisorParams,
@@ -62,7 +63,7 @@ def _check(tmp_path, capsys, data: dict) -> tuple[int, str]:
     return code, out + err
 
 
-SUP, CELL, MODEL = "supervisor", "cell", "model"
+SUP, CELL, MODEL, MAT = "supervisor", "cell", "model", "material"
 CASES = [
     # (id, changes, where the one error line points, words it must contain)
     ("z_follow_huge", {SUP: {"z_follow_mm": 1e9}}, "[supervisor] z_follow_mm", "<= 5 mm"),
@@ -82,12 +83,13 @@ CASES = [
     ("overrun_max_huge", {SUP: {"overrun_max": 10**9}}, "[supervisor] overrun_max", "<= 100"),
     (
         "T_max_5000_with_solidus_9000",
-        {CELL: {"solidus_degC": 9000.0}, SUP: {"T_max_degC": 5000.0}},
-        "[cell] solidus_degC",
+        {MAT: {"solidus_degC": 9000.0}, SUP: {"T_max_degC": 5000.0}},
+        "[material] solidus_degC",
         "<= 2000 degC",
     ),
-    ("T_max_5000", {CELL: {"solidus_degC": 2000.0}, SUP: {"T_max_degC": 5000.0}}, "[supervisor] T_max_degC", "2000"),
-    ("soften_onset_huge", {CELL: {"soften_onset_degC": 1e9}}, "[cell] soften_onset_degC", "<= 2000 degC"),
+    ("T_max_5000", {MAT: {"solidus_degC": 2000.0}, SUP: {"T_max_degC": 5000.0}}, "[supervisor] T_max_degC", "2000"),
+    ("soften_onset_huge", {MAT: {"soften_onset_degC": 1e9}}, "[material] soften_onset_degC", "<= 2000 degC"),
+    ("soften_in_cell", {CELL: {"solidus_degC": 600.0}}, "[cell] solidus_degC", "moved to [material]"),
     ("F_noise_huge", {CELL: {"F_noise_N": 1e12}}, "[cell] F_noise_N", "<= 5000 N"),
     ("Kc_T_1e300", {"controller": {"integral": {"Kc_T": 1e300}}}, "[controller.integral] Kc_T", "<= 2000"),
     (
@@ -141,7 +143,7 @@ def test_an_out_of_range_value_is_refused_naming_the_field(tmp_path, capsys, rec
     assert f"ranges.toml: {where}: " in text and words in text, text
 
 
-#: [cell] values of the simulated cell's sensors and material (the rates have their own bounds)
+#: [cell] values of the simulated cell's sensors (the rates have their own bounds)
 _CELL_VALUES = [f.name for f in dataclasses.fields(CellParams) if f.name != "seed"]
 
 
@@ -153,6 +155,7 @@ _CELL_VALUES = [f.name for f in dataclasses.fields(CellParams) if f.name != "see
         (IntegralParams, None),
         (SmithParams, None),
         (CellParams, _CELL_VALUES),
+        (MaterialParams, ["solidus_degC", "soften_onset_degC", "soften_depth"]),
     ],
     ids=lambda v: getattr(v, "__name__", "fields"),
 )

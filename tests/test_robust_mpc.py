@@ -534,5 +534,5 @@ def test_the_multistage_mpc_hands_over_on_a_plant_outside_the_shipped_uncertaint
     assert set(res.statuses[i:]) == {"fallback"} and set(res.statuses[:i]) <= {"ok", "limited"}
     z, T = res.trace["z_cmd_mm"], res.trace["T_true_degC"]
     assert z[i:].max() <= z[i - 1] + 1e-9 and z[-1] < z[i - 1]
-    assert np.nanmax(T) < r.cell.solidus_degC
-    assert np.nanmax(T[i + 40 :]) < r.cell.soften_onset_degC
+    assert np.nanmax(T) < r.material.solidus_degC
+    assert np.nanmax(T[i + 40 :]) < r.material.soften_onset_degC

@@ -144,7 +144,8 @@ def test_summary_fractions_and_the_worst_draw_replays_exactly(tmp_path):
     replay = load_recipe(path)
     assert replay.model == load_recipe().model  # the controllers keep the model
     again = simulate(replay, get_scenario(scenario, replay), "integral")
-    assert again.metrics.as_dict() == {**again.metrics.as_dict(), **worst.metrics}
+    # the sweep's batched engine agrees with the per-draw replay to round-off (tests/test_batch_agreement.py)
+    assert worst.metrics == pytest.approx({k: again.metrics.as_dict()[k] for k in worst.metrics}, rel=1e-9)
     assert again.verdict.ok == worst.ok  # the replay's weld verdict is the sweep's
     data = sweep_json(res, [s])
     json.dumps(data, allow_nan=False)
@@ -207,17 +208,39 @@ def test_robustness_bad_arguments_are_one_line_errors(args, words, capsys):
     assert words in err and err.count("\n") == 1
 
 
-def test_scenarios_that_do_not_fit_the_machine_are_left_out_or_refused(capsys):
+def test_scenarios_that_do_not_fit_the_machine_are_left_out_or_refused(tmp_path, capsys):
+    """Mapped onto the mill's stiffness every paper experiment fits it; on a mill whose z* window
+    is narrower than fig23b's and fig27's mapped surface changes those two do not, and a recipe's
+    own scenario resting beyond its z* limit is refused by name."""
+    import dataclasses
+
+    import tomli_w
+
     from fswmpc.commands.robustness import scenario_list
+    from fswmpc.recipe import recipe_path
+    from fswmpc.schema import load_toml
 
     mill = load_recipe("cnc_mill")
-    names, skipped = scenario_list("all", mill)
-    assert set(names) == {"fig21", "fig22", "fig26", "corner"}
-    assert "surface change exceeds the whole z* range" in skipped["fig29"]
-    assert "outside [limits] 4-6 mm" in skipped["fig25"]
+    assert scenario_list("all", mill)[1] == {}
+    narrow = dataclasses.replace(mill, limits=dataclasses.replace(mill.limits, z_min_mm=5.1, z_max_mm=5.3))
+    names, skipped = scenario_list("all", narrow)
+    assert set(skipped) == {"fig23b", "fig27"} and set(names) == {
+        "fig21",
+        "fig22",
+        "fig23a",
+        "fig25",
+        "fig26",
+        "fig29",
+        "corner",
+    }
+    assert "surface change exceeds the whole z* range" in skipped["fig27"]
     assert scenario_list("all", load_recipe())[1] == {}
-    assert main(["robustness", "--recipe", "cnc_mill", "--scenarios", "fig29", "--samples", "1"]) == 2
-    assert "fig29 does not fit cnc_mill.toml" in capsys.readouterr().err
+    data = load_toml(recipe_path(None))
+    data["scenario"] = {"deep": {"duration_s": 5.0, "loops": "force", "op_z_mm": 20.0}}
+    path = tmp_path / "deep.toml"
+    path.write_text(tomli_w.dumps(data))
+    assert main(["robustness", "--recipe", str(path), "--scenarios", "deep", "--samples", "1"]) == 2
+    assert "deep does not fit deep.toml: its z* 20 mm is outside [limits]" in capsys.readouterr().err
 
 
 def test_ctrl_c_on_a_local_pool_keeps_the_finished_draws(tmp_path):
@@ -242,6 +265,8 @@ def test_ctrl_c_on_a_local_pool_keeps_the_finished_draws(tmp_path):
         "integral",
         "--workers",
         "2",
+        "--engine",
+        "single",  # a task per draw: some finish within the test's 4 s (a batched task is a chunk of draws)
         "--out",
         str(out),
     ]

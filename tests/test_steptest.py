@@ -32,7 +32,7 @@ def test_plan_inside_limits_rates_and_alternating_parity(recipe):
     parities = [k % 2 for k in sorted(starts)]
     assert all(a != b for a, b in zip(parities, parities[1:], strict=False))
     # predicted temperature stays below the softening onset with margin
-    assert recipe.operating_point.T_degC + plan.T_excursion_degC < recipe.cell.soften_onset_degC - 5
+    assert recipe.operating_point.T_degC + plan.T_excursion_degC < recipe.material.soften_onset_degC - 5
 
 
 def test_program_toml_round_trip(recipe, tmp_path):

@@ -69,14 +69,15 @@ def test_a_linear_mpc_without_its_softening_check_is_judged_a_runaway(hot_plant_
 
 
 def test_an_open_loop_is_judged_on_what_the_process_did():
-    """fig20's 0.5 mm z* step, open loop, on a hotter and stiffer process: the plunge heats it past the
-    solidus and the force collapses; no runaway, since no loop plunged after it."""
+    """fig20's 0.5 mm z* step as the paper made it (in its units, not mapped onto the recipe), open
+    loop, on a hotter and stiffer process: the plunge heats it past the solidus and the force
+    collapses; no runaway, since no loop plunged after it."""
     from fswmpc.loop import simulate
     from fswmpc.recipe import load_recipe
-    from fswmpc.scenarios import get_scenario
+    from fswmpc.scenarios import SCENARIOS
 
     hot = load_recipe(DATA / "hot_stiff_c.toml")
-    v = simulate(hot, get_scenario("fig20", hot).with_duration(26.0), "integral").verdict
+    v = simulate(hot, SCENARIOS["fig20"].with_duration(26.0), "integral").verdict
     assert not v.ok and v.force_collapse and not v.runaway and v.runaway_windows > 2.0
     assert v.abort_rule == "P03" and v.peak_process_T_degC > v.solidus_degC
     assert "collapse" in v.kinds and "T_max" in v.kinds

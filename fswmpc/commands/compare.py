@@ -114,7 +114,7 @@ def scenarios_for(name: str, recipe, duration: float | None) -> list:
     from fswmpc.commands import resolve_scenario
     from fswmpc.scenarios import SCENARIOS
 
-    scs = list(SCENARIOS.values()) if name == "all" else [resolve_scenario(name, recipe)]
+    scs = [resolve_scenario(n, recipe) for n in SCENARIOS] if name == "all" else [resolve_scenario(name, recipe)]
     if duration is not None:
         duration = check_duration(duration)
         for sc in scs:

@@ -69,7 +69,8 @@ def scenario_list(text: str, recipe) -> tuple[tuple[str, ...], dict[str, str]]:
 
     if text.strip() == "all":
         fits, skipped = [], {}
-        for name, sc in SCENARIOS.items():
+        for name in SCENARIOS:
+            sc = get_scenario(name, recipe)
             if sc.temperature_loop or sc.force_loop:
                 why = sc.misfit(recipe)
                 if why:
@@ -80,11 +81,12 @@ def scenario_list(text: str, recipe) -> tuple[tuple[str, ...], dict[str, str]]:
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
         raise CLIError("--scenarios: give scenario names, e.g. fig22,fig29, or all")
-    known = [*SCENARIOS, "recipe"]
     for n in names:
-        if n not in known:
-            raise CLIError(f"--scenarios: unknown scenario {n!r}; choose from: {', '.join(known)}, or all")
-        why = get_scenario(n, recipe).misfit(recipe)
+        try:
+            sc = get_scenario(n, recipe)
+        except KeyError as exc:
+            raise CLIError(f"--scenarios: {exc.args[0]}, or all") from None
+        why = sc.misfit(recipe)
         if why:
             raise CLIError(f"--scenarios: {n} does not fit {Path(recipe.source).name}: {why}")
     if len(set(names)) != len(names):

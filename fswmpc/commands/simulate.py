@@ -22,7 +22,10 @@ def register(sub) -> None:
 
     p = sub.add_parser("simulate", help="run a scenario or step-test program in the simulated cell")
     what = p.add_mutually_exclusive_group(required=True)
-    what.add_argument("--scenario", help=f"one of: {', '.join(scenario_names())}")
+    what.add_argument(
+        "--scenario",
+        help=f"one of: {', '.join(scenario_names())}, a [scenario.NAME] of the recipe, or FILE.toml:NAME",
+    )
     what.add_argument("--program", metavar="TOML", help="step-test program (plan-steps)")
     what.add_argument(
         "--like", metavar="LOG", help="re-run a live weld in simulation: its recipe, scenario, controller, duration"

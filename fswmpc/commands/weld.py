@@ -59,7 +59,12 @@ def register(sub) -> None:
         "--controller",
         help=f"one of: {', '.join(controller_names())} (default: the recipe's [weld] controller, else integral)",
     )
-    p.add_argument("--scenario", default="recipe", help=f"set-points and disturbances: {', '.join(scenario_names())}")
+    p.add_argument(
+        "--scenario",
+        default="recipe",
+        help=f"set-points and disturbances: {', '.join(scenario_names())}, a [scenario.NAME] of the recipe,"
+        " or FILE.toml:NAME",
+    )
     p.add_argument("--config", metavar="CELL.toml", help="weld on the real cell this file describes")
     p.add_argument("--faults", metavar="SPEC", help="faults for the virtual cell (see `fswmpc cell --help`)")
     p.add_argument("--duration", help=f"traverse time to weld [s], at most {MAX_WELD_S:g} (default: the scenario's)")

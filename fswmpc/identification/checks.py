@@ -127,11 +127,11 @@ def check_logs(
     if channel == "probe":
         for d in datas:
             T_max = float(np.max(d.log.T_probe_degC[d.k_start :]))
-            if T_max > recipe.cell.soften_onset_degC:
+            if T_max > recipe.material.soften_onset_degC:
                 warnings.append(
                     f"{d.log.source}: the probe reaches {T_max:.1f} degC, above [cell] "
                     "soften_onset_degC "
-                    f"= {recipe.cell.soften_onset_degC:g}: the force falls there, which the "
+                    f"= {recipe.material.soften_onset_degC:g}: the force falls there, which the "
                     "linear model cannot follow"
                 )
     return Check(problems, warnings)
@@ -175,7 +175,7 @@ def _sparse_steps(
 
 def _unit_problems(datas: list[LogData], recipe: Recipe, tcol: str) -> list[str]:
     """Columns whose level says they are in the wrong unit (kN, kelvin, metres)."""
-    op, cell = recipe.operating_point, recipe.cell
+    op = recipe.operating_point
     out = []
     for d in datas:
         log, src = d.log, d.log.source
@@ -187,15 +187,15 @@ def _unit_problems(datas: list[LogData], recipe: Recipe, tcol: str) -> list[str]
             )
         for c in dict.fromkeys(("T_probe_degC", tcol)):
             T = float(np.median(log.temperature("shoulder" if c == "T_shoulder_degC" else "probe")))
-            if T > cell.solidus_degC:
+            if T > recipe.material.solidus_degC:
                 hint = (
                     " it looks like kelvin; log degC (subtract 273.15)"
-                    if T - 273.15 < cell.solidus_degC
+                    if T - 273.15 < recipe.material.solidus_degC
                     else " check the column's unit"
                 )
                 out.append(
-                    f"{src}: column {c}: median {T:.4g}, above [cell] solidus_degC = "
-                    f"{cell.solidus_degC:g} (friction stir welding stays below the solidus):{hint}"
+                    f"{src}: column {c}: median {T:.4g}, above [material] solidus_degC = "
+                    f"{recipe.material.solidus_degC:g} (friction stir welding stays below the solidus):{hint}"
                 )
         z = float(np.median(log.z_cmd_mm))
         if 0 < abs(z) < 0.02 * abs(op.z_mm):

@@ -206,17 +206,17 @@ def plan_steps(
     (at least 1 s) for speed steps, Td_F + 1/(zeta wn) for z* steps and
     Td_F + 3/(zeta wn) + 0.5 s for the last one, each after its ramp.
     """
-    m, op, lim, cell = recipe.model, recipe.operating_point, recipe.limits, recipe.cell
+    m, op, lim = recipe.model, recipe.operating_point, recipe.limits
     Ts = recipe.control_period_s
     if rpm_steps < 2 or z_steps < 2:
         raise ValueError("plan at least 2 steps per input (up and back)")
-    headroom = cell.soften_onset_degC - op.T_degC
+    headroom = recipe.material.soften_onset_degC - op.T_degC
     if headroom <= 0:
         raise ConfigError(
             recipe.source,
             "[operating_point] T_degC",
-            f"{op.T_degC:g} degC is not below [cell] soften_onset_degC = "
-            f"{cell.soften_onset_degC:g}: "
+            f"{op.T_degC:g} degC is not below [material] soften_onset_degC = "
+            f"{recipe.material.soften_onset_degC:g}: "
             "no room for temperature steps",
         )
     budget = T_budget * headroom

@@ -200,14 +200,15 @@ class SimulatedCell:
 
     def _outputs(self, k0: int, n: int) -> None:
         """Process outputs T, F over [k0, k0+n) from inputs already in the history."""
-        cell, op = self.recipe.cell, self.op
+        op = self.op
         sl = slice(k0, k0 + n)
         T = self.blockT.advance(self.uT, k0, n)
         F_lin = self.blockF.advance(self.uF, k0, n)
         self.T_dev[sl] = T
         self.F_lin[sl] = F_lin
-        if op.T_degC + T.max() > cell.soften_onset_degC:
-            soft = softening_factor(op.T_degC + T, cell.soften_onset_degC, cell.solidus_degC, cell.soften_depth)
+        mat = self.recipe.material
+        if op.T_degC + T.max() > mat.soften_onset_degC:
+            soft = softening_factor(op.T_degC + T, mat.soften_onset_degC, mat.solidus_degC, mat.soften_depth)
             self.F_dev[sl] = soft * (op.F_N + F_lin) - op.F_N
         else:
             self.F_dev[sl] = F_lin

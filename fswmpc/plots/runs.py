@@ -170,9 +170,9 @@ def plot_runs(
     zoom(axF, [r.trace["F_N"] / 1e3 for r in results] + [tr0["F_ref_N"] / 1e3] + bands_F, 0.5)
     zoom(axW, [r.trace["rpm_cmd"] for r in results], 100.0)
     zoom(axZ, [r.trace["z_cmd_mm"] for r in results], 0.5)
-    solidus = recipe.cell.solidus_degC
+    solidus = recipe.material.solidus_degC
     if axT.get_ylim()[1] > solidus:
-        axT.axhline(solidus, color="#d62728", lw=0.9, ls=":", label=f"6061 solidus {solidus:g} °C")
+        axT.axhline(solidus, color="#d62728", lw=0.9, ls=":", label=f"{recipe.material.name} solidus {solidus:g} °C")
         ylim = axT.get_ylim()
         axT.axhspan(solidus, 10 * solidus, color="#d62728", alpha=0.05, lw=0, label="above solidus: outside the model")
         axT.set_ylim(*ylim)  # the band runs off the top; it must not widen the range

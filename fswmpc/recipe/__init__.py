@@ -36,7 +36,9 @@ from typing import Any
 
 from fswmpc.recipe.controllers import CONTROLLER_PARAMS, IntegralParams, MPCParams, SmithParams
 from fswmpc.recipe.delays import delay_budget
+from fswmpc.recipe.experiments import ScenarioSpec, scenario_specs_from
 from fswmpc.recipe.feedforward import FeedforwardParams, check_feedforward
+from fswmpc.recipe.material import MaterialParams, material_from
 from fswmpc.recipe.sections import (
     DEFAULT_RECIPE_NAME,
     MAX_DURATION_S,
@@ -67,10 +69,12 @@ __all__ = [
     "IntegralParams",
     "Limits",
     "MPCParams",
+    "MaterialParams",
     "ModelParams",
     "OperatingPoint",
     "Recipe",
     "SmithParams",
+    "ScenarioSpec",
     "SupervisorParams",
     "Uncertainty",
     "WeldParams",
@@ -103,6 +107,9 @@ class Recipe:
     feedforward: FeedforwardParams | None = None  # [feedforward]: offsets by position along the seam
     #: how far the real plant may lie from ``model`` (robustness, tuning, selection)
     uncertainty: Uncertainty | None = dataclasses.field(default=None, repr=False, compare=False)
+    material: MaterialParams = MaterialParams()  # [material]: the workpiece and its softening
+    #: [scenario.NAME]: the recipe's own experiments (fswmpc.recipe.experiments)
+    scenarios: dict[str, ScenarioSpec] = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     def controller(self, name: str) -> Any:
         """Tuning of controller ``name`` (defaults where the recipe is silent)."""
@@ -117,7 +124,13 @@ class Recipe:
 
 
 def _check_supervisor(
-    sup: SupervisorParams, op: OperatingPoint, limits: Limits, cell: CellParams, weld: WeldParams, source: str
+    sup: SupervisorParams,
+    op: OperatingPoint,
+    limits: Limits,
+    cell: CellParams,
+    mat: MaterialParams,
+    weld: WeldParams,
+    source: str,
 ) -> None:
     """Cross-checks of [supervisor] against the operating point, the [weld] set-points and the cell."""
     T_set = max(p[1] for p in weld.T_ref_degC)
@@ -135,7 +148,7 @@ def _check_supervisor(
         source,
         where,
         f"{sup.T_max_degC:g} degC is not above {T_top_is}; allowed: {T_top:g} < T_max_degC < "
-        f"{cell.solidus_degC:g} degC (the solidus)",
+        f"{mat.solidus_degC:g} degC (the {mat.name} solidus)",
     )
     _require(
         T_top < sup.T_degrade_degC < sup.T_max_degC,
@@ -199,8 +212,8 @@ def _check_supervisor(
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     """Validate a parsed recipe table (see module docstring)."""
     known = {
-        *("model", "operating_point", "limits", "controller", "plant", "cell", "weld", "supervisor"),
-        *("feedforward", "uncertainty"),
+        *("model", "operating_point", "limits", "controller", "plant", "cell", "material", "weld", "supervisor"),
+        *("feedforward", "uncertainty", "scenario"),
     }
     for key in data:
         if key not in known:
@@ -248,11 +261,10 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         if key not in fields:
             raise ConfigError(source, f"[plant] {key}", f"unknown key; [plant] takes [model] keys: {', '.join(fields)}")
     plant = build(ModelParams, {**data["model"], **plant_table}, source, "plant")
+    material = material_from(data, source)
     cell = build(CellParams, data.get("cell", {}), source, "cell")
     check_model(model, source, "model", cell.control_rate_hz)
     check_model(plant, source, "plant" if "Kp_Z" in plant_table else "model")
-    soft_ok = cell.soften_onset_degC < cell.solidus_degC
-    _require(soft_ok, source, "[cell] soften_onset_degC", "must be below solidus_degC")
     _require(
         cell.robot_rate_hz <= cell.control_rate_hz,
         source,
@@ -266,12 +278,12 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         raise ConfigError(source, "[weld] settle_s", "must be shorter than duration_s")
     supervisor = build(SupervisorParams, data.get("supervisor", {}), source, "supervisor")
     _require(
-        supervisor.T_max_degC < cell.solidus_degC,
+        supervisor.T_max_degC < material.solidus_degC,
         source,
         "[supervisor] T_max_degC",
-        f"must be below the solidus ([cell] solidus_degC = {cell.solidus_degC:g})",
+        f"must be below the solidus ([material] solidus_degC = {material.solidus_degC:g})",
     )
-    _check_supervisor(supervisor, op, limits, cell, weld, source)
+    _check_supervisor(supervisor, op, limits, cell, material, weld, source)
     if weld.controller and weld.controller not in CONTROLLER_PARAMS:
         raise ConfigError(
             source,
@@ -293,8 +305,9 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         "give a narrower spread",
     )
     recipe = Recipe(
-        model, op, limits, controllers, plant, cell, weld, supervisor, source, data, feedforward, uncertainty
+        model, op, limits, controllers, plant, cell, weld, supervisor, source, data, feedforward, uncertainty, material
     )
+    recipe = dataclasses.replace(recipe, scenarios=scenario_specs_from(data.get("scenario"), source))
     for params in controllers.values():  # cross-field checks of controller sections
         if hasattr(params, "check"):
             params.check(recipe, source)

@@ -6,7 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
-from fswmpc.recipe.sections import MAX_HORIZON_PERIODS, MAX_TEMPERATURE_DEGC, _require
+from fswmpc.recipe.material import MAX_TEMPERATURE_DEGC
+from fswmpc.recipe.sections import MAX_HORIZON_PERIODS, _require
 from fswmpc.schema import ConfigError, spec
 
 #: ``[controller.mpc] robust``: the nominal MPC, or the multi-stage (scenario tree) one.

@@ -21,9 +21,6 @@ DEFAULT_RECIPE_NAME = "paper.toml"
 #: Bounds of the absolute commands: no FSW spindle turns faster, no robot reaches farther [rpm, mm].
 MAX_RPM = 30000.0
 MAX_Z_MM = 1000.0
-#: Highest solidus (and so highest temperature limit) a recipe may give [degC]: titanium
-#: alloys' solidus is about 1600-1660 degC, steels' 1400-1500 degC; no FSW workpiece is hotter.
-MAX_TEMPERATURE_DEGC = 2000.0
 #: Longest weld (traverse) a recipe or a step-test program may describe [s]. Simulating it
 #: allocates about 10 plant-rate arrays over the whole duration (3600 s at 1000 Hz: ~300 MB).
 MAX_DURATION_S = 3600.0
@@ -166,7 +163,7 @@ class Limits:
 
 @dataclass(frozen=True)
 class CellParams:
-    """The cell around the process: rates, sensors, latencies, nonlinear plant.
+    """The cell around the process: rates, sensors, latencies (the material's softening: [material]).
 
     Table 1's delays are the whole cell's. The simulated cell splits them into
     the serial link latency, the robot's wait for its next update tick (half a
@@ -202,22 +199,6 @@ class CellParams:
     shoulder_offset_degC: float = spec(
         -25.0, unit="degC", doc="shoulder minus probe temperature; within +-500 degC", ge=-500.0, le=500.0
     )
-    solidus_degC: float = spec(
-        582.0,
-        unit="degC",
-        doc="solidus of the workpiece (6061: 582); 100-2000 degC (polymers to titanium alloys, ~1660);"
-        " every temperature limit lies below it",
-        ge=100.0,
-        le=MAX_TEMPERATURE_DEGC,
-    )
-    soften_onset_degC: float = spec(
-        570.0,
-        unit="degC",
-        doc="above this the flow stress (force) falls; below solidus_degC",
-        gt=0,
-        le=MAX_TEMPERATURE_DEGC,
-    )
-    soften_depth: float = spec(0.6, doc="fraction of force lost at the solidus", ge=0, lt=1)
     seed: int = spec(1, doc="random seed for sensor noise (an integer >= 0)", ge=0)
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fswmpc.recipe.sections import MAX_TEMPERATURE_DEGC, MAX_Z_MM, CellParams, Limits, _require
+from fswmpc.recipe.material import MAX_TEMPERATURE_DEGC
+from fswmpc.recipe.sections import MAX_Z_MM, CellParams, Limits, _require
 from fswmpc.schema import spec
 
 #: Decimals the robot line protocol's safe-stop frames carry (docs/protocols/robot.md): ``RET``

@@ -192,7 +192,7 @@ class AnalyticalRedundancy:
         self._coupling = (0.0, 0.0)  # Kp_W dF, Kp_Z dT from the last usable measurement
         self.last: dict[str, ResidualCheck] = {}
         self.started = all(math.isfinite(v) for v in (rpm_applied, z_applied, T, F))
-        c = self.recipe.cell
+        c = self.recipe.material
         self._soft0 = (
             float(softening_factor(T, c.soften_onset_degC, c.solidus_degC, c.soften_depth)) if self.started else 1.0
         )
@@ -228,7 +228,7 @@ class AnalyticalRedundancy:
         self._advance(t)
         y = self.model.output() + self.y0
         if math.isfinite(T):  # the material softens past the onset: the force the model expects falls with it
-            c = self.recipe.cell
+            c = self.recipe.material
             y[1] *= float(softening_factor(T, c.soften_onset_degC, c.solidus_degC, c.soften_depth)) / self._soft0
         if usable and math.isfinite(T) and math.isfinite(F):
             self._coupling = (self._Kp_W * (F - self.y0[1]), self._Kp_Z * (T - self.y0[0]))

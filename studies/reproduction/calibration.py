@@ -92,8 +92,8 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
         ),
         (
             "softening",
-            f"from {cell.soften_onset_degC:g} degC, {cell.soften_depth:.0%} of the force lost at "
-            f"{cell.solidus_degC:g} degC",
+            f"from {recipe.material.soften_onset_degC:g} degC, {recipe.material.soften_depth:.0%} of the force lost at "
+            f"{recipe.material.solidus_degC:g} degC",
             ASSUMED,
             "the paper describes softening near the solidus, no model",
         ),

@@ -61,7 +61,8 @@ def figure_notes(recipe: Recipe, runs: dict, open_loop: dict, force_only) -> dic
         "fig27": f"fswmpc: largest errors {m['fig27'].max_abs_err_T:.1f} degC / {m['fig27'].max_abs_err_F:.0f} N",
         "fig29": f"fswmpc: dip {m['fig29'].max_abs_err_T:.1f} degC and {m['fig29'].time_outside_T_s:.2f} s outside "
         f"+-10 degC (both calibrated), no control falls {fall.vs_titanium:.0f} degC over Cu vs Ti",
-        "corner": f"fswmpc: force control only peaks at {peak:.0f} degC, past the {recipe.cell.solidus_degC:g} degC "
+        "corner": f"fswmpc: force control only peaks at {peak:.0f} degC, past the "
+        f"{recipe.material.solidus_degC:g} degC "
         "solidus (outside the model); assumed heat build-up",
     }
     for name in ("fig23a", "fig23b"):
@@ -87,7 +88,7 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
             plot_runs([open_loop[name], res], figs.path(name), title=title, note=notes[name], tolerance_degC=tol)
         elif name == "corner":
             title = "Corner: combined control vs force control only"
-            top = recipe.cell.solidus_degC + 20.0  # the model's range and a little: force-only runs far past it
+            top = recipe.material.solidus_degC + 20.0  # the model's range and a little: force-only runs far past it
             plot_runs([res, force_only], figs.path(name), title=title, note=notes[name], T_top_degC=top)
         else:
             plot_runs([res], figs.path(name), note=notes[name])
@@ -237,18 +238,18 @@ def ramp_offset_line(recipe: Recipe, runs) -> str:
 
 def fig23_line(recipe: Recipe, name: str, open_run, closed) -> str:
     """Fig. 23's ramps: what the ramp alone gives, what the assumed softening adds, the type-1 loop's lag."""
-    sc, m, cell = SCENARIOS[name], recipe.model, recipe.cell
+    sc, m, mat = SCENARIOS[name], recipe.model, recipe.material
     total_mm = sc.surface_mm.value(sc.duration_s)
     rate_mm_s = (sc.surface_mm.value(20.0) - sc.surface_mm.value(10.0)) / 10.0
     lag_N = abs(rate_mm_s) / recipe.controller("integral").Kc_F
     tr = open_run.trace
     mo, mc = open_run.metrics, closed.metrics
     T_peak = float(tr["T_true_degC"].max())
-    if T_peak > cell.soften_onset_degC:
+    if T_peak > mat.soften_onset_degC:
         uncontrolled = (
             f"without control the force first rises with the ramp to {tr['F_true_N'].max():.0f} N ({REPRODUCED}: "
             f"K_F x the ramp), and the probe temperature climbs with it through Kp_W to {T_peak:.0f} degC, into "
-            f"the {ASSUMED} softening range (from {cell.soften_onset_degC:g} degC), where the force falls to "
+            f"the {ASSUMED} softening range (from {mat.soften_onset_degC:g} degC), where the force falls to "
             f"{tr['F_true_N'].min():.0f} N. The largest error without control, {mo.max_abs_err_F:.0f} N, is "
             f"therefore the {ASSUMED} softening's, not the ramp's (K_F x {abs(total_mm):g} mm = "
             f"{m.K_F * abs(total_mm):.0f} N). The end goes the other way from the paper's: its force keeps "
@@ -274,20 +275,20 @@ def fig23_line(recipe: Recipe, name: str, open_run, closed) -> str:
 
 def corner_lines(recipe: Recipe, combined, force_only) -> list[str]:
     """The corner case, with the softening model's range of validity."""
-    cell = recipe.cell
+    mat = recipe.material
     tr = force_only.trace
     T_true = tr["T_true_degC"]
-    above = tr["t_s"][T_true > cell.solidus_degC]
+    above = tr["t_s"][T_true > mat.solidus_degC]
     mc, mf = combined.metrics, force_only.metrics
-    cross = f"crosses the {cell.solidus_degC:.0f} degC solidus at {above[0]:.1f} s and " if len(above) else ""
+    cross = f"crosses the {mat.solidus_degC:.0f} degC solidus at {above[0]:.1f} s and " if len(above) else ""
     return [
         f"* Corner (Fig. 3; the heat build-up is {ASSUMED}: +750 rpm-equivalent over 20 s, the paper gives no "
         f"corner experiment): with force control only the probe temperature {cross}peaks at "
         f"{T_true.max():.0f} degC, and z* runs to {mf.z_cmd_max_mm:.1f} mm; with combined control the spindle "
         f"slows to {mc.rpm_cmd_min:.0f} rpm, the temperature error stays below {mc.max_abs_err_T:.1f} degC and "
         f"z* below {mc.z_cmd_max_mm:.2f} mm. **Caution:** above the solidus the simulation is outside its model. "
-        f"The softening ({ASSUMED}: force falls smoothly from {cell.soften_onset_degC:.0f} degC to "
-        f"{1 - cell.soften_depth:.0%} at the solidus, then stays there) and Kp_T = {recipe.model.Kp_T:g} degC/rpm "
+        f"The softening ({ASSUMED}: force falls smoothly from {mat.soften_onset_degC:.0f} degC to "
+        f"{1 - mat.soften_depth:.0%} at the solidus, then stays there) and Kp_T = {recipe.model.Kp_T:g} degC/rpm "
         "were not identified there, and real 6061 would melt locally at the interface: read the force-only run "
         "as 'runs away past the solidus at this time', not as a temperature the weld would reach.",
     ]

@@ -72,7 +72,7 @@ class SofteningWatch:
     def __init__(self, recipe: Recipe, Ts: float, rule: SofteningRule | None = None):
         self.rule = rule or SofteningRule()
         self.K_F = recipe.model.K_F
-        self.onset = recipe.cell.soften_onset_degC
+        self.onset = recipe.material.soften_onset_degC
         self.fall_N = self.rule.fall_windows * recipe.weld.F_window_N
         self.plunge_N = self.rule.plunge_windows * recipe.weld.F_window_N
         self.n = max(1, int(round(self.rule.window_s / Ts)))
