@@ -20,6 +20,7 @@ OSQP's (DAQP's solution is exact up to its own primal tolerance, 1e-6 of a scale
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import daqp
@@ -65,7 +66,8 @@ class SolverSettings:
 
 @dataclass(frozen=True)
 class QPAnswer:
-    """One solve: x (None: unusable), the solver's iterations and status, and its own time [ms]."""
+    """One solve: x (None: unusable), the solver's iterations and status, and its own time [ms]: the
+    wall time inside the solver library's calls (its updates since the last solve, and the solve)."""
 
     x: np.ndarray | None
     iterations: int
@@ -88,6 +90,10 @@ class QPSolver:
         """New values: vectors whole, ``P_data``/``A_data`` in the CSC order of the setup's P and A."""
         raise NotImplementedError
 
+    def update_dense(self, H: np.ndarray, A: np.ndarray) -> None:
+        """New matrix values given dense (``H`` symmetric, ``A`` zero off the setup's pattern)."""
+        self.update(P_data=H[self._P_idx], A_data=A[self._A_idx])
+
     def solve(self, x0: np.ndarray | None = None) -> QPAnswer:
         """Solve; ``x0``: a primal start (OSQP uses it; DAQP starts from its last active set)."""
         raise NotImplementedError
@@ -105,6 +111,7 @@ def qp_solver(
 
 class _OSQP(QPSolver):
     def __init__(self, P, q, A, l, u, settings: SolverSettings):
+        self._P_idx, self._A_idx = _csc_entries(P), _csc_entries(A)
         self.solver = osqp.OSQP()
         extra = {"adaptive_rho_interval": settings.rho_interval} if settings.rho_interval else {}
         self.solver.setup(
@@ -124,18 +131,22 @@ class _OSQP(QPSolver):
             time_limit=1e10 if settings.time_limit_s is None else settings.time_limit_s,  # OSQP default: none
             **extra,
         )
+        self._lib_s = 0.0  # s inside OSQP's calls since the last solve
 
     def update(self, *, q=None, l=None, u=None, P_data=None, A_data=None) -> None:
         kw = {k: v for k, v in (("q", q), ("l", l), ("u", u), ("Px", P_data), ("Ax", A_data)) if v is not None}
         if kw:
+            t0 = time.perf_counter()
             self.solver.update(**kw)
+            self._lib_s += time.perf_counter() - t0
 
     def solve(self, x0=None) -> QPAnswer:
+        t0 = time.perf_counter()
         if x0 is not None:
             self.solver.warm_start(x=x0)
         res = self.solver.solve(raise_error=False)
+        own_ms, self._lib_s = (self._lib_s + time.perf_counter() - t0) * 1e3, 0.0
         info = res.info
-        own_ms = (float(info.update_time) + float(info.solve_time)) * 1e3  # the last update's and the solve's
         status = str(info.status)
         x = res.x
         ok = status == SOLVED and x is not None and bool(np.all(np.isfinite(x)))
@@ -180,15 +191,21 @@ class _DAQP(QPSolver):
             self.A[self._A_idx] = A_data
             self._changed["A"] = self.A
 
+    def update_dense(self, H: np.ndarray, A: np.ndarray) -> None:
+        np.copyto(self.H, H)
+        np.copyto(self.A, A)
+        self._changed["H"], self._changed["A"] = self.H, self.A
+
     def solve(self, x0=None) -> QPAnswer:
         ch, self._changed = self._changed, {}
         for key, attr in (("f", "q"), ("blower", "l"), ("bupper", "u")):
             if key in ch:
                 setattr(self, attr, np.array(ch[key], float))
+        t0 = time.perf_counter()
         if self.model is None:  # the setup was refused: try again on these values
             self._setup()
             if self.model is None:
-                return QPAnswer(None, 0, "primal infeasible", 0.0)
+                return QPAnswer(None, 0, "primal infeasible", (time.perf_counter() - t0) * 1e3)
         elif ch or self._cold:
             if self._cold:  # everything again, from no active constraint
                 ch = {"H": self.H, "f": self.q, "A": self.A, "bupper": self.u, "blower": self.l}
@@ -197,12 +214,12 @@ class _DAQP(QPSolver):
                 ch.update({k: getattr(self, a) for k, a in (("f", "q"), ("blower", "l"), ("bupper", "u")) if k in ch})
             if self.model.update(**ch) < 0:  # e.g. a lower bound above an upper one
                 self._cold = True
-                return QPAnswer(None, 0, "primal infeasible", 0.0)
+                return QPAnswer(None, 0, "primal infeasible", (time.perf_counter() - t0) * 1e3)
         x, _, flag, info = self.model.solve()
+        own_ms = (time.perf_counter() - t0) * 1e3
         status = _DAQP_STATUS.get(int(flag), f"daqp exit {int(flag)}")
         ok = status == SOLVED and bool(np.all(np.isfinite(x)))
         self._cold = not ok
-        own_ms = (float(info["solve_time"]) + float(info["setup_time"])) * 1e3
         return QPAnswer(np.array(x) if ok else None, int(info["iterations"]), status, own_ms)
 
 
@@ -231,14 +248,14 @@ class PatternQP:
 
     def solve(self, H: np.ndarray, q: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray, x0: np.ndarray):
         """The QP at these values, warm-started at ``x0`` (OSQP) or the last active set (DAQP)."""
-        Px, Ax = H[self._P_idx], A[self._A_idx]
         if self.solver is None:
-            P = sp.csc_matrix((np.ones(len(Px)), self._P_idx), shape=(self.n, self.n))
-            Am = sp.csc_matrix((np.ones(len(Ax)), self._A_idx), shape=self._A_shape)
-            if P.nnz != len(Px) or Am.nnz != len(Ax):
+            P = sp.csc_matrix((np.ones(len(self._P_idx[0])), self._P_idx), shape=(self.n, self.n))
+            Am = sp.csc_matrix((np.ones(len(self._A_idx[0])), self._A_idx), shape=self._A_shape)
+            if P.nnz != len(self._P_idx[0]) or Am.nnz != len(self._A_idx[0]):
                 raise AssertionError("the QP pattern lost entries")
-            P.data[:], Am.data[:] = Px, Ax  # the index order above is the CSC order
+            P.data[:], Am.data[:] = H[self._P_idx], A[self._A_idx]  # the index order above is the CSC order
             self.solver = qp_solver(P, q, Am, lo, hi, self.settings)
         else:
-            self.solver.update(P_data=Px, A_data=Ax, q=q, l=lo, u=hi)
+            self.solver.update_dense(H, A)
+            self.solver.update(q=q, l=lo, u=hi)
         return self.solver.solve(x0)

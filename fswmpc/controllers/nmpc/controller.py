@@ -53,8 +53,8 @@ class _RampedPreview(_Preview):
 
 
 def softening_of(recipe: Recipe) -> Softening:
-    """The recipe's [material] softening: the description the simulated cell applies."""
-    c = recipe.material
+    """The recipe's [cell] softening: the description the simulated cell applies."""
+    c = recipe.cell
     return Softening(c.soften_onset_degC, c.solidus_degC, c.soften_depth)
 
 
@@ -143,6 +143,8 @@ class NMPCController(Controller):
         self._p = p
         self._w = np.zeros(prob.n)
         self._GT, self._GF = prob.G[:Ny], prob.G[Ny:]
+        end = [Ny - 1, 2 * Ny - 1]  # rows of the horizon's last T and F_lin
+        self._G_end, self._M_end, self._c_end = prob.G[end], prob.M[end], prob.c[end]
         self._H_lin = prob.H_lin
         mask = np.vstack([prob.A_lin != 0.0, np.zeros((len(prob.F_rows), prob.n), bool)])
         moves = prob.slack[0]
@@ -180,7 +182,7 @@ class NMPCController(Controller):
         Y = self.prob.G @ w + base
         Ny = self.Ny
         F, dT, dF = self.prob.soften(Y[:Ny], Y[Ny:], self.origin)
-        return Y[:Ny], np.asarray(F).ravel(), np.asarray(dT).ravel(), np.asarray(dF).ravel()
+        return Y[:Ny], F, dT, dF
 
     def _sqp(self, p: np.ndarray) -> tuple[np.ndarray | None, int, str]:
         """``sqp_iterations`` Gauss-Newton steps from the shifted last solution: (moves or None, solver
@@ -318,9 +320,11 @@ class NMPCController(Controller):
         prob, prm = self.prob, self.params
         if not self.closed[1]:
             return False, float("nan")
-        T, F, _, _ = self._predict(w, prob.M @ p + prob.c)
-        lay = prob.layout
-        T_probe_end = self.origin[0] + T[-1]
+        # the horizon's last sample only: two rows of the prediction, the softening as numbers
+        T0, Flin0, F0 = self.origin
+        T_end, Flin_end = self._G_end @ w + self._M_end @ p + self._c_end
+        T_probe_end = T0 + T_end
+        F_end = float(self.softening.factor(T_probe_end)) * (Flin0 + Flin_end) - F0
         near = min(prm.T_ceiling_degC, self.softening.onset_degC) - HOLD_NEAR_DEGC
-        short = p[lay.r_F][-1] - F[-1] > prm.hold_margin_N
-        return bool(short and T_probe_end >= near), float(F[-1] + self.y0[1])
+        short = p[prob.layout.r_F][-1] - F_end > prm.hold_margin_N
+        return bool(short and T_probe_end >= near), float(F_end + self.y0[1])

@@ -139,11 +139,19 @@ class NMPCProblem:
     w_F: float  # sqrt(weight_F) / F_scale when the force loop is closed, else 0
     F_scale: float
     shift: np.ndarray  # (n, n): the last solution moved one period on (warm start of the next step)
-    soften: ca.Function  # (Y_T, Y_Flin, origin) -> (F, dF/dY_T, dF/dY_Flin), each (Ny,)
+    soften_fn: ca.Function  # [Y_T; Y_Flin; origin] -> [F; dF/dY_T; dF/dY_Flin], each (Ny,)
 
     @property
     def H_lin(self) -> np.ndarray:
         return self.Rw.T @ self.Rw
+
+    def soften(
+        self, Y_T: np.ndarray, Y_Flin: np.ndarray, origin: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The softened force over the horizon and its derivatives (F, dF/dY_T, dF/dY_Flin), each (Ny,)."""
+        out = np.asarray(self.soften_fn(np.concatenate((Y_T, Y_Flin, origin)))).ravel()
+        Ny = self.layout.Ny
+        return out[:Ny], out[Ny : 2 * Ny], out[2 * Ny :]
 
 
 def _shift_matrix(blocks: tuple[int, ...]) -> np.ndarray:
@@ -284,12 +292,13 @@ def build_problem(
     reach_F = (closed[1] and reach[1, 1]) | (closed[0] and reach[0, 0])
     F_rows = np.flatnonzero(reach_F) if force_loop else np.zeros(0, int)
 
+    # one vector in and one out: each CasADi argument costs a numpy conversion, more than the arithmetic
     yT, yF, org = ca.SX.sym("yT", Ny), ca.SX.sym("yF", Ny), ca.SX.sym("org", ORIGIN)
     soft = softening.symbolic(org[0] + yT)
     F = soft * (org[1] + yF) - org[2]
     dT = ca.diag(ca.jacobian(F, yT))
     dF = ca.diag(ca.jacobian(F, yF))
-    soften = ca.Function("soften", [yT, yF, org], [F, dT, dF])
+    soften = ca.Function("soften", [ca.vertcat(yT, yF, org)], [ca.vertcat(F, dT, dF)])
 
     n_moves = sum(x.numel() for x in v if x is not None)
     first = (0 if closed[0] else None, (nb if closed[0] else 0) if closed[1] else None)
@@ -319,7 +328,7 @@ def build_problem(
         w_F=float(np.sqrt(params.weight_F) / F_sc) if force_loop else 0.0,
         F_scale=F_sc,
         shift=shift,
-        soften=soften,
+        soften_fn=soften,
     )
 
 
