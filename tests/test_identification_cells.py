@@ -79,7 +79,10 @@ def test_cli_multirate_json_out_uncertainty(tmp_path, capsys):
     assert doc["fit"]["timing"][0]["mode"] == "none"
     fitted = load_recipe(out)
     text = out.read_text()
-    assert "[uncertainty]\nKp_T = { interval = [" in text and 'dist = "normal"' in text
+    # the base recipe's document with the fit in it: its comments and units kept
+    assert "\nKp_T = {interval = [" in text and 'dist = "normal"' in text and "source = " in text
+    assert "rpm_rate = 1000.0  # rpm/s: a modest servo-spindle slew" in text
+    assert "[model] identified by fswmpc identify from:" in text.split("\n[model]")[0]
     for name in PARAM_NAMES:
         spread = fitted.uncertainty[name]
         lo, hi = doc["model"][name]["ci95"]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from fswmpc.commands import CLIError, check_output_path, check_plot_path, load_recipe_arg, print_json
 from fswmpc.schema import brief
@@ -80,8 +79,9 @@ def parse_segments(texts: list[str]) -> list[tuple[float, float]]:
 
 
 def run(args) -> int:
-    from fswmpc.identification import IdentificationError, fitted_recipe_table, identify, load_log, recipe_text
+    from fswmpc.identification import IdentificationError, fitted_recipe_table, identify, load_log
     from fswmpc.logformat import LogFormatError
+    from fswmpc.recipe import write_derived_recipe
 
     windows = parse_segments(args.segment)
     check_plot_path(args.plot)
@@ -99,15 +99,14 @@ def run(args) -> int:
     except (LogFormatError, IdentificationError) as exc:
         raise CLIError(str(exc)) from None
     table = fitted_recipe_table(result, base)
-    if args.out:
-        header = [
-            f"# fswmpc recipe: {base.source} with [model] identified by fswmpc identify from",
-            *[f"#   {log.source}" for log in result.logs],
-            "# NRMSE: " + ", ".join(f"{k} {v.nrmse:.3f}" for k, v in result.outputs.items()),
-            "# [uncertainty]: the fit's 95 % intervals (docs/logs.md)",
-            "",
-        ]
-        Path(args.out).write_text("\n".join(header) + recipe_text(table))
+    if args.out:  # the base recipe's document, its comments and units kept, with the fit in it
+        notes = (
+            "[model] identified by fswmpc identify from:",
+            *[f"  {log.source}" for log in result.logs],
+            "NRMSE: " + ", ".join(f"{k} {v.nrmse:.3f}" for k, v in result.outputs.items()),
+            "[uncertainty]: the fit's 95 % intervals (docs/logs.md)",
+        )
+        write_derived_recipe(args.out, table, base, "[model] identified from step tests", notes)
     if args.plot:
         from fswmpc.plots.identification import plot_identification
 

@@ -25,7 +25,7 @@ from fswmpc.identification.fit import identify
 from fswmpc.identification.logs import CellLog, read_cell_log
 from fswmpc.identification.params import PARAM_NAMES, PARAM_UNITS, IdentificationError
 from fswmpc.identification.response import simulate_response
-from fswmpc.identification.result import Identification, ParameterEstimate, fitted_recipe_table, recipe_text
+from fswmpc.identification.result import Identification, ParameterEstimate, fitted_recipe_table
 from fswmpc.identification.timing import TIMING_MODES, CellTiming, cell_timing
 
 __all__ = [
@@ -45,6 +45,5 @@ __all__ = [
     "identify",
     "load_log",
     "read_cell_log",
-    "recipe_text",
     "simulate_response",
 ]

@@ -155,19 +155,3 @@ def fitted_recipe_table(result: Identification, base: Recipe, digits: int = 5) -
     out = {"model": result.model_table(digits), "uncertainty": result.uncertainty_table(digits), **table}
     recipe_from_dict(out, "<fitted recipe>")
     return out
-
-
-def recipe_text(table: dict) -> str:
-    """TOML of a fitted recipe table, [uncertainty] as one inline table per key (its documented form)."""
-    import tomli_w
-
-    def inline(entry: dict) -> str:
-        parts = []
-        for k, v in entry.items():
-            parts.append(f"{k} = {tomli_w.dumps({'x': v})[4:].strip()}")
-        return "{ " + ", ".join(parts) + " }"
-
-    rest = {k: v for k, v in table.items() if k not in ("model", "uncertainty")}
-    lines = [tomli_w.dumps({"model": table["model"]}).rstrip(), "", "[uncertainty]"]
-    lines += [f"{k} = {inline(v)}" for k, v in table.get("uncertainty", {}).items()]
-    return "\n".join(lines) + "\n\n" + tomli_w.dumps(rest)

@@ -349,13 +349,15 @@ def recipe_summary(recipe: Recipe) -> str:
     return f"{first} ({numbers})" if first else numbers
 
 
-def write_derived_recipe(path: str | Path, table: dict[str, Any], base: Recipe, why: str) -> None:
+def write_derived_recipe(
+    path: str | Path, table: dict[str, Any], base: Recipe, why: str, notes: tuple[str, ...] = ()
+) -> None:
     """Write ``table`` (validated first) as a recipe derived from ``base``: ``base``'s document with its
     comments and layout, edited (:mod:`fswmpc.recipe.writing`); its description and ``why`` as the first
-    line (``fswmpc recipe list`` reads it), ``base``'s file on the second."""
+    line (``fswmpc recipe list`` reads it), ``base``'s file on the second, then ``notes``."""
     from fswmpc.recipe.writing import write_derived_recipe as write
 
-    write(path, table, base, why)
+    write(path, table, base, why, notes)
 
 
 def _data_dir() -> Path:

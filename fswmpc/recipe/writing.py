@@ -33,6 +33,7 @@ def _field_docs(path: tuple[str, ...]) -> dict[str, str]:
         CellParams,
         FeedforwardParams,
         Limits,
+        MaterialParams,
         ModelParams,
         OperatingPoint,
         SupervisorParams,
@@ -45,6 +46,7 @@ def _field_docs(path: tuple[str, ...]) -> dict[str, str]:
         ("operating_point",): OperatingPoint,
         ("limits",): Limits,
         ("cell",): CellParams,
+        ("material",): MaterialParams,
         ("weld",): WeldParams,
         ("supervisor",): SupervisorParams,
         ("feedforward",): FeedforwardParams,
@@ -96,7 +98,8 @@ def _edit(container, table: dict[str, Any], path: tuple[str, ...]) -> None:
                 continue
             comment = old.trivia.comment if isinstance(old, Item) else ""
             item = _value_item(value, inline)
-            text = _WAS.sub("", comment.removeprefix("#").strip())
+            # a replaced inline table (an [uncertainty] entry) says where it comes from itself
+            text = "" if isinstance(value, dict) else _WAS.sub("", comment.removeprefix("#").strip())
             note = f"(was {_short(_plain(old))})" if not isinstance(value, dict | list) else ""
             if text or note:
                 item.comment(" ".join(x for x in (text, note) if x))
@@ -132,13 +135,13 @@ def derived_recipe_text(table: dict[str, Any], base, why: str, notes: tuple[str,
     return "\n".join([*head, *lines]) + "\n"
 
 
-def write_derived_recipe(path: str | Path, table: dict[str, Any], base, why: str) -> None:
+def write_derived_recipe(path: str | Path, table: dict[str, Any], base, why: str, notes: tuple[str, ...] = ()) -> None:
     """Write ``table`` (validated first, and read back to the same table) as a recipe derived from
-    ``base`` (module docstring)."""
+    ``base`` (module docstring); ``notes``: more comment lines for its head."""
     from fswmpc.recipe import recipe_from_dict
 
     recipe_from_dict(table, str(path))  # what is written is a valid recipe
-    text = derived_recipe_text(table, base, why)
+    text = derived_recipe_text(table, base, why, notes)
     if tomlkit.parse(text).unwrap() != table:  # the document says what the table says, nothing else
         raise RuntimeError(f"{path}: the edited recipe document does not read back as the derived table")
     Path(path).write_text(text)
