@@ -53,8 +53,8 @@ class _RampedPreview(_Preview):
 
 
 def softening_of(recipe: Recipe) -> Softening:
-    """The recipe's [cell] softening: the description the simulated cell applies."""
-    c = recipe.cell
+    """The recipe's [material] softening: the description the simulated cell applies."""
+    c = recipe.material
     return Softening(c.soften_onset_degC, c.solidus_degC, c.soften_depth)
 
 
