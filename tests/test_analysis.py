@@ -225,6 +225,10 @@ def test_fig32_default_view_holds_the_papers_axes_and_the_recipes_point(recipe):
     assert d[-1] > recipe.model.Td_F and f[0] < recipe.model.fn_hz
     d2, f2 = map_axes((("stiff", 0.1, 2.0),))
     assert (d2[-1], f2[0], f2[-1]) == (0.25, 1.0, 4.0)  # the paper's axes when every point is inside
+    from fswmpc.recipe import load_recipe
+
+    assert machine_points(recipe)[0][0] == "robot"  # the paper's
+    assert machine_points(load_recipe("robot_reach"))[0][0] == "robot_reach"  # another recipe: its own name
 
 
 def test_paper_measured_recipe_meets_the_measurements_it_was_fitted_to():

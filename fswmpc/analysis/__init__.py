@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import brentq
@@ -266,4 +267,6 @@ def machine_points(recipe: Recipe) -> tuple[tuple[str, float, float], ...]:
     from fswmpc.recipe import default_recipe_path, load_recipe
 
     cnc = load_recipe(default_recipe_path().with_name(CNC_RECIPE)).model
-    return (("robot", recipe.model.Td_F, recipe.model.fn_hz), ("CNC mill", cnc.Td_F, cnc.fn_hz))
+    name = Path(str(recipe.source)).stem
+    label = "robot" if name == "paper" else name  # another recipe is its own machine, not the paper's robot
+    return ((label, recipe.model.Td_F, recipe.model.fn_hz), ("CNC mill", cnc.Td_F, cnc.fn_hz))
