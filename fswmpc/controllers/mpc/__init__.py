@@ -1,4 +1,4 @@
-"""Delay-aware model-predictive control of temperature and force (CasADi + OSQP).
+"""Delay-aware model-predictive control of temperature and force (CasADi + DAQP or OSQP).
 
 Prediction model: the recipe's coupled model at the control period
 (:func:`fswmpc.models.discrete.discretize`, Table 1's whole-cell delays as
@@ -47,14 +47,19 @@ early where the rate limits or bounds would otherwise delay it.
 CasADi writes the problem once, symbolically, and yields the constant
 Hessian and constraint matrix and the affine maps from the parameters
 (estimate, last command, preview, programs, bounds) to the vectors q, l, u.
-OSQP is set up once per weld; each step only evaluates those maps (numpy)
-and calls ``update(q=, l=, u=)`` and a warm-started ``solve``. Condensed
+The QP solver (``solver``: DAQP by default, or OSQP; :mod:`fswmpc.controllers.qp_solver`)
+is set up once per weld; each step only evaluates those maps (numpy), updates
+q, l, u and solves warm-started (DAQP from the last active set: 1-2 iterations
+per step here; OSQP from the last solution: ~20). The move parameterisation
+and reference moves are shared with the nonlinear MPC
+(:mod:`fswmpc.controllers.mpc.moves`), as are the previews, programs and fallback
+around the optimiser (:mod:`fswmpc.controllers.mpc.predictive`). Condensed
 (moves only) and sparse (moves, commands and states) forms are both
-available and solve the same problem; the condensed one is the default: on
-this problem it needs ~20 OSQP iterations of a few microseconds, the sparse
-one thousands of ten times dearer ones (``benchmarks/mpc_step_time.py``).
+available and solve the same problem; the condensed one is the default: OSQP
+needs ~20 iterations of a few microseconds on it and thousands of ten times
+dearer ones on the sparse one, which is for OSQP only (``benchmarks/mpc_step_time.py``).
 
-Safe answer: if OSQP does not return "solved" (iteration or time limit,
+Safe answer: if the solver does not return "solved" (iteration or time limit,
 numerical trouble) or the step overruns ``time_budget_ms`` (live only: a simulation
 has no wall-time limit, ``Controller.wall_time_limits``), the step falls
 back to the paper's integral law, which is kept aligned with the applied
@@ -87,7 +92,7 @@ The cost is the expected one, sum_s w_s J_s, with w_s = ``robust_nominal_weight`
 normalised: the corners' tracking terms would otherwise pull the shared move to a
 compromise that tracks no plant well (on the nominal plant up to 4.5x the nominal
 MPC's IAE at equal weights). The worst case max_s J_s of quadratic costs is a
-second-order-cone problem, not a QP, and OSQP cannot solve it. Bounds and rate
+second-order-cone problem, not a QP, and neither solver takes it. Bounds and rate
 limits hold for every scenario's moves; every scenario's soft rows are penalised at
 the full ``weight_slack`` (``weight_slack_F`` for the force rows) whatever its weight,
 so a ceiling is as firm on each scenario plant as on the nominal. Slacks (``robust_slack``): by default one per
@@ -135,7 +140,8 @@ every corner plant.
 """
 
 from fswmpc.controllers.mpc.controller import MPCController, RobustMPCController, build_observer_gain
-from fswmpc.controllers.mpc.qp import ParamLayout, QPData, build_qp, move_block_lengths, reach_table
+from fswmpc.controllers.mpc.moves import ParamLayout, move_block_lengths, reach_table
+from fswmpc.controllers.mpc.qp import QPData, build_qp
 from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_set
 from fswmpc.controllers.qp_solver import SOLVED
 

@@ -6,17 +6,15 @@ import time
 
 import numpy as np
 
-from fswmpc.controllers.base import Controller, StepResult
-from fswmpc.controllers.integral import DecoupledIntegral
+from fswmpc.controllers.base import StepResult
 from fswmpc.controllers.mpc.handover import Handover, SofteningWatch
+from fswmpc.controllers.mpc.predictive import PredictiveController
 from fswmpc.controllers.mpc.qp import QPData, build_qp
 from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_observer_gains, scenario_set
 from fswmpc.controllers.observer import AugmentedModel, DisturbanceObserver
 from fswmpc.controllers.qp_solver import QPSolver, SolverSettings, qp_solver
-from fswmpc.limits import LimitFlags, bounded, toward
 from fswmpc.measurement import Measurement
 from fswmpc.recipe import ModelParams, MPCParams, Recipe
-from fswmpc.signals import Profile
 
 
 def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tuple[AugmentedModel, np.ndarray]:
@@ -29,45 +27,7 @@ def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tup
 WEIGHT_STEP = 0.05
 
 
-class _Preview:
-    """A profile sampled on the control grid, evaluated in chunks (no per-step Profile calls)."""
-
-    CHUNK = 400
-
-    def __init__(
-        self,
-        profile: Profile,
-        t0: float,
-        Ts: float,
-        length: int,
-        offset: float = 0.0,
-        ceiling: float = np.inf,
-    ):
-        self.profile = profile
-        self.t0 = t0
-        self.Ts = Ts
-        self.length = length
-        self.offset = offset
-        self.ceiling = ceiling
-        self.base = 0
-        self.values = np.empty(0)
-        self._fill(0)
-
-    def _fill(self, k: int) -> None:
-        self.base = k
-        t = self.t0 + self.Ts * np.arange(k, k + self.CHUNK + self.length)
-        self.values = np.minimum(self.profile(t), self.ceiling) - self.offset
-
-    def window(self, k: int) -> np.ndarray:
-        """Values at grid indices k .. k+length-1."""
-        i = k - self.base
-        if i < 0 or i + self.length > len(self.values):
-            self._fill(k)
-            i = 0
-        return self.values[i : i + self.length]
-
-
-class MPCController(Controller):
+class MPCController(PredictiveController):
     """Delay-aware MPC with disturbance observer and reference preview, ``[controller.mpc]``.
 
     With ``robust = "multistage"`` it is the multi-stage MPC over the recipe's
@@ -77,15 +37,12 @@ class MPCController(Controller):
     name = "mpc"
 
     def __init__(self, recipe: Recipe, params: MPCParams | None = None):
-        super().__init__(recipe)
-        self.params = params or recipe.controller(self.name)
+        super().__init__(recipe, params or recipe.controller(self.name))
         self.scenarios: ScenarioSet = scenario_set(recipe, self.params)
         gains = scenario_observer_gains(self.scenarios.plants, self.params, self.Ts)
         self.observers = [DisturbanceObserver(aug, K) for aug, K in gains]
         self.aug = gains[0][0]
         self.obs = self.observers[0]  # the first scenario's (the nominal's when it is one): reported
-        self.Ny = int(round(self.params.horizon_s / self.Ts))
-        self.fallback_law = DecoupledIntegral(recipe.controller("integral"), self.Ts)
         # the softening the linear model cannot represent: detected, handed over to the paper's law
         self.watch = SofteningWatch(recipe, self.Ts)
         self.handover: Handover | None = None
@@ -98,18 +55,12 @@ class MPCController(Controller):
         self.solver: QPSolver | None = None
         self.solver_ms = float("nan")  # the solver's own time in the last step (its C code)
         self.x_last: np.ndarray | None = None  # the last usable QP solution
-        self.closed = (True, True)
-        self.u0 = np.zeros(2)  # (rpm, mm) at start: origin of the command deviations
-        self.y0 = np.zeros(2)  # (degC, N) at start: origin of the output deviations
         self._y = np.zeros(2)
         self._u = np.zeros(2)
         self._cmd = np.zeros(2)
         self._p = np.zeros(0)
         self._vec = np.zeros(0)
-        self._traj = (np.zeros(0), np.zeros(0))
         self._ff_ahead = np.arange(self.Ny) * self.Ts  # s ahead of now of each feedforward value
-        self._k = 0
-        self.t0 = 0.0
         self.ceilings = np.zeros(2)  # (degC in the regulated channel, N)
         self._band_margins = (self.params.robust_band_T_degC, self.params.robust_band_F_N)
         # adaptive scenario weights (multi-stage): the fixed weights are the prior
@@ -129,13 +80,7 @@ class MPCController(Controller):
 
     # ------------------------------------------------------------------ start
     def _start(self, t_s: float, meas: Measurement) -> None:
-        plan = self.plan
-        prm, L = self.params, self.recipe.limits
-        Ts, Ny = self.Ts, self.Ny
-        self.u0[:] = self.own_last  # origin of the model's input (commands less feedforward)
-        self.y0[:] = (plan.temperature(meas), meas.F_N)
-        self.t0 = t_s
-        self._k = 0
+        prm = self.params
         for obs in self.observers:
             obs.reset()
         self._predict_pending = False
@@ -143,37 +88,18 @@ class MPCController(Controller):
         self.weights[:] = self.prior
         self._P_weights[:] = self.prior
         self._P_pending = False
-        self.fallback_law.start(*self.own_last)
         self.watch.reset()
         self.handover, self._hold_until = None, -np.inf
-        self.closed = (plan.temperature_loop, plan.force_loop)
-        self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
-        self.hi_dev = np.array([L.rpm_max, L.z_max_mm]) - self.u0
-        self.step_max = np.array([L.rpm_rate, L.z_rate]) * Ts
-        # The ceiling is a probe temperature; the loop may regulate the shoulder
-        # (Plan.feedback), which moves with the probe at its own offset.
-        T_ceiling = prm.T_ceiling_degC + self.y0[0] - meas.T_probe_degC
+        T_ceiling = self._start_previews(t_s, meas)
         self.ceilings = np.array([T_ceiling, prm.F_ceiling_N])
-        # set-points for the outputs y(k+1 .. k+Ny), never above the ceilings (the
-        # optimiser should not aim where the slack must pay); programs for u(k ..)
-        self.ref = (
-            _Preview(plan.T_ref, t_s + Ts, Ts, Ny, self.y0[0], T_ceiling),
-            _Preview(plan.F_ref, t_s + Ts, Ts, Ny, self.y0[1], prm.F_ceiling_N),
-        )
         if not any(self.closed):
             self.qp, self.solver = None, None
-            self.prog = tuple(
-                _Preview(pr, t_s, Ts, 1, u0) for pr, u0 in zip((plan.rpm_program, plan.z_program), self.u0, strict=True)
-            )
+            self._start_programs(t_s, 1)
             return
         qp = self._build(*self.closed)
         self.qp = qp
         lay = qp.layout
-        self.prog = tuple(
-            _Preview(pr, t_s, Ts, lay.Nu, u0)
-            for pr, u0 in zip((plan.rpm_program, plan.z_program), self.u0, strict=True)
-        )
-        self._traj = (np.zeros(lay.Nu), np.zeros(lay.Nu))
+        self._start_programs(t_s, lay.Nu)
         self._p = np.zeros(lay.size)
         self._p[lay.u_lo] = self.lo_dev
         self._p[lay.u_hi] = self.hi_dev
@@ -194,17 +120,6 @@ class MPCController(Controller):
         self.solver = qp_solver(qp.P, vec[:n], qp.A, vec[n : n + m], vec[n + m :], settings)
 
     # ------------------------------------------------------------------ step
-    def _program(self, ch: int, u_prev: float) -> np.ndarray:
-        """An open loop's commands over the move horizon: its program, bounded and rate limited."""
-        target = self.prog[ch].window(self._k)
-        lo, hi, d = self.lo_dev[ch], self.hi_dev[ch], self.step_max[ch]
-        out = self._traj[ch]
-        u = u_prev
-        for j in range(len(target)):
-            u = toward(u, bounded(target[j], lo, hi), d)
-            out[j] = u
-        return out
-
     def _fwd_preview(self, t_s: float, meas: Measurement) -> tuple[np.ndarray, np.ndarray] | None:
         """The feedforward (rpm, mm) at the positions of now .. Ny-1 periods ahead (None: no table)."""
         plan = self.plan
@@ -305,9 +220,6 @@ class MPCController(Controller):
         a = self.params.robust_adapt_prior
         self.weights[:] = (1.0 - a) * post + a * self.prior
 
-    def _follow(self, rpm: float, z_mm: float) -> None:
-        self.fallback_law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)
-
     def step(self, t_s: float, meas: Measurement) -> StepResult:
         plan = self.plan
         self._k = k = int(round((t_s - self.t0) / self.Ts))
@@ -351,52 +263,27 @@ class MPCController(Controller):
             solve_ms = (time.perf_counter() - t0) * 1e3
             in_time = solve_ms <= self.params.time_budget_ms or not self.wall_time_limits
             if first is not None and in_time:
-                for ch in (0, 1):
-                    if not self.closed[ch]:
-                        cmd[ch] = self._traj[ch][0]
-                        continue
-                    d = self.step_max[ch]
-                    at_rate[ch] = abs(first[ch]) >= d * (1.0 - 1e-6)
-                    cmd[ch] = u_prev[ch] + min(max(first[ch], -d), d)
+                at_rate = self._first_commands(first, u_prev, cmd)
             else:
                 status = "fallback"
         if status == "fallback":
-            law = self.fallback_law
-            e_T = plan.T_ref.value(t_s) - plan.temperature(meas)
-            e_F = plan.F_ref.value(t_s) - meas.F_N
-            z_open = None if plan.force_loop else self.u0[1] + self.prog[1].window(k)[0]
+            z_open = self._open_command(1)
             if t_s < self._hold_until:  # z* back to before the softening, held there, then the law
                 if self._hold_until == np.inf and self.own_last[1] <= self.handover.z_backoff_mm + 1e-9:
                     self._hold_until = t_s + self.watch.rule.hold_s
                 if t_s < self._hold_until:
                     z_open = self.handover.z_backoff_mm
                     solver_status += f"; z* backs off to {z_open:.2f} mm and waits there"
-            law.integrate(e_T if plan.temperature_loop else None, e_F if z_open is None else None)
-            rpm, z = law.command(None if plan.temperature_loop else self.u0[0] + self.prog[0].window(k)[0], z_open)
+            rpm, z = self._paper_law(t_s, meas, z_open)
         else:  # the QP's command is the whole command: its own part is it less the feedforward
             rpm, z = self.u0[0] + cmd[0] - ff_now[0], self.u0[1] + cmd[1] - ff_now[1]
         rpm, z, flags = self._limit(rpm, z, ff_now)
         self.fallback_law.track(*self.own_last, plan.temperature_loop, plan.force_loop)
         self._predict_pending = True  # predicted at the next step, with what was applied
-        if at_rate[0] or at_rate[1]:
-            flags = LimitFlags(
-                flags.rpm_bound,
-                flags.rpm_rate or at_rate[0],
-                flags.z_bound,
-                flags.z_rate or at_rate[1],
-            )
+        flags = self._with_rate_flags(flags, at_rate)
         if status == "ok" and flags.any:
             status = "limited"
-        lvl, slp = self.aug.level.start, self.aug.slope.start
-        terms = {
-            "d_heat_rpm": float(xa[lvl]),
-            "d_surface_mm": float(xa[lvl + 1]),
-            "s_heat_rpm_s": float(xa[slp]),
-            "s_surface_mm_s": float(xa[slp + 1]),
-            "slack_T_degC": slack[0],
-            "slack_F_N": slack[1],
-            "handed_over": float(self.handover is not None),
-        }
+        terms = self._estimate_terms(xa, slack) | {"handed_over": float(self.handover is not None)}
         if self.adaptive:  # which plant the scenario tree believes it welds on (scenarios.labels[i])
             top = int(np.argmax(self.weights))
             terms |= {"scenario_top": float(top), "weight_top": float(self.weights[top])}

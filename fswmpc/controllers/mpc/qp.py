@@ -1,115 +1,32 @@
-"""QP of the MPC: written once with CasADi, its matrices and parameter maps extracted for OSQP."""
+"""QP of the MPC: written once with CasADi, its matrices and parameter maps extracted for the solver."""
 
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from fswmpc.controllers.mpc.moves import (
+    ParamLayout,
+    checked_reach,
+    command_trajectories,
+    free_move_count,
+    move_block_lengths,
+    reach_table,
+    reference_moves,
+)
 from fswmpc.controllers.mpc.scenarios import ScenarioSet, nominal_set, scenario_models
-from fswmpc.controllers.observer import AugmentedModel, augment_input_disturbances
+from fswmpc.controllers.observer import augment_input_disturbances
 from fswmpc.models.discrete import discretize
 from fswmpc.recipe import Limits, ModelParams, MPCParams
 
 
-def move_block_lengths(steps: int, moves: int) -> tuple[int, ...]:
-    """Lengths of ``moves`` blocks covering ``steps`` periods, short first, growing later.
-
-    Within a block the move (rate) is constant, so every period still obeys
-    the rate limit. ``moves == 0`` or ``moves >= steps`` gives one move per period.
-    """
-    if moves <= 0 or moves >= steps:
-        return (1,) * steps
-    expo = math.log(steps) / math.log(moves) if moves > 1 else 1.0
-    ends = []
-    last = 0
-    for i in range(1, moves + 1):
-        e = int(round(steps * (i / moves) ** expo))
-        e = max(e, last + 1)
-        e = min(e, steps - (moves - i))
-        ends.append(e)
-        last = e
-    ends[-1] = steps
-    return tuple(b - a for a, b in zip([0, *ends[:-1]], ends, strict=True))
-
-
-@dataclass(frozen=True)
-class ParamLayout:
-    """Where each group sits in the parameter vector p of the QP maps.
-
-    p = [x_a (estimates: one per scenario, each of nxa / scenarios states), u_prev (2),
-    T* (Ny), F* (Ny), w program (Nu), z program (Nu), u_lo (2), u_hi (2), y_hi (2),
-    w feedforward (Ny + 1), z feedforward (Ny + 1), and with several scenarios the bands
-    (T low, T high, F low, F high; Ny each)], all deviations from the values at start; a
-    feedforward's first value is the one inside u_prev.
-    """
-
-    nxa: int
-    Ny: int
-    Nu: int
-    scenarios: int = 1
-    bands: bool = False
-
-    def _at(self, i: int, n: int) -> slice:
-        return slice(i, i + n)
-
-    def xa_of(self, s: int) -> slice:
-        """The estimate of scenario ``s``."""
-        n = self.nxa // self.scenarios
-        return self._at(s * n, n)
-
-    @property
-    def xa(self) -> slice:
-        return self._at(0, self.nxa)
-
-    @property
-    def u_prev(self) -> slice:
-        return self._at(self.nxa, 2)
-
-    @property
-    def r_T(self) -> slice:
-        return self._at(self.nxa + 2, self.Ny)
-
-    @property
-    def r_F(self) -> slice:
-        return self._at(self.nxa + 2 + self.Ny, self.Ny)
-
-    def program(self, ch: int) -> slice:
-        return self._at(self.nxa + 2 + 2 * self.Ny + ch * self.Nu, self.Nu)
-
-    @property
-    def u_lo(self) -> slice:
-        return self._at(self.nxa + 2 + 2 * self.Ny + 2 * self.Nu, 2)
-
-    @property
-    def u_hi(self) -> slice:
-        return self._at(self.nxa + 4 + 2 * self.Ny + 2 * self.Nu, 2)
-
-    @property
-    def y_hi(self) -> slice:
-        return self._at(self.nxa + 6 + 2 * self.Ny + 2 * self.Nu, 2)
-
-    def fwd(self, ch: int) -> slice:
-        return self._at(self.nxa + 8 + 2 * self.Ny + 2 * self.Nu + ch * (self.Ny + 1), self.Ny + 1)
-
-    def band(self, o: int, side: int) -> slice:
-        """Multi-stage only: the band output ``o`` must stay below (side 1) or above (side 0) over the horizon."""
-        if not self.bands:
-            raise IndexError("this layout has no bands (one scenario)")
-        return self._at(self.nxa + 10 + 4 * self.Ny + 2 * self.Nu + (2 * o + side) * self.Ny, self.Ny)
-
-    @property
-    def size(self) -> int:
-        return self.nxa + 10 + 4 * self.Ny + 2 * self.Nu + (4 * self.Ny if self.bands else 0)
-
-
 @dataclass(frozen=True)
 class QPData:
-    """A QP in OSQP form whose vectors are affine in the parameters: [q; l; u] = M p + c."""
+    """A QP in OSQP's form (DAQP takes it too) whose vectors are affine in the parameters: [q; l; u] = M p + c."""
 
     P: sp.csc_matrix  # upper triangle
     A: sp.csc_matrix
@@ -145,23 +62,6 @@ def _to_scipy(d: ca.DM) -> sp.csc_matrix:
     d = ca.DM(d)
     rows, cols = d.sparsity().get_triplet()
     return sp.csc_matrix((np.asarray(d.nonzeros(), float), (rows, cols)), shape=d.shape)
-
-
-def reach_table(aug: AugmentedModel, steps: int) -> np.ndarray:
-    """reach[ch, out, j]: does command ``ch`` sent now change output ``out`` j+1 samples ahead?
-
-    Output j+1 samples ahead sees the command u(k) iff C A^i B != 0 for some
-    i <= j; the leading False entries are the delay.
-    """
-    nu, ny = aug.B.shape[1], aug.C.shape[0]
-    reach = np.zeros((nu, ny, steps), bool)
-    AiB = aug.B.copy()
-    tol = 1e-12 * max(1.0, float(np.abs(aug.C).max()))
-    for i in range(steps):
-        hit = (np.abs(aug.C @ AiB) > tol).T  # (nu, ny)
-        reach[:, :, i] = hit | (reach[:, :, i - 1] if i else False)
-        AiB = aug.A @ AiB
-    return reach
 
 
 def shared_block_count(blocks: tuple[int, ...], robust_horizon_s: float, Ts: float) -> int:
@@ -221,13 +121,8 @@ def build_qp(
     augs = scenario_models(sc.plants, Ts)
     S, nxs = len(augs), augs[0].nx
     Ny = int(round(params.horizon_s / Ts))
-    reaches = [reach_table(a, Ny) for a in augs]
-    for reach in reaches:
-        if not reach.any(axis=0)[:, -1].all():
-            raise ValueError(f"a horizon of {Ny} samples does not reach beyond the delays")
-    seen_nom = reach_table(augment_input_disturbances(discretize(model, Ts)), Ny).any(axis=0)
-    dead = int(max(np.argmax(seen_nom[o]) for o in range(seen_nom.shape[0])))
-    Nu = Ny - dead
+    reaches = [checked_reach(a, Ny) for a in augs]
+    Nu = free_move_count(reach_table(augment_input_disturbances(discretize(model, Ts)), Ny).any(axis=0), Ny)
     blocks = move_block_lengths(Nu, params.move_blocks)
     nb = len(blocks)
     n_sh = nb if S == 1 else min(nb, shared_block_count(blocks, params.robust_horizon_s, Ts))
@@ -242,7 +137,6 @@ def build_qp(
     y_sc = (params.T_scale_degC, params.F_scale_N)
 
     p = ca.SX.sym("p", lay.size)
-    u_prev = p[lay.u_prev]
     refs = (p[lay.r_T], p[lay.r_F])
     u_lo, u_hi, y_hi = p[lay.u_lo], p[lay.u_hi], p[lay.y_hi]
     fwd = [p[lay.fwd(ch)] for ch in (0, 1)]  # feedforward at the last command, then now .. Ny-1
@@ -267,52 +161,23 @@ def build_qp(
     for i, (aug, reach) in enumerate(zip(augs, reaches, strict=True)):
         wgt = omega[i]
         xa0 = p[lay.xa_of(i)]
-        ff = -Ts * xa0[aug.slope.start : aug.slope.stop]  # moves that follow the disturbance ramp
         seen = reach.any(axis=0)  # (out, j) reached by some command
         A, B, C = _dm(aug.A), _dm(aug.B), _dm(aug.C)
         s = slacks[i] if not lay.bands else None
-        # Reference moves: what a static inverse of the model would do to follow the
-        # previewed set-points (each aligned with its output's delay) and the estimated
-        # disturbance drift. Moves are penalised relative to these, so following the
-        # preview costs little while feedback corrections are damped by the move
-        # weights: robustness to model mismatch without giving up tracking.
-        nxp = aug.nx_plant
-        G0 = aug.C[:, :nxp] @ np.linalg.solve(np.eye(nxp) - aug.A[:nxp, :nxp], aug.B[:nxp])
-        lag = [int(np.argmax(seen[o])) for o in (0, 1)]
-
-        def u_ref(j: int, G0=G0, lag=lag) -> ca.SX:
-            """Commands that hold the set-points reached j samples after now, statically."""
-            r = [refs[o][min(max(j + lag[o], 0), Ny - 1)] for o in (0, 1)]
-            other = [p[lay.program(ch)][min(max(j, 0), Nu - 1)] if j >= 0 else u_prev[ch] for ch in (0, 1)]
-            if closed[0] and closed[1]:
-                return ca.mtimes(ca.DM(np.linalg.inv(G0)), ca.vertcat(*r))
-            if closed[0]:
-                return ca.vertcat((r[0] - G0[0, 1] * other[1]) / G0[0, 0], 0)
-            return ca.vertcat(0, (r[1] - G0[1, 0] * other[0]) / G0[1, 1])
-
-        # Spread over a centred window, so a set-point step asks for a ramp, not a jump.
-        du_ref = [(u_ref(j + h) - u_ref(j - h - 1)) / (2 * h + 1) + ff + du_fwd[j] for j in range(Nu)]
-        # command trajectories u_c(j), j = 0..Ny-1, as expressions
-        traj: list[list[ca.SX]] = [[], []]
-        for ch in (0, 1):
-            if not closed[ch]:
-                prog = p[lay.program(ch)]
-                traj[ch] = [prog[min(j, Nu - 1)] for j in range(Ny)]
-                continue
-            prev = u_prev[ch]
-            for b, L in enumerate(blocks):
-                v = shared[ch][b] if b < n_sh else own[i][ch][b - n_sh]
-                du = scale[ch] * v
-                end = prev + L * du
-                if b >= n_sh or i == 0:  # a shared block's rows once
-                    rows.append((v, ca.SX(-1.0), ca.SX(1.0), f"rate{ch}"))
-                    rows.append((end, u_lo[ch], u_hi[ch], f"bound{ch}"))  # at block ends: linear in between
-                for step in range(L):
-                    traj[ch].append(prev + (step + 1) * du)
-                    J += wgt * w_move[ch] * ((du - du_ref[len(traj[ch]) - 1][ch]) / scale[ch]) ** 2
-                prev = end
-            for k in range(Ny - Nu):
-                traj[ch].append(prev + (k + 1) * ff[ch] + fwd[ch][Nu + k + 1] - fwd[ch][Nu])
+        du_ref, ff, lag = reference_moves(aug, seen, p, lay, xa0, closed, h, Ts)
+        du_ref = [d + du_fwd[j] for j, d in enumerate(du_ref)]  # the feedforward's own moves are free too
+        move = [
+            [shared[ch][b] if b < n_sh else own[i][ch][b - n_sh] for b in range(nb)] if closed[ch] else None
+            for ch in (0, 1)
+        ]
+        fwd_tail = [[fwd[ch][Nu + k + 1] - fwd[ch][Nu] for k in range(Ny - Nu)] for ch in (0, 1)]
+        traj, moves = command_trajectories(p, lay, closed, blocks, move, scale, du_ref, ff, fwd_tail)
+        for mv in moves:
+            if mv.index >= n_sh or i == 0:  # a shared block's rows once
+                rows.append((mv.v, ca.SX(-1.0), ca.SX(1.0), f"rate{mv.ch}"))
+                rows.append((mv.end, u_lo[mv.ch], u_hi[mv.ch], f"bound{mv.ch}"))  # at block ends: linear in between
+            for e in mv.errors:
+                J += wgt * w_move[mv.ch] * e**2
 
         if sparse:
             U = ca.SX.sym("U", 2, Ny)

@@ -1,4 +1,4 @@
-"""Nonlinear MPC: the delay-aware MPC whose prediction knows that the material softens (CasADi + OSQP).
+"""Nonlinear MPC: the delay-aware MPC whose prediction knows that the material softens (CasADi + DAQP).
 
 Why: the linear MPCs run away when the tool gets hot. A force step overshoots, the deeper plunge
 heats the tool past the soften onset, the force falls as z* rises, and a loop whose model says
@@ -17,7 +17,10 @@ Real-time iteration: each control period one Gauss-Newton SQP step (``sqp_iterat
 default) from the last solution shifted one period on. CasADi writes the problem once: the linear
 prediction's affine maps, extracted as matrices, and a function of the softening and its
 derivatives over the horizon; a step evaluates them (numpy products, one CasADi call) and solves
-one QP with OSQP on a fixed pattern, warm-started (:mod:`fswmpc.controllers.nmpc.solver`).
+one QP on a fixed pattern with the section's ``solver`` (DAQP by default, warm-started from the last
+active set; or OSQP, from the shifted solution: :class:`fswmpc.controllers.qp_solver.PatternQP`).
+The move blocks, reference moves, previews, programs and fallback are the linear MPC's own code
+(:mod:`fswmpc.controllers.mpc.moves`, :mod:`fswmpc.controllers.mpc.predictive`).
 
 The temperature ceiling (``T_ceiling_degC``, on the process's probe temperature) acts through z*
 too when the temperature loop is open (``ceiling_T_by_z``): heat from a deeper plunge is what
@@ -30,7 +33,7 @@ force, the measured force divided by the softening factor at the measured probe 
 filter's own estimate while the thermocouple is out): the linear filter around the trajectory,
 exact where the model's softening is the cell's.
 
-Safe answer as the MPC's: if OSQP does not return "solved", or the step overruns
+Safe answer as the MPC's: if the solver does not return "solved", or the step overruns
 ``time_budget_ms`` (live only), the paper's integral law, kept aligned with the applied commands
 every step, gives the command and the step reports "fallback". Commands always pass the limiter.
 Below the soften onset the problem is the linear MPC's (with ``[controller.nmpc]``'s settings),

@@ -7,14 +7,12 @@ import time
 
 import numpy as np
 
-from fswmpc.controllers.base import Controller, StepResult
-from fswmpc.controllers.integral import DecoupledIntegral
-from fswmpc.controllers.mpc.controller import _Preview
+from fswmpc.controllers.base import StepResult
+from fswmpc.controllers.mpc.predictive import PredictiveController
 from fswmpc.controllers.mpc.scenarios import scenario_observer_gains
 from fswmpc.controllers.nmpc.problem import NMPCProblem, Softening, build_problem
 from fswmpc.controllers.observer import DisturbanceObserver
 from fswmpc.controllers.qp_solver import PatternQP, SolverSettings
-from fswmpc.limits import LimitFlags, bounded, toward
 from fswmpc.measurement import Measurement
 from fswmpc.recipe import Recipe
 from fswmpc.recipe.controllers import NMPCParams
@@ -24,48 +22,20 @@ from fswmpc.recipe.controllers import NMPCParams
 HOLD_NEAR_DEGC = 1.0
 
 
-class _RampedPreview(_Preview):
-    """A set-point preview whose changes are rate limited both ways in time and averaged (zero phase):
-    a step of A becomes a centred ramp of 2 A / ``rate`` per sample, a change slower than the rate
-    (fig26's sinusoid) passes unchanged. The force the optimiser tracks then rises no faster than a
-    plant off the model (stiffer, slower) follows without overshoot."""
-
-    PAD = 100  # samples of the profile before and after a chunk, so a ramp across its edge is whole
-
-    def __init__(self, *args, rate: float = 0.0, **kw):
-        self.rate = rate  # per sample; 0: no ramp
-        super().__init__(*args, **kw)
-
-    def _fill(self, k: int) -> None:
-        if self.rate <= 0.0:
-            super()._fill(k)
-            return
-        pad, d = self.PAD, self.rate
-        t = self.t0 + self.Ts * np.arange(k - pad, k + self.CHUNK + self.length + pad)
-        raw = np.minimum(self.profile(t), self.ceiling) - self.offset
-        fwd, bwd = raw.copy(), raw.copy()
-        for i in range(1, len(raw)):
-            fwd[i] = min(max(raw[i], fwd[i - 1] - d), fwd[i - 1] + d)
-        for i in range(len(raw) - 2, -1, -1):
-            bwd[i] = min(max(raw[i], bwd[i + 1] - d), bwd[i + 1] + d)
-        self.base = k
-        self.values = 0.5 * (fwd + bwd)[pad:-pad]
-
-
 def softening_of(recipe: Recipe) -> Softening:
     """The recipe's [material] softening: the description the simulated cell applies."""
     c = recipe.material
     return Softening(c.soften_onset_degC, c.solidus_degC, c.soften_depth)
 
 
-class NMPCController(Controller):
+class NMPCController(PredictiveController):
     """Nonlinear MPC, ``[controller.nmpc]`` (see :mod:`fswmpc.controllers.nmpc`)."""
 
     name = "nmpc"
 
     def __init__(self, recipe: Recipe, params: NMPCParams | None = None):
-        super().__init__(recipe)
-        self.params: NMPCParams = params or recipe.controller(self.name)
+        super().__init__(recipe, params or recipe.controller(self.name))
+        self.params: NMPCParams
         self.softening = softening_of(recipe)
         ((aug, K),) = scenario_observer_gains((recipe.model,), self.params, self.Ts)
         # with the temperature loop open the heat estimate only serves the ceiling's prediction: a
@@ -80,20 +50,13 @@ class NMPCController(Controller):
         self.aug = aug
         self.observers = {True: DisturbanceObserver(aug, K), False: DisturbanceObserver(aug, K_open)}
         self.obs = self.observers[True]
-        self.Ny = int(round(self.params.horizon_s / self.Ts))
-        self.fallback_law = DecoupledIntegral(recipe.controller("integral"), self.Ts)
         for loops in ((True, True), (True, False), (False, True)):  # written now, not when the weld runs
             self._build(*loops)
         self.prob: NMPCProblem | None = None
         self.qp: PatternQP | None = None
-        self.closed = (True, True)
-        self.u0 = np.zeros(2)  # (rpm, mm): origin of the model's inputs (the commands' own part)
-        self.y0 = np.zeros(2)  # (degC in the regulated channel, N measured) at start
         self.origin = np.zeros(3)  # probe degC, unsoftened force N, measured force N at start
         self._w = np.zeros(0)
         self._p = np.zeros(0)
-        self._k = 0
-        self.t0 = 0.0
         self._predict_pending = False
         self.solver_ms = float("nan")  # the solver's own time in the last step (its C code, all SQP steps)
 
@@ -104,39 +67,21 @@ class NMPCController(Controller):
 
     # ------------------------------------------------------------------ start
     def _start(self, t_s: float, meas: Measurement) -> None:
-        plan, prm, L = self.plan, self.params, self.recipe.limits
-        Ts, Ny = self.Ts, self.Ny
-        self.u0[:] = self.own_last
-        self.y0[:] = (plan.temperature(meas), meas.F_N)
+        plan, prm, Ny = self.plan, self.params, self.Ny
         s0 = float(self.softening.factor(meas.T_probe_degC))
         self.origin[:] = (meas.T_probe_degC, meas.F_N / s0, meas.F_N)
-        self.t0, self._k = t_s, 0
         self.obs = self.observers[plan.temperature_loop]
         self.obs.reset()
         self._predict_pending = False
-        self.fallback_law.start(*self.own_last)
-        self.closed = (plan.temperature_loop, plan.force_loop)
-        self.lo_dev = np.array([L.rpm_min, L.z_min_mm]) - self.u0
-        self.hi_dev = np.array([L.rpm_max, L.z_max_mm]) - self.u0
-        self.step_max = np.array([L.rpm_rate, L.z_rate]) * Ts
-        T_ceiling = prm.T_ceiling_degC + self.y0[0] - meas.T_probe_degC  # in the regulated channel
-        self.ref = (
-            _Preview(plan.T_ref, t_s + Ts, Ts, Ny, self.y0[0], T_ceiling),
-            _RampedPreview(plan.F_ref, t_s + Ts, Ts, Ny, self.y0[1], prm.F_ceiling_N, rate=prm.F_ramp_N_s * Ts),
-        )
+        T_ceiling = self._start_previews(t_s, meas, F_ramp_per_sample=prm.F_ramp_N_s * self.Ts)
         if not any(self.closed):
             self.prob, self.qp = None, None
-            self.prog = tuple(
-                _Preview(pr, t_s, Ts, 1, u) for pr, u in zip((plan.rpm_program, plan.z_program), self.u0, strict=True)
-            )
+            self._start_programs(t_s, 1)
             return
         prob = self._build(*self.closed)
         self.prob = prob
         lay = prob.layout
-        self.prog = tuple(
-            _Preview(pr, t_s, Ts, lay.Nu, u) for pr, u in zip((plan.rpm_program, plan.z_program), self.u0, strict=True)
-        )
-        self._traj = (np.zeros(lay.Nu), np.zeros(lay.Nu))
+        self._start_programs(t_s, lay.Nu)
         p = np.zeros(lay.size)
         p[lay.u_lo], p[lay.u_hi] = self.lo_dev, self.hi_dev
         p[lay.y_hi] = np.array([T_ceiling, prm.F_ceiling_N]) - self.y0
@@ -166,17 +111,6 @@ class NMPCController(Controller):
         )
 
     # ------------------------------------------------------------------ the SQP
-    def _program(self, ch: int, u_prev: float) -> np.ndarray:
-        """An open loop's commands over the move horizon: its program, bounded and rate limited."""
-        target = self.prog[ch].window(self._k)
-        lo, hi, d = self.lo_dev[ch], self.hi_dev[ch], self.step_max[ch]
-        out = self._traj[ch]
-        u = u_prev
-        for j in range(len(target)):
-            u = toward(u, bounded(target[j], lo, hi), d)
-            out[j] = u
-        return out
-
     def _predict(self, w: np.ndarray, base: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(model temperature, softened force, dF/dT, dF/dF_lin) over the horizon for moves ``w``."""
         Y = self.prob.G @ w + base
@@ -219,9 +153,6 @@ class NMPCController(Controller):
         return w, iterations, status
 
     # ------------------------------------------------------------------ step
-    def _follow(self, rpm: float, z_mm: float) -> None:
-        self.fallback_law.track(*self.own_last, self.plan.temperature_loop, self.plan.force_loop)
-
     def _measured(self, meas: Measurement) -> tuple[np.ndarray, np.ndarray | None, float]:
         """The filter's measurement (regulated temperature, unsoftened force; deviations), its valid
         channels, and the softening factor it was divided by (at the measured probe temperature, or
@@ -267,44 +198,21 @@ class NMPCController(Controller):
                 status = "fallback"
                 self._w = np.zeros(prob.n)
             else:
-                for ch in (0, 1):
-                    i = prob.first[ch]
-                    if i is None:
-                        cmd[ch] = self._traj[ch][0]
-                        continue
-                    d = self.step_max[ch]
-                    du = prob.scale[ch] * w[i]
-                    at_rate[ch] = abs(du) >= d * (1.0 - 1e-6)
-                    cmd[ch] = u_prev[ch] + min(max(du, -d), d)
+                first = np.array([0.0 if i is None else prob.scale[ch] * w[i] for ch, i in enumerate(prob.first)])
+                at_rate = self._first_commands(first, u_prev, cmd)
                 slack = (float(w[prob.slack[0]]) * prm.T_scale_degC, float(w[prob.slack[1]]) * prm.F_scale_N)
                 held, F_end = self._held(w, p)
                 self._w = prob.shift @ w
         if status == "fallback":
-            law = self.fallback_law
-            e_T = plan.T_ref.value(t_s) - plan.temperature(meas)
-            e_F = plan.F_ref.value(t_s) - meas.F_N
-            law.integrate(e_T if plan.temperature_loop else None, e_F if plan.force_loop else None)
-            rpm, z = law.command(
-                None if plan.temperature_loop else self.u0[0] + self.prog[0].window(k)[0],
-                None if plan.force_loop else self.u0[1] + self.prog[1].window(k)[0],
-            )
+            rpm, z = self._paper_law(t_s, meas, self._open_command(1))
         else:
             rpm, z = self.u0 + cmd
         rpm, z, flags = self._limit(rpm, z, ff)
         self.fallback_law.track(*self.own_last, plan.temperature_loop, plan.force_loop)
-        if at_rate[0] or at_rate[1]:
-            flags = LimitFlags(flags.rpm_bound, flags.rpm_rate or at_rate[0], flags.z_bound, flags.z_rate or at_rate[1])
+        flags = self._with_rate_flags(flags, at_rate)
         if status == "ok" and (flags.any or held):
             status = "limited"
-        lvl, slp = self.aug.level.start, self.aug.slope.start
-        xa = self.obs.x
-        terms = {
-            "d_heat_rpm": float(xa[lvl]),
-            "d_surface_mm": float(xa[lvl + 1]),
-            "s_heat_rpm_s": float(xa[slp]),
-            "s_surface_mm_s": float(xa[slp + 1]),
-            "slack_T_degC": slack[0],
-            "slack_F_N": slack[1],
+        terms = self._estimate_terms(self.obs.x, slack) | {
             "soften_factor": soft_now,
             "held_below_ceiling": float(held),
             "F_held_N": F_end if held else float("nan"),

@@ -32,65 +32,18 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fswmpc.controllers.mpc.qp import move_block_lengths, reach_table
+from fswmpc.controllers.mpc.moves import (
+    ParamLayout,
+    checked_reach,
+    command_trajectories,
+    free_move_count,
+    move_block_lengths,
+    reference_moves,
+)
 from fswmpc.controllers.mpc.scenarios import scenario_models
 from fswmpc.models.cell import softening_factor
 from fswmpc.recipe import Limits, ModelParams
 from fswmpc.recipe.controllers import NMPCParams
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where each group sits in the parameter vector p (all deviations from the values at start).
-
-    p = [x_a (nxa), u_prev (2), T* (Ny), F* (Ny), w program (Nu), z program (Nu), u_lo (2),
-    u_hi (2), y_hi (2)]. The softening's own parameters (probe temperature, unsoftened and
-    measured force at start) are :data:`ORIGIN` = 3 values passed beside p.
-    """
-
-    nxa: int
-    Ny: int
-    Nu: int
-
-    @property
-    def xa(self) -> slice:
-        return slice(0, self.nxa)
-
-    @property
-    def u_prev(self) -> slice:
-        return slice(self.nxa, self.nxa + 2)
-
-    @property
-    def r_T(self) -> slice:
-        return slice(self.nxa + 2, self.nxa + 2 + self.Ny)
-
-    @property
-    def r_F(self) -> slice:
-        return slice(self.nxa + 2 + self.Ny, self.nxa + 2 + 2 * self.Ny)
-
-    def program(self, ch: int) -> slice:
-        i = self.nxa + 2 + 2 * self.Ny + ch * self.Nu
-        return slice(i, i + self.Nu)
-
-    @property
-    def u_lo(self) -> slice:
-        i = self.nxa + 2 + 2 * self.Ny + 2 * self.Nu
-        return slice(i, i + 2)
-
-    @property
-    def u_hi(self) -> slice:
-        i = self.nxa + 4 + 2 * self.Ny + 2 * self.Nu
-        return slice(i, i + 2)
-
-    @property
-    def y_hi(self) -> slice:
-        i = self.nxa + 6 + 2 * self.Ny + 2 * self.Nu
-        return slice(i, i + 2)
-
-    @property
-    def size(self) -> int:
-        return self.nxa + 8 + 2 * self.Ny + 2 * self.Nu
-
 
 #: (probe temperature degC, unsoftened force N, measured force N) at start: the softening's origin
 ORIGIN = 3
@@ -118,7 +71,7 @@ class Softening:
 class NMPCProblem:
     """The problem's constant parts (module docstring); w = [moves of the closed loops, s_T, s_F]."""
 
-    layout: Layout
+    layout: ParamLayout  # the linear MPC's, without feedforward; the softening's origin passed beside p
     blocks: tuple[int, ...]
     n: int  # decision variables
     first: tuple[int | None, int | None]  # index of the first move (w*, z*) of a closed loop
@@ -192,15 +145,12 @@ def build_problem(
         raise ValueError("no closed loop: nothing to optimise")
     aug = scenario_models((model,), Ts)[0]
     Ny = int(round(params.horizon_s / Ts))
-    reach = reach_table(aug, Ny)
+    reach = checked_reach(aug, Ny)
     seen = reach.any(axis=0)
-    if not seen[:, -1].all():
-        raise ValueError(f"a horizon of {Ny} samples does not reach beyond the delays")
-    dead = int(max(np.argmax(seen[o]) for o in (0, 1)))
-    Nu = Ny - dead
+    Nu = free_move_count(seen, Ny)
     blocks = move_block_lengths(Nu, params.move_blocks)
     nb = len(blocks)
-    lay = Layout(aug.nx, Ny, Nu)
+    lay = ParamLayout(aug.nx, Ny, Nu, feedforward=False)
     closed = (temperature_loop, force_loop)
     scale = np.array([limits.rpm_rate * Ts, limits.z_rate * Ts])
     w_move = (params.weight_move_rpm, params.weight_move_z)
@@ -210,46 +160,17 @@ def build_problem(
     v = [ca.SX.sym(f"v{ch}", nb) if closed[ch] else None for ch in (0, 1)]
     s = ca.SX.sym("s", 2)
     w = ca.vertcat(*[x for x in v if x is not None], s)
-    u_prev, refs = p[lay.u_prev], (p[lay.r_T], p[lay.r_F])
+    refs = (p[lay.r_T], p[lay.r_F])
     xa0 = p[lay.xa]
-    ff = -Ts * xa0[aug.slope.start : aug.slope.stop]  # moves that follow the disturbance ramps
-    nxp = aug.nx_plant
-    G0 = aug.C[:, :nxp] @ np.linalg.solve(np.eye(nxp) - aug.A[:nxp, :nxp], aug.B[:nxp])
-    lag = [int(np.argmax(seen[o])) for o in (0, 1)]
-
-    def u_ref(j: int) -> ca.SX:
-        """Commands that hold the set-points reached j samples after now, statically (linear model)."""
-        r = [refs[o][min(max(j + lag[o], 0), Ny - 1)] for o in (0, 1)]
-        other = [p[lay.program(ch)][min(max(j, 0), Nu - 1)] if j >= 0 else u_prev[ch] for ch in (0, 1)]
-        if closed[0] and closed[1]:
-            return ca.mtimes(ca.DM(np.linalg.inv(G0)), ca.vertcat(*r))
-        if closed[0]:
-            return ca.vertcat((r[0] - G0[0, 1] * other[1]) / G0[0, 0], 0)
-        return ca.vertcat(0, (r[1] - G0[1, 0] * other[0]) / G0[1, 1])
-
     h = int(round(params.ref_smoothing_s / (2 * Ts)))
-    du_ref = [(u_ref(j + h) - u_ref(j - h - 1)) / (2 * h + 1) + ff for j in range(Nu)]
+    du_ref, ff, _ = reference_moves(aug, seen, p, lay, xa0, closed, h, Ts)
+    traj, moves = command_trajectories(p, lay, closed, blocks, v, scale, du_ref, ff)
     residuals: list[ca.SX] = []
     rows: list[tuple[ca.SX, ca.SX | None, ca.SX | None]] = []
-    traj: list[list[ca.SX]] = [[], []]
-    for ch in (0, 1):
-        if not closed[ch]:
-            prog = p[lay.program(ch)]
-            traj[ch] = [prog[min(j, Nu - 1)] for j in range(Ny)]
-            continue
-        prev = u_prev[ch]
-        for b, L in enumerate(blocks):
-            du = scale[ch] * v[ch][b]
-            end = prev + L * du
-            rows.append((v[ch][b], ca.SX(-1.0), ca.SX(1.0)))
-            rows.append((end, p[lay.u_lo][ch], p[lay.u_hi][ch]))
-            for step in range(L):
-                traj[ch].append(prev + (step + 1) * du)
-                j = len(traj[ch]) - 1
-                residuals.append(np.sqrt(w_move[ch]) * (du - du_ref[j][ch]) / scale[ch])
-            prev = end
-        for k in range(Ny - Nu):
-            traj[ch].append(prev + (k + 1) * ff[ch])
+    for mv in moves:
+        rows.append((mv.v, ca.SX(-1.0), ca.SX(1.0)))
+        rows.append((mv.end, p[lay.u_lo][mv.ch], p[lay.u_hi][mv.ch]))
+        residuals += [np.sqrt(w_move[mv.ch]) * e for e in mv.errors]
     A, B, C = ca.DM(aug.A), ca.DM(aug.B), ca.DM(aug.C)
     x = xa0
     Y_T, Y_F = [], []
