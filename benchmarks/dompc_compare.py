@@ -19,7 +19,7 @@ the ceilings are do-mpc soft constraints (linear penalty). Both loops must be cl
 (the default scenario fig26).
 
 ``--controller nmpc``: the nonlinear MPC (``[controller.nmpc]``: the linear model followed by
-the [cell]'s softening, one Gauss-Newton SQP step per period on OSQP) against do-mpc solving the
+the [cell]'s softening, one Gauss-Newton SQP step per period, its QP on the section's solver) against do-mpc solving the
 same nonlinear problem to convergence with IPOPT at every step: the same augmented linear model
 and Kalman filter (fed the unsoftened force), the same softening map ``F = s(T_probe)
 (F_lin0 + F_lin) - F0`` written with the same CasADi expression, the same ramped force target,
@@ -62,7 +62,7 @@ class DoMPCController(RobustMPCController):
     name = "mpc_robust"  # reads [controller.mpc_robust]
 
     def _start(self, t_s, meas) -> None:
-        super()._start(t_s, meas)  # previews, observers, OSQP (unused)
+        super()._start(t_s, meas)  # previews, observers, the QP solver (unused)
         if not all(self.closed):
             raise SystemExit("dompc_compare: the scenario must close both loops (e.g. fig26)")
         self._mpc = self._build_dompc()
@@ -272,17 +272,18 @@ def main(argv: list[str] | None = None) -> int:
         f"{sc.name} for {sc.duration_s:g} s, {len(ours.scenarios)} scenarios ({', '.join(ours.scenarios.labels)}), "
         f"[plant] {data['plant'] or 'nominal'}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
     )
+    label = f"mpc_robust ({ours.params.solver.upper()})"
     results = _run_all(
         recipe,
         sc,
         (
             ("mpc (nominal)", MPCController(recipe)),
-            ("mpc_robust (OSQP)", ours),
+            (label, ours),
             ("do-mpc (IPOPT)", DoMPCController(recipe)),
         ),
     )
     a = np.median(results["do-mpc (IPOPT)"].trace["step_ms"])
-    b = np.median(results["mpc_robust (OSQP)"].trace["step_ms"])
+    b = np.median(results[label].trace["step_ms"])
     print(f"per-step time, median: do-mpc / mpc_robust = {a / b:.0f}x")
     return 0
 
@@ -299,17 +300,16 @@ def _run_all(recipe, sc, controllers) -> dict:
 
 
 def _nonlinear(recipe, sc, data) -> int:
-    """nmpc (one SQP step on OSQP) against do-mpc (IPOPT to convergence) on the same nonlinear problem."""
+    """nmpc (one SQP step, its QP on the section's solver) against do-mpc (IPOPT to convergence) on the same
+    nonlinear problem."""
     print(
         f"{sc.name} for {sc.duration_s:g} s, nonlinear problem ([controller.nmpc], the [cell]'s softening), "
         f"[plant] {data['plant'] or 'nominal'}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
     )
-    results = _run_all(
-        recipe,
-        sc,
-        (("nmpc (OSQP, RTI)", NMPCController(recipe)), ("do-mpc (IPOPT)", DoMPCNonlinear(recipe))),
-    )
-    ours, theirs = (results[k].trace["step_ms"] for k in ("nmpc (OSQP, RTI)", "do-mpc (IPOPT)"))
+    nmpc = NMPCController(recipe)
+    label = f"nmpc ({nmpc.params.solver.upper()}, RTI)"
+    results = _run_all(recipe, sc, ((label, nmpc), ("do-mpc (IPOPT)", DoMPCNonlinear(recipe))))
+    ours, theirs = (results[k].trace["step_ms"] for k in (label, "do-mpc (IPOPT)"))
     print(
         f"per-step time, do-mpc / nmpc: median {np.median(theirs) / np.median(ours):.0f}x, "
         f"p99 {np.percentile(theirs, 99) / np.percentile(ours, 99):.0f}x; "
