@@ -10,7 +10,7 @@ import numpy as np
 from fswmpc.controllers.base import StepResult
 from fswmpc.controllers.mpc.predictive import PredictiveController
 from fswmpc.controllers.mpc.scenarios import scenario_observer_gains
-from fswmpc.controllers.nmpc.problem import NMPCProblem, Softening, build_problem
+from fswmpc.controllers.nmpc.problem import NMPCProblem, Softening, SofteningEval, build_problem
 from fswmpc.controllers.observer import DisturbanceObserver
 from fswmpc.controllers.qp_solver import PatternQP, SolverSettings
 from fswmpc.measurement import Measurement
@@ -91,6 +91,7 @@ class NMPCController(PredictiveController):
         end = [Ny - 1, 2 * Ny - 1]  # rows of the horizon's last T and F_lin
         self._G_end, self._M_end, self._c_end = prob.G[end], prob.M[end], prob.c[end]
         self._H_lin = prob.H_lin
+        self._soften = SofteningEval(prob)
         mask = np.vstack([prob.A_lin != 0.0, np.zeros((len(prob.F_rows), prob.n), bool)])
         moves = prob.slack[0]
         mask[len(prob.A_lin) :, :moves] = True
@@ -115,7 +116,7 @@ class NMPCController(PredictiveController):
         """(model temperature, softened force, dF/dT, dF/dF_lin) over the horizon for moves ``w``."""
         Y = self.prob.G @ w + base
         Ny = self.Ny
-        F, dT, dF = self.prob.soften(Y[:Ny], Y[Ny:], self.origin)
+        F, dT, dF = self._soften(Y[:Ny], Y[Ny:], self.origin)
         return Y[:Ny], F, dT, dF
 
     def _sqp(self, p: np.ndarray) -> tuple[np.ndarray | None, int, str]:

@@ -107,6 +107,31 @@ class NMPCProblem:
         return out[:Ny], out[Ny : 2 * Ny], out[2 * Ny :]
 
 
+class SofteningEval:
+    """The problem's softening function (:attr:`NMPCProblem.soften_fn`) evaluated through CasADi's
+    buffer interface, into arrays allocated once: a call costs about 7 us against 50 us through
+    numpy conversions, a fifth of the nmpc's step. One per controller: the buffers are its own."""
+
+    def __init__(self, prob: NMPCProblem):
+        Ny = prob.layout.Ny
+        self.Ny = Ny
+        self._in = np.zeros(2 * Ny + ORIGIN)
+        self._out = np.zeros(3 * Ny)
+        self._buffer, self._evaluate = prob.soften_fn.buffer()
+        self._buffer.set_arg(0, memoryview(self._in))
+        self._buffer.set_res(0, memoryview(self._out))
+
+    def __call__(
+        self, Y_T: np.ndarray, Y_Flin: np.ndarray, origin: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`NMPCProblem.soften` (copies: the next call overwrites the buffers)."""
+        Ny = self.Ny
+        self._in[:Ny], self._in[Ny : 2 * Ny], self._in[2 * Ny :] = Y_T, Y_Flin, origin
+        self._evaluate()
+        out = self._out.copy()
+        return out[:Ny], out[Ny : 2 * Ny], out[2 * Ny :]
+
+
 def _shift_matrix(blocks: tuple[int, ...]) -> np.ndarray:
     """Per channel: moves per block -> per period, one period on (the last repeated), re-blocked."""
     nb, N = len(blocks), sum(blocks)
