@@ -51,6 +51,14 @@ def fast_exit(tmp_path_factory) -> str:
     return str(path)
 
 
+def _plain_signals() -> None:
+    """In a weld's child: the signal dispositions a weld started from a terminal has. A test run
+    under ``nohup`` or as a background job inherits SIGHUP / SIGINT / SIGQUIT ignored, and the
+    weld rightly leaves an ignored signal ignored; these tests are about a plain start."""
+    for sig in (signal.SIGHUP, signal.SIGINT, signal.SIGQUIT):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def _env(**extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     return {**env, "PYTHONPATH": str(ROOT), **extra}
@@ -91,9 +99,10 @@ class _Weld:
 
     def _preexec(self):
         if self.limit_bytes is None:
-            return None
+            return _plain_signals
 
         def limit() -> None:  # a real file-size limit for every file the weld writes (EFBIG past it)
+            _plain_signals()
             resource.setrlimit(resource.RLIMIT_FSIZE, (self.limit_bytes, self.limit_bytes))
 
         return limit
@@ -103,7 +112,9 @@ class _Weld:
         self.out_path, self.err_path = self.dir.with_suffix(".out"), self.dir.with_suffix(".err")
         with self.err_path.open("w") as err:
             if self.stdout_kind == "closed pipe":
-                self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=self.env)
+                self.proc = subprocess.Popen(
+                    cmd, stdout=subprocess.PIPE, stderr=err, env=self.env, preexec_fn=self._preexec()
+                )
                 self.proc.stdout.close()  # the reader is gone before a byte is written (`| head -c 0`)
             else:
                 where = "/dev/full" if self.stdout_kind == "/dev/full" else self.out_path
@@ -158,6 +169,7 @@ class _HangUp(_Weld):
         self.master, slave = os.openpty()
 
         def own_terminal() -> None:
+            _plain_signals()
             os.setsid()
             fcntl.ioctl(0, termios.TIOCSCTTY, 0)
 
@@ -422,6 +434,8 @@ from fswmpc.runtime.procedure import operator_signals
 names = sys.argv[2:]
 nums = [getattr(signal, n) for n in names if hasattr(signal, n)]
 nums += list(range(signal.SIGRTMIN, signal.SIGRTMAX + 1))
+for s in (signal.SIGHUP, signal.SIGINT, signal.SIGQUIT):  # a plain start (the test run may be under nohup)
+    signal.signal(s, signal.SIG_DFL)
 if sys.argv[1] == "nohup":  # started as nohup and a background job of a script start it
     signal.signal(signal.SIGHUP, signal.SIG_IGN)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
