@@ -272,7 +272,9 @@ class MPCParams:
     solver: str = spec(
         QP_SOLVERS[0],
         doc="QP solver: 'daqp' (dual active set, exact, warm-started from the last active set; the faster "
-        "one here, benchmarks/mpc_step_time.py) or 'osqp' (ADMM, to eps_abs/eps_rel)",
+        "one here, benchmarks/mpc_step_time.py) or 'osqp' (ADMM, to eps_abs/eps_rel; the faster with "
+        "robust_weights = 'adaptive' at 16 scenarios, where DAQP refactors its dense matrices each time "
+        "the weights move)",
         choices=QP_SOLVERS,
     )
     formulation: str = spec("condensed", doc="QP form given to the solver", choices=("condensed", "sparse"))
