@@ -89,9 +89,14 @@ def test_every_controller_applies_the_table_through_the_limits(step_runs, contro
     np.testing.assert_allclose(tr["position_mm"], tr["t_s"] * SHORT.travel_mm_min / 60.0, atol=1e-9)
     assert with_ff.metrics.limit_violations == 0 and with_ff.metrics.guard_interventions == 0
     assert tr["rpm_cmd"][0] == without.trace["rpm_cmd"][0]  # bumpless start
-    # the offset goes out at once (the feedback only answers what it does to T, a delay later)
-    t_after = STEP_AT_MM / (SHORT.travel_mm_min / 60.0) + 0.65
+    # the offset goes out at once: one whole-cell delay Td_T after the step, before the feedback can
+    # have seen what the step does to T, most of it is applied (400 rpm at the rate limit). Later the
+    # feedback answers the heat this table adds with no disturbance behind it: the MPC takes about
+    # 170 rpm back by 0.65 s (with OSQP it did not, only because OSQP hit its iteration limit on those
+    # periods and the paper's law, the fallback, answers slower; DAQP's answer is the QP's optimum).
+    t_after = STEP_AT_MM / (SHORT.travel_mm_min / 60.0) + paper_recipe().model.Td_T
     assert np.interp(t_after, tr["t_s"], tr["rpm_cmd"] - without.trace["rpm_cmd"]) > 250.0
+    assert with_ff.metrics.fallback_steps == 0  # every period the controller's own answer
 
 
 def test_the_mpc_moves_ahead_of_a_previewed_offset_the_rate_limit_would_delay(step_runs):
