@@ -288,17 +288,19 @@ line naming the file and what is wrong.
 
 ## The learning law, and why
 
-Norm-optimal ILC on the whole command (`fswmpc/learning/ilc.py`). A weld left its errors e and
-its commands u (feedforward included). Had the command been u + du, the shared model with its
-delays (the same discrete model the MPC predicts with, as one matrix G over the weld) predicts the
-error e - G du. The next table f minimises the predicted error of the last welds (bands 10 degC and
-250 N as scales) plus a smoothness penalty along the seam (the Q-filter: features shorter than
-about 0.5 mm are learned slowly), subject to: the table zero at the start (the controllers start
-bumplessly from what the cell applies), the commands it asks for outside a headroom of 3 % of each
-actuator range at either end (room for the feedback), and its slope along the seam within 80 % of
-the rate limits. It is a QP in the table's values, solved with OSQP. The step to the optimum is then
-shrunk as a whole (never clipped point by point, which would hand the rest of a disturbance to the
-feedback as a steep step) until no offset moves by more than half its actuator range.
+Norm-optimal ILC on the whole command (`fswmpc/learning/ilc.py`). A weld left its errors e and its
+commands u (feedforward included). Had the command been u + du, the shared model with its delays
+(the same discrete model the MPC predicts with, as one matrix G over the weld) predicts the error e
+- G du. The next table f minimises the predicted error of the last welds (bands 10 degC and 250 N
+as scales) plus a smoothness penalty along the seam (the Q-filter: features shorter than about 0.35
+mm are learned slowly; at 0.5 mm it rounded the plate's corner at 119 mm enough to leave 1.4 degC
+in place on the integral controller, above the fair test's 1.5 with noise), subject to: the table
+zero at the start (the controllers start bumplessly from what the cell applies), the commands it
+asks for outside a headroom of 3 % of each actuator range at either end (room for the feedback),
+and its slope along the seam within 80 % of the rate limits. It is a QP in the table's values,
+solved with OSQP. The step to the optimum is then shrunk as a whole (never clipped point by point,
+which would hand the rest of a disturbance to the feedback as a steep step) until no offset moves
+by more than half its actuator range.
 
 Why this and not a lead of the delay with a low-pass Q-filter on the error: it learns from the whole
 command, so the same update serves every controller (the feedback's share of the command becomes
@@ -346,8 +348,24 @@ FLOOR = """
 
 Each controller learns fig29 over 5 welds with the part in place (noise and the +-1 degC plate
 variation on, no jitter), then welds with that table and the part shifted by s mm, 3 noise seeds
-each (`fswmpc.learning.fair`, `studies/learning_fair.py`). It passes if {criterion}. Bold: above
-the allowance.
+each (`fswmpc.learning.fair`, `studies/learning_fair.py`; one weld of it:
+`fswmpc simulate --scenario fig29 --repeat 6 --learn --shift S --json`, whose `dip_degC` and
+`floor_degC` are the last weld's). It passes if {criterion}. Bold: above the allowance.
+
+**How the MPC places its table.** A table learned with the part s mm from where it sits leaves
+the heat input s times the table's slope along the seam: with the part 1 mm late on fig29, a pulse
+of about +91 rpm-equivalent rising to +118 for 1.8 s, gone when the plate's ramps end. An observer
+of a drifting disturbance alone takes that pulse as a drift, extrapolates it over the horizon and
+meets its end with about 4.4 degC of over-correction (the MPC dipped 5.6 degC at +1 mm). The MPC
+therefore also estimates where the table sits on this part (`fswmpc/controllers/mpc/controller.py`,
+`table_settled` and `_place_table`): where the rpm table is steeper than 40 rpm/mm, a tenth per
+period of the heat disturbance its observer holds beyond 15 rpm is read as an offset of the
+table (within +-1.5 mm), the table and its preview are read that much further back, and the
+observer's heat level and slope give up the same share. The optimiser then sees the residual end
+where the table's slope ends. It does so only for a settled table (learning stopped, or the newest
+weld's error at least half the one before): a half-learned table leaves the disturbance's
+unlearned share, a drift that is not a misplacement (read as one, weld 2 of a series dipped up to
+1.2 degC more).
 
 """
 

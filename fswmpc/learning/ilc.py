@@ -55,7 +55,7 @@ class LearningParams:
     """Tuning of the update and of the stopping rule."""
 
     gain: float = 1.0  # fraction of the way to the optimum per weld, (0, 1]
-    smooth_mm: float = 0.5  # smoothing length along the seam [mm]: shorter features are learned slowly
+    smooth_mm: float = 0.35  # smoothing length along the seam [mm]: shorter features are learned slowly
     grid_mm: float = 1.0  # spacing of a new table [mm]
     max_step: float = 0.5  # largest change of an offset per update, as a fraction of its actuator range
     headroom: float = 0.03  # fraction of the actuator range kept free for the feedback at each end
