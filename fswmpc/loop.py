@@ -20,6 +20,7 @@ from fswmpc.controllers import Controller, make_controller
 from fswmpc.metrics import Metrics, compute_metrics
 from fswmpc.models.cell import SimulatedCell
 from fswmpc.recipe import Recipe, load_recipe
+from fswmpc.record import SIGNALS
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
@@ -31,30 +32,9 @@ from fswmpc.verdict import weld_verdict
 __all__ = ["TRACE_FIELDS", "SimResult", "compare", "simulate"]
 
 
-TRACE_FIELDS = (
-    "t_s",
-    "T_ref_degC",
-    "F_ref_N",
-    "T_degC",
-    "T_probe_degC",
-    "T_shoulder_degC",
-    "F_N",
-    "rpm_cmd",
-    "z_cmd_mm",
-    "rpm_ctrl",
-    "z_ctrl_mm",
-    "rpm_applied",
-    "z_applied_mm",
-    "T_true_degC",
-    "F_true_N",
-    "step_ms",
-    "solve_ms",
-    "guard_acted",
-    "fallback",
-    "position_mm",
-    "rpm_ff",
-    "z_ff_mm",
-)
+#: The signals a batched simulation records (:data:`fswmpc.record.SIGNALS`); a simulation's own
+#: trace holds every numeric column of the record.
+TRACE_FIELDS = SIGNALS
 
 
 @dataclass
@@ -117,7 +97,7 @@ def simulate(
     if run.status != "completed":
         raise RuntimeError(f"simulation of {scenario.name} stopped: {run.reason}\n{run.error}")
     rows = run.rows
-    tr = Trace.from_rows(rows, scenario, recipe, ctrl.name, names=TRACE_FIELDS)
+    tr = Trace.from_rows(rows, scenario, recipe, ctrl.name)
     result = SimResult(
         scenario, ctrl.name, recipe, tr, cell, [r["status"] for r in rows], [r.get("terms", {}) for r in rows]
     )

@@ -1,10 +1,12 @@
 """The one record of a run, simulated or welded: :class:`Trace`.
 
 As python-control returns one ``TimeResponseData`` from every simulation,
-every run in fswmpc becomes one :class:`Trace`: the control-period columns
-(``t_s``, set-points, measurements, commands, applied commands, timing,
-guard and fall-back flags, and, from a simulation, the true outputs) with
-the scenario and the recipe they belong to. The loop's rows make one
+every run in fswmpc becomes one :class:`Trace`: the numeric columns of the
+run's record (:data:`fswmpc.record.NUMBER_COLUMNS`: ``t_s``, set-points,
+measurements, commands, applied commands, timing, guard and fall-back flags,
+and, from a simulation, the process's own outputs; NaN where the run has
+none) with the scenario and the recipe they belong to. A run in memory and
+the same run read back from its log hold the same columns. The loop's rows make one
 (:meth:`Trace.from_rows`, for the simulator and the live weld alike), a live
 weld's log reads back as one (:meth:`Trace.from_log`), and the metrics
 (:mod:`fswmpc.metrics`), the figures (:mod:`fswmpc.plots`), the simulator's
@@ -21,6 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from fswmpc.logformat import is_period, log_number, read_log_rows
+from fswmpc.record import NUMBER_COLUMNS, by_name
+from fswmpc.record import unit as column_unit
+
+__all__ = ["Trace", "column_unit"]
 
 
 class Trace(Mapping[str, np.ndarray]):
@@ -56,11 +62,10 @@ class Trace(Mapping[str, np.ndarray]):
 
     @classmethod
     def from_rows(cls, rows: Iterable[Mapping], scenario, recipe, controller: str = "", names=None) -> Trace:
-        """The numeric columns of rows -- the loop's own, or a log's text rows (``names``: these, NaN
-        where a row has none)."""
+        """The numeric columns of rows -- the loop's own, or a log's text rows: every column of
+        :data:`fswmpc.record.NUMBER_COLUMNS` (or of ``names``), NaN where a row has none."""
         rows = list(rows)
-        if names is None:
-            names = [k for k in (rows[0] if rows else {}) if _numeric_column(rows, k)]
+        names = NUMBER_COLUMNS if names is None else names
         return cls({k: np.array([log_number(r.get(k)) for r in rows]) for k in names}, scenario, recipe, controller)
 
     @classmethod
@@ -71,9 +76,14 @@ class Trace(Mapping[str, np.ndarray]):
 
     @property
     def units(self) -> dict[str, str]:
-        """Each column's unit, read from its name (``T_degC`` degC, ``z_cmd_mm`` mm, ``rpm_cmd`` rpm;
+        """Each column's unit (:mod:`fswmpc.record`: ``T_degC`` degC, ``z_cmd_mm`` mm, ``rpm_cmd`` rpm;
         "" for flags and counts), as python-control labels its signals."""
         return {name: column_unit(name) for name in self._cols}
+
+    @property
+    def meanings(self) -> dict[str, str]:
+        """What each column is (:attr:`fswmpc.record.Column.meaning`; "" for a column of no record)."""
+        return {name: _meaning(name) for name in self._cols}
 
     def to_pandas(self):
         """The run as a pandas ``DataFrame``: one row per control period indexed by ``t_s``, one
@@ -87,6 +97,7 @@ class Trace(Mapping[str, np.ndarray]):
         frame = pd.DataFrame({k: v for k, v in self._cols.items() if k != "t_s"}, index=index)
         frame.attrs.update(
             units=self.units,
+            meanings=self.meanings,
             scenario=getattr(self.scenario, "name", str(self.scenario)),
             controller=self.controller,
             recipe=getattr(self.recipe, "source", ""),
@@ -102,27 +113,8 @@ class Trace(Mapping[str, np.ndarray]):
         return compute_metrics(self)
 
 
-def _numeric_column(rows: list[Mapping], name: str) -> bool:
-    """A column of numbers: numeric values, or text cells that parse (phase, state, event do not;
-    the loop's flags, True / False, are left out)."""
-    for r in rows[:50]:
-        v = r.get(name)
-        if isinstance(v, bool):
-            return False
-        if isinstance(v, str) and v and math.isnan(log_number(v)):
-            return False
-        if not isinstance(v, str | int | float | type(None)):
-            return False
-    return True
-
-
-#: Units by the end of a column's name, longest first (``z_cmd_mm`` is mm, ``t_s`` s, ``step_ms`` ms).
-_UNIT_SUFFIXES = (("_degC", "degC"), ("_Nm", "N m"), ("_ms", "ms"), ("_mm", "mm"), ("_N", "N"), ("_s", "s"))
-
-
-def column_unit(name: str) -> str:
-    """The unit of a run's column by the house's naming (a unit suffix; spindle speeds start with rpm)."""
-    for suffix, unit in _UNIT_SUFFIXES:
-        if name.endswith(suffix):
-            return unit
-    return "rpm" if name.startswith("rpm") or name == "drive_rpm" else ""
+def _meaning(name: str) -> str:
+    try:
+        return by_name(name).meaning
+    except KeyError:
+        return ""

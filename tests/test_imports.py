@@ -25,7 +25,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "fswmpc"
 #: lowest first; a module belongs to the longest prefix that names it
 LAYERS: tuple[tuple[str, ...], ...] = (
     # what every part reads: the TOML schema, signals, a period's measurement, the process equations
-    # (7)-(8) on Table 1's numbers, the cell I/O contract, the weld verdict's rules, process settings
+    # (7)-(8) on Table 1's numbers, the cell I/O contract, the weld verdict's rules, process settings,
+    # the columns of a run's record
     (
         "fswmpc.schema",
         "fswmpc.signals",
@@ -35,6 +36,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "fswmpc.verdict",
         "fswmpc.models.process",
         "fswmpc.cellio",
+        "fswmpc.record",
     ),
     ("fswmpc.recipe",),  # the one description of a weld cell and its controllers
     ("fswmpc.limits", "fswmpc.scenarios", "fswmpc.process_scale"),

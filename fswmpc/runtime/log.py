@@ -13,8 +13,9 @@ exit sequence's rows, the end row and the run manifest still find room.
 Rows of the control periods have ``action`` continue, hold, degrade or abort;
 the exit sequence's rows have ``action`` exit and the last row ``action`` end
 with how the weld ended in ``event``. Columns are the
-weld log format of :mod:`fswmpc.logformat` plus the runtime's own, so a live
-weld's log can be identified or plotted like a simulated one.
+record of a run (:mod:`fswmpc.record`: the public log format first, then the
+runtime's own), in its order; a row with a key that is no column of the record
+is refused, so nothing the loop records is dropped on the way to the file.
 """
 
 from __future__ import annotations
@@ -28,40 +29,17 @@ import tempfile
 import threading
 from pathlib import Path
 
-from fswmpc.logformat import EXTRA_COLUMNS, PUBLIC_COLUMNS
+from fswmpc.record import COLUMNS, LOG_COLUMNS, MEMORY_ONLY
 
-RUNTIME_COLUMNS = (
-    "T_degC",  # the regulated temperature (probe or shoulder thermocouple, --feedback)
-    "t_cmd_s",  # loop clock when the command was computed and sent [s since the weld's start]
-    "t_unix_s",  # wall-clock timestamp of the period (seconds since the epoch, UTC)
-    "ack_ms",
-    "torque_Nm",
-    "drive_rpm",
-    "phase",
-    "position_mm",  # along the seam, as the robot reports it [mm]
-    "rpm_ff",  # the feedforward inside rpm_cmd ([feedforward] at position_mm) [rpm]
-    "z_ff_mm",  # the feedforward inside z_cmd_mm [mm]
-    "tc_ok",
-    "force_ok",
-    "controller",  # the active controller this period
-    "rpm_shadow",  # shadow mode: what the shadow controller would have sent (never sent)
-    "z_shadow_mm",
-    "shadow_status",
-    "guard_acted",
-    "fallback",
-    "late_ms",  # how late the loop woke up for this period (its own scheduling lateness) [ms]
-    "cause",  # why a period was held, degraded, aborted or late: host late, device silent/stale/... (one line)
-    "state",
-    "status",
-    "action",
-    "event",
-)
-LOG_COLUMNS = (*PUBLIC_COLUMNS, *EXTRA_COLUMNS, *RUNTIME_COLUMNS)
-#: Times to the microsecond, commands to well below their resolution and everything else to 10 digits,
-#: so that a trace read back from the log shows the rate limits as they were enforced
-#: (fswmpc.limits.count_violations) and a controller replayed on the logged measurements computes
-#: what it computed live.
-_PRECISION = {"t_unix_s": ".6f", "t_s": ".6f", "t_cmd_s": ".6f", "rpm_cmd": ".4f", "z_cmd_mm": ".6f"}
+__all__ = ["LOG_COLUMNS", "LogExists", "LogWriteError", "WeldLogWriter"]
+
+#: How each column's floats are written (:attr:`fswmpc.record.Column.fmt`): times to the microsecond,
+#: commands to well below their resolution and everything else to 10 digits, so that a trace read back
+#: from the log shows the rate limits as they were enforced (fswmpc.limits.count_violations) and a
+#: controller replayed on the logged measurements computes what it computed live.
+_PRECISION = {c.name: c.fmt for c in COLUMNS}
+#: What a row may hold: the record's columns and the keys a row keeps in memory only.
+_KNOWN = frozenset((*LOG_COLUMNS, *MEMORY_ONLY))
 
 
 class LogExists(FileExistsError):
@@ -161,9 +139,15 @@ class WeldLogWriter:
     def write(self, row: dict[str, object], sync: bool = True) -> None:
         """Write one row (missing columns stay empty); it is in the OS when this returns.
 
+        A key that is no column of :mod:`fswmpc.record` (nor one of its memory-only keys) is a
+        ValueError: a column the log would otherwise drop.
+
         Every ``sync_every`` rows the file is synced to disk, here or, with ``sync=False`` (a caller
         that holds a lock a sync must not block), at its next :meth:`sync_due`.
         """
+        unknown = row.keys() - _KNOWN
+        if unknown:
+            raise ValueError(f"weld log {self.path}: {', '.join(sorted(unknown))} is no column of fswmpc.record")
         with self._lock:
             self._write_line([_fmt(c, row.get(c, "")) for c in LOG_COLUMNS])
             self.rows += 1
@@ -238,5 +222,5 @@ def _fmt(column: str, v: object) -> str:
     if isinstance(v, float):
         if not math.isfinite(v):
             return ""
-        return f"{v:{_PRECISION.get(column, '.10g')}}"
+        return f"{v:{_PRECISION[column]}}"
     return str(v)
