@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fswmpc.logformat import log_number, read_run_manifest, read_weld_log
+from fswmpc.logformat import LogFormatError, log_number, read_run_manifest, read_weld_log
 from fswmpc.trace import Trace
 
 #: Columns of a weld log the report reads (the metrics' and the timing's).
@@ -181,27 +181,44 @@ def plot_report(log_path: str | Path, png: str | Path) -> None:
         k: trace.column(k)
         for k in ("T_degC", "T_ref_degC", "F_N", "F_ref_N", "rpm_cmd", "z_cmd_mm", "rpm_shadow", "z_shadow_mm")
     }
+    try:  # the recipe names the figure and gives the quality windows; a log without a manifest: the paper's
+        run = read_run_manifest(log_path)
+        recipe, recipe_name = run.recipe, Path(str(run.data["recipe"]["path"])).stem
+    except (LogFormatError, KeyError, TypeError):
+        from fswmpc.recipe import load_recipe
+
+        recipe, recipe_name = load_recipe(), None
+    windows = {"T_ref_degC": recipe.weld.T_window_degC, "F_ref_N": recipe.weld.F_window_N}
     fig, ax = plt.subplots(4, 1, sharex=True, figsize=(8, 9))
     panels = (
-        ("T_degC", "T_ref_degC", None, "temperature [degC]"),
+        ("T_degC", "T_ref_degC", None, "temperature [\N{DEGREE SIGN}C]"),
         ("F_N", "F_ref_N", None, "axial force [N]"),
         ("rpm_cmd", None, "rpm_shadow", "w* [rpm]"),
         ("z_cmd_mm", None, "z_shadow_mm", "z* [mm]"),
     )
     held = np.array([r["action"] != "continue" for r in rows])
     for a, (y, ref, shadow, label) in zip(ax, panels, strict=True):
-        a.plot(t, col[y], lw=1.0, label="measured" if ref else "sent")
+        a.plot(t, col[y], lw=1.0, color="tab:blue" if ref else "tab:purple", label="measured" if ref else "sent")
         if ref:
             a.plot(t, col[ref], "k--", lw=0.8, label="set-point")
+            w = windows[ref]
+            a.fill_between(t, col[ref] - w, col[ref] + w, color="tab:green", alpha=0.12, lw=0, label="quality window")
         if shadow and np.isfinite(col[shadow]).any():
             a.plot(t, col[shadow], lw=0.8, alpha=0.8, label="shadow (not sent)")
         if held.any():
             a.fill_between(t, 0, 1, where=held, transform=a.get_xaxis_transform(), color="0.85", label="hold/degrade")
         a.set_ylabel(label)
-        a.legend(loc="best", fontsize=7)
         a.grid(alpha=0.3)
     ax[-1].set_xlabel("time since the first period [s]")
-    ax[0].set_title(f"weld log {Path(log_path).name}")
-    fig.tight_layout()
+    handles: dict[str, object] = {}  # one legend for the figure: each label once
+    for a in ax:
+        for h, lab in zip(*a.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    name = Path(log_path).name
+    fig.suptitle(f"weld log {name}, recipe {recipe_name}" if recipe_name else f"weld log {name} (no run manifest)")
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="upper center", ncol=len(handles), fontsize=7,
+                   bbox_to_anchor=(0.5, 0.962))  # fmt: skip
+    fig.tight_layout(rect=(0, 0, 1, 0.945))
     fig.savefig(png, dpi=120)
     plt.close(fig)
