@@ -28,8 +28,8 @@ def test_the_lying_fault_kinds_parse_and_are_described():
         parse_fault("drift:robot")
 
 
-def test_a_probe_stuck_with_noise_reads_alive_through_the_driver(make_cell):
-    cell = make_cell()
+def test_a_probe_stuck_with_noise_reads_alive_through_the_driver(make_cell_process):
+    cell = make_cell_process()  # its own process, as a receiver is: a busy test host does not starve it
     with ThermocoupleReceiver(cell.cell_config().thermocouples) as tc:
         time.sleep(0.3)
         cell.inject("freeze", "probe", value=540.0, noise=1.0)
@@ -45,18 +45,21 @@ def test_a_probe_stuck_with_noise_reads_alive_through_the_driver(make_cell):
     assert np.all(np.abs(shoulder - 525.0) < 10.0)  # the shoulder still follows the tool (550 - 25 degC)
 
 
-def test_a_drifting_dynamometer_reads_alive_through_the_driver(make_cell, wait_until):
-    cell = make_cell(approach_s=0.5)
+def test_a_drifting_dynamometer_reads_alive_through_the_driver(make_cell_process):
+    cell = make_cell_process(approach_s=0.5)  # its own process, as a dynamometer is
+
+    def now_s() -> float:  # the cell's clock: the child shares this host's monotonic clock
+        return time.monotonic() - cell.t0
+
     with Dynamometer(cell.cell_config().force) as fs:
         time.sleep(0.03)
         fs.tare(0.15)  # plunge: out of contact
-        assert wait_until(lambda: cell.phase(cell.now_s()) == "TRAVERSE", timeout_s=2.0)
-        time.sleep(0.2)
-        t0 = cell.now_s()
+        time.sleep(max(0.0, 0.5 - now_s()) + 0.2)  # in the traverse
+        t0 = now_s()
         cell.inject("drift", "force", value=-400.0)
         time.sleep(1.0)
         r = fs.read(2000.0)
-        elapsed = cell.now_s() - t0
+        elapsed = now_s() - t0
     assert r.ok
     # fig20 holds the force at 4000 N; the reading has drifted by -400 N/s since the fault began
     assert r.F_N == pytest.approx(4000.0 - 400.0 * elapsed, abs=250.0)

@@ -146,8 +146,8 @@ def test_force_spike_is_rejected_and_counted(make_cell, wait_until):
         assert not r.ok and r.n_spikes >= 1
 
 
-def test_frozen_force_is_flagged(make_cell):
-    cell = make_cell()
+def test_frozen_force_is_flagged(make_cell_process):
+    cell = make_cell_process()  # its own process: a busy test host does not starve its 2500 Hz stream
     with Dynamometer(cell.cell_config().force) as fs:
         cell.inject("freeze", "force", value=5000.0)
         time.sleep(0.2)
@@ -204,7 +204,7 @@ def test_a_stalled_host_reads_what_arrived_meanwhile(recipe):
             assert fs.stats.missed_frames == 0 and fs.stats.link_losses == 0
 
 
-def test_a_stalled_in_process_device_is_stale_or_silent_not_fresh(make_cell):
+def test_a_stalled_in_process_device_is_stale_or_silent_not_fresh(make_cell, wait_until):
     """Against the in-process virtual cell, whose ADC stops with the host (one interpreter), the same
     stall leaves no fresh sample: the read says so (stale or a lost link), it never reads as fresh."""
     cell = make_cell()
@@ -225,8 +225,8 @@ def test_a_stalled_in_process_device_is_stale_or_silent_not_fresh(make_cell):
         finally:
             sys.setswitchinterval(interval)
         assert not fresh
-        time.sleep(0.1)
-        assert fs.read(RPM).ok
+        # fresh again once the device runs (on a busy host its thread may take a while to)
+        assert wait_until(lambda: _ok(lambda: fs.read(RPM)), timeout_s=2.0)
 
 
 def _raises(fn, exc) -> bool:
