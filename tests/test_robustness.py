@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -251,43 +252,33 @@ def test_ctrl_c_on_a_local_pool_keeps_the_finished_draws(tmp_path):
     import sys
     import time
 
-    out = tmp_path / "out"
-    cmd = [
-        sys.executable,
-        "-m",
-        "fswmpc",
-        "robustness",
-        "--samples",
-        "200",
-        "--scenarios",
-        "fig22",
-        "--controllers",
-        "integral",
-        "--workers",
-        "2",
-        "--engine",
-        "single",  # a task per draw: some finish within the test's 4 s (a batched task is a chunk of draws)
-        "--out",
-        str(out),
-    ]
-    proc = subprocess.Popen(
-        cmd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
-    try:
-        time.sleep(4.0)  # imports and a few draws of 0.3 s
-        os.killpg(proc.pid, signal.SIGINT)
-        stdout, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    def interrupted_after(wait_s: float, out: Path) -> tuple[subprocess.Popen, str, dict]:
+        cmd = [sys.executable, "-m", "fswmpc", "robustness", "--samples", "200", "--scenarios", "fig22"]
+        # a task per draw: some finish before the interrupt (a batched task is a chunk of draws)
+        cmd += ["--controllers", "integral", "--workers", "2", "--engine", "single", "--out", str(out)]
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
+        try:
+            time.sleep(wait_s)  # imports and a few draws of 0.3 s (far more on a busy host)
+            os.killpg(proc.pid, signal.SIGINT)
+            stdout, _ = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        return proc, stdout, json.loads((out / "sweep.json").read_text())
+
+    for attempt, wait_s in enumerate((4.0, 12.0, 30.0)):  # a busy host may finish no draw in 4 s: wait longer
+        proc, stdout, data = interrupted_after(wait_s, tmp_path / f"out{attempt}")
+        if data["draws_finished"] > 0:
+            break
     assert proc.returncode == 130
-    data = json.loads((out / "sweep.json").read_text())
     assert data["interrupted"] and 0 < data["draws_finished"] < 200
     assert "(interrupted: the draws that finished)" in stdout
     indices = [d["draw"] for d in data["draws"]]
