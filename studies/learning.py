@@ -352,20 +352,15 @@ each (`fswmpc.learning.fair`, `studies/learning_fair.py`; one weld of it:
 `fswmpc simulate --scenario fig29 --repeat 6 --learn --shift S --json`, whose `dip_degC` and
 `floor_degC` are the last weld's). It passes if {criterion}. Bold: above the allowance.
 
-**How the MPC places its table.** A table learned with the part s mm from where it sits leaves
-the heat input s times the table's slope along the seam: with the part 1 mm late on fig29, a pulse
-of about +91 rpm-equivalent rising to +118 for 1.8 s, gone when the plate's ramps end. An observer
-of a drifting disturbance alone takes that pulse as a drift, extrapolates it over the horizon and
-meets its end with about 4.4 degC of over-correction (the MPC dipped 5.6 degC at +1 mm). The MPC
-therefore also estimates where the table sits on this part (`fswmpc/controllers/mpc/controller.py`,
-`table_settled` and `_place_table`): where the rpm table is steeper than 40 rpm/mm, a tenth per
-period of the heat disturbance its observer holds beyond 15 rpm is read as an offset of the
-table (within +-1.5 mm), the table and its preview are read that much further back, and the
-observer's heat level and slope give up the same share. The optimiser then sees the residual end
-where the table's slope ends. It does so only for a settled table (learning stopped, or the newest
-weld's error at least half the one before): a half-learned table leaves the disturbance's
-unlearned share, a drift that is not a misplacement (read as one, weld 2 of a series dipped up to
-1.2 degC more).
+**Why the MPC misses where the part sits far off.** A table learned s mm from where the part
+sits leaves the heat input s times the table's slope along the seam: with the part 1 mm late, a
+pulse of about +91 rpm-equivalent rising to +118 for 1.8 s, gone when the plate's ramps end. The
+MPC's observer (a drifting disturbance: level and slope) takes the pulse as a drift, extrapolates
+it over the horizon and meets its end with about 4.4 degC of over-correction. Tried and not kept:
+reading a share of the observer's heat disturbance, where the table is steep, as an offset of the
+table on the part (and reading the table that much further back): on the model it passes (3.86
+degC at +1 mm, 1.25 in place), but on the worst mismatch corner the residual of a plant off its
+model is read as an offset too and weld 6 of that series dips 11.1 degC instead of 6.1.
 
 """
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import numpy as np
@@ -103,13 +102,3 @@ def test_a_registered_series_knows_its_parts_place_and_learns_in_part_positions(
     for a, b in zip(res.iterations, told.iterations, strict=True):
         assert a.variation.jitter_mm == b.variation.jitter_mm  # the same parts, only the registration differs
         assert abs(b.variation.registered_mm - b.variation.jitter_mm) <= 0.3
-
-
-def test_the_mpc_places_only_a_settled_table():
-    from fswmpc.controllers.mpc.controller import table_settled
-
-    ff = _table()
-    assert not table_settled(None) and not table_settled(ff)  # no history: nothing says it is learned
-    assert not table_settled(dataclasses.replace(ff, errors=[0.6, 0.2]))  # still halving: a drift is left
-    assert table_settled(dataclasses.replace(ff, errors=[0.6, 0.2, 0.15]))  # no longer halving
-    assert table_settled(dataclasses.replace(ff, errors=[0.6, 0.1], stopped="errors stopped falling"))

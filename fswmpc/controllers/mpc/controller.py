@@ -14,7 +14,7 @@ from fswmpc.controllers.mpc.scenarios import ScenarioSet, scenario_observer_gain
 from fswmpc.controllers.observer import AugmentedModel, DisturbanceObserver
 from fswmpc.controllers.qp_solver import QPSolver, SolverSettings, qp_solver
 from fswmpc.measurement import Measurement
-from fswmpc.recipe import FeedforwardParams, ModelParams, MPCParams, Recipe
+from fswmpc.recipe import ModelParams, MPCParams, Recipe
 
 
 def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tuple[AugmentedModel, np.ndarray]:
@@ -22,27 +22,9 @@ def build_observer_gain(model: ModelParams, params: MPCParams, Ts: float) -> tup
     return scenario_observer_gains((model,), params, Ts)[0]
 
 
-#: the table's place on the part: the steepest slope of the rpm table [rpm/mm] below which the
-#: heat disturbance estimate says nothing about where the part sits, the fraction of the estimate
-#: handed to the table's place per period, and the largest offset it may reach [mm]
-SHIFT_MIN_SLOPE_RPM_MM = 40.0
-SHIFT_GAIN = 0.1
-SHIFT_DEADBAND_RPM = 15.0
-SHIFT_MAX_MM = 1.5
-
 #: adaptive weights: the QP takes the current weights once one has moved by more than this since
 #: it last did (each time, the solver refactors its KKT matrix)
 WEIGHT_STEP = 0.05
-
-
-def table_settled(ff: FeedforwardParams | None) -> bool:
-    """Has the table stopped learning the disturbance? (its learning stopped, or its newest weld's
-    error is at least half the one before: the errors no longer halve). Until then what it leaves is
-    the disturbance's unlearned share, a drift, not the residual of a misplaced part."""
-    if ff is None:
-        return False
-    e = ff.errors
-    return bool(ff.stopped) or (len(e) >= 2 and e[-1] >= 0.5 * e[-2])
 
 
 class MPCController(PredictiveController):
@@ -108,8 +90,6 @@ class MPCController(PredictiveController):
         self._P_pending = False
         self.watch.reset()
         self.handover, self._hold_until = None, -np.inf
-        self.table_shift_mm = 0.0  # where the table sits on this part, as estimated [mm]
-        self._placing = table_settled(self.plan.feedforward) and self.plan.temperature_loop
         T_ceiling = self._start_previews(t_s, meas)
         self.ceilings = np.array([T_ceiling, prm.F_ceiling_N])
         if not any(self.closed):
@@ -145,7 +125,7 @@ class MPCController(PredictiveController):
         plan = self.plan
         if plan.feedforward is None:
             return None
-        pos = plan.position(t_s, meas) - self.table_shift_mm + plan.travel_mm_s * self._ff_ahead
+        pos = plan.position(t_s, meas) + plan.travel_mm_s * self._ff_ahead
         rpm, z = plan.feedforward.along(pos)
         return (rpm if plan.temperature_loop else 0.0 * rpm), (z if plan.force_loop else 0.0 * z)
 
@@ -240,31 +220,6 @@ class MPCController(PredictiveController):
         a = self.params.robust_adapt_prior
         self.weights[:] = (1.0 - a) * post + a * self.prior
 
-    def _place_table(self, t_s: float, meas: Measurement) -> None:
-        """Where the table sits on this part: a table learned with the part elsewhere by s mm leaves
-        the heat input s x the table's slope along the seam (rpm/mm), a residual shaped like that
-        slope. Where the table is steep, a share of the heat disturbance the observer holds is
-        read as such an offset: the table is read that much further back (its preview too, so the
-        optimiser sees the residual end where the table's slope ends) and the observer's level and
-        slope of the heat input give up the same share (the residual is proportional to the offset
-        left, level and slope alike)."""
-        pos = self.plan.position(t_s, meas) - self.table_shift_mm
-        f = self.plan.feedforward
-        g = f.at(pos + 0.5)[0] - f.at(pos - 0.5)[0]  # rpm/mm
-        if abs(g) < SHIFT_MIN_SLOPE_RPM_MM:
-            return
-        lvl, slp = self.aug.level.start, self.aug.slope.start
-        d = float(self.obs.x[lvl])
-        if abs(d) <= SHIFT_DEADBAND_RPM:
-            return
-        excess = d - np.copysign(SHIFT_DEADBAND_RPM, d)
-        new = min(max(self.table_shift_mm + SHIFT_GAIN * excess / g, -SHIFT_MAX_MM), SHIFT_MAX_MM)
-        taken = (new - self.table_shift_mm) * g / d if d else 0.0
-        self.table_shift_mm = new
-        for obs in self.observers:
-            obs.x[lvl] *= 1.0 - taken
-            obs.x[slp] *= 1.0 - taken
-
     def step(self, t_s: float, meas: Measurement) -> StepResult:
         plan = self.plan
         self._k = k = int(round((t_s - self.t0) / self.Ts))
@@ -281,8 +236,6 @@ class MPCController(PredictiveController):
             obs.correct(y, valid)
         if self.adaptive and self._predict_pending:
             self._adapt_weights()
-        if self._placing:
-            self._place_table(t_s, meas)
         xa = self.obs.x
         fwd = self._fwd_preview(t_s, meas)
         ff_now = (0.0, 0.0) if fwd is None else (float(fwd[0][0]), float(fwd[1][0]))
