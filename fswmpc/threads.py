@@ -12,6 +12,10 @@ from __future__ import annotations
 
 
 def one_blas_thread() -> None:
+    # threadpoolctl limits only the BLAS libraries already loaded, and scipy ships its own OpenBLAS
+    # beside numpy's: without loading it here, a first scipy.linalg import after this call kept two
+    # threads, and every 3x3 expm of a plant's discretisation took 2-12 ms instead of 10 us.
+    import scipy.linalg  # noqa: F401
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
