@@ -7,7 +7,8 @@ revolution, the controllers step, the guard limits, the commands are sent. Each 
 gets the per-draw simulator's record (a :class:`fswmpc.trace.Trace` with
 :data:`fswmpc.loop.TRACE_FIELDS`), so its metrics are :func:`fswmpc.metrics.compute_metrics`
 and its verdict :func:`fswmpc.verdict.weld_verdict`, with what the supervisor would have
-done replayed from the record (:mod:`fswmpc.batch.supervision`).
+done replayed from the record (:mod:`fswmpc.batch.supervision`) for the draws a vectorised
+screen cannot show it leaves alone (:mod:`fswmpc.batch.screen`), the others' record empty.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 
 from fswmpc.batch.cell import BatchCell
 from fswmpc.batch.laws import BatchTick, PerDrawLaw, make_batch_law
+from fswmpc.batch.screen import COLUMNS, quiet_draws
 from fswmpc.batch.supervision import observed_decisions
 from fswmpc.loop import TRACE_FIELDS
 from fswmpc.metrics import Metrics, compute_metrics
@@ -131,16 +133,18 @@ def simulate_batch(
         rec.period(k, values, tick)
     failed = law.failed if isinstance(law, PerDrawLaw) else [""] * len(recipes)
     name = law.name
-    return [_finish(rec, i, scenario, r, name, n, failed[i], supervise) for i, r in enumerate(recipes)]
+    # the draws the supervisor provably leaves alone need no replay (fswmpc.batch.screen)
+    quiet = quiet_draws(recipes, {c: rec.cols[c] for c in COLUMNS}, rec.degraded) if supervise else None
+    return [_finish(rec, i, scenario, r, name, n, failed[i], supervise and not quiet[i]) for i, r in enumerate(recipes)]
 
 
 def _finish(
-    rec: _Record, i: int, scenario: Scenario, recipe: Recipe, name: str, n: int, failed: str, supervise: bool
+    rec: _Record, i: int, scenario: Scenario, recipe: Recipe, name: str, n: int, failed: str, replay: bool
 ) -> BatchRun:
-    """Draw ``i``'s record, metrics and supervisor decisions."""
+    """Draw ``i``'s record, metrics and (with ``replay``) supervisor decisions; without, none."""
     tr = rec.trace(i, scenario, recipe, name, n)
     if failed or not np.isfinite(tr["rpm_cmd"]).all():
         why = failed or "the commands became non-finite (the plant left every bound)"
         return BatchRun(tr, None, (), f"simulation of {scenario.name} stopped: {why}")
-    observed = observed_decisions(recipe, scenario, tr, rec.degraded[i]) if supervise else ()
+    observed = observed_decisions(recipe, scenario, tr, rec.degraded[i]) if replay else ()
     return BatchRun(tr, compute_metrics(tr), observed)
