@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from fswmpc.phases import RobotPhase
+
 
 @dataclass(frozen=True)
 class Measurement:
@@ -41,7 +43,7 @@ class CellStatus:
 
     robot_link_ok: bool = True
     robot_error: str = ""
-    phase: str = "TRAVERSE"
+    phase: RobotPhase = RobotPhase.TRAVERSE
     host_link_ok: bool = True
     rpm_applied: float = math.nan
     z_applied_mm: float = math.nan

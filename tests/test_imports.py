@@ -26,7 +26,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "fswmpc"
 LAYERS: tuple[tuple[str, ...], ...] = (
     # what every part reads: the TOML schema, signals, a period's measurement, the process equations
     # (7)-(8) on Table 1's numbers, the cell I/O contract, the weld verdict's rules, process settings,
-    # the columns of a run's record
+    # the columns of a run's record, the robot program's phases
     (
         "fswmpc.schema",
         "fswmpc.signals",
@@ -37,6 +37,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "fswmpc.models.process",
         "fswmpc.cellio",
         "fswmpc.record",
+        "fswmpc.phases",
     ),
     ("fswmpc.recipe",),  # the one description of a weld cell and its controllers
     ("fswmpc.limits", "fswmpc.scenarios", "fswmpc.process_scale"),

@@ -17,6 +17,8 @@ import math
 from dataclasses import dataclass
 from typing import Self
 
+from fswmpc.phases import RobotPhase
+
 # ----------------------------------------------------------------------------- errors
 
 
@@ -81,8 +83,8 @@ class CommandRefused(DeviceFault):
 
 # ----------------------------------------------------------------------------- readings
 
-#: Weld phases the robot-side program reports (docs/protocols/robot.md).
-WELD_PHASES = ("IDLE", "PLUNGE", "DWELL", "TRAVERSE", "RETRACT")
+#: Weld phases the robot-side program reports (docs/protocols/robot.md), as the wire's text.
+WELD_PHASES = tuple(p.value for p in RobotPhase)
 
 
 @dataclass(frozen=True)
@@ -99,7 +101,7 @@ class RobotAck:
     applied_seq: int
     rpm_applied: float
     z_applied_mm: float
-    phase: str
+    phase: RobotPhase
     position_mm: float  # along the weld
     host_link_ok: bool  # the robot hears the host's frames/heartbeat
     latency_s: float = math.nan  # command sent -> acknowledgement received

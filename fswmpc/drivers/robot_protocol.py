@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 from fswmpc.drivers.framing import crc16
 from fswmpc.drivers.interfaces import WELD_PHASES, MalformedFrame
+from fswmpc.phases import RobotPhase
 from fswmpc.recipe.supervisor import RET_RATE_DECIMALS, RET_Z_DECIMALS, SPN_RATE_DECIMALS, SPN_RPM_DECIMALS
 from fswmpc.schema import on_step
 
@@ -108,7 +109,7 @@ class RobotState:
     applied_seq: int
     rpm: float
     z_mm: float
-    phase: str
+    phase: RobotPhase  # a str: the wire's text
     position_mm: float
     link: bool
 
@@ -254,7 +255,8 @@ def parse_robot_frame(line: bytes) -> RobotFrame:
     if kind == "NAK":
         return RobotNak(_int_seq(m.group(1)), m.group(2))
     seq, applied, rpm, z, phase, pos, link = m.groups()
-    return RobotState(kind, _int_seq(seq), _int_seq(applied), float(rpm), float(z), phase, float(pos), link == "1")
+    seqs = _int_seq(seq), _int_seq(applied)
+    return RobotState(kind, *seqs, float(rpm), float(z), RobotPhase(phase), float(pos), link == "1")
 
 
 class LineDecoder:

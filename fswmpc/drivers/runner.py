@@ -37,6 +37,7 @@ from fswmpc.drivers.robot import SerialRobotLink
 from fswmpc.drivers.spindle import ModbusSpindleDrive
 from fswmpc.drivers.thermocouples import ThermocoupleReceiver
 from fswmpc.measurement import CellStatus, Measurement
+from fswmpc.phases import RobotPhase
 
 _MAX_ERRORS = 10_000
 #: How long an exit request waits for its acknowledgement before it is sent again [s].
@@ -150,14 +151,15 @@ class DriverCell:
     # ------------------------------------------------------------------ CellIO
     def prepare(self, stop, clock) -> None:
         """Wait for PLUNGE, tare the dynamometer (tool out of contact), wait for TRAVERSE."""
-        for phase, timeout in (("PLUNGE", self.plunge_timeout_s), ("TRAVERSE", self.traverse_timeout_s)):
+        plunge, traverse = RobotPhase.PLUNGE, RobotPhase.TRAVERSE
+        for phase, timeout in ((plunge, self.plunge_timeout_s), (traverse, self.traverse_timeout_s)):
             deadline = time.monotonic() + timeout
             while True:
                 if stop.requested:
                     raise CellNotReady(f"stopped while waiting for the robot's {phase} phase ({stop.reason})")
                 try:
                     state = self.robot.state()
-                    if state.phase == phase or (phase == "PLUNGE" and state.phase == "TRAVERSE"):
+                    if state.phase == phase or (phase == plunge and state.phase == traverse):
                         break
                 except DeviceTimeout:
                     pass  # no heartbeat yet
@@ -167,13 +169,13 @@ class DriverCell:
                 if time.monotonic() > deadline:
                     raise CellNotReady(f"robot did not reach phase {phase} within {timeout:g} s")
                 time.sleep(0.01)
-            if phase == "PLUNGE" and state.phase == "PLUNGE":
+            if phase == plunge and state.phase == plunge:
                 try:
                     self.force.tare(self.tare_s)
                     after = self.robot.state().phase
                 except DriverError as exc:
                     raise CellNotReady(f"dynamometer tare failed: {self._error(exc)}") from None
-                if after != "PLUNGE":  # part of the tare was in contact: every force reading would be off
+                if after != plunge:  # part of the tare was in contact: every force reading would be off
                     raise CellNotReady(
                         f"the robot left PLUNGE ({after}) during the {self.tare_s:g} s dynamometer tare; "
                         "the tare needs the tool out of contact for that long"

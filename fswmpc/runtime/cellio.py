@@ -9,6 +9,7 @@ from fswmpc.cellio import CellIO, CellNotReady, Clock, StopRequest, VirtualClock
 from fswmpc.limits import Ramp
 from fswmpc.measurement import CellStatus, Measurement
 from fswmpc.models.cell import SimulatedCell
+from fswmpc.phases import RobotPhase
 
 __all__ = ["CellIO", "CellNotReady", "Clock", "SimulatedIO", "StopRequest", "VirtualClock", "WallClock"]
 
@@ -53,10 +54,10 @@ class SimulatedIO:
     def status(self) -> CellStatus:
         t = self.clock.now()
         rpm, z = self.applied(t)
-        phase = "TRAVERSE"
+        phase = RobotPhase.TRAVERSE
         if self.in_exit:
             done = all(r is None or r.done(t) for r in (self._z_ramp, self._rpm_ramp))
-            phase = "IDLE" if done and rpm == 0.0 else "RETRACT"
+            phase = RobotPhase.IDLE if done and rpm == 0.0 else RobotPhase.RETRACT
         problems = ()
         if self._refused:
             problems = (f"{self._refused} command(s) refused: PHASE",)

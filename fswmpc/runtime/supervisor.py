@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 from fswmpc.measurement import CellStatus, Measurement
+from fswmpc.phases import RobotPhase
 from fswmpc.recipe import Recipe
 from fswmpc.runtime.redundancy import AnalyticalRedundancy
 from fswmpc.runtime.safety import reason
@@ -100,7 +101,7 @@ class Supervisor:
         if not status.robot_link_ok:
             problems.append(f"robot link down ({status.robot_error})")
         else:
-            if status.phase != "TRAVERSE":
+            if status.phase != RobotPhase.TRAVERSE:
                 problems.append(f"robot in phase {status.phase}, not TRAVERSE")
             if not status.host_link_ok:
                 problems.append("the robot's watchdog does not see the host heartbeat")
@@ -181,7 +182,7 @@ class Supervisor:
             return Verdict("abort", (reason("R01", f"robot link lost ({st.robot_error})"),))
         if not st.host_link_ok:
             return Verdict("abort", (reason("R02", "the robot does not hear the host (its watchdog tripped)"),))
-        if st.phase != "TRAVERSE":
+        if st.phase != RobotPhase.TRAVERSE:
             return Verdict("abort", (reason("R03", f"robot left the traverse (phase {st.phase})"),))
         # --- spindle drive
         if math.isfinite(st.drive_age_s) and st.drive_age_s <= p.drive_stale_s:

@@ -45,6 +45,7 @@ from fswmpc.drivers.virtual.robot import VirtualRobot
 from fswmpc.drivers.virtual.spindle import VirtualSpindleDrive
 from fswmpc.drivers.virtual.streams import VirtualStreams
 from fswmpc.models.cell import SimulatedCell
+from fswmpc.phases import RobotPhase
 from fswmpc.realtime import FrozenHeap
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
@@ -259,15 +260,15 @@ class VirtualCell:
         """Scenario time at virtual-cell time ``tau`` (negative during the plunge)."""
         return tau - self.options.approach_s
 
-    def phase(self, tau: float) -> str:
+    def phase(self, tau: float) -> RobotPhase:
         """The weld phase the robot program reports at ``tau``."""
         t = self.sim_time(tau)
         if self.robot is not None:
             with self.lock:
                 return self.robot.phase_at(t)
         if t < 0:
-            return "PLUNGE"
-        return "TRAVERSE" if t <= self.traverse_s else "RETRACT"
+            return RobotPhase.PLUNGE
+        return RobotPhase.TRAVERSE if t <= self.traverse_s else RobotPhase.RETRACT
 
     def in_contact(self, t_sim: float) -> bool:
         return 0.0 <= t_sim <= self.contact_end_s

@@ -55,6 +55,7 @@ from fswmpc.drivers.robot_protocol import (
 from fswmpc.drivers.virtual.pty import PtyPort
 from fswmpc.drivers.virtual.state import CellState
 from fswmpc.limits import Ramp
+from fswmpc.phases import RobotPhase
 
 _EPS = 1e-9
 RECEIVED_KEEP = 100_000  # accepted commands remembered in VirtualRobot.received
@@ -225,7 +226,7 @@ class VirtualRobot:
         entry = self._entry(t)
         return e.start if entry is None else (entry[1], entry[2])
 
-    def phase_at(self, t: float) -> str:
+    def phase_at(self, t: float) -> RobotPhase:
         """The weld phase at scenario time ``t``. Hold ``cell.lock``."""
         self.run_ticks(t)
         e = self.exit
@@ -233,10 +234,10 @@ class VirtualRobot:
             entry = self._entry(t)
             # IDLE: nothing moved at the last tick, and no motion began since
             idle = entry is not None and entry[3] and not entry[0] < e.changed_s <= t
-            return "IDLE" if idle else "RETRACT"
+            return RobotPhase.IDLE if idle else RobotPhase.RETRACT
         if t < 0.0:
-            return "PLUNGE"
-        return "TRAVERSE" if t <= self.cell.traverse_s else "RETRACT"
+            return RobotPhase.PLUNGE
+        return RobotPhase.TRAVERSE if t <= self.cell.traverse_s else RobotPhase.RETRACT
 
     def _applied_seq(self, t: float) -> int:
         """Sequence number of the command applied at the robot's last tick (0: none yet)."""
@@ -307,7 +308,7 @@ class VirtualRobot:
         lim = cell.recipe.limits
         arrive = tau + self.latency_s
         self.commands += 1
-        if self.phase_at(cell.sim_time(arrive)) != "TRAVERSE":
+        if self.phase_at(cell.sim_time(arrive)) != RobotPhase.TRAVERSE:
             return self._nak(cmd.seq, "PHASE", arrive)
         if not (lim.rpm_min <= cmd.rpm <= lim.rpm_max and lim.z_min_mm <= cmd.z_mm <= lim.z_max_mm):
             return self._nak(cmd.seq, "RANGE", arrive)
