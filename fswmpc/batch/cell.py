@@ -16,8 +16,9 @@ made in one place for both engines, and draw ``i`` here meets the very numbers i
   each draw's ripple phase and noise, and the revolution average over each draw's own
   revolution (:mod:`fswmpc.batch.sensors`).
 
-Memory is the ring buffers plus the noise of the run (about 1 MB per draw for 40 s), so a
-sweep runs its draws in chunks (:func:`fswmpc.batch.sweep.run_chunk`).
+Memory is the ring buffers plus the noise of the run (about 1 MB per draw for 40 s): each
+draw's cell is dropped once the batch has taken its blocks, noise and the start of its history,
+and a sweep runs its draws in chunks (:func:`fswmpc.robustness.sweep.run_chunk`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -83,50 +85,70 @@ class BatchCell:
     """
 
     def __init__(self, recipes: Sequence[Recipe], scenario: Scenario):
-        cells = [SimulatedCell(r, scenario) for r in recipes]
-        c0 = cells[0]
-        self.recipe, self.scenario, self.N = recipes[0], scenario, len(cells)
-        self.op, self.dt, self.W = c0.op, c0.dt, c0.W
+        self.recipe, self.scenario, self.N = recipes[0], scenario, len(recipes)
+        # the draws' cells one at a time: each keeps its blocks, noise and the start of its history,
+        # and is dropped (its plant-rate arrays for the whole run are 5-6 MB: a batch's peak memory)
+        kept = [self._take(i, SimulatedCell(r, scenario)) for i, r in enumerate(recipes)]
         cfg = self.recipe.cell
         self.tc_rate, self.f_rate = cfg.tc_rate_hz, cfg.force_rate_hz
-        self.Tr, self.tick0, self.link_s = c0.Tr, c0.tick0, cfg.link_latency_s
+        self.link_s = cfg.link_latency_s
         steps = int(round(self.recipe.control_period_s / self.dt))
-        self.chunk = max(1, min(steps, *(c.chunk_max for c in cells)))
-        hist = max(max(c.blockT.z.history, c.blockF.z.history) for c in cells) + 2
+        self.chunk = max(1, min(steps, *(k.chunk_max for k in kept)))
+        hist = max(max(k.blockT.z.history, k.blockF.z.history) for k in kept) + 2
         rev = int(math.ceil(60.0 / self.recipe.limits.rpm_min / self.dt)) + 8
         self.B = 1 << int(math.ceil(math.log2(hist + rev + 2 * steps + self.chunk)))
-        self.s = int(round(self.W / self.dt))  # the next plant sample whose input is to be applied
-        self._copy_state(cells)
-        self.Tblk = _Block([c.blockT for c in cells])
-        self.Fblk = _Block([c.blockF for c in cells])
-        self.Kp_W = np.array([c.p.Kp_W for c in cells])[:, None]
-        self.Kp_Z = np.array([c.p.Kp_Z for c in cells])[:, None]
-        self.tc_phase = np.array([c.tc_phase for c in cells])[:, None]
-        self.f_phase = np.array([c.f_phase for c in cells])[:, None]
-        # the one noise of each draw, as its SimulatedCell drew it for the run's horizon
-        self.noise_tc = np.stack([c._noise("tc", 0) for c in cells])  # (N, 2, n_tc) degC
-        self.noise_f = np.stack([c._noise("f", 0) for c in cells])  # (N, n_f) N
-        self.next_tick = c0.next_tick
-        self.received = np.array([c.received for c in cells], float).T.copy()  # (2, N): rpm, z
-        self.applied = np.array([c.applied for c in cells], float).T.copy()
+        self._copy_state(kept)
+        self.Tblk = _Block([k.blockT for k in kept])
+        self.Fblk = _Block([k.blockF for k in kept])
+        self.Kp_W = np.array([k.p.Kp_W for k in kept])[:, None]
+        self.Kp_Z = np.array([k.p.Kp_Z for k in kept])[:, None]
+        self.tc_phase = np.array([k.tc_phase for k in kept])[:, None]
+        self.f_phase = np.array([k.f_phase for k in kept])[:, None]
+        self.received = np.array([k.received for k in kept], float).T.copy()  # (2, N): rpm, z
+        self.applied = np.array([k.applied for k in kept], float).T.copy()
         self.pending: list[tuple[float, np.ndarray, np.ndarray]] = []  # (arrival_s, rpm (N,), z (N,))
-        for c in cells:
-            if c.pending or c.next_tick != self.next_tick:
-                raise AssertionError("the draws' robots must start from the same schedule")
 
     # ------------------------------------------------------------------ set-up
     _RING = ("uT", "uF", "T_dev", "F_dev", "F_lin", "theta")
 
-    def _copy_state(self, cells: Sequence[SimulatedCell]) -> None:
+    def _take(self, i: int, c: SimulatedCell) -> SimpleNamespace:
+        """What the batch keeps of draw ``i``'s cell; the first cell also sets what the draws share."""
+        if i == 0:
+            self.op, self.dt, self.W = c.op, c.dt, c.W
+            self.Tr, self.tick0, self.next_tick = c.Tr, c.tick0, c.next_tick
+            self.s = int(round(self.W / self.dt))  # the next plant sample whose input is to be applied
+            # the one noise of each draw, as its SimulatedCell drew it for the run's horizon
+            tc, f = c._noise("tc", 0), c._noise("f", 0)
+            self.noise_tc = np.empty((self.N, *tc.shape))  # (N, 2, n_tc) degC
+            self.noise_f = np.empty((self.N, *f.shape))  # (N, n_f) N
+        if c.pending or c.next_tick != self.next_tick:
+            raise AssertionError("the draws' robots must start from the same schedule")
+        self.noise_tc[i] = c._noise("tc", 0)
+        self.noise_f[i] = c._noise("f", 0)
+        head = self.s + c.pad  # the history the rings take: plant samples before s
+        return SimpleNamespace(
+            pad=c.pad,
+            head={name: getattr(c, name)[:head].copy() for name in self._RING},
+            blockT=c.blockT,
+            blockF=c.blockF,
+            chunk_max=c.chunk_max,
+            p=c.p,
+            tc_phase=c.tc_phase,
+            f_phase=c.f_phase,
+            received=c.received,
+            applied=c.applied,
+        )
+
+    def _copy_state(self, kept: Sequence[SimpleNamespace]) -> None:
         """The last B plant samples of each draw's cell (its warm-up and rest history) into the rings."""
-        N, B = len(cells), self.B
+        N, B = len(kept), self.B
         s_idx = np.arange(self.s - B, self.s)
         cols = s_idx % B
         for name in self._RING:
             ring = np.zeros((N, B))
-            for i, c in enumerate(cells):
+            for i, c in enumerate(kept):
                 k = np.clip(s_idx + c.pad, 0, None)  # before the cell's history: its rest values
-                ring[i, cols] = getattr(c, name)[k]
+                ring[i, cols] = c.head[name][k]
             setattr(self, name, ring)
 
     def copy(self) -> BatchCell:
