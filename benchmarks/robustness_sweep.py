@@ -35,6 +35,13 @@ from fswmpc.schema import load_toml  # noqa: E402
 from fswmpc.threads import one_blas_thread  # noqa: E402
 
 
+def cpu_s() -> float:
+    """CPU seconds of this process and its finished workers so far: a cost a shared machine's load
+    inflates far less than wall time (a sweep's pool is shut down, so its workers are counted)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def peak_mib() -> tuple[float, float]:
     """(this process's, the largest finished worker's) peak resident memory [MiB] so far."""
     own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -78,18 +85,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
     simulated_s = sum(get_scenario(s, recipe).duration_s for s in scenarios)
     cost = {"batched": {}, "single": {}}
+    cpu = {"batched": {}, "single": {}}
     results = {}
     for engine, samples in (("batched", args.samples), ("single", args.serial)):
         for c in controllers:
             spec = SweepSpec(table, recipe.source, (c,), scenarios, samples, args.seed)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), cpu_s()
             res = run_sweep(spec, workers=args.workers, scheduler=args.scheduler, engine=engine)
             wall = time.perf_counter() - t0
             cost[engine][c] = wall * workers / samples  # worker-seconds per draw (all scenarios)
+            cpu[engine][c] = (cpu_s() - c0) / samples  # CPU-seconds per draw (local workers only)
             results[engine, c] = res
             print(
                 f"{engine:8s} {c:12s} {samples:5d} draws x {len(scenarios)} scenarios: {wall:7.1f} s wall, "
-                f"{cost[engine][c]:.3f} worker-s per draw ({simulated_s / (cost[engine][c]):.0f}x real time per worker)"
+                f"{cost[engine][c]:.3f} worker-s per draw ({simulated_s / cost[engine][c]:.0f}x real time per worker), "
+                f"{cpu[engine][c]:.3f} CPU-s per draw; load {os.getloadavg()[0]:.2f}"
             )
         own, kids = peak_mib()
         print(f"  peak memory after the {engine} sweeps: this process {own:.0f} MiB, largest worker {kids:.0f} MiB")
@@ -99,6 +109,12 @@ def main(argv: list[str] | None = None) -> int:
         f"{total_b:.2f} worker-s, single {total_s:.2f} worker-s, ratio single/batched {total_s / total_b:.1f} "
         f"(target >= 9); {args.samples} draws batched: {total_b * args.samples / workers:.0f} s on {workers} workers "
         f"(target <= 60 s for 200 draws x 3 x 9 on 2 cores)"
+    )
+    cpu_b, cpu_s_ = sum(cpu["batched"].values()), sum(cpu["single"].values())
+    print(
+        f"in CPU-s per draw (less sensitive to the machine's load): batched {cpu_b:.2f}, single {cpu_s_:.2f}, "
+        f"ratio {cpu_s_ / cpu_b:.1f}; per controller: "
+        + ", ".join(f"{c} {cpu['single'][c] / cpu['batched'][c]:.1f}" for c in controllers)
     )
     same = all(agree(results["batched", c], results["single", c]) for c in controllers)
     print(f"the first {args.serial} draws agree between the engines: {same}")
