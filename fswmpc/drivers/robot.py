@@ -1,29 +1,21 @@
 """Driver of the robot command link over a serial line (docs/protocols/robot.md).
 
-:meth:`SerialRobotLink.send` writes one ``CMD`` frame with the next sequence
-number (1..65535, wrapping; 0 means "no command yet" in ``applied_seq``) and
-never resends: a command whose acknowledgement does not come within
-``ack_timeout_s`` is counted lost and :meth:`wait_ack` raises
-:class:`DeviceTimeout`. :meth:`SerialRobotLink.retract` (``RET``) and
-:meth:`SerialRobotLink.spindle` (``SPN``) send the safe stop's frames the same
-way (the robot program leaves host control). :meth:`SerialRobotLink.ack_outcomes`
-reports, without blocking, the fate of every command since the last call
-(ok, refused, lost, late). A reader thread decodes the robot's ACK, NAK and
-heartbeat frames (resynchronising after garbage), and the host heartbeat goes
-out whenever nothing was sent for ``heartbeat_s``, so the robot's watchdog
-sees the host even between welds. No frame from the robot for
-``link_timeout_s`` (its heartbeat is 5 Hz) is :class:`LinkLost` on every call
-until frames come back; each episode is counted.
+:meth:`SerialRobotLink.send` writes one ``CMD`` frame with the next sequence number (1..65535,
+wrapping; 0 is "no command yet" in ``applied_seq``) and never resends: a command unacknowledged
+within ``ack_timeout_s`` counts lost and :meth:`wait_ack` raises :class:`DeviceTimeout`.
+``retract`` (``RET``) and ``spindle`` (``SPN``) send the safe stop's frames the same way.
+:meth:`SerialRobotLink.ack_outcomes` reports, without blocking, the fate of every command since
+the last call (ok, refused, lost, late). A reader thread decodes ACK, NAK and heartbeat frames
+(resynchronising after garbage), and the host heartbeat goes out whenever nothing was sent for
+``heartbeat_s``, so the robot's watchdog sees the host even between welds. No robot frame for
+``link_timeout_s`` (its heartbeat is 5 Hz) is :class:`LinkLost` until frames come back.
 
-A busy host is not a lost acknowledgement. The protocol carries no time of
-its own, so a reply's fate is judged by when it *could* have arrived, not by
-when the host got round to reading it: every call from the control thread
-first drains the port itself (:meth:`SerialRobotLink.drain`), a command is
-lost only when a look at the port made after its deadline did not find its
-reply, and a reply counts in time when the look before the one that found
-it was made by the deadline. The reader looks at least every 20 ms, so a
-reply may be judged in time up to 20 ms past its deadline; the latency it
-records is an upper bound (sent -> read).
+A busy host is not a lost acknowledgement. The protocol carries no time of its own, so a reply is
+judged by when it *could* have arrived, not when the host read it: every call from the control
+thread first drains the port (:meth:`SerialRobotLink.drain`); a command is lost only when a look
+at the port made after its deadline did not find its reply; a reply counts in time when the look
+before the one that found it was made by the deadline. The reader looks at least every 20 ms (the
+judgement's slack); the recorded latency is sent -> read, an upper bound.
 """
 
 from __future__ import annotations

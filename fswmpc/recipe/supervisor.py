@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fswmpc.recipe.material import MAX_TEMPERATURE_DEGC
-from fswmpc.recipe.sections import MAX_Z_MM, CellParams, Limits, _require
+from fswmpc.recipe.material import MAX_TEMPERATURE_DEGC, MaterialParams
+from fswmpc.recipe.sections import MAX_Z_MM, CellParams, Limits, OperatingPoint, WeldParams, _require
 from fswmpc.schema import spec
 
 #: Decimals the robot line protocol's safe-stop frames carry (docs/protocols/robot.md): ``RET``
@@ -309,3 +309,89 @@ def check_supervisor_ranges(sup: SupervisorParams, limits: Limits, cell: CellPar
         f"the spindle from [limits] rpm_max ({limits.rpm_max:g} rpm), longer than {MAX_SPINDLE_STOP_S:g} s; "
         f"allowed: {limits.rpm_max / MAX_SPINDLE_STOP_S:.4g} <= spindle_stop_rate_rpm_s <= 20000 rpm/s",
     )
+
+
+def check_supervisor(
+    sup: SupervisorParams,
+    op: OperatingPoint,
+    limits: Limits,
+    cell: CellParams,
+    mat: MaterialParams,
+    weld: WeldParams,
+    source: str,
+) -> None:
+    """Cross-checks of [supervisor] against the operating point, the [weld] set-points and the cell."""
+    T_set = max(p[1] for p in weld.T_ref_degC)
+    F_lo = min(p[1] for p in weld.F_ref_N)
+    F_hi = max(p[1] for p in weld.F_ref_N)
+    # the highest temperature the weld asks for, and where it comes from
+    T_top, T_top_is = max(
+        (op.T_degC, f"the operating point ([operating_point] T_degC = {op.T_degC:g} degC)"),
+        (T_set, f"the highest temperature set-point ([weld] T_ref_degC: {T_set:g} degC)"),
+        key=lambda x: x[0],
+    )
+    where = "[supervisor] T_max_degC"
+    _require(
+        sup.T_max_degC > T_top,
+        source,
+        where,
+        f"{sup.T_max_degC:g} degC is not above {T_top_is}; allowed: {T_top:g} < T_max_degC < "
+        f"{mat.solidus_degC:g} degC (the {mat.name} solidus)",
+    )
+    _require(
+        T_top < sup.T_degrade_degC < sup.T_max_degC,
+        source,
+        "[supervisor] T_degrade_degC",
+        f"{sup.T_degrade_degC:g} degC is not between {T_top_is} and T_max_degC ({sup.T_max_degC:g} degC); "
+        f"allowed: {T_top:g} < T_degrade_degC < {sup.T_max_degC:g} degC",
+    )
+    _require(
+        sup.F_min_N < sup.F_max_N,
+        source,
+        "[supervisor] F_min_N",
+        f"{sup.F_min_N:g} N is not below F_max_N ({sup.F_max_N:g} N); allowed: F_min_N < F_max_N",
+    )
+    allowed = f"allowed: F_min_N < force set-points and operating point < F_max_N ({sup.F_min_N:g}..{sup.F_max_N:g} N)"
+    for value, what in ((op.F_N, "[operating_point] F_N"), (F_lo, "[weld] F_ref_N"), (F_hi, "[weld] F_ref_N")):
+        _require(
+            value < sup.F_max_N,
+            source,
+            "[supervisor] F_max_N",
+            f"{sup.F_max_N:g} N is not above {what} = {value:g} N; {allowed}",
+        )
+        _require(
+            value > sup.F_min_N,
+            source,
+            "[supervisor] F_min_N",
+            f"{sup.F_min_N:g} N is not below {what} = {value:g} N; {allowed}",
+        )
+    _require(
+        sup.z_clear_mm < limits.z_min_mm,
+        source,
+        "[supervisor] z_clear_mm",
+        f"{sup.z_clear_mm:g} mm is not shallower than [limits] z_min_mm ({limits.z_min_mm:g} mm); "
+        f"allowed: z_clear_mm < {limits.z_min_mm:g} mm",
+    )
+    Ts = 1.0 / cell.control_rate_hz
+    _require(
+        sup.step_budget_s < Ts,
+        source,
+        "[supervisor] step_budget_s",
+        f"{sup.step_budget_s:g} s is not below the control period ({Ts:g} s at [cell] control_rate_hz = "
+        f"{cell.control_rate_hz:g}); allowed: 0 < step_budget_s < {Ts:g} s",
+    )
+    _require(
+        sup.watchdog_s >= 2 * Ts,
+        source,
+        "[supervisor] watchdog_s",
+        f"{sup.watchdog_s:g} s is shorter than 2 control periods ({2 * Ts:g} s at [cell] control_rate_hz = "
+        f"{cell.control_rate_hz:g}); allowed: {2 * Ts:g} <= watchdog_s <= 5 s",
+    )
+    _require(
+        sup.unusable_window_s > sup.hold_timeout_s,
+        source,
+        "[supervisor] unusable_window_s",
+        f"{sup.unusable_window_s:g} s is not longer than hold_timeout_s ({sup.hold_timeout_s:g} s); "
+        f"allowed: {sup.hold_timeout_s:g} < unusable_window_s <= 60 s",
+    )
+    check_supervisor_ranges(sup, limits, cell, source)
