@@ -9,16 +9,31 @@ exp(-j w Td); nothing here is a Pade stand-in unless its name says ``pade``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 if TYPE_CHECKING:  # python-control costs about 1 s to import: only where a transfer function is asked for
     import control
 
-    # Only read for its numbers: the recipe's [model] exports this model (ModelParams.to_statespace),
-    # so the equations sit below the recipe and never import it.
-    from fswmpc.recipe import ModelParams
+
+class ModelParams(Protocol):
+    """Table 1's numbers, as the recipe's ``[model]`` holds them (:class:`fswmpc.recipe.ModelParams`).
+
+    Only read for its numbers: the recipe's [model] exports this model (``ModelParams.to_statespace``),
+    so the equations sit below the recipe and never import it, not even for a type.
+    """
+
+    Kp_T: float
+    tau_T: float
+    Td_T: float
+    Kp_W: float
+    Kp_Z: float
+    K_F: float
+    tau_z: float
+    zeta: float
+    fn_hz: float
+    Td_F: float
 
 #: The coupled model's signals, named as a run's columns (:class:`fswmpc.trace.Trace`): deviations
 #: from ``[operating_point]``.
