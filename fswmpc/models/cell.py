@@ -30,7 +30,6 @@ sample streams :meth:`thermocouple_samples`, :meth:`force_samples`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
