@@ -35,6 +35,7 @@ class ModelParams(Protocol):
     fn_hz: float
     Td_F: float
 
+
 #: The coupled model's signals, named as a run's columns (:class:`fswmpc.trace.Trace`): deviations
 #: from ``[operating_point]``.
 INPUTS = ("rpm_cmd", "z_cmd_mm")
