@@ -305,19 +305,31 @@ def read_user_file(path: str | Path, kind: str, max_bytes: int, error: type[Exce
     UnicodeDecodeError. ``error`` is called as ``error(source, "file", problem)``
     (ConfigError, or e.g. LogFormatError for logs).
     """
-    source = str(path)
     data = read_regular_file(path, kind, max_bytes, error)  # a FIFO or a device is refused, never waited on
-    if b"\0" in data:
-        raise error(source, "file", f"not a text file (UTF-8 {kind} expected): NUL byte at offset {data.index(0)}")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise error(
-            source,
-            "file",
-            f"not a text file (UTF-8 {kind} expected): byte 0x{data[exc.start]:02x} at offset {exc.start} is not UTF-8",
-        ) from None
-    return text[1:] if text.startswith("\ufeff") else text
+    return decode_text(data, str(path), kind, error)
+
+
+def decode_text(
+    data: bytes, source: str, kind: str, error: type[Exception] = ConfigError, lenient: bool = False
+) -> str:
+    """``data`` as text: UTF-8, a leading byte-order mark dropped. Strictly, NUL bytes and bytes that
+    are not UTF-8 are ``error(source, "file", problem)`` naming the offset; ``lenient`` (the log of
+    a weld that crashed) replaces what is not UTF-8 instead."""
+    if lenient:
+        text = data.decode("utf-8", errors="replace")
+    else:
+        if b"\0" in data:
+            raise error(source, "file", f"not a text file (UTF-8 {kind} expected): NUL byte at offset {data.index(0)}")
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise error(
+                source,
+                "file",
+                f"not a text file (UTF-8 {kind} expected): byte 0x{data[exc.start]:02x} at offset {exc.start} "
+                "is not UTF-8",
+            ) from None
+    return text.removeprefix("\ufeff")
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fswmpc.schema import ConfigError, read_regular_file
+from fswmpc.schema import decode_text as schema_decode_text
 
 
 class LogFormatError(ConfigError):
@@ -27,24 +28,8 @@ def read_file_bytes(path: str | Path, kind: str, max_bytes: int, error: type[Con
 def decode_text(
     data: bytes, source: str, kind: str, error: type[ConfigError] = LogFormatError, lenient: bool = False
 ) -> str:
-    """``data`` as text: UTF-8, a leading byte-order mark dropped. Strictly, NUL bytes and bytes that
-    are not UTF-8 are ``error(source, "file", problem)`` naming the offset; ``lenient`` (the log of
-    a weld that crashed) replaces what is not UTF-8 instead."""
-    if lenient:
-        text = data.decode("utf-8", errors="replace")
-    else:
-        if b"\0" in data:
-            raise error(source, "file", f"not a text file (UTF-8 {kind} expected): NUL byte at offset {data.index(0)}")
-        try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise error(
-                source,
-                "file",
-                f"not a text file (UTF-8 {kind} expected): byte 0x{data[exc.start]:02x} at offset {exc.start} "
-                "is not UTF-8",
-            ) from None
-    return text.removeprefix("\ufeff")
+    """:func:`fswmpc.schema.decode_text` with the log readers' error type."""
+    return schema_decode_text(data, source, kind, error, lenient)
 
 
 def read_text_file(path: str | Path, kind: str, max_bytes: int, error: type[ConfigError] = LogFormatError) -> str:
