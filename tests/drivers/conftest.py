@@ -22,16 +22,21 @@ def recipe():
     return load_recipe()
 
 
+def _cell_args(approach_s: float, kw: dict) -> VirtualOptions:
+    """The cell's options (popped from ``kw``), and its config in ``kw``: a Modbus reply may take
+    more than the shipped 0.1 s on a loaded test machine."""
+    cfg = kw.pop("config", None) or load_cell_config()
+    kw["config"] = dataclasses.replace(cfg, spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3))
+    return kw.pop("options", None) or VirtualOptions(approach_s=approach_s)
+
+
 @pytest.fixture
 def make_cell(recipe) -> Iterator[Callable[..., VirtualCell]]:
     """Start virtual cells (fig20: steady traverse at the operating point); stops them after."""
     cells: list[VirtualCell] = []
 
     def make(approach_s: float = 0.0, scenario: str = "fig20", **kw) -> VirtualCell:
-        opts = kw.pop("options", None) or VirtualOptions(approach_s=approach_s)
-        # a Modbus reply may take more than the shipped 0.1 s on a loaded test machine
-        cfg = kw.pop("config", None) or load_cell_config()
-        kw["config"] = dataclasses.replace(cfg, spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3))
+        opts = _cell_args(approach_s, kw)
         cell = VirtualCell(recipe, get_scenario(scenario, recipe), options=opts, **kw).start()
         cells.append(cell)
         return cell
@@ -66,9 +71,7 @@ def make_cell_process(recipe):
     cells: list[CellProcess] = []
 
     def make(approach_s: float = 0.0, scenario: str = "fig20", **kw) -> CellProcess:
-        opts = kw.pop("options", None) or VirtualOptions(approach_s=approach_s)
-        cfg = kw.pop("config", None) or load_cell_config()
-        kw["config"] = dataclasses.replace(cfg, spindle=dataclasses.replace(cfg.spindle, timeout_s=0.3))
+        opts = _cell_args(approach_s, kw)
         cell = CellProcess(recipe, get_scenario(scenario, recipe), options=opts, **kw).start()
         cells.append(cell)
         return cell
