@@ -127,3 +127,26 @@ def test_a_burst_of_stop_signals_still_ends_the_cell():
             cell.proc.wait()
             raise AssertionError("the virtual cell hung on its stop signals")
     assert cell.proc.returncode == 0
+
+
+def test_a_cell_the_host_does_not_run_records_the_stall():
+    """Stopped by the host for 0.2 s (SIGSTOP, as a starved process is), the cell reports one stall
+    of about that length and when it began: a sensor that fell silent then was silent for real."""
+    from fswmpc.drivers.virtual import VirtualOptions
+    from fswmpc.drivers.virtual.process import CellProcess
+    from fswmpc.recipe import load_recipe
+    from fswmpc.scenarios import get_scenario
+
+    recipe = load_recipe()
+    with CellProcess(recipe, get_scenario("fig20", recipe), options=VirtualOptions(approach_s=0.0)) as cell:
+        time.sleep(0.3)
+        t_stop = time.monotonic()
+        os.kill(cell.pid, signal.SIGSTOP)
+        time.sleep(0.2)
+        os.kill(cell.pid, signal.SIGCONT)
+        time.sleep(0.2)
+        cell.stop()
+    long = [(cell.t0 + tau, gap) for tau, gap in cell.stalls if gap > 0.15]
+    assert len(long) == 1, cell.stalls
+    start, gap = long[0]
+    assert t_stop - 0.02 <= start <= t_stop + 0.01 and 0.19 <= gap <= 0.5, (start - t_stop, gap)

@@ -66,6 +66,8 @@ class CellReport:
 
     robot: RobotRecord = field(default_factory=RobotRecord)
     errors: tuple[str, ...] = ()
+    #: (cell time [s], length [s]) of each stall of the emulated devices (``streams.STALL_S``)
+    stalls: tuple[tuple[float, float], ...] = ()
 
 
 def _record(robot) -> RobotRecord:
@@ -180,6 +182,12 @@ class CellProcess:
     def robot(self) -> RobotRecord | None:
         """The robot's record once stopped (None before)."""
         return None if self.report is None else self.report.robot
+
+    @property
+    def stalls(self) -> tuple[tuple[float, float], ...]:
+        """The emulated devices' stalls once stopped: (cell time [s], length [s]) of each pacing gap
+        the host left them (``streams.STALL_S``); a sensor that fell silent then was silent for real."""
+        return () if self.report is None else self.report.stalls
 
     def cell_config(self, rtu: bool = False):
         cfg = self._info["config_rtu" if rtu else "config"]
@@ -353,7 +361,8 @@ def _child(parent_pid: int) -> int:
                     _wait_exit(cell, msg[1])
                     cell.stop()
                     errors = tuple(repr(e) for e in cell._errors)
-                    _send(out, ("stopped", CellReport(_record(cell.robot), errors)))
+                    stalls = tuple(getattr(getattr(cell, "streams", None), "stalls", ()))
+                    _send(out, ("stopped", CellReport(_record(cell.robot), errors, stalls)))
                     return 0
                 if what == "inject":
                     _send(out, ("ok", cell.inject(msg[1], msg[2], **msg[3])))

@@ -23,6 +23,13 @@ from fswmpc.drivers.virtual.faults import ActiveFault
 from fswmpc.drivers.virtual.pty import PtyPort
 from fswmpc.drivers.virtual.state import CellState, stream_grid
 
+#: A pacing gap longer than the step by this much is a stall of the emulated devices [s]: the host
+#: did not run their process (a real device never stalls so). Recorded, so that a test can tell a
+#: hold the cell caused (its sensors really fell silent) from one the weld software caused.
+STALL_S = 0.01
+#: How many stalls a cell keeps (the first ones; a count of all is kept too).
+STALLS_KEPT = 1000
+
 
 class _Output:
     """Frame-level faults of one stream (drop, corrupt, delay, cut) and an order-keeping FIFO."""
@@ -74,6 +81,10 @@ class VirtualStreams:
         start = cell.sim_time(0.0)
         self.tc_last = start  # scenario time of the last emitted sample
         self.f_last = start
+        #: (cell time at which the stall began [s], its length [s]) of each pacing gap longer than
+        #: the step by more than STALL_S, the first STALLS_KEPT of them; ``stall_count`` counts all
+        self.stalls: list[tuple[float, float]] = []
+        self.stall_count = 0
         fc = cell.config.force
         self.N_per_V = fc.N_per_V
         self.full_scale_V = fc.full_scale_V
@@ -81,7 +92,7 @@ class VirtualStreams:
     def run(self, stop: threading.Event) -> None:
         cell = self.cell
         step = cell.options.step_s
-        next_t = cell.now_s()
+        next_t = last = cell.now_s()
         while not stop.is_set():
             next_t += step
             delay = next_t - cell.now_s()
@@ -89,7 +100,13 @@ class VirtualStreams:
                 break
             if delay < -0.5:  # far behind (machine stalled): skip ahead, do not burst
                 next_t = cell.now_s()
-            self.step(cell.now_s())
+            tau = cell.now_s()
+            if tau - last > step + STALL_S:
+                self.stall_count += 1
+                if len(self.stalls) < STALLS_KEPT:
+                    self.stalls.append((last, tau - last))
+            last = tau
+            self.step(tau)
 
     # ------------------------------------------------------------------ one step
     def step(self, tau: float) -> None:
