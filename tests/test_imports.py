@@ -78,8 +78,6 @@ KNOWN_CIRCLES: set[frozenset[str]] = {
             ),
         }
     ),
-    # recipe/__init__.py wraps writing.write_derived_recipe, which reads the loader back
-    frozenset({"fswmpc.recipe", "fswmpc.recipe.writing"}),
 }
 
 #: imports from a lower layer up to a higher one still in the code: (importer, imported)

@@ -22,24 +22,20 @@ from typing import Any
 import tomlkit
 from tomlkit.items import Item, Table
 
+from fswmpc.recipe.controllers import CONTROLLER_PARAMS
+from fswmpc.recipe.feedforward import FeedforwardParams
+from fswmpc.recipe.loading import Recipe, recipe_description, recipe_from_dict, recipe_text
+from fswmpc.recipe.material import MaterialParams
+from fswmpc.recipe.sections import CellParams, Limits, ModelParams, OperatingPoint, WeldParams
+from fswmpc.recipe.supervisor import SupervisorParams
+from fswmpc.schema import ConfigError
+
 #: A changed value's comment ends with the value the source had; an older note is replaced.
 _WAS = re.compile(r"\s*\(was [^()]*\)$")
 
 
 def _field_docs(path: tuple[str, ...]) -> dict[str, str]:
     """key -> "unit, meaning" of the section at ``path`` (empty for a section without a class)."""
-    from fswmpc.recipe import (
-        CONTROLLER_PARAMS,
-        CellParams,
-        FeedforwardParams,
-        Limits,
-        MaterialParams,
-        ModelParams,
-        OperatingPoint,
-        SupervisorParams,
-        WeldParams,
-    )
-
     classes = {
         ("model",): ModelParams,
         ("plant",): ModelParams,
@@ -114,12 +110,9 @@ def _edit(container, table: dict[str, Any], path: tuple[str, ...]) -> None:
             container[key] = item
 
 
-def derived_recipe_text(table: dict[str, Any], base, why: str, notes: tuple[str, ...] = ()) -> str:
+def derived_recipe_text(table: dict[str, Any], base: Recipe, why: str, notes: tuple[str, ...] = ()) -> str:
     """The text of a recipe holding ``table``, derived from the recipe ``base`` (module docstring);
     ``notes``: more comment lines for its head."""
-    from fswmpc.recipe import recipe_description, recipe_text
-    from fswmpc.schema import ConfigError
-
     try:
         doc = tomlkit.parse(recipe_text(base.source))
     except (ConfigError, OSError, tomlkit.exceptions.TOMLKitError):
@@ -135,11 +128,11 @@ def derived_recipe_text(table: dict[str, Any], base, why: str, notes: tuple[str,
     return "\n".join([*head, *lines]) + "\n"
 
 
-def write_derived_recipe(path: str | Path, table: dict[str, Any], base, why: str, notes: tuple[str, ...] = ()) -> None:
+def write_derived_recipe(
+    path: str | Path, table: dict[str, Any], base: Recipe, why: str, notes: tuple[str, ...] = ()
+) -> None:
     """Write ``table`` (validated first, and read back to the same table) as a recipe derived from
     ``base`` (module docstring); ``notes``: more comment lines for its head."""
-    from fswmpc.recipe import recipe_from_dict
-
     recipe_from_dict(table, str(path))  # what is written is a valid recipe
     text = derived_recipe_text(table, base, why, notes)
     if tomlkit.parse(text).unwrap() != table:  # the document says what the table says, nothing else
