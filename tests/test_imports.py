@@ -51,34 +51,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("fswmpc.cli", "fswmpc.__main__", "fswmpc"),  # the command line; the package's public names
 )
 
-#: circles still in the code (each a set of modules that import each other), to be opened
-KNOWN_CIRCLES: set[frozenset[str]] = {
-    # the commands' shared helpers live in fswmpc/commands/__init__.py, which imports every command
-    frozenset(
-        {
-            "fswmpc.commands",
-            *(
-                f"fswmpc.commands.{m}"
-                for m in (
-                    "analyze",
-                    "cell",
-                    "compare",
-                    "identify",
-                    "learn",
-                    "map_cmd",
-                    "plan_steps",
-                    "recipe_cmd",
-                    "report",
-                    "robustness",
-                    "select_cmd",
-                    "simulate",
-                    "tune",
-                    "weld",
-                )
-            ),
-        }
-    ),
-}
+#: circles still in the code (each a set of modules that import each other), to be opened: none left
+KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 #: imports from a lower layer up to a higher one still in the code: (importer, imported)
 KNOWN_UPWARD: set[tuple[str, str]] = set()

@@ -10,7 +10,7 @@ unconstrained law at the control period against the exactly sampled plant
 
 from __future__ import annotations
 
-from fswmpc.commands import CLIError, check_plot_path, load_recipe_arg, print_json
+from fswmpc.commands.common import CLIError, check_plot_path, load_recipe_arg, print_json
 
 
 def register(sub) -> None:

@@ -13,7 +13,7 @@ import signal
 import sys
 import time
 
-from fswmpc.commands import (
+from fswmpc.commands.common import (
     MAX_DURATION_S,
     CLIError,
     check_duration,

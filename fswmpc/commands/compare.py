@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fswmpc.commands import (
+from fswmpc.commands.common import (
     MAX_DURATION_S,
     CLIError,
     check_duration,
@@ -111,7 +111,7 @@ def parse_controllers(text: str) -> list[str]:
 
 
 def scenarios_for(name: str, recipe, duration: float | None) -> list:
-    from fswmpc.commands import resolve_scenario
+    from fswmpc.commands.common import resolve_scenario
     from fswmpc.scenarios import SCENARIOS
 
     scs = [resolve_scenario(n, recipe) for n in SCENARIOS] if name == "all" else [resolve_scenario(name, recipe)]

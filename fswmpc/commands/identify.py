@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from fswmpc.commands import CLIError, check_output_path, check_plot_path, load_recipe_arg, print_json
+from fswmpc.commands.common import CLIError, check_output_path, check_plot_path, load_recipe_arg, print_json
 from fswmpc.schema import brief
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fswmpc.commands import CLIError, check_output_path, load_recipe_arg, print_json, resolve_scenario
+from fswmpc.commands.common import CLIError, check_output_path, load_recipe_arg, print_json, resolve_scenario
 
 
 def register(sub) -> None:

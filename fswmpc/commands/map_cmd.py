@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from fswmpc.commands import CLIError, check_plot_path, load_recipe_arg, print_json
+from fswmpc.commands.common import CLIError, check_plot_path, load_recipe_arg, print_json
 from fswmpc.schema import brief
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from fswmpc.commands import CLIError, check_output_path, load_recipe_arg
+from fswmpc.commands.common import CLIError, check_output_path, load_recipe_arg
 
 #: Most steps per input a plan may have (the defaults: 16 and 20).
 MAX_STEPS = 1000

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fswmpc.commands import load_recipe_arg
+from fswmpc.commands.common import load_recipe_arg
 
 
 def register(sub) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from fswmpc.commands import check_plot_path, print_json
+from fswmpc.commands.common import check_plot_path, print_json
 
 
 def register(sub) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from fswmpc.commands import CLIError, check_plot_path, check_seed, load_recipe_arg, print_json
+from fswmpc.commands.common import CLIError, check_plot_path, check_seed, load_recipe_arg, print_json
 
 #: Draws of a sweep when --samples is not given (about a minute on two cores for three controllers).
 DEFAULT_SAMPLES = 20

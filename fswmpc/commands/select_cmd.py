@@ -5,7 +5,7 @@ Exit status 3: no candidate is free of bad weld verdicts; the least bad is writt
 
 from __future__ import annotations
 
-from fswmpc.commands import CLIError, check_output_path, load_recipe_arg, print_json
+from fswmpc.commands.common import CLIError, check_output_path, load_recipe_arg, print_json
 from fswmpc.commands.robustness import add_sweep_args, format_summary, run_with_progress, sweep_spec
 
 #: The exit status when no candidate is free of bad weld verdicts (the least bad is still written).

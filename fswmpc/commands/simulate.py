@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fswmpc.commands import (
+from fswmpc.commands.common import (
     MAX_DURATION_S,
     CLIError,
     check_duration,

@@ -19,7 +19,14 @@ import sys
 import time
 from pathlib import Path
 
-from fswmpc.commands import CLIError, check_duration, controller_for, json_text, load_recipe_arg, resolve_scenario
+from fswmpc.commands.common import (
+    CLIError,
+    check_duration,
+    controller_for,
+    json_text,
+    load_recipe_arg,
+    resolve_scenario,
+)
 
 #: Longest traverse `fswmpc weld` accepts [s].
 MAX_WELD_S = 3600.0
