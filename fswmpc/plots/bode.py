@@ -194,6 +194,66 @@ def plot_closed_loop_bode(
     plt.close(fig)
 
 
+def _draw_loop_column(axm, axp, axn, f: np.ndarray, L: np.ndarray, a, response, name: str) -> None:
+    """One loop's magnitude and phase with its margins and bandwidth, so each loop's column reads alike."""
+    axm.loglog(f, np.abs(L), color="#1f77b4", label="open loop L")
+    S = np.abs(1 / (1 + L))
+    axm.loglog(f, S, color="#ff7f0e", lw=0.9, label=f"sensitivity |1/(1+L)|, Ms {a.ms:.2f} at {a.ms_hz:.2f} Hz")
+    axm.axhline(1.0, color="0.4", lw=0.8)
+    axp.semilogx(f, np.degrees(np.unwrap(np.angle(L))), color="#1f77b4")
+    for k in range(-5, 3):
+        axp.axhline(-180.0 + 360.0 * k, color="0.4", lw=0.6)
+    fc, fp = a.crossover_hz, a.phase_crossover_hz
+    if np.isfinite(fp):
+        mp = abs(response(np.array([2 * np.pi * fp]))[0])
+        axm.plot([fp], [mp], "o", color="#d62728", label=f"gain margin {a.gain_margin_db:.2f} dB at {fp:.2f} Hz")
+        axm.annotate("", (fp, 1.0), (fp, mp), arrowprops={"arrowstyle": "<->", "color": "#d62728"})
+    if np.isfinite(fc):
+        Lc = response(np.array([2 * np.pi * fc]))[0]
+        i = int(np.argmin(np.abs(f - fc)))
+        ph_c = np.degrees(np.unwrap(np.angle(L)))[i]
+        axp.plot([fc], [ph_c], "o", color="#2ca02c", label=f"phase margin {a.phase_margin_deg:.2f} deg at {fc:.3f} Hz")
+        axn.plot([Lc.real], [Lc.imag], "o", color="#2ca02c", label="PM point")
+    if np.isfinite(a.bandwidth_hz):
+        for ax in (axm, axp):
+            ax.axvline(a.bandwidth_hz, color="0.3", ls="--", lw=0.8)
+        axm.plot([], [], color="0.3", ls="--", lw=0.8, label=f"closed-loop -3 dB bandwidth {a.bandwidth_hz:.3f} Hz")
+    axm.set_title(f"{name} loop", fontsize=9)
+    axm.set_ylabel("Magnitude")
+    axm.set_ylim(1e-3, 1e3)
+    axm.yaxis.set_minor_formatter(NullFormatter())
+    axp.set_ylabel("Phase [deg]")
+    axp.set_xlabel("Frequency [Hz]")
+    lo = np.degrees(np.unwrap(np.angle(L))).min()
+    axp.set_ylim(max(-720.0, 90 * np.floor(lo / 90)), 90)
+    axp.set_yticks(np.arange(max(-720.0, 90 * np.floor(lo / 90)), 91, 90))
+    if np.isfinite(fc):
+        axp.legend(fontsize=8, loc="lower left")
+    for ax in (axm, axp):
+        ax.grid(True, which="both", lw=0.4, alpha=0.5)
+        ax.set_xlim(f[0], f[-1])
+    axm.legend(fontsize=7.5, loc="lower left")
+
+
+def _draw_nyquist(axn, L: np.ndarray, a) -> None:
+    """Nyquist near the critical point, with the 1/Ms circle the curve touches and the gain-margin point."""
+    axn.plot(L.real, L.imag, color="#1f77b4", lw=1.0, label="L from 0.01 Hz")
+    t = np.linspace(0, 2 * np.pi, 200)
+    axn.plot(np.cos(t), np.sin(t), color="0.6", lw=0.7, ls=":", label="unit circle")
+    axn.plot(-1 + np.cos(t) / a.ms, np.sin(t) / a.ms, color="#ff7f0e", lw=0.9, label=f"radius 1/Ms = {1 / a.ms:.2f}")
+    axn.plot([-1], [0], "k+", ms=10)
+    if np.isfinite(a.phase_crossover_hz):
+        gm_pt = -(10 ** (-a.gain_margin_db / 20))
+        axn.plot([gm_pt], [0], "o", color="#d62728", label=f"GM point {gm_pt:.2f}")
+    axn.set_xlim(-3, 1.5)
+    axn.set_ylim(-2.5, 1.5)
+    axn.set_aspect("equal")
+    axn.set_xlabel("Re L")
+    axn.set_ylabel("Im L")
+    axn.grid(True, lw=0.4, alpha=0.5)
+    axn.legend(fontsize=7.5, loc="center left", bbox_to_anchor=(1.02, 0.5))
+
+
 def plot_controller_loops(figs, path: str, recipe_name: str = "") -> None:
     """Bode (magnitude, phase) and Nyquist of each loop of one controller, margins and Ms marked.
 
@@ -217,63 +277,7 @@ def plot_controller_loops(figs, path: str, recipe_name: str = "") -> None:
     for col, name in enumerate(loops):
         a = figs.loops[name]
         L = figs.response[name](2 * np.pi * f)
-        axm, axp, axn = axes[0, col], axes[1, col], axes[2, col]
-        axm.loglog(f, np.abs(L), color="#1f77b4", label="open loop L")
-        S = np.abs(1 / (1 + L))
-        axm.loglog(f, S, color="#ff7f0e", lw=0.9, label=f"sensitivity |1/(1+L)|, Ms {a.ms:.2f} at {a.ms_hz:.2f} Hz")
-        axm.axhline(1.0, color="0.4", lw=0.8)
-        axp.semilogx(f, np.degrees(np.unwrap(np.angle(L))), color="#1f77b4")
-        for k in range(-5, 3):
-            axp.axhline(-180.0 + 360.0 * k, color="0.4", lw=0.6)
-        fc, fp = a.crossover_hz, a.phase_crossover_hz
-        if np.isfinite(fp):
-            mp = abs(figs.response[name](np.array([2 * np.pi * fp]))[0])
-            axm.plot([fp], [mp], "o", color="#d62728", label=f"gain margin {a.gain_margin_db:.2f} dB at {fp:.2f} Hz")
-            axm.annotate("", (fp, 1.0), (fp, mp), arrowprops={"arrowstyle": "<->", "color": "#d62728"})
-        if np.isfinite(fc):
-            Lc = figs.response[name](np.array([2 * np.pi * fc]))[0]
-            i = int(np.argmin(np.abs(f - fc)))
-            ph_c = np.degrees(np.unwrap(np.angle(L)))[i]
-            axp.plot(
-                [fc], [ph_c], "o", color="#2ca02c", label=f"phase margin {a.phase_margin_deg:.2f} deg at {fc:.3f} Hz"
-            )
-            axn.plot([Lc.real], [Lc.imag], "o", color="#2ca02c", label="PM point")
-        if np.isfinite(a.bandwidth_hz):
-            for ax in (axm, axp):
-                ax.axvline(a.bandwidth_hz, color="0.3", ls="--", lw=0.8)
-            axm.plot([], [], color="0.3", ls="--", lw=0.8, label=f"closed-loop -3 dB bandwidth {a.bandwidth_hz:.3f} Hz")
-        axm.set_title(f"{name} loop", fontsize=9)
-        axm.set_ylabel("Magnitude")
-        axm.set_ylim(1e-3, 1e3)
-        axm.yaxis.set_minor_formatter(NullFormatter())
-        axp.set_ylabel("Phase [deg]")
-        axp.set_xlabel("Frequency [Hz]")
-        lo = np.degrees(np.unwrap(np.angle(L))).min()
-        axp.set_ylim(max(-720.0, 90 * np.floor(lo / 90)), 90)
-        axp.set_yticks(np.arange(max(-720.0, 90 * np.floor(lo / 90)), 91, 90))
-        if np.isfinite(fc):
-            axp.legend(fontsize=8, loc="lower left")
-        for ax in (axm, axp):
-            ax.grid(True, which="both", lw=0.4, alpha=0.5)
-            ax.set_xlim(f[0], f[-1])
-        axm.legend(fontsize=7.5, loc="lower left")
-        # Nyquist near the critical point
-        axn.plot(L.real, L.imag, color="#1f77b4", lw=1.0, label="L from 0.01 Hz")
-        t = np.linspace(0, 2 * np.pi, 200)
-        axn.plot(np.cos(t), np.sin(t), color="0.6", lw=0.7, ls=":", label="unit circle")
-        axn.plot(
-            -1 + np.cos(t) / a.ms, np.sin(t) / a.ms, color="#ff7f0e", lw=0.9, label=f"radius 1/Ms = {1 / a.ms:.2f}"
-        )
-        axn.plot([-1], [0], "k+", ms=10)
-        if np.isfinite(fp):
-            gm_pt = -(10 ** (-a.gain_margin_db / 20))
-            axn.plot([gm_pt], [0], "o", color="#d62728", label=f"GM point {gm_pt:.2f}")
-        axn.set_xlim(-3, 1.5)
-        axn.set_ylim(-2.5, 1.5)
-        axn.set_aspect("equal")
-        axn.set_xlabel("Re L")
-        axn.set_ylabel("Im L")
-        axn.grid(True, lw=0.4, alpha=0.5)
-        axn.legend(fontsize=7.5, loc="center left", bbox_to_anchor=(1.02, 0.5))
+        _draw_loop_column(axes[0, col], axes[1, col], axes[2, col], f, L, a, figs.response[name], name)
+        _draw_nyquist(axes[2, col], L, a)
     fig.savefig(path, dpi=120)
     plt.close(fig)
