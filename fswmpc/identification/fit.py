@@ -71,32 +71,11 @@ def identify(
     events = []
     all_segments: list[Segment] = []
     for i, cond in enumerate(conds):
-        log = cond.log
-        y_T = log.temperature(channel)
-        ev = find_events(log.rpm_cmd, log.t_s, "rpm_cmd", i) + find_events(log.z_cmd_mm, log.t_s, "z_cmd_mm", i)
-        if segments is not None and segments[i]:
-            segs = given_segments(segments[i], ev, log, i)
-        elif ev:
-            segs = auto_segments(ev, log, i)
-        else:
-            segs = [Segment(i, 0, len(log), float(log.t_s[0]), float(log.t_s[-1]))]
-        k_start = segs[0].k0
-        ev = [e for e in ev if e.k0 >= k_start]
+        windows = segments[i] if segments is not None else None
+        data, ev, segs = _log_data(i, cond, recipe, windows, channel, timing)
         events.append(ev)
         all_segments.extend(segs)
-        datas.append(
-            LogData(
-                cond=cond,
-                timing=cell_timing(log.period_s, cond.window_s, recipe, timing),
-                k_start=k_start,
-                w=log.rpm_cmd[k_start:] - log.rpm_cmd[k_start],
-                z=log.z_cmd_mm[k_start:] - log.z_cmd_mm[k_start],
-                yT=y_T[k_start:].copy(),
-                yF=log.F_N[k_start:].copy(),
-                segs=[(s.k0 - k_start, s.k1 - k_start) for s in segs],
-                segments=tuple(segs),
-            )
-        )
+        datas.append(data)
     sT = float(np.median([noise_std(d.yT) for d in datas]))
     sF = float(np.median([noise_std(d.yF) for d in datas]))
     check = check_logs(datas, events, recipe, channel, sT, sF, segments is not None)
@@ -106,6 +85,74 @@ def identify(
     prior = recipe.model
     estimate = timing == "estimate"
     prob = Problem(datas, max(sT, 1e-9), max(sF, 1e-9), fit_latency=estimate)
+    theta, lo, hi, typ, iterations = _best_tick_fit(prob, prior, sT, sF, estimate)
+    warnings += _phase_warnings(prob, theta)
+    J = jacobian(prob, theta, typ, lo, hi)
+    iv = intervals(prob, J, prob(theta))
+    for d in datas:
+        d.timing = prob.timing_of(theta, d)
+    prob.fit_latency = False
+    theta = theta[:N_PARAMS]
+    estimates, poor = _estimates(theta, iv, prior)
+    warnings += poor
+    outputs, predictions = _quality(prob, theta, channel, sT, sF)
+    return Identification(
+        model=params_of(theta),
+        prior=prior,
+        estimates=estimates,
+        outputs=outputs,
+        segments=tuple(all_segments),
+        conditioned=tuple(conds),
+        timing=tuple(d.timing for d in datas),
+        robot_phase=tuple((d.k_start + d.phase) % d.timing.hold for d in datas),
+        channel=channel,
+        residual_autocorr=iv.residual_autocorr,
+        iterations=iterations,
+        warnings=tuple(warnings),
+        predictions=tuple(predictions),
+        start_index=tuple(d.k_start for d in datas),
+    )
+
+
+def _log_data(
+    i: int,
+    cond: ConditionedLog,
+    recipe: Recipe,
+    windows: list[tuple[float, float]] | None,
+    channel: str,
+    timing: str,
+) -> tuple[LogData, list, list[Segment]]:
+    """Log ``i`` from its first segment on (where the fit starts), with its command events and segments."""
+    log = cond.log
+    y_T = log.temperature(channel)
+    ev = find_events(log.rpm_cmd, log.t_s, "rpm_cmd", i) + find_events(log.z_cmd_mm, log.t_s, "z_cmd_mm", i)
+    if windows:
+        segs = given_segments(windows, ev, log, i)
+    elif ev:
+        segs = auto_segments(ev, log, i)
+    else:
+        segs = [Segment(i, 0, len(log), float(log.t_s[0]), float(log.t_s[-1]))]
+    k_start = segs[0].k0
+    ev = [e for e in ev if e.k0 >= k_start]
+    data = LogData(
+        cond=cond,
+        timing=cell_timing(log.period_s, cond.window_s, recipe, timing),
+        k_start=k_start,
+        w=log.rpm_cmd[k_start:] - log.rpm_cmd[k_start],
+        z=log.z_cmd_mm[k_start:] - log.z_cmd_mm[k_start],
+        yT=y_T[k_start:].copy(),
+        yF=log.F_N[k_start:].copy(),
+        segs=[(s.k0 - k_start, s.k1 - k_start) for s in segs],
+        segments=tuple(segs),
+    )
+    return data, ev, segs
+
+
+def _best_tick_fit(
+    prob: Problem, prior: ModelParams, sT: float, sF: float, estimate: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Fit each robot-tick option and leave the best on ``prob``: a tick is kept only if the criterion asks."""
+    datas = prob.datas
     lo, hi = _bounds(datas)
     theta, shapes = initial_guess(datas, prior, lo, hi)
     options = _tick_options(datas, prior, lo, shapes) if estimate else [[(d.timing.hold, d.phase) for d in datas]]
@@ -133,14 +180,13 @@ def identify(
     _, theta, lo, hi, typ, states, prob.sigma, _ = best
     for d, (t, phase) in zip(datas, states, strict=True):
         d.timing, d.phase = t, phase
-    warnings += _phase_warnings(prob, theta)
-    J = jacobian(prob, theta, typ, lo, hi)
-    iv = intervals(prob, J, prob(theta))
-    for d in datas:
-        d.timing = prob.timing_of(theta, d)
-    prob.fit_latency = False
-    theta = theta[:N_PARAMS]
+    return theta, lo, hi, typ, iterations
+
+
+def _estimates(theta: np.ndarray, iv, prior: ModelParams) -> tuple[dict[str, ParameterEstimate], list[str]]:
+    """Each parameter with its 95% interval, and a warning for each one the steps do not pin down."""
     estimates = {}
+    warnings = []
     for i, name in enumerate(PARAM_NAMES):
         half = float(iv.half[i])
         estimates[name] = ParameterEstimate(
@@ -157,23 +203,7 @@ def identify(
                 f"{name} is poorly identified (95% interval +-{100 * half / abs(theta[i]):.0f}%): "
                 "larger or more steps would pin it down"
             )
-    outputs, predictions = _quality(prob, theta, channel, sT, sF)
-    return Identification(
-        model=params_of(theta),
-        prior=prior,
-        estimates=estimates,
-        outputs=outputs,
-        segments=tuple(all_segments),
-        conditioned=tuple(conds),
-        timing=tuple(d.timing for d in datas),
-        robot_phase=tuple((d.k_start + d.phase) % d.timing.hold for d in datas),
-        channel=channel,
-        residual_autocorr=iv.residual_autocorr,
-        iterations=iterations,
-        warnings=tuple(warnings),
-        predictions=tuple(predictions),
-        start_index=tuple(d.k_start for d in datas),
-    )
+    return estimates, warnings
 
 
 def _solve(prob: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
