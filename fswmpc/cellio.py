@@ -1,7 +1,7 @@
 """The cell I/O contract: what the weld loop needs from a cell, its clocks, the operator's stop request.
 
 :class:`CellIO` is implemented by the drivers' :class:`fswmpc.drivers.runner.DriverCell`
-(the real or the virtual cell) and by :class:`fswmpc.runtime.cellio.SimulatedIO` (the
+(the real or the virtual cell) and by :class:`fswmpc.models.io.SimulatedIO` (the
 simulator in virtual time), so the same loop, supervisor and exit sequence run on both.
 It sits below the drivers and the runtime, so each side reads the contract and neither
 imports the other. No method blocks a control period: measurements and the cell status

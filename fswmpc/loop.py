@@ -16,12 +16,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fswmpc.cellio import VirtualClock
 from fswmpc.controllers import Controller, make_controller
 from fswmpc.metrics import Metrics, compute_metrics
 from fswmpc.models.cell import SimulatedCell
+from fswmpc.models.io import SimulatedIO
 from fswmpc.recipe import Recipe, load_recipe
 from fswmpc.record import SIGNALS
-from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.loop import run_weld

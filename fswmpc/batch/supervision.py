@@ -4,7 +4,7 @@ The per-draw simulator runs the supervisor in observe mode inside the weld loop
 (:func:`fswmpc.runtime.loop.run_weld`); observing never changes the run, so the same
 decisions follow from the run's record afterwards. This replays one draw's periods through a
 :class:`fswmpc.runtime.supervisor.Supervisor`, with the cell status the simulated cell's I/O
-reports (:class:`fswmpc.runtime.cellio.SimulatedIO`, on the recorded applied commands), and
+reports (:class:`fswmpc.models.io.SimulatedIO`, on the recorded applied commands), and
 keeps what observe mode keeps: each change of decision other than ``continue``, until the
 first abort.
 """
@@ -14,9 +14,10 @@ from __future__ import annotations
 import math
 from types import SimpleNamespace
 
+from fswmpc.cellio import VirtualClock
 from fswmpc.measurement import Measurement
+from fswmpc.models.io import SimulatedIO
 from fswmpc.recipe import Recipe
-from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.supervisor import Supervisor
 from fswmpc.scenarios import Scenario
 from fswmpc.trace import Trace

@@ -148,6 +148,7 @@ class Shadow:
         self.overrun_max = overrun_max
         self.off = ""  # why it was switched off
         self._overruns = 0
+        self._started = False
 
     @property
     def name(self) -> str:
@@ -188,6 +189,19 @@ class Shadow:
         except Exception as exc:
             return self._fail(f"follow raised {type(exc).__name__}: {exc}")
         return r.rpm_cmd, r.z_cmd_mm, r.status
+
+    def period(self, t_s: float, meas: Measurement, plan: Plan, sent: tuple[float, float], event: str) -> dict:
+        """The shadow's columns of a logged period (started on the first one, so a replay of the log
+        matches), and the period's event with the reason it was switched off, when it was now."""
+        if not self._started:
+            self.start(t_s, meas, plan)
+            self._started = True
+        was_on = not self.off
+        out: dict = {}
+        out["rpm_shadow"], out["z_shadow_mm"], out["shadow_status"] = self.step(t_s, meas, sent)
+        if was_on and self.off:
+            out["event"] = f"{event}; {self.off}" if event else self.off
+        return out
 
 
 def plan_for(scenario: Scenario, recipe: Recipe, feedback: str = "probe") -> Plan:

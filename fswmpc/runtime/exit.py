@@ -34,10 +34,10 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from fswmpc.cellio import CellIO, Clock
 from fswmpc.measurement import CellStatus
 from fswmpc.recipe import Recipe
 from fswmpc.recipe.supervisor import MAX_EXIT_MARGIN_S, MAX_RETRACT_S, MAX_SPINDLE_STOP_S
-from fswmpc.runtime.cellio import CellIO, Clock
 
 #: The retract counts as reached within this much of the clearance [mm].
 Z_TOL_MM = 0.05

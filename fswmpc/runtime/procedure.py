@@ -21,15 +21,16 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fswmpc.cellio import StopRequest
 from fswmpc.controllers import make_controller
 from fswmpc.drivers.config import CellConfig
 from fswmpc.drivers.interfaces import DriverError
 from fswmpc.recipe import Recipe
-from fswmpc.runtime.cellio import StopRequest
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
-from fswmpc.runtime.loop import WeldResult, run_weld
+from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.manifest import finish_manifest, start_manifest
+from fswmpc.runtime.result import WeldResult
 from fswmpc.scenarios import Scenario
 
 #: The operator's stops (rule S02): always caught, whatever the weld was started with.
