@@ -186,30 +186,16 @@ def _ramp_samples(delta: float, rate: float, Ts: float) -> int:
     return max(1, int(math.ceil(abs(delta) / (RATE_USE * rate * Ts) - 1e-9)))
 
 
-def plan_steps(
-    recipe: Recipe,
-    *,
-    rpm_step: float | None = None,
-    z_step_mm: float | None = None,
-    rpm_steps: int = 16,
-    z_steps: int = 20,
-    T_budget: float = 0.5,
-    z_hold_s: float | None = None,
-    title: str | None = None,
-) -> StepPlan:
-    """Design a step-test program from ``recipe``'s [model], [limits] and [cell].
+def _ticks(s: float, Ts: float) -> int:
+    """Whole control ticks covering ``s`` seconds: every point of a program sits on a tick."""
+    return int(math.ceil(s / Ts - 1e-9))
 
-    Step sizes (unless given): the spindle step moves T by ``T_budget`` of the
-    headroom to the softening onset, the z* step moves F by 10 % of the
-    operating force or, with the resonance's overshoot, T by the same budget,
-    whichever is smaller; both stay inside the limits. Holds: Td_T + 5 tau_T
-    (at least 1 s) for speed steps, Td_F + 1/(zeta wn) for z* steps and
-    Td_F + 3/(zeta wn) + 0.5 s for the last one, each after its ramp.
-    """
+
+def _step_sizes(
+    recipe: Recipe, rpm_step: float | None, z_step_mm: float | None, T_budget: float
+) -> tuple[float, float, float, float]:
+    """Step sizes (given or designed) checked against the limits, with the T per mm and overshoot they assume."""
     m, op, lim = recipe.model, recipe.operating_point, recipe.limits
-    Ts = recipe.control_period_s
-    if rpm_steps < 2 or z_steps < 2:
-        raise ValueError("plan at least 2 steps per input (up and back)")
     headroom = recipe.material.soften_onset_degC - op.T_degC
     if headroom <= 0:
         raise ConfigError(
@@ -239,16 +225,23 @@ def plan_steps(
         raise ValueError(f"rpm_step {rpm_step:g} rpm: must be > 0 and leave op +- step inside the limits")
     if not 0 < z_step_mm <= room_z / 0.9:
         raise ValueError(f"z_step_mm {z_step_mm:g} mm: must be > 0 and leave op +- step inside the limits")
-    zeta_wn = m.zeta * m.wn
+    return rpm_step, z_step_mm, T_per_mm, overshoot
 
-    def ticks(s: float) -> int:
-        return int(math.ceil(s / Ts - 1e-9))
 
-    hold_w = max(ticks(1.0), ticks(m.Td_T + 5 * m.tau_T))
-    hold_z = ticks(m.Td_F + 1.0 / zeta_wn if z_hold_s is None else z_hold_s)
-    last_z = ticks(m.Td_F + 3.0 / zeta_wn + 0.5)
+def _schedules(
+    recipe: Recipe,
+    rpm_step: float,
+    z_step_mm: float,
+    rpm_steps: int,
+    z_steps: int,
+    holds: tuple[int, int, int],
+) -> tuple[list[list[float]], list[list[float]], float]:
+    """The speed steps then the z* steps, starts alternating tick parity so the mean delay is identifiable."""
+    op, lim = recipe.operating_point, recipe.limits
+    Ts = recipe.control_period_s
+    hold_w, hold_z, last_z = holds
     levels = (1.0, 0.0, -1.0, 0.0)
-    k = ticks(LEAD_S)
+    k = _ticks(LEAD_S, Ts)
     rpm_pts: list[list[float]] = [[0.0, op.rpm]]
     z_pts: list[list[float]] = [[0.0, op.z_mm]]
     parity = 0
@@ -280,6 +273,39 @@ def plan_steps(
         )
     rpm_pts.append([duration, op.rpm])
     z_pts.append([duration, op.z_mm])
+    return rpm_pts, z_pts, duration
+
+
+def plan_steps(
+    recipe: Recipe,
+    *,
+    rpm_step: float | None = None,
+    z_step_mm: float | None = None,
+    rpm_steps: int = 16,
+    z_steps: int = 20,
+    T_budget: float = 0.5,
+    z_hold_s: float | None = None,
+    title: str | None = None,
+) -> StepPlan:
+    """Design a step-test program from ``recipe``'s [model], [limits] and [cell].
+
+    Step sizes (unless given): the spindle step moves T by ``T_budget`` of the
+    headroom to the softening onset, the z* step moves F by 10 % of the
+    operating force or, with the resonance's overshoot, T by the same budget,
+    whichever is smaller; both stay inside the limits. Holds: Td_T + 5 tau_T
+    (at least 1 s) for speed steps, Td_F + 1/(zeta wn) for z* steps and
+    Td_F + 3/(zeta wn) + 0.5 s for the last one, each after its ramp.
+    """
+    m = recipe.model
+    Ts = recipe.control_period_s
+    if rpm_steps < 2 or z_steps < 2:
+        raise ValueError("plan at least 2 steps per input (up and back)")
+    rpm_step, z_step_mm, T_per_mm, overshoot = _step_sizes(recipe, rpm_step, z_step_mm, T_budget)
+    zeta_wn = m.zeta * m.wn
+    hold_w = max(_ticks(1.0, Ts), _ticks(m.Td_T + 5 * m.tau_T, Ts))
+    hold_z = _ticks(m.Td_F + 1.0 / zeta_wn if z_hold_s is None else z_hold_s, Ts)
+    last_z = _ticks(m.Td_F + 3.0 / zeta_wn + 0.5, Ts)
+    rpm_pts, z_pts, duration = _schedules(recipe, rpm_step, z_step_mm, rpm_steps, z_steps, (hold_w, hold_z, last_z))
     program = StepProgram(
         duration_s=duration,
         rpm=_dedupe(rpm_pts),
