@@ -43,12 +43,19 @@ def check_logs(
     given: bool,
 ) -> Check:
     """Find missing, short or sparse steps, saturated commands, stuck sensors, wrong units."""
-    prior, lim = recipe.model, recipe.limits
     problems: list[str] = []
-    warnings: list[str] = []
     tcol = "T_probe_degC" if channel == "probe" else "T_shoulder_degC"
     problems += _unit_problems(datas, recipe, tcol)
-    # commands beyond the cell's limits: the cell saturated, the logged command was not applied
+    problems += _limit_problems(datas, recipe)
+    problems += _stuck_problems(datas, tcol)
+    problems += _step_problems(datas, events, recipe, tcol, sT, sF, given)
+    return Check(problems, _softening_warnings(datas, recipe, channel))
+
+
+def _limit_problems(datas: list[LogData], recipe: Recipe) -> list[str]:
+    """Commands beyond the cell's limits: the cell saturated, the logged command was not applied."""
+    lim = recipe.limits
+    problems = []
     for d in datas:
         log = d.log
         for col, lo, hi, unit, key in (
@@ -69,7 +76,12 @@ def check_logs(
                     "was not applied (give the recipe of the cell that made the log, or cut that "
                     "part out with --segment)"
                 )
-    # stuck or saturated sensors over the fitted range
+    return problems
+
+
+def _stuck_problems(datas: list[LogData], tcol: str) -> list[str]:
+    """Stuck or saturated sensors over the fitted range: those samples say nothing of the process."""
+    problems = []
     for d in datas:
         t_used = (d.log.t_s[d.k_start + d.segs[0][0]], d.log.t_s[d.k_start + d.segs[-1][1] - 1])
         for run in d.cond.flat:
@@ -81,7 +93,21 @@ def check_logs(
                 f"{run.value:g} exactly from t = {run.t0_s:g} to {run.t1_s:g} s{run.where()} "
                 "(sensor stuck, saturated or disconnected); cut it out with --segment"
             )
-    # steps in each input, large enough and long enough
+    return problems
+
+
+def _step_problems(
+    datas: list[LogData],
+    events: list[list[StepEvent]],
+    recipe: Recipe,
+    tcol: str,
+    sT: float,
+    sF: float,
+    given: bool,
+) -> list[str]:
+    """Steps in each input, large enough and long enough for the base model's response to show."""
+    prior = recipe.model
+    problems: list[str] = []
     min_size = {
         "rpm_cmd": MIN_STEP_SNR * sT / prior.Kp_T,
         "z_cmd_mm": MIN_STEP_SNR * sF / prior.K_F,
@@ -108,14 +134,7 @@ def check_logs(
                 f"add {col} steps (fswmpc plan-steps)"
             )
             continue
-        longest = 0.0
-        for e in big:
-            d = datas[e.log]
-            end = d.k_start + d.segs[-1][1]
-            if given:
-                end = next(d.k_start + b for a, b in d.segs if d.k_start + a <= e.k0 < d.k_start + b)
-            nxt = [f.k0 for f in big_all if f.log == e.log and f.k0 >= e.k1]
-            longest = max(longest, (min([*nxt, end]) - e.k0) * d.timing.period_s)
+        longest = _longest_hold(datas, big, big_all, given)
         if longest < need_s[col]:
             problems.append(
                 f"cannot identify {', '.join(params)}: log too short after the {col} steps: "
@@ -123,7 +142,25 @@ def check_logs(
                 f"its segment, but {need_why[col].format(need_s[col])}; hold the steps longer"
             )
         _sparse_steps(problems, datas, big, col, params, tcol, need_s[col])
-    # nonlinearity: softening near the solidus
+    return problems
+
+
+def _longest_hold(datas: list[LogData], big: list[StepEvent], big_all: list[StepEvent], given: bool) -> float:
+    """The longest time [s] a step is followed before the next step or the end of its segment."""
+    longest = 0.0
+    for e in big:
+        d = datas[e.log]
+        end = d.k_start + d.segs[-1][1]
+        if given:
+            end = next(d.k_start + b for a, b in d.segs if d.k_start + a <= e.k0 < d.k_start + b)
+        nxt = [f.k0 for f in big_all if f.log == e.log and f.k0 >= e.k1]
+        longest = max(longest, (min([*nxt, end]) - e.k0) * d.timing.period_s)
+    return longest
+
+
+def _softening_warnings(datas: list[LogData], recipe: Recipe, channel: str) -> list[str]:
+    """Nonlinearity: the probe in the softening range, where the linear model does not hold."""
+    warnings = []
     if channel == "probe":
         for d in datas:
             T_max = float(np.max(d.log.T_probe_degC[d.k_start :]))
@@ -134,7 +171,7 @@ def check_logs(
                     f"= {recipe.material.soften_onset_degC:g}: the force falls there, which the "
                     "linear model cannot follow"
                 )
-    return Check(problems, warnings)
+    return warnings
 
 
 def _saturation_note(datas: list[LogData], col: str, recipe: Recipe) -> str:
