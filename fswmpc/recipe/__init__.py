@@ -18,7 +18,7 @@ shallower than ``z_min_mm``, ``step_budget_s`` below the control period,
 ``watchdog_s`` at least two periods, ``unusable_window_s`` longer than
 ``hold_timeout_s``, ``unusable_max`` fewer than the window's periods, the exit's
 retract and spindle stop each at most 30 s and its margin at least two robot
-ticks (:func:`fswmpc.recipe.supervisor.check_supervisor_ranges`); the model's
+ticks (:func:`fswmpc.recipe.supervisor_checks.check_supervisor_ranges`); the model's
 coupling loop below a static gain of 1 and its resonance below the control
 rate's Nyquist frequency (:func:`fswmpc.recipe.sections.check_model`); the
 integral laws' one-period correction below twice the error; the MPC horizon

@@ -27,7 +27,8 @@ from fswmpc.recipe.sections import (
     _require,
     check_model,
 )
-from fswmpc.recipe.supervisor import SupervisorParams, check_supervisor
+from fswmpc.recipe.supervisor import SupervisorParams
+from fswmpc.recipe.supervisor_checks import check_supervisor
 from fswmpc.recipe.uncertainty import Uncertainty, uncertainty_from_table
 from fswmpc.schema import MAX_TOML_BYTES, ConfigError, build, load_toml, read_user_file
 
@@ -67,56 +68,12 @@ class Recipe:
 
 def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     """Validate a parsed recipe table (the checks: :mod:`fswmpc.recipe`)."""
-    known = {
-        *("model", "operating_point", "limits", "controller", "plant", "cell", "material", "weld", "supervisor"),
-        *("feedforward", "uncertainty", "scenario"),
-    }
-    for key in data:
-        if key not in known:
-            raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
-    for required in ("model", "operating_point", "limits"):
-        if required not in data:
-            raise ConfigError(source, f"[{required}]", "missing required section")
+    _check_sections(data, source)
     model = build(ModelParams, data["model"], source, "model")
-    op = build(OperatingPoint, data["operating_point"], source, "operating_point")
-    limits = build(Limits, data["limits"], source, "limits")
-    L = limits
-    _require(L.rpm_min < L.rpm_max, source, "[limits] rpm_min", f"must be below rpm_max ({L.rpm_min} >= {L.rpm_max})")
-    z_problem = f"must be below z_max_mm ({L.z_min_mm} >= {L.z_max_mm})"
-    _require(L.z_min_mm < L.z_max_mm, source, "[limits] z_min_mm", z_problem)
-    _require(
-        L.rpm_min <= op.rpm <= L.rpm_max,
-        source,
-        "[operating_point] rpm",
-        f"{op.rpm} outside [limits] rpm_min..rpm_max ({L.rpm_min}..{L.rpm_max})",
-    )
-    _require(
-        L.z_min_mm <= op.z_mm <= L.z_max_mm,
-        source,
-        "[operating_point] z_mm",
-        f"{op.z_mm} outside [limits] z_min_mm..z_max_mm ({L.z_min_mm}..{L.z_max_mm})",
-    )
-    ctrl_tables = data.get("controller", {})
-    if not isinstance(ctrl_tables, dict):
-        raise ConfigError(source, "[controller]", "expected tables such as [controller.integral]")
-    for name in ctrl_tables:
-        if name not in CONTROLLER_PARAMS:
-            allowed = ", ".join(CONTROLLER_PARAMS)
-            raise ConfigError(source, f"[controller.{name}]", f"unknown controller; allowed: {allowed}")
-    from fswmpc.recipe.decoupling import with_model_decoupling
-
-    controllers = {  # Khat_W / Khat_Z the model's where the section does not set them
-        name: build(cls, with_model_decoupling(cls, ctrl_tables.get(name, {}), model), source, f"controller.{name}")
-        for name, cls in CONTROLLER_PARAMS.items()
-    }
+    op, limits = _operating_point_and_limits(data, source)
+    controllers = _controllers(data.get("controller", {}), model, source)
     plant_table = data.get("plant", {})
-    if not isinstance(plant_table, dict):
-        raise ConfigError(source, "[plant]", "expected a table of [model] keys")
-    fields = {f.name: f for f in dataclasses.fields(ModelParams)}
-    for key in plant_table:
-        if key not in fields:
-            raise ConfigError(source, f"[plant] {key}", f"unknown key; [plant] takes [model] keys: {', '.join(fields)}")
-    plant = build(ModelParams, {**data["model"], **plant_table}, source, "plant")
+    plant = _plant(data["model"], plant_table, source)
     material = material_from(data, source)
     cell = build(CellParams, data.get("cell", {}), source, "cell")
     check_model(model, source, "model", cell.control_rate_hz)
@@ -127,11 +84,7 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         "[cell] robot_rate_hz",
         "the robot cannot apply commands faster than they are sent (control_rate_hz)",
     )
-    weld = build(WeldParams, data.get("weld", {}), source, "weld")
-    _check_schedule(weld.T_ref_degC, source, "[weld] T_ref_degC")
-    _check_schedule(weld.F_ref_N, source, "[weld] F_ref_N")
-    if weld.settle_s >= weld.duration_s:
-        raise ConfigError(source, "[weld] settle_s", "must be shorter than duration_s")
+    weld = _weld(data.get("weld", {}), source)
     supervisor = build(SupervisorParams, data.get("supervisor", {}), source, "supervisor")
     _require(
         supervisor.T_max_degC < material.solidus_degC,
@@ -150,7 +103,95 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
     if "feedforward" in data:
         feedforward = build(FeedforwardParams, data["feedforward"], source, "feedforward")
         check_feedforward(feedforward, limits, source)
-    uncertainty = uncertainty_from_table(data.get("uncertainty"), model, source)
+    uncertainty = _uncertainty(data.get("uncertainty"), model, cell, source)
+    recipe = Recipe(
+        model, op, limits, controllers, plant, cell, weld, supervisor, source, data, feedforward, uncertainty, material
+    )
+    recipe = dataclasses.replace(recipe, scenarios=scenario_specs_from(data.get("scenario"), source))
+    for params in controllers.values():  # cross-field checks of controller sections
+        if hasattr(params, "check"):
+            params.check(recipe, source)
+    _check_delays(recipe, plant_table, source)
+    return recipe
+
+
+def _check_sections(data: dict[str, Any], source: str) -> None:
+    """Only known sections, and the three a recipe cannot do without."""
+    known = {
+        *("model", "operating_point", "limits", "controller", "plant", "cell", "material", "weld", "supervisor"),
+        *("feedforward", "uncertainty", "scenario"),
+    }
+    for key in data:
+        if key not in known:
+            raise ConfigError(source, f"[{key}]", f"unknown section; allowed: {', '.join(sorted(known))}")
+    for required in ("model", "operating_point", "limits"):
+        if required not in data:
+            raise ConfigError(source, f"[{required}]", "missing required section")
+
+
+def _operating_point_and_limits(data: dict[str, Any], source: str) -> tuple[OperatingPoint, Limits]:
+    """[operating_point] and [limits]: each limit's range not empty, the operating point inside it."""
+    op = build(OperatingPoint, data["operating_point"], source, "operating_point")
+    limits = build(Limits, data["limits"], source, "limits")
+    L = limits
+    _require(L.rpm_min < L.rpm_max, source, "[limits] rpm_min", f"must be below rpm_max ({L.rpm_min} >= {L.rpm_max})")
+    z_problem = f"must be below z_max_mm ({L.z_min_mm} >= {L.z_max_mm})"
+    _require(L.z_min_mm < L.z_max_mm, source, "[limits] z_min_mm", z_problem)
+    _require(
+        L.rpm_min <= op.rpm <= L.rpm_max,
+        source,
+        "[operating_point] rpm",
+        f"{op.rpm} outside [limits] rpm_min..rpm_max ({L.rpm_min}..{L.rpm_max})",
+    )
+    _require(
+        L.z_min_mm <= op.z_mm <= L.z_max_mm,
+        source,
+        "[operating_point] z_mm",
+        f"{op.z_mm} outside [limits] z_min_mm..z_max_mm ({L.z_min_mm}..{L.z_max_mm})",
+    )
+    return op, limits
+
+
+def _controllers(ctrl_tables: Any, model: ModelParams, source: str) -> dict[str, Any]:
+    """Every controller's tuning: its [controller.NAME] table, defaults where it is silent."""
+    if not isinstance(ctrl_tables, dict):
+        raise ConfigError(source, "[controller]", "expected tables such as [controller.integral]")
+    for name in ctrl_tables:
+        if name not in CONTROLLER_PARAMS:
+            allowed = ", ".join(CONTROLLER_PARAMS)
+            raise ConfigError(source, f"[controller.{name}]", f"unknown controller; allowed: {allowed}")
+    from fswmpc.recipe.decoupling import with_model_decoupling
+
+    return {  # Khat_W / Khat_Z the model's where the section does not set them
+        name: build(cls, with_model_decoupling(cls, ctrl_tables.get(name, {}), model), source, f"controller.{name}")
+        for name, cls in CONTROLLER_PARAMS.items()
+    }
+
+
+def _plant(model_table: dict[str, Any], plant_table: Any, source: str) -> ModelParams:
+    """The simulated plant: [model] with the keys [plant] sets instead."""
+    if not isinstance(plant_table, dict):
+        raise ConfigError(source, "[plant]", "expected a table of [model] keys")
+    fields = {f.name: f for f in dataclasses.fields(ModelParams)}
+    for key in plant_table:
+        if key not in fields:
+            raise ConfigError(source, f"[plant] {key}", f"unknown key; [plant] takes [model] keys: {', '.join(fields)}")
+    return build(ModelParams, {**model_table, **plant_table}, source, "plant")
+
+
+def _weld(table: Any, source: str) -> WeldParams:
+    """[weld]: its set-point schedules checked, the settling shorter than the weld."""
+    weld = build(WeldParams, table, source, "weld")
+    _check_schedule(weld.T_ref_degC, source, "[weld] T_ref_degC")
+    _check_schedule(weld.F_ref_N, source, "[weld] F_ref_N")
+    if weld.settle_s >= weld.duration_s:
+        raise ConfigError(source, "[weld] settle_s", "must be shorter than duration_s")
+    return weld
+
+
+def _uncertainty(table: Any, model: ModelParams, cell: CellParams, source: str) -> Uncertainty:
+    """[uncertainty] around ``model``: no natural frequency it allows at or above the Nyquist frequency."""
+    uncertainty = uncertainty_from_table(table, model, source)
     fn_top = uncertainty["fn_hz"].support[1]
     _require(
         fn_top < cell.control_rate_hz / 2.0,
@@ -160,13 +201,12 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
         f"({cell.control_rate_hz / 2.0:g} Hz at [cell] control_rate_hz = {cell.control_rate_hz:g}); "
         "give a narrower spread",
     )
-    recipe = Recipe(
-        model, op, limits, controllers, plant, cell, weld, supervisor, source, data, feedforward, uncertainty, material
-    )
-    recipe = dataclasses.replace(recipe, scenarios=scenario_specs_from(data.get("scenario"), source))
-    for params in controllers.values():  # cross-field checks of controller sections
-        if hasattr(params, "check"):
-            params.check(recipe, source)
+    return uncertainty
+
+
+def _check_delays(recipe: Recipe, plant_table: dict[str, Any], source: str) -> None:
+    """Every delay [uncertainty] allows, and the plant's, longer than the cell's fixed latencies."""
+    uncertainty, plant = recipe.uncertainty, recipe.plant
     for loop in ("T", "F"):
         fixed_s = delay_budget(recipe, loop, which="model").fixed_s
         shortest = uncertainty[f"Td_{loop}"].support[0]
@@ -185,7 +225,6 @@ def recipe_from_dict(data: dict[str, Any], source: str = "<recipe>") -> Recipe:
                 f"{getattr(plant, 'Td_' + loop)} s is shorter than the cell's fixed latencies "
                 f"({budget.fixed_s:.3f} s: link, robot update, filter); increase it or reduce [cell] latencies",
             )
-    return recipe
 
 
 def recipe_description(recipe: Recipe) -> str:
