@@ -128,26 +128,17 @@ def _scales(recipe: Recipe) -> np.ndarray:
     return BANDS / np.array([m.Kp_T, m.K_F])
 
 
-def update_table(
-    ff: FeedforwardParams, records: list[WeldRecord], recipe: Recipe, params: LearningParams
-) -> tuple[list[float], list[float]]:
-    """The next (rpm, z_mm) offsets from the welds made with ``ff`` (the QP of the module docstring)."""
-    grid = np.asarray(ff.position_mm, float)
-    chans = [c for c in (0, 1) if any(r.closed[c] for r in records)]
-    if not chans:
-        raise LearningError("no loop was closed in these welds: there is nothing to learn")
-    Ts = recipe.control_period_s
-    sc = _scales(recipe)
-    ng = len(grid)
-    nv = ng * len(chans)
-    current = np.vstack([ff.rpm, ff.z_mm])
-    x_k = np.concatenate([current[c] / sc[c] for c in chans])
+def _cost(
+    grid: np.ndarray, chans: list[int], records: list[WeldRecord], recipe: Recipe, sc: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The predicted error's H and q, every weld weighted alike, and the control periods per grid cell."""
+    nv = len(grid) * len(chans)
     H = np.zeros((nv, nv))
     q = np.zeros(nv)
     per_cell = []
     share = 1.0 / len(records)
     for r in records:
-        G = lifted_blocks(recipe.model, Ts, r.n)
+        G = lifted_blocks(recipe.model, recipe.control_period_s, r.n)
         du = r.command - r.command[:, :1]
         w = r.weights()
         P = interpolation_matrix(grid, r.position_mm)
@@ -163,18 +154,18 @@ def update_table(
         if step > 0:
             per_cell.append(float(np.mean(np.diff(grid))) / step)
     n_cell = float(np.mean(per_cell)) if per_cell else 1.0  # control periods per grid cell
+    return H, q, n_cell
+
+
+def _bounds(
+    grid: np.ndarray, chans: list[int], last: WeldRecord, recipe: Recipe, params: LearningParams, sc: np.ndarray
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], list[float]]:
+    """Scaled value and slope bounds per learned input, so the table leaves the feedback its headroom and rates."""
+    ng = len(grid)
     spacing = np.diff(grid)
-    D1 = sp.diags([-np.ones(ng - 1), np.ones(ng - 1)], [0, 1], shape=(ng - 1, ng))
-    D = sp.block_diag([D1] * len(chans), format="csc")
-    lam_smooth = n_cell * (params.smooth_mm / float(np.mean(spacing))) ** 2
-    lam_relax = 1e-4 * n_cell  # only keeps the QP strictly convex where no weld has data
-    Pq = sp.csc_matrix(H) + lam_smooth * (D.T @ D) + lam_relax * sp.eye(nv, format="csc")
-    q = q - lam_relax * x_k
-    # constraints, in the scaled variables
-    last = records[-1]
     L = recipe.limits
     u_start = last.command[:, 0]
-    v = float(np.median(np.diff(last.position_mm)) / Ts) if last.n > 1 else 0.0  # mm/s
+    v = float(np.median(np.diff(last.position_mm)) / recipe.control_period_s) if last.n > 1 else 0.0  # mm/s
     lo, hi, rate_rows, spans = [], [], [], []
     for c in chans:
         lo_lim, hi_lim, rate = (L.rpm_min, L.rpm_max, L.rpm_rate) if c == 0 else (L.z_min_mm, L.z_max_mm, L.z_rate)
@@ -187,12 +178,13 @@ def update_table(
         spans.append(span)
         slope = params.rate_margin * rate * spacing / v / sc[c] if v > 0 else np.full(ng - 1, np.inf)
         rate_rows.append(slope)
-    pin = interpolation_matrix(grid, last.position_mm[:1])[0]  # f(start) = 0
-    pins = sp.csr_matrix(np.vstack([np.concatenate([pin if c == cc else np.zeros(ng) for cc in chans]) for c in chans]))
-    Acon = sp.vstack([sp.eye(nv), D, pins], format="csc")
-    r_all = np.concatenate(rate_rows)
-    l_con = np.concatenate([*lo, -r_all, np.zeros(len(chans))])
-    u_con = np.concatenate([*hi, r_all, np.zeros(len(chans))])
+    return lo, hi, rate_rows, spans
+
+
+def _solve_qp(
+    Pq: sp.csc_matrix, q: np.ndarray, Acon: sp.csc_matrix, l_con: np.ndarray, u_con: np.ndarray
+) -> np.ndarray:
+    """The QP's optimum with OSQP; a failed solve leaves the table unchanged and says so."""
     solver = osqp.OSQP()
     solver.setup(
         sp.triu(Pq, format="csc"),
@@ -209,13 +201,47 @@ def update_table(
     res = solver.solve(raise_error=False)
     if str(res.info.status) not in ("solved", "solved inaccurate") or not np.all(np.isfinite(res.x)):
         raise LearningError(f"the learning QP was not solved ({res.info.status}); the table is unchanged")
+    return res.x
+
+
+def update_table(
+    ff: FeedforwardParams, records: list[WeldRecord], recipe: Recipe, params: LearningParams
+) -> tuple[list[float], list[float]]:
+    """The next (rpm, z_mm) offsets from the welds made with ``ff`` (the QP of the module docstring)."""
+    grid = np.asarray(ff.position_mm, float)
+    chans = [c for c in (0, 1) if any(r.closed[c] for r in records)]
+    if not chans:
+        raise LearningError("no loop was closed in these welds: there is nothing to learn")
+    sc = _scales(recipe)
+    ng = len(grid)
+    nv = ng * len(chans)
+    current = np.vstack([ff.rpm, ff.z_mm])
+    x_k = np.concatenate([current[c] / sc[c] for c in chans])
+    H, q, n_cell = _cost(grid, chans, records, recipe, sc)
+    spacing = np.diff(grid)
+    D1 = sp.diags([-np.ones(ng - 1), np.ones(ng - 1)], [0, 1], shape=(ng - 1, ng))
+    D = sp.block_diag([D1] * len(chans), format="csc")
+    lam_smooth = n_cell * (params.smooth_mm / float(np.mean(spacing))) ** 2
+    lam_relax = 1e-4 * n_cell  # only keeps the QP strictly convex where no weld has data
+    Pq = sp.csc_matrix(H) + lam_smooth * (D.T @ D) + lam_relax * sp.eye(nv, format="csc")
+    q = q - lam_relax * x_k
+    # constraints, in the scaled variables
+    last = records[-1]
+    lo, hi, rate_rows, spans = _bounds(grid, chans, last, recipe, params, sc)
+    pin = interpolation_matrix(grid, last.position_mm[:1])[0]  # f(start) = 0
+    pins = sp.csr_matrix(np.vstack([np.concatenate([pin if c == cc else np.zeros(ng) for cc in chans]) for c in chans]))
+    Acon = sp.vstack([sp.eye(nv), D, pins], format="csc")
+    r_all = np.concatenate(rate_rows)
+    l_con = np.concatenate([*lo, -r_all, np.zeros(len(chans))])
+    u_con = np.concatenate([*hi, r_all, np.zeros(len(chans))])
+    x = _solve_qp(Pq, q, Acon, l_con, u_con)
     # The step: ``gain`` of the way to the optimum, shrunk as a whole (never clipped point by point,
     # which would leave the rest of a disturbance to hit the feedback as a steep step) until no
     # offset moves by more than max_step x its range. The optimum and the old table both meet the
     # headroom and rate bounds, so every point between them does too.
     opt = current.copy()
     for i, c in enumerate(chans):
-        opt[c] = res.x[i * ng : (i + 1) * ng] * sc[c]
+        opt[c] = x[i * ng : (i + 1) * ng] * sc[c]
     alpha = params.gain
     for i, c in enumerate(chans):
         move = float(np.max(np.abs(opt[c] - current[c])))
