@@ -135,43 +135,34 @@ def setpoint_mismatch(trace: Trace) -> tuple[str, float, float] | None:
     return None
 
 
-def record_from_log(path: str | Path, recipe, scenario=None, check_table: bool = False, log=None) -> WeldRecord:
-    """A weld log as a record, refused (LearningError) if it cannot teach the table the part.
+def _manifest_scenario(path: Path, recipe, check_table: bool):
+    """The scenario of the run manifest beside the log, refused unless it completed with ``recipe``."""
+    from fswmpc.logformat import read_run_manifest
 
-    Its scenario (closed loops, settling window) comes from the run manifest beside it
-    (``fswmpc weld``), else from ``scenario`` (a ``fswmpc simulate --log``). The weld must have
-    completed; its manifest's recipe must be ``recipe`` but for the [feedforward], and with
-    ``check_table`` (the newest weld of a series) its [feedforward] too; without a manifest its
-    set-points must be the scenario's and, with ``check_table``, its logged feedforward the
-    recipe's table (:func:`table_mismatch`). ``log``: the log already read (:func:`read_weld_log`).
-    A log or manifest that is not one is a :class:`~fswmpc.logformat.LogFormatError`.
-    """
-    from fswmpc.logformat import has_run_manifest, read_run_manifest, read_weld_log
+    run = read_run_manifest(path)
+    if run.status not in (None, "completed"):
+        raise _refuse(
+            path,
+            f"its run manifest says the weld {run.status} ({run.data.get('reason', '')}); "
+            "learning needs a completed weld",
+        )
+    diff = recipe_differences(run.recipe, recipe, with_table=check_table)
+    if diff:
+        newest = " (the newest weld must have the very table learned)" if diff == ["[feedforward]"] else ""
+        raise _refuse(
+            path,
+            f"welded with {run.data['recipe']['path']} (as its run manifest keeps it), whose "
+            f"{', '.join(diff)} differ{'s' if len(diff) == 1 else ''} from {recipe.source}{newest}: "
+            "the table would be learned against another recipe; pass --recipe the recipe it was welded "
+            "with (the one the last fswmpc learn wrote), or weld again with this one",
+        )
+    return run.scenario
 
-    path = Path(path)
-    log = log if log is not None else read_weld_log(path, _READ_COLUMNS)
-    _completed(path, log)
-    if has_run_manifest(path):
-        run = read_run_manifest(path)
-        if run.status not in (None, "completed"):
-            raise _refuse(
-                path,
-                f"its run manifest says the weld {run.status} ({run.data.get('reason', '')}); "
-                "learning needs a completed weld",
-            )
-        diff = recipe_differences(run.recipe, recipe, with_table=check_table)
-        if diff:
-            newest = " (the newest weld must have the very table learned)" if diff == ["[feedforward]"] else ""
-            raise _refuse(
-                path,
-                f"welded with {run.data['recipe']['path']} (as its run manifest keeps it), whose "
-                f"{', '.join(diff)} differ{'s' if len(diff) == 1 else ''} from {recipe.source}{newest}: "
-                "the table would be learned against another recipe; pass --recipe the recipe it was welded "
-                "with (the one the last fswmpc learn wrote), or weld again with this one",
-            )
-        scenario = run.scenario
-    elif scenario is None:
-        raise _refuse(path, "no run manifest beside the log; say which scenario it welded (--scenario)")
+
+def _checked_trace(path: Path, log, scenario, recipe) -> Trace:
+    """The log's periods as a trace, refused if a column is missing, it is too short or its set-points differ."""
+    from fswmpc.logformat import has_run_manifest
+
     trace = Trace.from_rows(log.periods, scenario, recipe)
     missing = [c for c in LOG_COLUMNS if c not in trace or not np.isfinite(trace[c]).any()]
     if "T_degC" not in trace and "T_probe_degC" not in trace:
@@ -200,6 +191,44 @@ def record_from_log(path: str | Path, recipe, scenario=None, check_table: bool =
             "it was welded with another part program or recipe; give the --scenario and --recipe it was "
             "welded with",
         )
+    return trace
+
+
+def _check_table(path: Path, trace: Trace, recipe) -> None:
+    """LearningError if the feedforward the weld logged is not the recipe's table (another table welded it)."""
+    off = table_mismatch(trace, recipe)
+    ff = recipe.feedforward
+    span = np.ptp(ff.rpm) if ff is not None else 0.0, np.ptp(ff.z_mm) if ff is not None else 0.0
+    if off is not None and (off[0] > TABLE_TOL[0] + 0.01 * span[0] or off[1] > TABLE_TOL[1] + 0.01 * span[1]):
+        raise _refuse(
+            path,
+            f"its feedforward (rpm_ff, z_ff_mm) lies up to {off[0]:.1f} rpm / {off[1]:.3f} mm from "
+            f"the [feedforward] of {recipe.source} at the logged positions: this weld was made with another "
+            "table; pass --recipe the recipe it was welded with (the one the last fswmpc learn wrote)",
+        )
+
+
+def record_from_log(path: str | Path, recipe, scenario=None, check_table: bool = False, log=None) -> WeldRecord:
+    """A weld log as a record, refused (LearningError) if it cannot teach the table the part.
+
+    Its scenario (closed loops, settling window) comes from the run manifest beside it
+    (``fswmpc weld``), else from ``scenario`` (a ``fswmpc simulate --log``). The weld must have
+    completed; its manifest's recipe must be ``recipe`` but for the [feedforward], and with
+    ``check_table`` (the newest weld of a series) its [feedforward] too; without a manifest its
+    set-points must be the scenario's and, with ``check_table``, its logged feedforward the
+    recipe's table (:func:`table_mismatch`). ``log``: the log already read (:func:`read_weld_log`).
+    A log or manifest that is not one is a :class:`~fswmpc.logformat.LogFormatError`.
+    """
+    from fswmpc.logformat import has_run_manifest, read_weld_log
+
+    path = Path(path)
+    log = log if log is not None else read_weld_log(path, _READ_COLUMNS)
+    _completed(path, log)
+    if has_run_manifest(path):
+        scenario = _manifest_scenario(path, recipe, check_table)
+    elif scenario is None:
+        raise _refuse(path, "no run manifest beside the log; say which scenario it welded (--scenario)")
+    trace = _checked_trace(path, log, scenario, recipe)
     columns = dict(trace)
     if "T_degC" not in columns:
         columns["T_degC"] = columns["T_probe_degC"]
@@ -209,16 +238,7 @@ def record_from_log(path: str | Path, recipe, scenario=None, check_table: bool =
         columns["F_N"] = np.where(held, np.nan, columns["F_N"])
     trace = Trace(columns, scenario, recipe)
     if check_table:
-        off = table_mismatch(trace, recipe)
-        ff = recipe.feedforward
-        span = np.ptp(ff.rpm) if ff is not None else 0.0, np.ptp(ff.z_mm) if ff is not None else 0.0
-        if off is not None and (off[0] > TABLE_TOL[0] + 0.01 * span[0] or off[1] > TABLE_TOL[1] + 0.01 * span[1]):
-            raise _refuse(
-                path,
-                f"its feedforward (rpm_ff, z_ff_mm) lies up to {off[0]:.1f} rpm / {off[1]:.3f} mm from "
-                f"the [feedforward] of {recipe.source} at the logged positions: this weld was made with another "
-                "table; pass --recipe the recipe it was welded with (the one the last fswmpc learn wrote)",
-            )
+        _check_table(path, trace, recipe)
     return record_from_trace(trace, str(path))
 
 
