@@ -57,25 +57,18 @@ def _toml_not_finite(value: object, keys: list[str]) -> str | None:
     return None
 
 
-def read_run_manifest(log_path: str | Path) -> RunManifest:
-    """The run manifest beside the weld log ``log_path``, with the recipe and scenario it names.
+#: What a manifest's reader is told to do when the manifest is not the one fswmpc weld wrote.
+_FIX = "give the log beside the manifest fswmpc weld wrote for it, or weld again"
 
-    Read by :func:`read_file_bytes` (a regular file of at most ``MAX_MANIFEST_BYTES``) and checked:
-    valid JSON, an object, the recipe's text (valid TOML, a valid recipe), a known scenario, a
-    duration in seconds that a command accepts, a known controller, and the feedback and status
-    fswmpc writes. Anything else is a :class:`LogFormatError` naming the manifest and the key.
-    """
-    import tomllib
 
-    from fswmpc.controllers import controller_names
-    from fswmpc.recipe import MAX_DURATION_S, recipe_from_dict
-    from fswmpc.scenarios import get_scenario, scenario_names
+def _key(source: str, name: str, problem: str) -> LogFormatError:
+    """A key of the manifest that is not what fswmpc weld writes, named with the fix."""
+    return LogFormatError(source, f"key {name}", f"{problem}; {_FIX}")
 
-    path = manifest_path(log_path)
+
+def _manifest_object(path: Path) -> dict[str, Any]:
+    """The manifest's JSON object; anything but strict JSON (no NaN) holding an object is refused."""
     source = str(path)
-    fix = "give the log beside the manifest fswmpc weld wrote for it, or weld again"
-    if not os.path.lexists(path):
-        raise LogFormatError(source, "file", "not found: no run manifest beside the log; fswmpc weld writes one")
     text = read_text_file(path, "JSON", MAX_MANIFEST_BYTES)
 
     def constant(name: str) -> float:
@@ -85,11 +78,11 @@ def read_run_manifest(log_path: str | Path) -> RunManifest:
         data = json.loads(text, parse_constant=constant)
     except json.JSONDecodeError as exc:
         raise LogFormatError(
-            source, f"line {exc.lineno}, column {exc.colno}", f"not valid JSON ({exc.msg}); {fix}"
+            source, f"line {exc.lineno}, column {exc.colno}", f"not valid JSON ({exc.msg}); {_FIX}"
         ) from None
     except (ValueError, RecursionError) as exc:
         problem = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
-        raise LogFormatError(source, "file", f"not valid JSON ({problem}); {fix}") from None
+        raise LogFormatError(source, "file", f"not valid JSON ({problem}); {_FIX}") from None
     if not isinstance(data, dict):
         raise LogFormatError(
             source,
@@ -97,51 +90,96 @@ def read_run_manifest(log_path: str | Path) -> RunManifest:
             f"{_json_kind(data)}, not an object; a run manifest is the object fswmpc weld writes "
             "(recipe, scenario, duration_s, ...)",
         )
+    return data
 
-    def key(name: str, problem: str) -> LogFormatError:
-        return LogFormatError(source, f"key {name}", f"{problem}; {fix}")
+
+def _manifest_recipe(data: dict[str, Any], source: str):
+    """The recipe whose text the manifest keeps: the one the weld was made with."""
+    import tomllib
+
+    from fswmpc.recipe import recipe_from_dict
 
     r = data.get("recipe")
     if r is None:
-        raise key("recipe", "missing or null: no recipe the weld was made with (fswmpc weld keeps its path and text)")
+        raise _key(
+            source, "recipe", "missing or null: no recipe the weld was made with (fswmpc weld keeps its path and text)"
+        )
     if not isinstance(r, dict):
-        raise key("recipe", f"{_json_kind(r)}, not an object with the recipe's path and text")
+        raise _key(source, "recipe", f"{_json_kind(r)}, not an object with the recipe's path and text")
     if not isinstance(r.get("text"), str):
-        raise key("recipe.text", f"{_json_kind(r.get('text'))}: no recipe text, so no recipe the weld was made with")
+        raise _key(
+            source, "recipe.text", f"{_json_kind(r.get('text'))}: no recipe text, so no recipe the weld was made with"
+        )
     if not isinstance(r.get("path"), str):
-        raise key("recipe.path", f"{_json_kind(r.get('path'))}, not the path of the recipe file")
+        raise _key(source, "recipe.path", f"{_json_kind(r.get('path'))}, not the path of the recipe file")
     try:
         recipe_data = tomllib.loads(r["text"])
     except (tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise key("recipe.text", f"the recipe text is not valid TOML ({exc or 'nested too deeply'})") from None
+        raise _key(source, "recipe.text", f"the recipe text is not valid TOML ({exc or 'nested too deeply'})") from None
     bad = _toml_not_finite(recipe_data, [])
     if bad:
-        raise key("recipe.text", f"the recipe text has a number that is not finite at {bad}")
+        raise _key(source, "recipe.text", f"the recipe text has a number that is not finite at {bad}")
     try:
-        recipe = recipe_from_dict(recipe_data, f"{source}: recipe.text ({r['path']}, as welded)")
+        return recipe_from_dict(recipe_data, f"{source}: recipe.text ({r['path']}, as welded)")
     except ConfigError as exc:
-        raise LogFormatError(exc.source, exc.where, f"{exc.problem}; {fix}") from None
+        raise LogFormatError(exc.source, exc.where, f"{exc.problem}; {_FIX}") from None
+
+
+def _manifest_scenario(data: dict[str, Any], recipe, source: str) -> tuple[Any, float]:
+    """The scenario the manifest names and the weld's duration [s], both checked."""
+    from fswmpc.recipe import MAX_DURATION_S
+    from fswmpc.scenarios import get_scenario, scenario_names
+
     name = data.get("scenario")
     if not isinstance(name, str):
-        raise key("scenario", f"{_json_kind(name)}, not a scenario name (one of {', '.join(scenario_names(recipe))})")
+        raise _key(
+            source, "scenario", f"{_json_kind(name)}, not a scenario name (one of {', '.join(scenario_names(recipe))})"
+        )
     try:
         scenario = get_scenario(name, recipe)
     except KeyError:
         known = ", ".join(scenario_names(recipe))
-        raise key("scenario", f"unknown scenario {brief(name)}; fswmpc knows {known}") from None
+        raise _key(source, "scenario", f"unknown scenario {brief(name)}; fswmpc knows {known}") from None
     d = data.get("duration_s")
     if isinstance(d, bool) or not isinstance(d, int | float):
-        raise key("duration_s", f"{brief(d)} is not a number of seconds")
+        raise _key(source, "duration_s", f"{brief(d)} is not a number of seconds")
     if not 0 < d <= MAX_DURATION_S:
-        raise key("duration_s", f"{d:g} s is out of range; allowed: 0 < s <= {MAX_DURATION_S:g}")
+        raise _key(source, "duration_s", f"{d:g} s is out of range; allowed: 0 < s <= {MAX_DURATION_S:g}")
+    return scenario, d
+
+
+def _check_run_keys(data: dict[str, Any], source: str) -> None:
+    """The controller, feedback and status must be ones fswmpc weld writes."""
+    from fswmpc.controllers import controller_names
+
     controller = data.get("controller")
     if controller not in controller_names():
-        raise key("controller", f"{brief(controller)} is not a controller (one of {', '.join(controller_names())})")
+        raise _key(
+            source, "controller", f"{brief(controller)} is not a controller (one of {', '.join(controller_names())})"
+        )
     feedback = data.get("feedback", "probe")
     if feedback not in ("probe", "shoulder"):
-        raise key("feedback", f"{brief(feedback)} is not a thermocouple (probe or shoulder)")
+        raise _key(source, "feedback", f"{brief(feedback)} is not a thermocouple (probe or shoulder)")
     status = data.get("status")
     if status is not None and not isinstance(status, str):
-        raise key("status", f"{_json_kind(status)}, not how the weld ended (completed, aborted, ...)")
+        raise _key(source, "status", f"{_json_kind(status)}, not how the weld ended (completed, aborted, ...)")
+
+
+def read_run_manifest(log_path: str | Path) -> RunManifest:
+    """The run manifest beside the weld log ``log_path``, with the recipe and scenario it names.
+
+    Read by :func:`read_file_bytes` (a regular file of at most ``MAX_MANIFEST_BYTES``) and checked:
+    valid JSON, an object, the recipe's text (valid TOML, a valid recipe), a known scenario, a
+    duration in seconds that a command accepts, a known controller, and the feedback and status
+    fswmpc writes. Anything else is a :class:`LogFormatError` naming the manifest and the key.
+    """
+    path = manifest_path(log_path)
+    source = str(path)
+    if not os.path.lexists(path):
+        raise LogFormatError(source, "file", "not found: no run manifest beside the log; fswmpc weld writes one")
+    data = _manifest_object(path)
+    recipe = _manifest_recipe(data, source)
+    scenario, d = _manifest_scenario(data, recipe, source)
+    _check_run_keys(data, source)
     scenario = scenario.with_duration(float(d)) if d > scenario.settle_s else scenario
     return RunManifest(path, data, recipe, scenario)
