@@ -201,35 +201,13 @@ def weld_on_cell(
     where = "virtual cell" if config is None else config_name or "cell"
     try:
         with ExitStack() as stack:
-            if config is None:
-                from fswmpc.drivers.virtual.cell import VirtualOptions
-                from fswmpc.drivers.virtual.process import CellProcess
-
-                opts = VirtualOptions(approach_s=approach_s, traverse_s=duration_s + 1.0)
-                try:  # in its own process, as a real cell is other hardware; it stops when this one ends
-                    virtual = stack.enter_context(CellProcess(recipe, sc, faults=list(faults), options=opts))
-                except RuntimeError as exc:  # its Modbus server or its process did not come up
-                    raise CellOpenError(f"cannot start the virtual cell: {exc}") from exc
-                config = virtual.cell_config()
+            if config is None:  # in its own process, as a real cell is other hardware
+                config = _start_virtual_cell(stack, recipe, sc, faults, approach_s, duration_s)
             log = stack.enter_context(WeldLogWriter(log_path, reserve_bytes=LOG_RESERVE_BYTES))
-            try:
-                manifest = start_manifest(
-                    log_path,
-                    recipe,
-                    controller=ctrl.name,
-                    shadow=shadow,
-                    switch_to=switch_to,
-                    switch_at_s=switch_at_s,
-                    scenario=scenario.name,
-                    duration_s=duration_s,
-                    feedback=feedback,
-                    cell=where,
-                    cell_file=config_name or None,
-                    faults=[dataclasses.asdict(f) for f in faults],
-                )
-            except OSError as exc:  # e.g. the disk is full: a weld without its record does not start
-                log.discard()
-                raise CellOpenError(f"cannot write the run manifest: {_os_error(exc)}") from exc
+            started = {"controller": ctrl.name, "shadow": shadow, "switch_to": switch_to, "switch_at_s": switch_at_s}
+            started |= {"scenario": scenario.name, "duration_s": duration_s, "feedback": feedback, "cell": where}
+            started |= {"cell_file": config_name or None, "faults": [dataclasses.asdict(f) for f in faults]}
+            manifest = _start_manifest(log, log_path, recipe, started)
             try:
                 cell = stack.enter_context(DriverCell(config, feedback=feedback))
             except (DriverError, OSError) as exc:  # nothing has moved: the loops never closed
@@ -238,23 +216,13 @@ def weld_on_cell(
                 raise CellOpenError(f"cannot open the drivers of the {where}: {exc}") from exc
             view = None
             if live:
-                title = f"fswmpc weld: {ctrl.name} on {scenario.name} ({where})" + (
-                    f", shadow {shadow}" if shadow else ""
-                )
+                title = f"fswmpc weld: {ctrl.name} on {scenario.name} ({where})" + (f", shadow {shadow}" * bool(shadow))
                 view = stack.enter_context(_live_view(title, duration_s, recipe.control_period_s, record))
-            result = run_weld(
-                recipe,
-                ctrl,
-                cell,
-                plan_for(sc, recipe, feedback),
-                duration_s,
-                log=log,
-                stop=stop,
-                shadow=shadow_ctrl,
-                switch_to=switch_ctrl,
-                switch_at_s=switch_at_s if switch_to else None,
-                on_period=view.update if view is not None else None,
-            )
+            handover = {"switch_to": switch_ctrl, "switch_at_s": switch_at_s if switch_to else None}
+            on_period = view.update if view is not None else None
+            plan = plan_for(sc, recipe, feedback)
+            run = {"log": log, "stop": stop, "shadow": shadow_ctrl, "on_period": on_period, **handover}
+            result = run_weld(recipe, ctrl, cell, plan, duration_s, **run)
             if result.log_error:
                 record.append(f"not every row reached the log: {result.log_error}")
             errors, count = list(cell.errors), cell.error_count
@@ -267,6 +235,28 @@ def weld_on_cell(
             raise
         record.append(f"after the weld: {type(exc).__name__}: {exc}")
     return WeldOutcome(result, ctrl.name, sc, where, Path(log_path), errors, count, tuple(record))
+
+
+def _start_virtual_cell(stack: ExitStack, recipe: Recipe, sc: Scenario, faults, approach_s: float, duration_s: float):
+    """The virtual cell in its own process (it stops when this one ends); its cell file."""
+    from fswmpc.drivers.virtual.cell import VirtualOptions
+    from fswmpc.drivers.virtual.process import CellProcess
+
+    opts = VirtualOptions(approach_s=approach_s, traverse_s=duration_s + 1.0)
+    try:
+        virtual = stack.enter_context(CellProcess(recipe, sc, faults=list(faults), options=opts))
+    except RuntimeError as exc:  # its Modbus server or its process did not come up
+        raise CellOpenError(f"cannot start the virtual cell: {exc}") from exc
+    return virtual.cell_config()
+
+
+def _start_manifest(log: WeldLogWriter, log_path: Path, recipe: Recipe, started: dict):
+    """The run manifest beside the log; a weld without its record does not start (e.g. a full disk)."""
+    try:
+        return start_manifest(log_path, recipe, **started)
+    except OSError as exc:
+        log.discard()
+        raise CellOpenError(f"cannot write the run manifest: {_os_error(exc)}") from exc
 
 
 def _os_error(exc: OSError) -> str:

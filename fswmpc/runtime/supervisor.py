@@ -176,29 +176,45 @@ class Supervisor:
         return v
 
     def _decide(self, t, meas, st, rpm_sent, z_sent, controller_degraded) -> Verdict:
+        """The rules in the table's order of precedence: the command path, the drive, the process
+        ceilings, following errors, analytical redundancy, then holds, then degradations."""
+        verdict = self._command_path(st) or self._ceilings(meas)
+        if verdict is not None:
+            return verdict
+        # --- following errors (the robot does not do what it was told)
+        aborts = self._following(t, st, rpm_sent, z_sent)
+        if aborts:
+            return Verdict("abort", aborts)
+        sensor = self._sensor_problems(t, meas)
+        verdict = self._redundancy_check(t, meas, st, rpm_sent, z_sent, sensor) or self._holds(t, meas, st, sensor)
+        return verdict or self._degradations(meas, st, rpm_sent, controller_degraded)
+
+    def _command_path(self, st: CellStatus) -> Verdict | None:
+        """R01-R03 (the robot link and phase) and D01, D02, D04 (the spindle drive): an abort or None."""
         p = self.params
-        # --- robot: the command path itself
         if not st.robot_link_ok:
             return Verdict("abort", (reason("R01", f"robot link lost ({st.robot_error})"),))
         if not st.host_link_ok:
             return Verdict("abort", (reason("R02", "the robot does not hear the host (its watchdog tripped)"),))
         if st.phase != RobotPhase.TRAVERSE:
             return Verdict("abort", (reason("R03", f"robot left the traverse (phase {st.phase})"),))
-        # --- spindle drive
-        if math.isfinite(st.drive_age_s) and st.drive_age_s <= p.drive_stale_s:
-            if st.drive_tripped or not st.drive_ready:
-                what = f"tripped (trip code {st.trip_code})" if st.drive_tripped else "not ready"
-                return Verdict("abort", (reason("D01", f"spindle drive {what}"),))
-            if math.isfinite(st.torque_Nm) and st.torque_Nm > p.torque_max_Nm:
-                return Verdict(
-                    "abort", (reason("D04", f"spindle torque {st.torque_Nm:.1f} N m above {p.torque_max_Nm:g} N m"),)
-                )
-        else:
+        if not (math.isfinite(st.drive_age_s) and st.drive_age_s <= p.drive_stale_s):
             age = (
                 "no reading yet" if not math.isfinite(st.drive_age_s) else f"newest reading {st.drive_age_s:.2f} s old"
             )
             return Verdict("abort", (reason("D02", f"spindle drive unreadable ({age}; {st.drive_error})"),))
-        # --- process ceilings: abort whatever the sensors' flags say
+        if st.drive_tripped or not st.drive_ready:
+            what = f"tripped (trip code {st.trip_code})" if st.drive_tripped else "not ready"
+            return Verdict("abort", (reason("D01", f"spindle drive {what}"),))
+        if math.isfinite(st.torque_Nm) and st.torque_Nm > p.torque_max_Nm:
+            return Verdict(
+                "abort", (reason("D04", f"spindle torque {st.torque_Nm:.1f} N m above {p.torque_max_Nm:g} N m"),)
+            )
+        return None
+
+    def _ceilings(self, meas: Measurement) -> Verdict | None:
+        """P01-P03, the process ceilings: abort whatever the sensors' flags say."""
+        p = self.params
         if math.isfinite(meas.F_N) and meas.F_N > p.F_max_N:
             sat = ", saturated reading" if not meas.force_ok else ""
             return Verdict("abort", (reason("P01", f"axial force {meas.F_N:.0f} N above {p.F_max_N:g} N{sat}"),))
@@ -209,12 +225,10 @@ class Supervisor:
             return Verdict(
                 "abort", (reason("P02", f"axial force {meas.F_N:.0f} N below {p.F_min_N:g} N: tool lost contact"),)
             )
-        # --- following errors (the robot does not do what it was told)
-        aborts = self._following(t, st, rpm_sent, z_sent)
-        if aborts:
-            return Verdict("abort", aborts)
-        # --- analytical redundancy: do the sensors and the robot follow the model of what was applied?
-        sensor = self._sensor_problems(t, meas)
+        return None
+
+    def _redundancy_check(self, t, meas: Measurement, st: CellStatus, rpm_sent, z_sent, sensor) -> Verdict | None:
+        """P08-P10, R06: do the sensors and the robot follow the model of what was applied?"""
         acked = st.acks_ok > 0 and not st.ack_problems
         lies = self.redundancy.update(
             t,
@@ -228,18 +242,18 @@ class Supervisor:
             z_sent,
             acked,
         )
-        if lies:  # a thermocouple in doubt: the process may be hotter than it reads, so ramp down first
-            hot = any(code in ("P08", "P09") for code, _ in lies)
-            return Verdict("abort", tuple(reason(code, text) for code, text in lies), ramp_down=hot)
-        # --- holds: acknowledgements and sensors
+        if not lies:
+            return None
+        hot = any(code in ("P08", "P09") for code, _ in lies)  # a thermocouple in doubt: ramp down first
+        return Verdict("abort", tuple(reason(code, text) for code, text in lies), ramp_down=hot)
+
+    def _holds(self, t, meas: Measurement, st: CellStatus, sensor: list[str]) -> Verdict | None:
+        """R04 (acknowledgements), P05-P07 (sensors): a hold, its abort when it lasts, or None."""
+        p = self.params
         holds: list[str] = []
         if st.ack_problems:
-            holds.append(
-                reason(
-                    "R04",
-                    st.ack_problems[0] + (f" (+{len(st.ack_problems) - 1} more)" if len(st.ack_problems) > 1 else ""),
-                )
-            )
+            more = f" (+{len(st.ack_problems) - 1} more)" if len(st.ack_problems) > 1 else ""
+            holds.append(reason("R04", st.ack_problems[0] + more))
             if self._ack_bad_since is None:
                 self._ack_bad_since = t
         elif st.acks_ok:
@@ -264,9 +278,11 @@ class Supervisor:
         else:
             self._unusable_since = None
             self._accepted = (meas.T_probe_degC, meas.F_N)
-        if holds:
-            return Verdict("hold", tuple(holds))
-        # --- degradations
+        return Verdict("hold", tuple(holds)) if holds else None
+
+    def _degradations(self, meas: Measurement, st: CellStatus, rpm_sent, controller_degraded: str) -> Verdict:
+        """P04 (the speed cap toward the solidus), D02 (a failed drive poll), the controller's own."""
+        p = self.params
         degrade: list[str] = []
         T, release = meas.T_probe_degC, p.T_degrade_degC - T_DEGRADE_HYSTERESIS_DEGC
         if T > p.T_degrade_degC and self._rpm_cap is None:
