@@ -192,6 +192,47 @@ def _recent_lowest(ref: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
+def _process_problems(
+    recipe,
+    runaway: bool,
+    run_N: float,
+    run_t: float,
+    collapse: bool,
+    min_F: float,
+    peak_T: float,
+    z_limit_s: float,
+) -> list[tuple[str, str]]:
+    """(kind, words) of each of the process's own outcomes a weld cannot have, in the verdict's order."""
+    mat, sup, weld = recipe.material, recipe.supervisor, recipe.weld
+    out = []
+    if runaway:
+        out.append(
+            (
+                "runaway",
+                f"runaway: within {RUNAWAY_WINDOW_S:g} s (until {run_t:.2f} s) z* plunged at least "
+                f"{run_N / recipe.model.K_F:.2f} mm deeper while the process force fell at least {run_N:.0f} N",
+            )
+        )
+    if collapse:
+        out.append(
+            (
+                "collapse",
+                f"force collapse: down to {min_F:.0f} N, more than {COLLAPSE_WINDOWS * weld.F_window_N:g} N "
+                "below every recent set-point",
+            )
+        )
+    if math.isfinite(peak_T) and peak_T >= sup.T_max_degC:
+        where = (
+            f"above the solidus ({mat.solidus_degC:g} degC)"
+            if peak_T >= mat.solidus_degC
+            else f"at or above [supervisor] T_max_degC ({sup.T_max_degC:g} degC)"
+        )
+        out.append(("T_max", f"process temperature {peak_T:.1f} degC, {where}"))
+    if z_limit_s >= Z_LIMIT_S:
+        out.append(("z_limit", f"z* at a limit of [limits] for {z_limit_s:.2f} s"))
+    return out
+
+
 def weld_verdict(trace, observed: Iterable[tuple[float, str, str]] = (), stopped: str = "") -> WeldVerdict:
     """The verdict of one run: its :class:`~fswmpc.trace.Trace` and what the supervisor would have
     done (``observed``, :attr:`fswmpc.runtime.loop.WeldResult.observed`). ``stopped``: why the run
@@ -229,29 +270,9 @@ def weld_verdict(trace, observed: Iterable[tuple[float, str, str]] = (), stopped
     for e in events:
         problems.append(f"the supervisor would {e.action} at {e.t_s:.2f} s: {e.reason}")
         kinds.append(f"{e.action} {e.code}")
-    if runaway:
-        kinds.append("runaway")
-        problems.append(
-            f"runaway: within {RUNAWAY_WINDOW_S:g} s (until {run_t:.2f} s) z* plunged at least "
-            f"{run_N / recipe.model.K_F:.2f} mm deeper while the process force fell at least {run_N:.0f} N"
-        )
-    if collapse:
-        kinds.append("collapse")
-        problems.append(
-            f"force collapse: down to {min_F:.0f} N, more than {COLLAPSE_WINDOWS * weld.F_window_N:g} N "
-            "below every recent set-point"
-        )
-    if math.isfinite(peak_T) and peak_T >= sup.T_max_degC:
-        where = (
-            f"above the solidus ({mat.solidus_degC:g} degC)"
-            if peak_T >= mat.solidus_degC
-            else f"at or above [supervisor] T_max_degC ({sup.T_max_degC:g} degC)"
-        )
-        kinds.append("T_max")
-        problems.append(f"process temperature {peak_T:.1f} degC, {where}")
-    if z_limit_s >= Z_LIMIT_S:
-        kinds.append("z_limit")
-        problems.append(f"z* at a limit of [limits] for {z_limit_s:.2f} s")
+    for kind, problem in _process_problems(recipe, runaway, run_N, run_t, collapse, min_F, peak_T, z_limit_s):
+        kinds.append(kind)
+        problems.append(problem)
     return WeldVerdict(
         ok=not problems,
         runaway=runaway,
