@@ -17,7 +17,14 @@ effect, in the recipe's own quality windows:
   at the bottom of the range, so the spindle can make up the copper's heat loss) keeps its place
   in the spindle's range (``[limits] rpm_min``..``rpm_max``);
 * z* and surface disturbances [mm] -- offsets from the paper's 10.5 mm x
-  ``k_z = k_F K_F(paper) / K_F``: the force they cause, in windows, is the paper's.
+  ``k_z = k_F K_F(paper) / K_F``: the force they cause, in windows, is the paper's;
+* in an experiment with the temperature loop open (fig20, fig22-23), what it imposes on the force
+  (F* steps, a z* program) also heats the tool through the coupling (``Kp_T Kp_W`` degC per N),
+  and nothing holds the temperature: such a force is scaled by ``k_open = min(1, k_T Kp_T Kp_W
+  (paper) / (k_F Kp_T Kp_W))``, so that neither its force in force windows nor the heat it
+  causes in temperature windows exceeds the paper's. (Without it a +500 N step of fig22 with the
+  spindle held takes a process with Kp_T 0.07 17.5 degC up, into its degrade band: an experiment
+  no lab would run, which no controller can pass.) Disturbances stay: they test the loops.
 
 Times, durations and travel speeds stay. On the paper's recipe every factor is exactly 1 and every
 offset 0, and the scenarios are the very same objects: its figures do not change. The paper's
@@ -44,6 +51,7 @@ class ProcessScale:
     k_F: float  # recipe N per paper N (force windows)
     k_rpm: float  # recipe rpm per paper rpm (the same temperature effect, in windows)
     k_z: float  # recipe mm per paper mm (the same force effect, in windows)
+    k_open: float  # the force an open-temperature experiment imposes, x this (<= 1: its heat, in windows)
     paper: tuple[float, float, float, float]  # the paper's operating point: rpm, z_mm, T_degC, F_N
     recipe: tuple[float, float, float, float]  # the recipe's
     rpm_range: tuple[tuple[float, float], tuple[float, float]]  # ([limits] rpm_min, rpm_max): paper's, recipe's
@@ -51,7 +59,7 @@ class ProcessScale:
     @property
     def identity(self) -> bool:
         same = self.paper == self.recipe and self.rpm_range[0] == self.rpm_range[1]
-        return same and (self.k_T, self.k_F, self.k_rpm, self.k_z) == (1.0, 1.0, 1.0, 1.0)
+        return same and (self.k_T, self.k_F, self.k_rpm, self.k_z, self.k_open) == (1.0, 1.0, 1.0, 1.0, 1.0)
 
     def op_rpm(self, paper_rpm: float) -> float:
         """A scenario's resting spindle speed: the same place in the recipe's spindle range."""
@@ -80,11 +88,14 @@ def process_scale(recipe: Recipe) -> ProcessScale:
     paper = _paper()
     k_T = recipe.weld.T_window_degC / paper.weld.T_window_degC
     k_F = recipe.weld.F_window_N / paper.weld.F_window_N
+    coupling = recipe.model.Kp_T * recipe.model.Kp_W  # degC per N of force, steady state
+    heat = k_T * paper.model.Kp_T * paper.model.Kp_W / (k_F * coupling) if coupling > 0 else 1.0
     return ProcessScale(
         k_T=k_T,
         k_F=k_F,
         k_rpm=k_T * paper.model.Kp_T / recipe.model.Kp_T,
         k_z=k_F * paper.model.K_F / recipe.model.K_F,
+        k_open=min(1.0, heat),
         paper=_op(paper),
         recipe=_op(recipe),
         rpm_range=((paper.limits.rpm_min, paper.limits.rpm_max), (recipe.limits.rpm_min, recipe.limits.rpm_max)),
@@ -100,6 +111,7 @@ def on_recipe(scenario: Any, recipe: Recipe) -> Any:
     if s.identity:
         return scenario
     (rpm0, z0, T0, F0), (rpm1, z1, T1, F1) = s.paper, s.recipe
+    k_open = 1.0 if scenario.temperature_loop else s.k_open
 
     def opt(value: float | None, f) -> float | None:
         return None if value is None else f(value)
@@ -108,9 +120,9 @@ def on_recipe(scenario: Any, recipe: Recipe) -> Any:
         scenario,
         title=f"{scenario.title} (mapped onto {Path(recipe.source).stem}'s process)",
         T_ref=scenario.T_ref.mapped(s.k_T, T0, T1),
-        F_ref=scenario.F_ref.mapped(s.k_F, F0, F1),
+        F_ref=scenario.F_ref.mapped(s.k_F * k_open, F0, F1),
         rpm_program=None if scenario.rpm_program is None else scenario.rpm_program.mapped(s.k_rpm, rpm0, rpm1),
-        z_program=None if scenario.z_program is None else scenario.z_program.mapped(s.k_z, z0, z1),
+        z_program=None if scenario.z_program is None else scenario.z_program.mapped(s.k_z * k_open, z0, z1),
         heat_rpm=scenario.heat_rpm.mapped(s.k_rpm),
         surface_mm=scenario.surface_mm.mapped(s.k_z),
         op_rpm=opt(scenario.op_rpm, s.op_rpm),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 import tomli_w
@@ -45,10 +46,15 @@ def test_a_hotter_stiffer_process_keeps_each_experiments_meaning(tmp_path):
     )
     r, paper = load_recipe(path), load_recipe()
     k_T, k_F = 12.0 / 10.0, 350.0 / 250.0
-    fig22 = get_scenario("fig22", r)
-    # F* steps of 500 N on 4000 N become k_F x 500 N on the recipe's 6000 N
-    assert fig22.F_ref.value(6.0) - fig22.F_ref.value(1.0) == pytest.approx(500.0 * k_F)
+    fig22, fig25 = get_scenario("fig22", r), get_scenario("fig25", r)
+    # with both loops closed, F* steps of 500 N on 4000 N become k_F x 500 N on the recipe's 6000 N
+    assert fig25.F_ref.value(9.0) - fig25.F_ref.value(1.0) == pytest.approx(-500.0 * k_F)
     assert fig22.F_ref.value(1.0) == pytest.approx(6000.0)
+    # fig22 holds the spindle with the temperature loop open: its steps heat the tool as much as
+    # the paper's, in windows (0.06 x 0.5 degC/N here, 0.04 x 0.5 there), and no more force
+    step = fig22.F_ref.value(6.0) - fig22.F_ref.value(1.0)
+    assert r.model.Kp_T * r.model.Kp_W * step / 12.0 == pytest.approx(0.04 * 0.5 * 500.0 / 10.0)
+    assert step / 350.0 < 500.0 / 250.0
     # fig29's heat loss causes the same temperature drop, in windows
     fig29, fig29_paper = get_scenario("fig29", r), SCENARIOS["fig29"]
     drop = r.model.Kp_T * fig29.heat_rpm.value(40.0)
@@ -62,10 +68,26 @@ def test_a_hotter_stiffer_process_keeps_each_experiments_meaning(tmp_path):
     assert fig27.T_ref.value(10.0) - fig27.T_ref.value(1.0) == pytest.approx(10.0 * k_T)
     assert fig27.T_ref.value(1.0) == pytest.approx(520.0)
     # fig25 rests 500 N above F_op: k_F x 500 N, at the z* the recipe's K_F gives for it
-    fig25 = get_scenario("fig25", r)
     assert fig25.op_F_N - 6000.0 == pytest.approx(500.0 * k_F)
     assert (fig25.op_z_mm - 9.0) * r.model.K_F == pytest.approx(500.0 * k_F)
     assert "mapped onto r's process" in fig25.title
+
+
+def test_an_open_temperature_experiment_heats_a_hotter_process_as_much_as_the_papers():
+    """fig22 with the paper's law: the temperature its first force step causes (the loop open, the
+    spindle held), in temperature windows, on a process 75 % hotter and 2.4 times stiffer as on
+    the paper's; in paper units the same step took it into its degrade band."""
+
+    def rise(recipe, sc) -> float:
+        tr = simulate(recipe, sc.with_duration(19.0), "integral").trace
+        t, T = tr["t_s"], tr["T_true_degC"]
+        return (T[(t > 15.0) & (t < 19.0)].mean() - T[(t > 1.0) & (t < 5.0)].mean()) / recipe.weld.T_window_degC
+
+    paper, hot = load_recipe(), load_recipe(Path(__file__).parent / "data" / "recipes" / "hot_stiff_c.toml")
+    on_paper = rise(paper, SCENARIOS["fig22"])
+    assert on_paper == pytest.approx(1.0, abs=0.15)  # Kp_T Kp_W x 500 N = 10 degC: one window
+    assert rise(hot, get_scenario("fig22", hot)) == pytest.approx(on_paper, rel=0.1)
+    assert rise(hot, SCENARIOS["fig22"]) > 1.6  # the paper's step as it was: 17.5 degC
 
 
 def test_the_stiff_mill_runs_every_experiment_once_mapped():
