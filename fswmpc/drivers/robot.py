@@ -38,6 +38,7 @@ from fswmpc.drivers.interfaces import (
     RobotAck,
     RobotLink,
 )
+from fswmpc.drivers.robot_fates import CommandFates
 from fswmpc.drivers.robot_protocol import (
     SEQ_MOD,
     LineDecoder,
@@ -51,8 +52,6 @@ from fswmpc.drivers.robot_protocol import (
 )
 from fswmpc.drivers.stream import open_serial, stop_reader
 
-_KEEP = 512  # acknowledgements / send times / lost commands remembered
-_KEEP_OUTCOMES = 4096  # outcomes not yet collected by ack_outcomes() (the oldest are dropped)
 _WAIT_S = 0.02  # the reader thread's longest wait for bytes (the in-time judgement's slack)
 
 
@@ -86,12 +85,7 @@ class SerialRobotLink(RobotLink):
         self._cond = threading.Condition()
         self._tx_lock = threading.Lock()
         self._seq = 0
-        self._sent_at: collections.OrderedDict[int, float] = collections.OrderedDict()
-        self._acks: collections.OrderedDict[int, RobotAck | RobotNak] = collections.OrderedDict()
-        # fate of the commands (ack_outcomes): sent, fate unknown / reported lost, no reply yet
-        self._pending: collections.OrderedDict[int, float] = collections.OrderedDict()
-        self._lost: collections.OrderedDict[int, float] = collections.OrderedDict()
-        self._outcomes: collections.deque[AckOutcome] = collections.deque(maxlen=_KEEP_OUTCOMES)
+        self._fates = CommandFates(config, self.stats)  # the fate of each command; touched under _cond
         self._latest: RobotAck | None = None
         self._failure: LinkLost | None = None
         self._last_rx = 0.0  # when the latest valid frame was read
@@ -157,24 +151,12 @@ class SerialRobotLink(RobotLink):
             seq = self._seq % (SEQ_MOD - 1) + 1
             frame = encode(seq)  # ValueError for an unsendable value: nothing consumed
             self._seq = seq
-            now = time.monotonic()
-            self._acks.pop(seq, None)  # a number reused after wrap-around
-            self._lost.pop(seq, None)
-            stale = self._pending.pop(seq, None)
-            if stale is not None:  # (cannot be: at most _KEEP are pending)
-                self._mark_lost(seq, stale)
-            self._sent_at[seq] = now
-            self._pending[seq] = now
-            while len(self._sent_at) > _KEEP:
-                self._sent_at.popitem(last=False)
-            while len(self._pending) > _KEEP:  # cannot happen at the control rate; bounded anyway
-                old, sent = self._pending.popitem(last=False)
-                self._mark_lost(old, sent)
+            self._fates.sent(seq, time.monotonic())
         try:
             self._write(frame)
         except LinkLost:
             with self._cond:
-                self._pending.pop(seq, None)  # never went out: no fate to report
+                self._fates.unsent(seq)
             raise
         self.stats.sent += 1
         return seq
@@ -204,7 +186,7 @@ class SerialRobotLink(RobotLink):
         counts lost (once) when ``ack_timeout_s`` has passed without an acknowledgement.
         """
         timeout = self.config.ack_timeout_s if timeout_s is None else timeout_s
-        deadline = self._sent_at.get(seq, time.monotonic()) + timeout
+        deadline = self._fates.sent_at.get(seq, time.monotonic()) + timeout
         while True:
             with self._cond:
                 reply = self._reply_to(seq)
@@ -222,12 +204,12 @@ class SerialRobotLink(RobotLink):
                 reply = self._reply_to(seq)
                 if reply is not None:
                     return reply
-                self._sweep()
+                self._fates.sweep(self._looked_at)
                 raise DeviceTimeout(f"robot: no acknowledgement of command {seq} within {timeout} s")
 
     def _reply_to(self, seq: int) -> RobotAck | None:
         """The acknowledgement of ``seq`` if one came (hold ``_cond``); a NAK is CommandRefused."""
-        reply = self._acks.get(seq)
+        reply = self._fates.replies.get(seq)
         if isinstance(reply, RobotNak):
             raise CommandRefused(seq, reply.code)
         return reply
@@ -243,42 +225,8 @@ class SerialRobotLink(RobotLink):
         """
         self.drain()  # replies waiting unread are taken first
         with self._cond:
-            self._sweep()
-            out = list(self._outcomes)
-            self._outcomes.clear()
+            out = self._fates.collect(self._looked_at)
         return sorted(out, key=lambda o: o.t_s)
-
-    # fate bookkeeping; hold self._cond
-    def _mark_lost(self, seq: int, sent: float) -> None:
-        self.stats.lost += 1
-        self._lost[seq] = sent
-        while len(self._lost) > _KEEP:
-            self._lost.popitem(last=False)
-        self._outcomes.append(AckOutcome(seq, "lost", sent + self.config.ack_timeout_s))
-
-    def _sweep(self) -> None:
-        """Declare lost every pending command whose reply a look after its deadline did not find."""
-        timeout = self.config.ack_timeout_s
-        while self._pending:
-            seq, sent = next(iter(self._pending.items()))
-            if sent + timeout >= self._looked_at:
-                break  # sent in order, so deadlines are in order
-            del self._pending[seq]
-            self._mark_lost(seq, sent)
-
-    def _reply(self, seq: int, t: float, since: float, code: str = "") -> None:
-        """An ACK (``code`` empty) or NAK for ``seq`` read at ``t``, arrived after ``since``: its fate."""
-        sent = self._pending.pop(seq, None)
-        if sent is not None:
-            if since <= sent + self.config.ack_timeout_s:  # it may have come in time
-                kind = "refused" if code else "ok"
-                self._outcomes.append(AckOutcome(seq, kind, t, t - sent, code))
-                return
-            self._mark_lost(seq, sent)  # past its deadline before anyone swept it
-        sent = self._lost.pop(seq, None)
-        if sent is not None:
-            self.stats.late += 1
-            self._outcomes.append(AckOutcome(seq, "late", t, t - sent, code))
 
     def state(self) -> RobotAck:
         """The latest acknowledgement or heartbeat (robot phase, position, applied command)."""
@@ -360,9 +308,9 @@ class SerialRobotLink(RobotLink):
                     self._on_frames(frames, t, since)
             # every byte that was there at t_look is now read (a blocking 1-byte read: none was)
             self._looked_at = t_look
-            if self._pending:
+            if self._fates.pending:
                 with self._cond:
-                    self._sweep()
+                    self._fates.sweep(self._looked_at)
             if not self._silent and self._looked_at - self._last_rx > self.config.link_timeout_s:
                 self._silent = True
                 self.stats.link_losses += 1
@@ -371,13 +319,12 @@ class SerialRobotLink(RobotLink):
         with self._cond:
             for fr in frames:
                 if isinstance(fr, RobotNak):
-                    self._reply(fr.seq, t, since, fr.code)  # a repeated reply finds no command left
-                    self._acks[fr.seq] = fr
+                    self._fates.reply(fr.seq, fr, t, since)  # a repeated reply finds no command left
                     self.stats.refused += 1
                     continue
                 assert isinstance(fr, RobotState)
                 is_ack = fr.kind == "ACK"
-                sent = self._sent_at.get(fr.seq) if is_ack else None
+                sent = self._fates.sent_at.get(fr.seq) if is_ack else None
                 ack = RobotAck(
                     t_s=t,
                     seq=fr.seq if is_ack else None,
@@ -391,13 +338,11 @@ class SerialRobotLink(RobotLink):
                 )
                 self._latest = ack
                 if is_ack:
-                    if sent is not None and fr.seq not in self._acks:
+                    if sent is not None and fr.seq not in self._fates.replies:
                         self.stats.acked += 1
                         self.stats.latencies_s.append(t - sent)
-                    self._reply(fr.seq, t, since)
-                    self._acks[fr.seq] = ack
+                    self._fates.reply(fr.seq, ack, t, since)
                 else:
                     self.stats.heartbeats_received += 1
-            while len(self._acks) > _KEEP:
-                self._acks.popitem(last=False)
+            self._fates.trim()
             self._cond.notify_all()
