@@ -12,12 +12,11 @@ import scipy.sparse as sp
 from fswmpc.controllers.mpc.moves import (
     ParamLayout,
     checked_reach,
-    command_trajectories,
     free_move_count,
     move_block_lengths,
     reach_table,
-    reference_moves,
 )
+from fswmpc.controllers.mpc.qp_terms import QPShape, QPSymbols, Row, qp_symbols, write_terms
 from fswmpc.controllers.mpc.scenarios import ScenarioSet, nominal_set, scenario_models
 from fswmpc.controllers.observer import augment_input_disturbances
 from fswmpc.models.discrete import discretize
@@ -52,10 +51,6 @@ class QPData:
     @property
     def m(self) -> int:
         return self.A.shape[0]
-
-
-def _dm(a: np.ndarray) -> ca.DM:
-    return ca.DM(sp.csc_matrix(a))
 
 
 def _to_scipy(d: ca.DM) -> sp.csc_matrix:
@@ -118,6 +113,49 @@ def build_qp(
     if not (temperature_loop or force_loop):
         raise ValueError("no closed loop: nothing to optimise")
     sc = scenarios if scenarios is not None else nominal_set(model)
+    shape = _qp_shape(model, params, limits, Ts, (temperature_loop, force_loop), sc)
+    sym = qp_symbols(shape)
+    terms = write_terms(shape, sym)
+    free = sym.free
+    w = ca.vertcat(*free, *sym.slacks, *terms.row_slacks, *terms.extra)
+    g, lo_e, hi_e, kinds, l_inf, u_inf = _constraint_rows(terms.rows)
+    adaptive = shape.S > 1 and params.robust_weights == "adaptive"
+    P, Amat, Mmat, cvec, parts = _extract(terms.J, w, g, lo_e, hi_e, sym, sc.weights, adaptive)
+
+    density = np.count_nonzero(Mmat) / Mmat.size
+    n_free = sum(v.numel() for v in free)
+    closed, n_sh = shape.closed, shape.n_sh
+    first = (0 if closed[0] else None, (n_sh if closed[0] else 0) if closed[1] else None)
+    return QPData(
+        P=P,
+        A=sp.csc_matrix(Amat),
+        M=Mmat if density > 0.25 else sp.csr_matrix(Mmat),
+        c=cvec,
+        l_inf=l_inf,
+        u_inf=u_inf,
+        first=first,
+        slack=_ceiling_slacks(n_free, shape.S, terms.soft_of),
+        blocks=shape.blocks,
+        layout=shape.lay,
+        scale=shape.scale,
+        formulation=params.formulation,
+        kinds=kinds,
+        scenarios=sc,
+        shared_blocks=n_sh,
+        weight_parts=parts,
+    )
+
+
+def _qp_shape(
+    model: ModelParams,
+    params: MPCParams,
+    limits: Limits,
+    Ts: float,
+    closed: tuple[bool, bool],
+    sc: ScenarioSet,
+) -> QPShape:
+    """The sizes of the QP: the scenario models, the horizon, the free moves and their blocks (the
+    free samples are the nominal model's, so every scenario's commands share one time grid)."""
     augs = scenario_models(sc.plants, Ts)
     S, nxs = len(augs), augs[0].nx
     Ny = int(round(params.horizon_s / Ts))
@@ -126,106 +164,16 @@ def build_qp(
     blocks = move_block_lengths(Nu, params.move_blocks)
     nb = len(blocks)
     n_sh = nb if S == 1 else min(nb, shared_block_count(blocks, params.robust_horizon_s, Ts))
-    sparse = params.formulation == "sparse"
-    if sparse and S > 1:
+    if params.formulation == "sparse" and S > 1:
         raise ValueError("the multi-stage MPC is written in the condensed form only")
     lay = ParamLayout(S * nxs, Ny, Nu, S, bands=S > 1)
     scale = np.array([limits.rpm_rate * Ts, limits.z_rate * Ts])
-    closed = (temperature_loop, force_loop)
-    w_out = (params.weight_T if temperature_loop else 0.0, params.weight_F if force_loop else 0.0)
-    w_move = (params.weight_move_rpm, params.weight_move_z)
-    y_sc = (params.T_scale_degC, params.F_scale_N)
+    return QPShape(params, Ts, augs, reaches, Ny, Nu, blocks, n_sh, lay, scale, closed)
 
-    p = ca.SX.sym("p", lay.size)
-    refs = (p[lay.r_T], p[lay.r_F])
-    u_lo, u_hi, y_hi = p[lay.u_lo], p[lay.u_hi], p[lay.y_hi]
-    fwd = [p[lay.fwd(ch)] for ch in (0, 1)]  # feedforward at the last command, then now .. Ny-1
-    # the nominal: one slack per output for all its ceiling rows; multi-stage: see soft_slack below
-    slacks = [ca.SX.sym(f"s{i}", 2) for i in range(S)] if not lay.bands else []
-    row_slacks: list[ca.SX] = []
-    soft_slack: dict[tuple[int, ...], ca.SX] = {}  # (scenario, output, side[, sample]): its slack
-    soft_of: list[tuple[int, int]] = []  # (output, side) of each of row_slacks
-    w_slack = params.slack_weights
-    shared = [ca.SX.sym(f"v{ch}", n_sh) if closed[ch] else None for ch in (0, 1)]
-    own = [
-        [ca.SX.sym(f"v{ch}_{i}", nb - n_sh) if closed[ch] and nb > n_sh else None for ch in (0, 1)] for i in range(S)
-    ]
-    rows: list[tuple[ca.SX, ca.SX | None, ca.SX | None, str]] = []  # (g, lo, hi, kind)
-    J = 0
-    h = int(round(params.ref_smoothing_s / (2 * Ts)))
-    du_fwd = [ca.vertcat(fwd[0][j + 1] - fwd[0][j], fwd[1][j + 1] - fwd[1][j]) for j in range(Ny)]
-    extra: list[ca.SX] = []
-    # the scenarios' weights as a symbol: the cost is linear in them, so the Hessian and the q map
-    # split into a common part and one part per scenario (adaptive weights recombine them online)
-    omega = ca.SX.sym("omega", S)
-    for i, (aug, reach) in enumerate(zip(augs, reaches, strict=True)):
-        wgt = omega[i]
-        xa0 = p[lay.xa_of(i)]
-        seen = reach.any(axis=0)  # (out, j) reached by some command
-        A, B, C = _dm(aug.A), _dm(aug.B), _dm(aug.C)
-        s = slacks[i] if not lay.bands else None
-        du_ref, ff, lag = reference_moves(aug, seen, p, lay, xa0, closed, h, Ts)
-        du_ref = [d + du_fwd[j] for j, d in enumerate(du_ref)]  # the feedforward's own moves are free too
-        move = [
-            [shared[ch][b] if b < n_sh else own[i][ch][b - n_sh] for b in range(nb)] if closed[ch] else None
-            for ch in (0, 1)
-        ]
-        fwd_tail = [[fwd[ch][Nu + k + 1] - fwd[ch][Nu] for k in range(Ny - Nu)] for ch in (0, 1)]
-        traj, moves = command_trajectories(p, lay, closed, blocks, move, scale, du_ref, ff, fwd_tail)
-        for mv in moves:
-            if mv.index >= n_sh or i == 0:  # a shared block's rows once
-                rows.append((mv.v, ca.SX(-1.0), ca.SX(1.0), f"rate{mv.ch}"))
-                rows.append((mv.end, u_lo[mv.ch], u_hi[mv.ch], f"bound{mv.ch}"))  # at block ends: linear in between
-            for e in mv.errors:
-                J += wgt * w_move[mv.ch] * e**2
 
-        if sparse:
-            U = ca.SX.sym("U", 2, Ny)
-            X = ca.SX.sym("X", aug.nx, Ny)
-            extra = [ca.vec(U), ca.vec(X)]
-        x = xa0
-        for j in range(Ny):
-            u = ca.vertcat(traj[0][j] - fwd[0][j + 1], traj[1][j] - fwd[1][j + 1])  # the model's input
-            if sparse:
-                rows.append((U[:, j] - u, ca.SX.zeros(2), ca.SX.zeros(2), "eq"))
-                zeros = ca.SX.zeros(aug.nx)
-                rows.append((X[:, j] - ca.mtimes(A, x) - ca.mtimes(B, U[:, j]), zeros, zeros, "eq"))
-                x = X[:, j]
-            else:
-                x = ca.mtimes(A, x) + ca.mtimes(B, u)
-            y = ca.mtimes(C, x)
-            for o in (0, 1):
-                J += wgt * w_out[o] * ((y[o] - refs[o][j]) / y_sc[o]) ** 2
-                # A ceiling row no free command can change (inside the delay) is left out: it would
-                # only inflate the slack with violations nobody can prevent. A ceiling acts only
-                # through its own loop: a temperature ceiling enforced with z* alone (force-only
-                # weld) fights the force loop and, on a plant off the model, drives it into
-                # oscillation (benchmarks/mismatch_sweep.py).
-                if not closed[o] or not any(closed[ch] and reach[ch, o, j] for ch in (0, 1)):
-                    continue
-                if not lay.bands:
-                    rows.append((y[o] - y_sc[o] * s[o] - y_hi[o], None, ca.SX(0.0), f"ceil{o}:{j}:{i}"))
-                elif (j - lag[o]) % params.robust_band_stride == 0 or j == Ny - 1:
-                    # multi-stage: the band's upper edge, already capped at the ceiling, in the ceiling's
-                    # row; slacks per robust_slack (see the docstring)
-                    for side, kind in ((1, "ceil"), (0, "undr")):
-                        key = (i, o, side) if params.robust_slack == "horizon" else (i, o, side, j)
-                        if key not in soft_slack:
-                            soft_slack[key] = ca.SX.sym(f"s{kind}{o}_{j}_{i}")
-                            row_slacks.append(soft_slack[key])
-                            soft_of.append((o, side))
-                        sj = soft_slack[key]
-                        edge = y[o] + (-1 if side else 1) * y_sc[o] * sj - p[lay.band(o, side)][j]
-                        lim = (None, ca.SX(0.0)) if side else (ca.SX(0.0), None)
-                        rows.append((edge, *lim, f"{kind}{o}:{j}:{i}"))
-        if not lay.bands:
-            J += w_slack[0] * s[0] ** 2 + w_slack[1] * s[1] ** 2
-            rows.append((s, ca.SX.zeros(2), None, "slack"))
-    if row_slacks:
-        J += ca.dot(ca.DM([w_slack[o] for o, _ in soft_of]), ca.vertcat(*row_slacks) ** 2)
-
-    free = [v for v in shared if v is not None] + [v for vs in own for v in vs if v is not None]
-    w = ca.vertcat(*free, *slacks, *row_slacks, *extra)
+def _constraint_rows(rows: list[Row]) -> tuple[ca.SX, ca.SX, ca.SX, tuple[str, ...], np.ndarray, np.ndarray]:
+    """The rows stacked: g, its bounds (0 where open), the kind of each row and the open rows of l
+    (-inf) and of u (+inf)."""
     g = ca.vertcat(*[r[0] for r in rows])
     kinds: list[str] = []
     lo_parts, hi_parts, lo_inf, hi_inf = [], [], [], []
@@ -236,9 +184,23 @@ def build_qp(
         hi_parts.append(ca.SX.zeros(k) if hi is None else (hi * ca.SX.ones(k) if hi.numel() == 1 else hi))
         lo_inf += [lo is None] * k
         hi_inf += [hi is None] * k
-    lo_e, hi_e = ca.vertcat(*lo_parts), ca.vertcat(*hi_parts)
+    return g, ca.vertcat(*lo_parts), ca.vertcat(*hi_parts), tuple(kinds), np.flatnonzero(lo_inf), np.flatnonzero(hi_inf)
 
-    # Extraction: J is quadratic in w, g affine in w, everything affine in p.
+
+def _extract(
+    J: ca.SX,
+    w: ca.SX,
+    g: ca.SX,
+    lo_e: ca.SX,
+    hi_e: ca.SX,
+    sym: QPSymbols,
+    weights: tuple[float, ...],
+    adaptive: bool,
+) -> tuple[sp.csc_matrix, sp.csr_matrix, np.ndarray, np.ndarray, WeightParts | None]:
+    """P (upper triangle), A, M and c at the scenario ``weights``, with the parts per scenario weight
+    when ``adaptive``: J is quadratic in w, g affine in w, everything affine in p."""
+    p, omega = sym.p, sym.omega
+    n_par = p.numel()
     H, grad = ca.hessian(J, w)
     w0 = ca.DM.zeros(w.numel())
     q_e = ca.substitute(grad, w, w0)
@@ -247,34 +209,13 @@ def build_qp(
     vec = ca.vertcat(q_e, lo_e - g0, hi_e - g0)
     f = ca.Function("mpc_qp", [p, omega], [H, Ag])
     f_vec = ca.Function("mpc_qp_vec", [p, omega], [vec])
-    H_v, A_v = f(ca.DM.zeros(lay.size), ca.DM(sc.weights))
+    H_v, A_v = f(ca.DM.zeros(n_par), ca.DM(weights))
     P = sp.triu(_to_scipy(H_v), format="csc")
     Amat = _to_scipy(A_v).tocsr()
-    Mmat, cvec = affine_map(f_vec, lay.size, sc.weights)
+    Mmat, cvec = affine_map(f_vec, n_par, weights)
     f_q = ca.Function("mpc_qp_q", [p, omega], [q_e])
-    parts = _weight_parts(f, f_q, lay.size, S, P) if S > 1 and params.robust_weights == "adaptive" else None
-
-    density = np.count_nonzero(Mmat) / Mmat.size
-    n_free = sum(v.numel() for v in free)
-    first = (0 if closed[0] else None, (n_sh if closed[0] else 0) if closed[1] else None)
-    return QPData(
-        P=P,
-        A=sp.csc_matrix(Amat),
-        M=Mmat if density > 0.25 else sp.csr_matrix(Mmat),
-        c=cvec,
-        l_inf=np.flatnonzero(lo_inf),
-        u_inf=np.flatnonzero(hi_inf),
-        first=first,
-        slack=_ceiling_slacks(n_free, S, soft_of),
-        blocks=blocks,
-        layout=lay,
-        scale=scale,
-        formulation=params.formulation,
-        kinds=tuple(kinds),
-        scenarios=sc,
-        shared_blocks=n_sh,
-        weight_parts=parts,
-    )
+    parts = _weight_parts(f, f_q, n_par, omega.numel(), P) if adaptive else None
+    return P, Amat, Mmat, cvec, parts
 
 
 @dataclass(frozen=True)
