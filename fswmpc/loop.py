@@ -3,7 +3,7 @@
 :func:`simulate` runs a controller on a scenario and returns a :class:`SimResult`
 (the run's :class:`~fswmpc.trace.Trace`, its metrics and weld verdict);
 :func:`compare` runs several controllers on one scenario. Both go through the
-live weld's run (:func:`fswmpc.runtime.loop.run_weld`) in virtual time on the
+live weld's run (:func:`fswmpc.runtime.run.run_weld`) in virtual time on the
 simulated cell, with the same control loop (:mod:`fswmpc.runtime.control`),
 supervisor and log, so they sit above the runtime.
 """
@@ -25,7 +25,7 @@ from fswmpc.recipe import Recipe, load_recipe
 from fswmpc.record import SIGNALS
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
-from fswmpc.runtime.loop import run_weld
+from fswmpc.runtime.run import run_weld
 from fswmpc.scenarios import Scenario, get_scenario
 from fswmpc.trace import Trace
 from fswmpc.verdict import weld_verdict
@@ -79,7 +79,7 @@ def simulate(
 ) -> SimResult:
     """Run ``controller`` on ``scenario`` in the simulated cell and compute the metrics.
 
-    The run goes through the live weld's loop (:func:`fswmpc.runtime.loop.run_weld`) on the
+    The run goes through the live weld's loop (:func:`fswmpc.runtime.run.run_weld`) on the
     simulated cell in virtual time, with the supervisor observing: the result's ``observed``
     says what it would have done on a cell, and the exit sequence runs at the end as it would.
     ``log``: write the run's log with the live weld's writer (the same format; never overwritten).

@@ -5,7 +5,7 @@ control period. :data:`COLUMNS` says, for every column of that row, its name, it
 means, its kind (a number, a 0/1 flag or text) and where it exists: in ``"both"`` the simulated
 cell and a cell (virtual or real), only in simulation (``"sim"``: the process's own outputs,
 which only a model knows) or only on a cell (``"cell"``: e.g. the drive's torque). The weld
-loop (:mod:`fswmpc.runtime.loop`) builds its rows with these names, the log writer
+loop (:mod:`fswmpc.runtime.run`) builds its rows with these names, the log writer
 (:mod:`fswmpc.runtime.log`) writes exactly these columns in this order and refuses any other
 key, the log readers (:mod:`fswmpc.logformat`) check them, and :class:`fswmpc.trace.Trace`
 holds every numeric one (:data:`NUMBER_COLUMNS`, NaN where a run has none), so a run read back

@@ -23,7 +23,7 @@ from fswmpc.recipe import Limits, SupervisorParams, recipe_from_dict
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.exit import ExitSequence
-from fswmpc.runtime.loop import run_weld
+from fswmpc.runtime.run import run_weld
 from fswmpc.scenarios import SCENARIOS
 from fswmpc.schema import check_bounds
 

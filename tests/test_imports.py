@@ -194,7 +194,7 @@ def test_no_new_upward_import_and_the_known_ones_only_shrink():
 def test_the_graph_sees_function_level_and_skips_type_checking_imports():
     """The checks are not vacuous: a function-level import is an edge, a TYPE_CHECKING one is not."""
     graph = import_graph()
-    assert "fswmpc.runtime.loop" in graph["fswmpc.loop"]  # top level
+    assert "fswmpc.runtime.run" in graph["fswmpc.loop"]  # top level
     assert "fswmpc.recipe.writing" in graph["fswmpc.recipe"]  # inside write_derived_recipe
     assert "fswmpc.recipe" not in graph["fswmpc.models.process"]  # type hints only
     assert len(graph) > 100 and sum(len(t) for t in graph.values()) > 400

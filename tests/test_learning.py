@@ -242,7 +242,7 @@ def test_live_virtual_weld_reads_the_table_by_the_robots_reported_position(tmp_p
     from fswmpc.drivers.virtual.process import CellProcess
     from fswmpc.runtime.control import plan_for
     from fswmpc.runtime.log import WeldLogWriter
-    from fswmpc.runtime.loop import run_weld
+    from fswmpc.runtime.run import run_weld
     from fswmpc.trace import Trace
 
     start_mm = 100.0

@@ -37,7 +37,7 @@ from fswmpc.recipe import (
 )
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
-from fswmpc.runtime.loop import run_weld
+from fswmpc.runtime.run import run_weld
 from fswmpc.scenarios import SCENARIOS
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -24,8 +24,8 @@ from fswmpc.models.cell import SimulatedCell
 from fswmpc.recipe import load_recipe
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
-from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.redundancy import AnalyticalRedundancy
+from fswmpc.runtime.run import run_weld
 from fswmpc.scenarios import get_scenario
 
 NEW_RULES = ("P08", "P09", "P10", "R06")

@@ -24,7 +24,7 @@ from fswmpc.models.cell import SimulatedCell
 from fswmpc.runtime.cellio import SimulatedIO, StopRequest, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import LogExists, WeldLogWriter
-from fswmpc.runtime.loop import run_weld
+from fswmpc.runtime.run import run_weld
 from fswmpc.runtime.supervisor import Supervisor, SupervisorStateError
 from fswmpc.scenarios import SCENARIOS
 

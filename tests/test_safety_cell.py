@@ -40,7 +40,7 @@ from fswmpc.recipe import recipe_from_dict
 from fswmpc.runtime.cellio import StopRequest
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
-from fswmpc.runtime.loop import run_weld
+from fswmpc.runtime.run import run_weld
 from fswmpc.runtime.safety import RULES
 from fswmpc.scenarios import get_scenario
 

@@ -484,7 +484,7 @@ def test_the_exit_codes_are_the_welds_and_documented_in_the_help_and_the_readme(
     in the README's table."""
     from fswmpc.cli import main
     from fswmpc.commands.weld import EXIT_CODES
-    from fswmpc.runtime.loop import EXIT_SEQUENCE_FAILED, EXIT_STATUS
+    from fswmpc.runtime.run import EXIT_SEQUENCE_FAILED, EXIT_STATUS
 
     codes = {code for code, _ in EXIT_CODES}
     assert codes == {*EXIT_STATUS.values(), EXIT_SEQUENCE_FAILED, 2}

@@ -19,8 +19,8 @@ from fswmpc.models.cell import SimulatedCell
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
-from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.manifest import finish_manifest, manifest_path, start_manifest
+from fswmpc.runtime.run import run_weld
 
 
 class _FrozenForceIO(SimulatedIO):

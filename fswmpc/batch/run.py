@@ -1,7 +1,7 @@
 """One controller on one scenario against N drawn plants, advanced together: :func:`simulate_batch`.
 
 The loop is the per-draw simulator's (:func:`fswmpc.loop.simulate`, through
-:func:`fswmpc.runtime.loop.run_weld` in virtual time) for every draw at once: at each
+:func:`fswmpc.runtime.run.run_weld` in virtual time) for every draw at once: at each
 control instant the plants advance to it, the sensors are averaged over the last
 revolution, the controllers step, the guard limits, the commands are sent. Each draw then
 gets the per-draw simulator's record (a :class:`fswmpc.trace.Trace` with

@@ -1,7 +1,7 @@
 """What the live supervisor would have done in each draw of a batch: its own rules, replayed.
 
 The per-draw simulator runs the supervisor in observe mode inside the weld loop
-(:func:`fswmpc.runtime.loop.run_weld`); observing never changes the run, so the same
+(:func:`fswmpc.runtime.run.run_weld`); observing never changes the run, so the same
 decisions follow from the run's record afterwards. This replays one draw's periods through a
 :class:`fswmpc.runtime.supervisor.Supervisor`, with the cell status the simulated cell's I/O
 reports (:class:`fswmpc.models.io.SimulatedIO`, on the recorded applied commands), and

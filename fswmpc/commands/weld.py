@@ -31,7 +31,7 @@ from fswmpc.commands.common import (
 #: Longest traverse `fswmpc weld` accepts [s].
 MAX_WELD_S = 3600.0
 
-#: ``fswmpc weld``'s exit status (fswmpc.runtime.loop.WeldResult.exit_code; the manifest's ``exit_code``).
+#: ``fswmpc weld``'s exit status (fswmpc.runtime.run.WeldResult.exit_code; the manifest's ``exit_code``).
 EXIT_CODES = (
     (0, "completed: the weld ran its duration and the exit sequence was confirmed"),
     (1, "aborted: a safety rule stopped the weld (the reason names it); the exit sequence was confirmed"),

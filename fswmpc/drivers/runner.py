@@ -1,7 +1,7 @@
 """The cell behind its drivers, as the live weld loop's cell I/O.
 
 :class:`DriverCell` opens the four drivers of a cell and implements
-:class:`fswmpc.cellio.CellIO`, so :func:`fswmpc.runtime.loop.run_weld`
+:class:`fswmpc.cellio.CellIO`, so :func:`fswmpc.runtime.run.run_weld`
 (controller, guard, supervisor, exit sequence and log) runs on the real cell
 and on the virtual cell with this same code:
 

@@ -1,7 +1,10 @@
 """The live closed-loop weld: loop, supervisor, exit sequence, watchdog, log, report.
 
-* :mod:`~fswmpc.runtime.loop` -- :func:`run_weld`: prepare, arm, then every period measure,
-  supervise, step, send, log; every way out through the one exit sequence.
+* :mod:`~fswmpc.runtime.run` -- :class:`WeldRun` / :func:`run_weld`: prepare, arm, then every
+  period measure, supervise, step, send, log; every way out through the one exit sequence.
+  :mod:`~fswmpc.runtime.control` -- the control loop a period steps (limits, budgets, hand-over,
+  the shadow); :mod:`~fswmpc.runtime.recorder` and :mod:`~fswmpc.runtime.result` -- a run's rows
+  and how it ended; :mod:`~fswmpc.runtime.observe` -- the supervisor in the simulator's mode.
 * :mod:`~fswmpc.runtime.cellio` -- what the loop needs from a cell (:class:`CellIO`), the clocks,
   the operator's stop request, and the simulated cell behind the same interface.
 * :mod:`~fswmpc.runtime.supervisor`, :mod:`~fswmpc.runtime.safety` -- the latched supervisor and

@@ -1,7 +1,7 @@
 """The control loop: measurement in, controller, guard, command out.
 
 :class:`ControlLoop` is the one place where a controller is driven; the live
-weld's run (:func:`fswmpc.runtime.loop.run_weld`) uses it on a cell and on the
+weld's run (:func:`fswmpc.runtime.run.run_weld`) uses it on a cell and on the
 simulated cell alike (the simulator, :mod:`fswmpc.loop`, sits above both). The
 guard applies the recipe's limiter once more to whatever the controller
 returned, so no command outside the bounds or rates can leave the loop even

@@ -1,7 +1,7 @@
 """The supervisor in the simulator's mode: it judges every period and records what it would
 have done, and never holds, degrades or stops the run.
 
-A simulation is the weld's own run (:class:`~fswmpc.runtime.loop.WeldRun`) with this in place
+A simulation is the weld's own run (:class:`~fswmpc.runtime.run.WeldRun`) with this in place
 of the :class:`~fswmpc.runtime.supervisor.Supervisor`: the run has no branch for it. Each change
 of decision is recorded once (``observed``: time, action, why); after a decision to abort, the
 supervisor is no longer asked (its state stays where the abort left it, as on a cell).

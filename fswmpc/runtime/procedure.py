@@ -28,9 +28,9 @@ from fswmpc.drivers.interfaces import DriverError
 from fswmpc.recipe import Recipe
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
-from fswmpc.runtime.loop import run_weld
 from fswmpc.runtime.manifest import finish_manifest, start_manifest
 from fswmpc.runtime.result import WeldResult
+from fswmpc.runtime.run import run_weld
 from fswmpc.scenarios import Scenario
 
 #: The operator's stops (rule S02): always caught, whatever the weld was started with.

@@ -12,7 +12,7 @@ from fswmpc.drivers.runner import DriverCell
 from fswmpc.recipe import recipe_from_dict
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
-from fswmpc.runtime.loop import run_weld
+from fswmpc.runtime.run import run_weld
 from fswmpc.scenarios import get_scenario
 
 
