@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 from fswmpc.controllers.mpc.moves import (
+    BlockMove,
     ParamLayout,
     checked_reach,
     command_trajectories,
@@ -41,12 +42,15 @@ from fswmpc.controllers.mpc.moves import (
     reference_moves,
 )
 from fswmpc.controllers.mpc.scenarios import scenario_models
+from fswmpc.controllers.observer import AugmentedModel
 from fswmpc.models.cell import softening_factor
 from fswmpc.recipe import Limits, ModelParams
 from fswmpc.recipe.controllers import NMPCParams
 
 #: (probe temperature degC, unsoftened force N, measured force N) at start: the softening's origin
 ORIGIN = 3
+
+Row = tuple[ca.SX, ca.SX | None, ca.SX | None]  # (g, lo, hi); None: that side is open
 
 
 @dataclass(frozen=True)
@@ -178,85 +182,32 @@ def build_problem(
     lay = ParamLayout(aug.nx, Ny, Nu, feedforward=False)
     closed = (temperature_loop, force_loop)
     scale = np.array([limits.rpm_rate * Ts, limits.z_rate * Ts])
-    w_move = (params.weight_move_rpm, params.weight_move_z)
-    T_sc, F_sc = params.T_scale_degC, params.F_scale_N
 
     p = ca.SX.sym("p", lay.size)
     v = [ca.SX.sym(f"v{ch}", nb) if closed[ch] else None for ch in (0, 1)]
     s = ca.SX.sym("s", 2)
     w = ca.vertcat(*[x for x in v if x is not None], s)
-    refs = (p[lay.r_T], p[lay.r_F])
-    xa0 = p[lay.xa]
     h = int(round(params.ref_smoothing_s / (2 * Ts)))
-    du_ref, ff, _ = reference_moves(aug, seen, p, lay, xa0, closed, h, Ts)
+    du_ref, ff, _ = reference_moves(aug, seen, p, lay, p[lay.xa], closed, h, Ts)
     traj, moves = command_trajectories(p, lay, closed, blocks, v, scale, du_ref, ff)
-    residuals: list[ca.SX] = []
-    rows: list[tuple[ca.SX, ca.SX | None, ca.SX | None]] = []
-    for mv in moves:
-        rows.append((mv.v, ca.SX(-1.0), ca.SX(1.0)))
-        rows.append((mv.end, p[lay.u_lo][mv.ch], p[lay.u_hi][mv.ch]))
-        residuals += [np.sqrt(w_move[mv.ch]) * e for e in mv.errors]
-    A, B, C = ca.DM(aug.A), ca.DM(aug.B), ca.DM(aug.C)
-    x = xa0
-    Y_T, Y_F = [], []
-    for j in range(Ny):
-        x = ca.mtimes(A, x) + ca.mtimes(B, ca.vertcat(traj[0][j], traj[1][j]))
-        y = ca.mtimes(C, x)
-        Y_T.append(y[0])
-        Y_F.append(y[1])
-        if temperature_loop:
-            residuals.append(np.sqrt(params.weight_T) * (y[0] - refs[0][j]) / T_sc)
-        # a temperature ceiling row where a free command reaches it; through z* alone only with
-        # ceiling_T_by_z (heat from a deeper plunge is what softens the material)
-        by = [
-            closed[0] and reach[0, 0, j],
-            closed[1] and reach[1, 0, j] and (temperature_loop or params.ceiling_T_by_z),
-        ]
-        if any(by):
-            rows.append((y[0] - T_sc * s[0] - p[lay.y_hi][0], None, ca.SX(0.0)))
+    residuals, rows = _move_terms(moves, p, lay, params)
+    Y, out_res, out_rows = _prediction(aug, reach, traj, p, lay, s, params, closed)
     w_slack = params.slack_weights
-    residuals += [np.sqrt(w_slack[0]) * s[0], np.sqrt(w_slack[1]) * s[1]]
-    rows.append((s, ca.SX.zeros(2), None))
+    residuals += out_res + [np.sqrt(w_slack[0]) * s[0], np.sqrt(w_slack[1]) * s[1]]
+    rows += [*out_rows, (s, ca.SX.zeros(2), None)]
 
-    Y = ca.vertcat(*Y_T, *Y_F)
     G, M, c = _affine(Y, w, p)
     Rw, Rp, rc = _affine(ca.vertcat(*residuals), w, p)
-    g = ca.vertcat(*[r[0] for r in rows])
-    A_lin, Gp, g0 = _affine(g, w, p)
-    lo_parts, hi_parts = [], []
-    for gi, lo, hi in rows:
-        k = gi.numel()
-        lo_parts.append(-np.inf * ca.SX.ones(k) if lo is None else lo * ca.SX.ones(k) if lo.numel() == 1 else lo)
-        hi_parts.append(np.inf * ca.SX.ones(k) if hi is None else hi * ca.SX.ones(k) if hi.numel() == 1 else hi)
-    # rows g(w, p) = A_lin w + Gp p + g0 in [lo(p), hi(p)]: A_lin w in [lo(p) - Gp p - g0, hi(p) - ...]
-    L_lo, c_lo = _bounds(ca.vertcat(*lo_parts), p)
-    L_hi, c_hi = _bounds(ca.vertcat(*hi_parts), p)
-    L_lo, L_hi = L_lo - Gp, L_hi - Gp
-    c_lo, c_hi = c_lo - g0, c_hi - g0
-
+    A_lin, L_lo, c_lo, L_hi, c_hi = _linear_rows(rows, w, p)
     # force rows: where z* (force loop) or w* (through the softening's temperature) reaches the force
     reach_F = (closed[1] and reach[1, 1]) | (closed[0] and reach[0, 0])
     F_rows = np.flatnonzero(reach_F) if force_loop else np.zeros(0, int)
-
-    # one vector in and one out: each CasADi argument costs a numpy conversion, more than the arithmetic
-    yT, yF, org = ca.SX.sym("yT", Ny), ca.SX.sym("yF", Ny), ca.SX.sym("org", ORIGIN)
-    soft = softening.symbolic(org[0] + yT)
-    F = soft * (org[1] + yF) - org[2]
-    dT = ca.diag(ca.jacobian(F, yT))
-    dF = ca.diag(ca.jacobian(F, yF))
-    soften = ca.Function("soften", [ca.vertcat(yT, yF, org)], [ca.vertcat(F, dT, dF)])
-
     n_moves = sum(x.numel() for x in v if x is not None)
-    first = (0 if closed[0] else None, (nb if closed[0] else 0) if closed[1] else None)
-    shift = np.eye(w.numel())
-    S1 = _shift_matrix(blocks)
-    for k in range(n_moves // nb):
-        shift[k * nb : (k + 1) * nb, k * nb : (k + 1) * nb] = S1
     return NMPCProblem(
         layout=lay,
         blocks=blocks,
         n=w.numel(),
-        first=first,
+        first=(0 if closed[0] else None, (nb if closed[0] else 0) if closed[1] else None),
         slack=(n_moves, n_moves + 1),
         scale=scale,
         G=G,
@@ -271,11 +222,100 @@ def build_problem(
         L_hi=L_hi,
         c_hi=c_hi,
         F_rows=F_rows,
-        w_F=float(np.sqrt(params.weight_F) / F_sc) if force_loop else 0.0,
-        F_scale=F_sc,
-        shift=shift,
-        soften_fn=soften,
+        w_F=float(np.sqrt(params.weight_F) / params.F_scale_N) if force_loop else 0.0,
+        F_scale=params.F_scale_N,
+        shift=_shift(blocks, w.numel(), n_moves),
+        soften_fn=_soften_function(softening, Ny),
     )
+
+
+def _move_terms(
+    moves: list[BlockMove], p: ca.SX, lay: ParamLayout, params: NMPCParams
+) -> tuple[list[ca.SX], list[Row]]:
+    """The moves' cost residuals and their rate and bound rows (bounds at block ends: linear in between)."""
+    w_move = (params.weight_move_rpm, params.weight_move_z)
+    residuals: list[ca.SX] = []
+    rows: list[Row] = []
+    for mv in moves:
+        rows.append((mv.v, ca.SX(-1.0), ca.SX(1.0)))
+        rows.append((mv.end, p[lay.u_lo][mv.ch], p[lay.u_hi][mv.ch]))
+        residuals += [np.sqrt(w_move[mv.ch]) * e for e in mv.errors]
+    return residuals, rows
+
+
+def _prediction(
+    aug: AugmentedModel,
+    reach: np.ndarray,
+    traj: list[list[ca.SX]],
+    p: ca.SX,
+    lay: ParamLayout,
+    s: ca.SX,
+    params: NMPCParams,
+    closed: tuple[bool, bool],
+) -> tuple[ca.SX, list[ca.SX], list[Row]]:
+    """The model outputs over the horizon [Y_T; Y_Flin], the temperature error residuals and the
+    temperature ceiling rows (the force's are the softened force's, written per step)."""
+    A, B, C = ca.DM(aug.A), ca.DM(aug.B), ca.DM(aug.C)
+    T_sc, r_T = params.T_scale_degC, p[lay.r_T]
+    x = p[lay.xa]
+    Y_T, Y_F = [], []
+    residuals: list[ca.SX] = []
+    rows: list[Row] = []
+    for j in range(lay.Ny):
+        x = ca.mtimes(A, x) + ca.mtimes(B, ca.vertcat(traj[0][j], traj[1][j]))
+        y = ca.mtimes(C, x)
+        Y_T.append(y[0])
+        Y_F.append(y[1])
+        if closed[0]:
+            residuals.append(np.sqrt(params.weight_T) * (y[0] - r_T[j]) / T_sc)
+        # a temperature ceiling row where a free command reaches it; through z* alone only with
+        # ceiling_T_by_z (heat from a deeper plunge is what softens the material)
+        by = [
+            closed[0] and reach[0, 0, j],
+            closed[1] and reach[1, 0, j] and (closed[0] or params.ceiling_T_by_z),
+        ]
+        if any(by):
+            rows.append((y[0] - T_sc * s[0] - p[lay.y_hi][0], None, ca.SX(0.0)))
+    return ca.vertcat(*Y_T, *Y_F), residuals, rows
+
+
+def _linear_rows(
+    rows: list[Row], w: ca.SX, p: ca.SX
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A_lin, L_lo, c_lo, L_hi, c_hi) of the rows: A_lin w within L p + c, open sides +-inf."""
+    g = ca.vertcat(*[r[0] for r in rows])
+    A_lin, Gp, g0 = _affine(g, w, p)
+    lo_parts, hi_parts = [], []
+    for gi, lo, hi in rows:
+        k = gi.numel()
+        lo_parts.append(-np.inf * ca.SX.ones(k) if lo is None else lo * ca.SX.ones(k) if lo.numel() == 1 else lo)
+        hi_parts.append(np.inf * ca.SX.ones(k) if hi is None else hi * ca.SX.ones(k) if hi.numel() == 1 else hi)
+    # rows g(w, p) = A_lin w + Gp p + g0 in [lo(p), hi(p)]: A_lin w in [lo(p) - Gp p - g0, hi(p) - ...]
+    L_lo, c_lo = _bounds(ca.vertcat(*lo_parts), p)
+    L_hi, c_hi = _bounds(ca.vertcat(*hi_parts), p)
+    return A_lin, L_lo - Gp, c_lo - g0, L_hi - Gp, c_hi - g0
+
+
+def _soften_function(softening: Softening, Ny: int) -> ca.Function:
+    """[Y_T; Y_Flin; origin] -> [F; dF/dY_T; dF/dY_Flin] over the horizon. One vector in and one out:
+    each CasADi argument costs a numpy conversion, more than the arithmetic."""
+    yT, yF, org = ca.SX.sym("yT", Ny), ca.SX.sym("yF", Ny), ca.SX.sym("org", ORIGIN)
+    soft = softening.symbolic(org[0] + yT)
+    F = soft * (org[1] + yF) - org[2]
+    dT = ca.diag(ca.jacobian(F, yT))
+    dF = ca.diag(ca.jacobian(F, yF))
+    return ca.Function("soften", [ca.vertcat(yT, yF, org)], [ca.vertcat(F, dT, dF)])
+
+
+def _shift(blocks: tuple[int, ...], n: int, n_moves: int) -> np.ndarray:
+    """The warm start's shift of all ``n`` variables: each closed loop's moves one period on, the
+    slacks kept."""
+    nb = len(blocks)
+    shift = np.eye(n)
+    S1 = _shift_matrix(blocks)
+    for k in range(n_moves // nb):
+        shift[k * nb : (k + 1) * nb, k * nb : (k + 1) * nb] = S1
+    return shift
 
 
 def _bounds(expr: ca.SX, p: ca.SX) -> tuple[np.ndarray, np.ndarray]:
