@@ -25,9 +25,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from robust_mpc_corners import corner_plants  # noqa: E402
 
 from fswmpc.loop import simulate  # noqa: E402
-from fswmpc.recipe import default_recipe_path, load_recipe, load_toml, recipe_from_dict  # noqa: E402
+from fswmpc.recipe import default_recipe_path, load_recipe, recipe_from_dict  # noqa: E402
 from fswmpc.runtime.redundancy import AnalyticalRedundancy  # noqa: E402
 from fswmpc.scenarios import get_scenario, scenario_names  # noqa: E402
+from fswmpc.schema import load_toml  # noqa: E402
 
 #: The rules this study watches: the redundancy rules and the frozen check they completed.
 WATCHED = ("P06", "P08", "P09", "P10", "R06")

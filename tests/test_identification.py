@@ -235,6 +235,14 @@ def test_given_segments_must_lie_in_the_log(base):
         identify([_synthetic(rpm_step_at=5.0, z_step_at=10.0)], base, segments=[[(50.0, 60.0)]])
 
 
+def test_a_step_outside_the_given_segments_is_left_out_not_a_crash(base):
+    """Two logs, the second cut before its z* step: that step is in no segment, so it is not used
+    (the first log's step, 2 s before its segment ends, is then too short: the check says so)."""
+    logs = [_synthetic(rpm_step_at=5.0, z_step_at=10.0), _synthetic(rpm_step_at=5.0, z_step_at=10.0, seed=1)]
+    with pytest.raises(IdentificationError, match=r"log too short after the z_cmd_mm steps.*followed by 2\.05 s"):
+        identify(logs, base, segments=[[(0.0, 12.0)], [(0.0, 8.0)]])
+
+
 # ---------------------------------------------------------------- command line
 def test_cli_workflow_plan_simulate_identify_analyze(tmp_path, capsys):
     """plan-steps -> simulate --program --log -> identify --json --out --plot -> analyze."""

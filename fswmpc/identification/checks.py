@@ -151,8 +151,11 @@ def _longest_hold(datas: list[LogData], big: list[StepEvent], big_all: list[Step
     for e in big:
         d = datas[e.log]
         end = d.k_start + d.segs[-1][1]
-        if given:
-            end = next(d.k_start + b for a, b in d.segs if d.k_start + a <= e.k0 < d.k_start + b)
+        if given:  # the end of the segment the step lies in; a step in none of them is not used
+            ends = [d.k_start + b for a, b in d.segs if d.k_start + a <= e.k0 < d.k_start + b]
+            if not ends:
+                continue
+            end = ends[0]
         nxt = [f.k0 for f in big_all if f.log == e.log and f.k0 >= e.k1]
         longest = max(longest, (min([*nxt, end]) - e.k0) * d.timing.period_s)
     return longest
@@ -166,7 +169,7 @@ def _softening_warnings(datas: list[LogData], recipe: Recipe, channel: str) -> l
             T_max = float(np.max(d.log.T_probe_degC[d.k_start :]))
             if T_max > recipe.material.soften_onset_degC:
                 warnings.append(
-                    f"{d.log.source}: the probe reaches {T_max:.1f} degC, above [cell] "
+                    f"{d.log.source}: the probe reaches {T_max:.1f} degC, above [material] "
                     "soften_onset_degC "
                     f"= {recipe.material.soften_onset_degC:g}: the force falls there, which the "
                     "linear model cannot follow"
