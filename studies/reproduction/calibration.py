@@ -7,8 +7,11 @@ from fswmpc.scenarios import FIG29_HEAT_LOSS_RPM, FIG29_ONSET_S, SCENARIOS
 
 from .common import ASSUMED, CALIBRATED, cnc_recipe, row
 
+#: One row of the inputs table: (input, value, tag, source / what it was fitted to, and what it moves).
+Input = tuple[str, str, str, str]
 
-def measured_row() -> tuple[str, str, str, str]:
+
+def measured_row() -> Input:
     """``paper_measured.toml``: the force model fitted to the paper's measured force loop.
 
     The fit is studies/paper_measured_fit.py; the numbers here are recomputed from the recipe."""
@@ -31,11 +34,10 @@ def measured_row() -> tuple[str, str, str, str]:
     )
 
 
-def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
-    cell, L = recipe.cell, recipe.limits
-    cnc = cnc_recipe()
+def _scenario_inputs(recipe: Recipe) -> list[Input]:
+    """The experiments' own inputs: Fig. 29's plate and operating point, the corner, speeds and ramps."""
     sc29 = SCENARIOS["fig29"]
-    inputs = [
+    return [
         (
             "fig29 plate heat loss",
             f"{FIG29_HEAT_LOSS_RPM:.0f} rpm-equivalent ({recipe.model.Kp_T * FIG29_HEAT_LOSS_RPM:.0f} degC at Kp_T)",
@@ -76,6 +78,14 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
             "inside the 2000-2300 rpm of the paper's welds",
         ),
         ("ramp disturbances", "+3 / -5 / -3 mm over the 170 mm weld", "from the paper", "Figs. 23, 27, 29"),
+    ]
+
+
+def _cell_inputs(recipe: Recipe) -> list[Input]:
+    """The simulated cell's, the material's and the machines' inputs: ripple, noise, softening, delays, the mill."""
+    cell, L = recipe.cell, recipe.limits
+    cnc = cnc_recipe()
+    return [
         (
             "ripple",
             f"probe +-{cell.T_ripple_probe_degC:g} degC, shoulder +-{cell.T_ripple_shoulder_degC:g} "
@@ -121,6 +131,11 @@ def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
             "the paper says the actuators are rate limited, no number",
         ),
     ]
+
+
+def calibration_section(recipe: Recipe, fig29_sweep: list[str]) -> list[str]:
+    """Every input that is not Table 1, so that no calibrated number passes for a reproduced one."""
+    inputs = _scenario_inputs(recipe) + _cell_inputs(recipe)
     lines = [
         "## What is calibrated and assumed",
         "",
