@@ -65,15 +65,19 @@ def compensable_degC(recipe: Recipe, from_rpm: float | None = None) -> float:
 
 def fig29_section(recipe: Recipe, closed, open_loop) -> tuple[list[str], list[str]]:
     """(text for the time-domain section, rows of the calibration section's sweeps)."""
+    return _findings(recipe, closed, open_loop_fall(recipe, open_loop)), _sweep(recipe)
+
+
+def _findings(recipe: Recipe, closed, fall: Fall) -> list[str]:
+    """The heat-loss limit, the uncontrolled fall, the controlled dip and why the operating point is where it is."""
     m, L = recipe.model, recipe.limits
     sc = SCENARIOS["fig29"]
     mc = closed.metrics
-    fall = open_loop_fall(recipe, open_loop)
     span = compensable_degC(recipe)
     ops = {rpm: compensable_degC(recipe, rpm) for rpm in (sc.op_rpm, 2000.0, 2300.0)}
     rpm_end = float(np.mean(closed.trace["rpm_cmd"][-20:]))
     loss_end = -sc.heat_rpm.value(sc.duration_s)
-    text = [
+    return [
         f"* Fig. 29, the finding (**{REPRODUCED}**): at Table 1's Kp_T = {m.Kp_T:g} degC/rpm the spindle range "
         f"{L.rpm_min:.0f}-{L.rpm_max:.0f} rpm ({L.rpm_max - L.rpm_min:.0f} rpm) can hold off at most "
         f"{L.rpm_max - L.rpm_min:.0f} x {m.Kp_T:g} = {span:.0f} degC of steady heat loss, and only "
@@ -112,6 +116,12 @@ def fig29_section(recipe: Recipe, closed, open_loop) -> tuple[list[str], list[st
         "needs less heat input than the steel backing of the other welds). The 2000 rpm weld is in the "
         "calibration section's sweep.",
     ]
+
+
+def _sweep(recipe: Recipe) -> list[str]:
+    """Onset, loss and operating point varied around the shipped values: what the calibration can and cannot fit."""
+    L = recipe.limits
+    sc = SCENARIOS["fig29"]
     sweep = [
         "Fig. 29 sweeps (paper: dip 27 degC, 1.7 s outside +-10 degC, fall >80 degC; shipped values in bold):",
         "",
@@ -159,4 +169,4 @@ def fig29_section(recipe: Recipe, closed, open_loop) -> tuple[list[str], list[st
         f"uncontrolled fall is {found[at_2000][2]:.1f} degC, far from the paper's 80.",
         "",
     ]
-    return text, sweep
+    return sweep
