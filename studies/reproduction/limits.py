@@ -6,12 +6,30 @@ from fswmpc.analysis import crossover_map, integral_limit_hz, machine_points, ma
 from fswmpc.models.mechanics import with_stiffness
 from fswmpc.plots.bode import plot_force_bode
 from fswmpc.plots.crossover_map import plot_crossover_map
-from fswmpc.recipe import Recipe
+from fswmpc.recipe import ModelParams, Recipe
 
 from .common import ASSUMED, REPRODUCED, Figures, fmt, row
 
+#: Fig. 32's machines as machine_points gives them: (label, Td_F s, fn Hz) of the robot, then of the CNC mill.
+Machines = tuple[tuple[str, float, float], ...]
+
 
 def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
+    """Fig. 31-32 redrawn, and the paper's reading of the map (stiffness limits the robot) put to the test."""
+    m = recipe.model
+    points = _draw_figures(recipe, figs)
+    return [
+        *_map_lines(m, points),
+        *_machine_lines(m, points),
+        figs.link("fig31a", "Fig. 31a"),
+        figs.link("fig31b", "Fig. 31b"),
+        figs.link("fig32", "Fig. 32"),
+        "",
+    ]
+
+
+def _draw_figures(recipe: Recipe, figs: Figures) -> Machines:
+    """Fig. 31a/b (delay, stiffness) and Fig. 32 (the crossover map); the machines the map marks."""
     m = recipe.model
     delays = [0.0, 0.0833, 0.1667, 0.25, 0.333]
     plot_force_bode(
@@ -36,24 +54,15 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
     delays_s, fn_hz = map_axes(points)
     cm = crossover_map(m, delays_s, fn_hz)
     plot_crossover_map(cm, points, figs.path("fig32"), m.K_F, "paper.toml")
+    return points
+
+
+def _map_lines(m: ModelParams, points: Machines) -> list[str]:
+    """What Fig. 31 varies and what Fig. 32 maps (and why not the loop's own crossover)."""
     (_, d_rob, fn_rob), (_, d_cnc, fn_cnc) = points
-
-    def wc(fn: float, d: float, **kw) -> float:
-        return integral_limit_hz(m.replace(fn_hz=fn, Td_F=d, **kw))
-
-    def wc_lumped(fn: float, d: float) -> float:
-        return integral_limit_hz(with_stiffness(m, (fn / m.fn_hz) ** 2).replace(Td_F=d))
-
     kc_a, xo_a = max_stable_crossover(m.replace(Td_F=0.095))
     kc_b, xo_b = max_stable_crossover(m.replace(Td_F=0.100))
-
-    cases = [
-        ("robot fn, robot delay", fn_rob, d_rob),
-        ("robot fn, mill delay", fn_rob, d_cnc),
-        ("mill fn, robot delay", fn_cnc, d_rob),
-        ("mill fn, mill delay", fn_cnc, d_cnc),
-    ]
-    lines = [
+    return [
         "## Limits of the integral controller (Fig. 31-32)",
         "",
         f"Fig. 31 ({REPRODUCED} in shape) comes from the same model: delays varied directly, stiffness through "
@@ -76,6 +85,26 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         "K_F = k/2 = 500 N/mm (2 mm/kN at the tool, two springs in series), the mill's 0.05 mm/kN "
         "K_F = 10000 N/mm (0.1 mm/kN at the tool).",
         "",
+    ]
+
+
+def _machine_lines(m: ModelParams, points: Machines) -> list[str]:
+    """The robot and the mill on the map, crossed: which of stiffness and delay limits each."""
+    (_, d_rob, fn_rob), (_, d_cnc, fn_cnc) = points
+
+    def wc(fn: float, d: float, **kw) -> float:
+        return integral_limit_hz(m.replace(fn_hz=fn, Td_F=d, **kw))
+
+    def wc_lumped(fn: float, d: float) -> float:
+        return integral_limit_hz(with_stiffness(m, (fn / m.fn_hz) ** 2).replace(Td_F=d))
+
+    cases = [
+        ("robot fn, robot delay", fn_rob, d_rob),
+        ("robot fn, mill delay", fn_rob, d_cnc),
+        ("mill fn, robot delay", fn_cnc, d_rob),
+        ("mill fn, mill delay", fn_cnc, d_cnc),
+    ]
+    lines = [
         "The paper's reading of Fig. 32 -- stiffness limits the robot, delay limits a stiff machine -- tested "
         f"on the map (stability limit Kc_crit K_F / (2 pi) [Hz]; {REPRODUCED} from Table 1 at the listed fn "
         f"and delay, the mill's fn {ASSUMED}; the lumped-scaling and zeta 0.7 columns are what-ifs the paper "
@@ -106,10 +135,6 @@ def limits_section(recipe: Recipe, figs: Figures) -> list[str]:
         f"{wc(fn_cnc, d_cnc):.2f} Hz at {d_cnc:g} s but {wc(fn_cnc, d_rob):.2f} Hz at {d_rob:g} s, more delay "
         "allowing a faster loop, because with the short delay the -180 deg crossing falls onto the resonance "
         "peak, where |F/z*| is about 1/(2 zeta) times K_F, and with 0.3 s it moves below the resonance.",
-        "",
-        figs.link("fig31a", "Fig. 31a"),
-        figs.link("fig31b", "Fig. 31b"),
-        figs.link("fig32", "Fig. 32"),
         "",
     ]
     return lines
