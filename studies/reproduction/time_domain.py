@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fswmpc.loop import simulate
-from fswmpc.metrics import step_responses
+from fswmpc.metrics import Metrics, step_responses
 from fswmpc.plots.ripple import plot_ripple
 from fswmpc.plots.runs import plot_runs
 from fswmpc.recipe import Recipe
@@ -80,6 +80,27 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
     runs = {name: simulate(recipe, sc, "integral") for name, sc in SCENARIOS.items()}
     open_loop = {name: simulate(recipe, SCENARIOS[name].with_loops("none"), "integral") for name in OVERLAID}
     force_only = simulate(recipe, SCENARIOS["corner"].with_loops("force"), "integral")
+    ripple = _draw_figures(recipe, figs, runs, open_loop, force_only)
+    fig22 = _fig22_steps(runs["fig22"])
+    fig29_text, sweep = fig29_section(recipe, runs["fig29"], open_loop["fig29"])
+    m26 = runs["fig26"].metrics
+    lines = [
+        *_results_table(runs, fig22, ripple),
+        *_fig22_fig20_notes(recipe, runs["fig22"].metrics),
+        *fig26_section(recipe, m26.phase_lag_T_deg, m26.phase_lag_F_deg),
+        *fig29_text,
+    ]
+    lines += [fig23_line(recipe, name, open_loop[name], runs[name]) for name in ("fig23a", "fig23b")]
+    lines += corner_lines(recipe, runs["corner"], force_only)
+    lines += _closing_notes(recipe, runs)
+    lines += _figure_lines(figs)
+    return lines, sweep
+
+
+def _draw_figures(recipe: Recipe, figs: Figures, runs: dict, open_loop: dict, force_only) -> dict[str, float]:
+    """Every experiment's figure (overlaid where the paper overlays) and Fig. 20's ripple detail.
+
+    Returns the ripple amplitudes fitted on the detail figure, the check that the cell applies its inputs."""
     notes = figure_notes(recipe, runs, open_loop, force_only)
     for name, res in runs.items():
         tol = FIG29_TOLERANCE_DEGC if name == "fig29" else None
@@ -99,17 +120,24 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         note=notes["fig29"],
         tolerance_degC=FIG29_TOLERANCE_DEGC,
     )
-    ripple = plot_ripple(runs["fig20"], figs.path("fig20_ripple"), 10.0, 0.5, PAPER_RIPPLE)
-    m21, m26, m22, m29 = (runs[n].metrics for n in ("fig21", "fig26", "fig22", "fig29"))
+    return plot_ripple(runs["fig20"], figs.path("fig20_ripple"), 10.0, 0.5, PAPER_RIPPLE)
+
+
+def _fig22_steps(run) -> tuple[float, float]:
+    """(largest overshoot N, largest steady-state error N) over Fig. 22's force steps, of the process force."""
     # steady state: the process force in the second up to 14 s after each step that lasts that long
     # (the plateaus are 15 s)
-    steps22 = step_responses(runs["fig22"].trace, "F", after_s=14.0)
+    steps22 = step_responses(run.trace, "F", after_s=14.0)
     overshoot22 = max(s.overshoot_process for s in steps22)
     sse22 = max(s.err_after_process for s in steps22 if np.isfinite(s.err_after_process))
-    m = recipe.model
-    tau_model = 1.0 / (recipe.controller("integral").Kc_F * m.K_F)
-    fig29_text, sweep = fig29_section(recipe, runs["fig29"], open_loop["fig29"])
-    lines = [
+    return overshoot22, sse22
+
+
+def _results_table(runs: dict, fig22: tuple[float, float], ripple: dict[str, float]) -> list[str]:
+    """The section's head and its table: each number the paper gives beside the model's, tagged."""
+    m21, m26, m22, m29 = (runs[n].metrics for n in ("fig21", "fig26", "fig22", "fig29"))
+    overshoot22, sse22 = fig22
+    return [
         "## Time domain: the simulated paper controller",
         "",
         "Simulated cell with ripple at spindle frequency, sensor noise, the robot's 10 Hz updates and the "
@@ -163,6 +191,13 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
             f"{CALIBRATED} (follows from the loss and the operating point)",
         ),
         "",
+    ]
+
+
+def _fig22_fig20_notes(recipe: Recipe, m22: Metrics) -> list[str]:
+    """Why Fig. 22's time constant differs from the paper's, and that Fig. 20's ripple is an input."""
+    tau_model = 1.0 / (recipe.controller("integral").Kc_F * recipe.model.K_F)
+    return [
         f"* Fig. 22 ({REPRODUCED}): the model's integral force loop has a time constant of about "
         f"1/(Kc_F K_F) = {tau_model:.1f} s; the simulated cell shows {m22.time_constant_F_s:.2f} s (time to 63 %). "
         "The paper's ~0.9 s is measured on the robot and needs a loop gain about "
@@ -170,12 +205,12 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         "* Fig. 20: the ripple amplitudes are inputs of the simulated cell taken from the paper's Fig. 20 "
         "(`[cell]` T_ripple_probe_degC, T_ripple_shoulder_degC, F_ripple_N); the detail figure shows them on "
         "raw samples and the fitted amplitudes check that the cell applies them, nothing more.",
-        *fig26_section(recipe, m26.phase_lag_T_deg, m26.phase_lag_F_deg),
-        *fig29_text,
     ]
-    lines += [fig23_line(recipe, name, open_loop[name], runs[name]) for name in ("fig23a", "fig23b")]
-    lines += corner_lines(recipe, runs["corner"], force_only)
-    lines += [
+
+
+def _closing_notes(recipe: Recipe, runs: dict) -> list[str]:
+    """Figs. 25 and 27, the ramps' temperature offset, Fig. 26's starting step and the limits kept."""
+    return [
         f"* Fig. 25 and Fig. 27 ({REPRODUCED}; the paper gives no numbers): combined control holds both "
         "set-points (largest errors "
         f"{runs['fig25'].metrics.max_abs_err_T:.1f} degC / {runs['fig25'].metrics.max_abs_err_F:.0f} N and "
@@ -191,6 +226,12 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
         "Every scenario: no command outside the limits or rate limits "
         f"(limit_violations = {sum(r.metrics.limit_violations for r in runs.values())} in total).",
         "",
+    ]
+
+
+def _figure_lines(figs: Figures) -> list[str]:
+    """What every figure draws, then the figures themselves."""
+    lines = [
         "### Figures",
         "",
         "Each figure: probe (and, for single runs, shoulder) interface temperature with the raw 333 Hz samples "
@@ -208,8 +249,7 @@ def time_domain_section(recipe: Recipe, figs: Figures) -> tuple[list[str], list[
     ]
     for name, sc in SCENARIOS.items():
         lines.append(figs.link(name, sc.title))
-    lines += [figs.link("fig29_with_control", "Fig. 29 with control, single run"), ""]
-    return lines, sweep
+    return lines + [figs.link("fig29_with_control", "Fig. 29 with control, single run"), ""]
 
 
 def ramp_offset_line(recipe: Recipe, runs) -> str:
