@@ -17,104 +17,28 @@ does the child stop its devices and exit, saying so on stderr. It runs in its ow
 so an operator's Ctrl-C or a terminal hang-up reaches the weld (which runs the exit sequence
 through the cell) and not the cell.
 
-The in-process :class:`VirtualCell` stays for unit tests of the drivers.
+The child's side is :mod:`fswmpc.drivers.virtual.child` (it defines what the child reports:
+:class:`CellReport`, :class:`RobotRecord`); the messages on the pipes are
+:mod:`fswmpc.drivers.virtual.pipe`. The in-process :class:`VirtualCell` stays for unit tests of
+the drivers.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import math
 import os
 import pickle
-import select
-import signal
-import struct
 import subprocess
 import sys
 import threading
-import time
-from dataclasses import dataclass, field
 
-#: How long the parent waits for the child to report its endpoints [s] (imports on a loaded host).
-START_TIMEOUT_S = 60.0
-#: How long a request waits for its answer [s].
-REQUEST_TIMEOUT_S = 10.0
-#: After its parent is gone, the longest the child waits for the robot's own safe stop [s]
-#: beyond the plunge that is left (the watchdog, then the retract and the spindle ramp).
-SAFE_STOP_WAIT_S = 30.0
+from fswmpc.drivers.virtual.child import SAFE_STOP_WAIT_S, CellReport, RobotRecord
+from fswmpc.drivers.virtual.pipe import REQUEST_TIMEOUT_S, START_TIMEOUT_S, recv, send
 
-_HEADER = struct.Struct("!I")
+__all__ = ["CellProcess", "CellReport", "RobotRecord", "START_TIMEOUT_S", "REQUEST_TIMEOUT_S", "SAFE_STOP_WAIT_S"]
 
 
-@dataclass(frozen=True)
-class RobotRecord:
-    """What the virtual robot recorded (virtual-cell time tau, as :class:`VirtualRobot` keeps it)."""
-
-    received: tuple[tuple[float, float, float], ...] = ()
-    exit_log: tuple = ()
-    program_stop: tuple[float, str] | None = None
-    retracted_at: float | None = None
-    spindle_stopped_at: float | None = None
-    commands: int = 0
-    naks: int = 0
-
-
-@dataclass(frozen=True)
-class CellReport:
-    """The child's last word: its robot's record, and why a device stopped (if one did)."""
-
-    robot: RobotRecord = field(default_factory=RobotRecord)
-    errors: tuple[str, ...] = ()
-    #: (cell time [s], length [s]) of each stall of the emulated devices (``streams.STALL_S``)
-    stalls: tuple[tuple[float, float], ...] = ()
-
-
-def _record(robot) -> RobotRecord:
-    if robot is None:
-        return RobotRecord()
-    return RobotRecord(
-        tuple(robot.received),
-        tuple(robot.exit_log),
-        robot.program_stop,
-        robot.retracted_at,
-        robot.spindle_stopped_at,
-        robot.commands,
-        robot.naks,
-    )
-
-
-# ----------------------------------------------------------------------------- framing
-def _send(fh, msg) -> None:
-    data = pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL)
-    fh.write(_HEADER.pack(len(data)) + data)
-    fh.flush()
-
-
-def _read_exact(fd: int, n: int, deadline: float | None) -> bytes:
-    out = bytearray()
-    while len(out) < n:
-        if deadline is not None:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError("no answer from the virtual cell process")
-            r, _, _ = select.select([fd], [], [], left)
-            if not r:
-                continue
-        chunk = os.read(fd, n - len(out))
-        if not chunk:
-            raise EOFError("the virtual cell process closed its pipe")
-        out += chunk
-    return bytes(out)
-
-
-def _recv(fd: int, timeout_s: float | None = None):
-    deadline = None if timeout_s is None else time.monotonic() + timeout_s
-    (n,) = _HEADER.unpack(_read_exact(fd, _HEADER.size, deadline))
-    return pickle.loads(_read_exact(fd, n, deadline))
-
-
-# ----------------------------------------------------------------------------- the parent's side
 class CellProcess:
     """A :class:`VirtualCell` in a child process (see module docstring); a context manager.
 
@@ -153,8 +77,8 @@ class CellProcess:
             env=env,
         )
         try:
-            _send(self.proc.stdin, ("start", self._args))
-            kind, info = _recv(self.proc.stdout.fileno(), START_TIMEOUT_S)
+            send(self.proc.stdin, ("start", self._args))
+            kind, info = recv(self.proc.stdout.fileno(), START_TIMEOUT_S)
             if kind != "ready":
                 raise RuntimeError(f"cannot start the virtual cell: {info}")
         except BaseException as exc:
@@ -199,8 +123,8 @@ class CellProcess:
         with self._lock:
             if not self.running:
                 raise RuntimeError("the virtual cell process is not running")
-            _send(self.proc.stdin, msg)
-            kind, value = _recv(self.proc.stdout.fileno(), timeout_s)
+            send(self.proc.stdin, msg)
+            kind, value = recv(self.proc.stdout.fileno(), timeout_s)
         if kind == "error":
             raise RuntimeError(value)
         return value
@@ -220,8 +144,8 @@ class CellProcess:
             return self.report
         try:
             with self._lock:
-                _send(self.proc.stdin, ("stop", wait_safe_stop_s))
-                kind, report = _recv(self.proc.stdout.fileno(), wait_safe_stop_s + REQUEST_TIMEOUT_S)
+                send(self.proc.stdin, ("stop", wait_safe_stop_s))
+                kind, report = recv(self.proc.stdout.fileno(), wait_safe_stop_s + REQUEST_TIMEOUT_S)
             self.report = report if kind == "stopped" else CellReport(errors=(str(report),))
             self.proc.wait(timeout=REQUEST_TIMEOUT_S)
         except (
@@ -263,145 +187,7 @@ class CellProcess:
         self.stop()
 
 
-# ----------------------------------------------------------------------------- the child's side
-def _parent_death_signal(sig: int) -> None:
-    """Linux: have the kernel send ``sig`` when the parent dies (no-op elsewhere)."""
-    if not sys.platform.startswith("linux"):
-        return
-    with contextlib.suppress(OSError, AttributeError):
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, sig, 0, 0, 0)  # PR_SET_PDEATHSIG
+if __name__ == "__main__":  # the child (CellProcess.start); what it pickles unpickles in the parent
+    from fswmpc.drivers.virtual.child import main
 
-
-def _say(text: str) -> None:
-    with contextlib.suppress(OSError):
-        os.write(2, f"virtual cell (pid {os.getpid()}): {text}\n".encode())
-
-
-def _safe_stop_after_host(cell, wait_s: float) -> None:
-    """Let the robot program's own safe stop run to its end (it is the host that fell silent)."""
-    robot = cell.robot
-    if robot is None:
-        return
-    with cell.lock:
-        robot.host_heard = True  # its watchdog also covers a host that never spoke
-    deadline = time.monotonic() + wait_s
-    while robot.spindle_stopped_at is None and time.monotonic() < deadline and cell.running:
-        time.sleep(0.02)
-
-
-class _Flag:
-    """Set once, read by the loop that polls it: safe to set from a signal handler (no lock)."""
-
-    __slots__ = ("_set",)
-
-    def __init__(self) -> None:
-        self._set = False
-
-    def set(self) -> None:
-        self._set = True
-
-    def is_set(self) -> bool:
-        return self._set
-
-
-def _child(parent_pid: int) -> int:
-    from fswmpc.drivers.virtual.cell import VirtualCell
-
-    _parent_death_signal(signal.SIGTERM)
-    out = os.fdopen(os.dup(1), "wb")
-    os.dup2(2, 1)  # nothing printed by the cell can break the answers on the pipe
-    requests = os.fdopen(0, "rb", buffering=0)
-    for s in (signal.SIGINT, signal.SIGHUP):
-        signal.signal(s, signal.SIG_IGN)  # the weld's to handle; it stops the cell through the pipe
-    # a plain flag, not a threading.Event: a handler that takes a lock deadlocks when the signal
-    # lands while this thread holds it (in Event.set, or in the handler itself on a second SIGTERM)
-    gone = _Flag()
-
-    def on_term(signum, frame) -> None:  # the parent died (PR_SET_PDEATHSIG), or was told to stop us
-        gone.set()
-
-    signal.signal(signal.SIGTERM, on_term)
-    try:
-        kind, args = _recv(0, START_TIMEOUT_S)
-    except (EOFError, TimeoutError, OSError, pickle.UnpicklingError):
-        return 1
-    try:
-        cell = VirtualCell(**args).start()
-    except Exception as exc:
-        with contextlib.suppress(OSError):
-            _send(out, ("failed", f"{type(exc).__name__}: {exc}"))
-        return 1
-    try:
-        cfg_rtu = cell.cell_config(rtu=True) if cell.spindle.rtu_path else None
-        _send(
-            out,
-            (
-                "ready",
-                {"endpoints": cell.endpoints, "t0": cell.t0, "config": cell.cell_config(), "config_rtu": cfg_rtu},
-            ),
-        )
-        if os.getppid() != parent_pid:  # died before the death signal was armed
-            gone.set()
-        while not gone.is_set():
-            try:
-                r, _, _ = select.select([requests], [], [], 0.1)
-            except InterruptedError:
-                continue
-            if not r:
-                continue
-            try:
-                msg = _recv(0, REQUEST_TIMEOUT_S)
-            except (EOFError, TimeoutError, OSError, pickle.UnpicklingError):
-                gone.set()
-                break
-            what = msg[0]
-            try:
-                if what == "stop":
-                    _wait_exit(cell, msg[1])
-                    cell.stop()
-                    errors = tuple(repr(e) for e in cell._errors)
-                    stalls = tuple(getattr(getattr(cell, "streams", None), "stalls", ()))
-                    _send(out, ("stopped", CellReport(_record(cell.robot), errors, stalls)))
-                    return 0
-                if what == "inject":
-                    _send(out, ("ok", cell.inject(msg[1], msg[2], **msg[3])))
-                elif what == "hang_up":
-                    port = {"robot": cell.robot_port, "thermocouples": cell.tc_port, "force": cell.force_port}
-                    port[msg[1]].close()
-                    _send(out, ("ok", None))
-                else:
-                    _send(out, ("error", f"unknown request {what!r}"))
-            except (OSError, BrokenPipeError):
-                gone.set()
-            except Exception as exc:
-                with contextlib.suppress(OSError):
-                    _send(out, ("error", f"{type(exc).__name__}: {exc}"))
-        # the host is gone: the robot program's own safe stop, then the devices stop
-        plunge_left = max(cell.options.approach_s - cell.now_s(), 0.0)
-        _say("its host is gone; the robot runs its own safe stop")
-        _safe_stop_after_host(cell, plunge_left + SAFE_STOP_WAIT_S)
-        r = cell.robot
-        if r is not None and r.spindle_stopped_at is not None:
-            _say(
-                f"robot safe stop done ({r.program_stop[1] if r.program_stop else 'host'}): retracted at "
-                f"{r.retracted_at:.3f} s, spindle stopped at {r.spindle_stopped_at:.3f} s; devices stopped"
-            )
-        else:
-            _say("the robot's safe stop did not finish; devices stopped")
-        return 0
-    finally:
-        cell.stop()
-
-
-def _wait_exit(cell, wait_s: float) -> None:
-    """Up to ``wait_s`` for the robot's spindle to stop (its own safe stop or the host's)."""
-    robot, deadline = cell.robot, time.monotonic() + wait_s
-    while robot is not None and robot.spindle_stopped_at is None and time.monotonic() < deadline and cell.running:
-        time.sleep(0.02)
-
-
-if __name__ == "__main__":  # run as the module itself, so what it pickles unpickles in the parent
-    from fswmpc.drivers.virtual import process
-
-    sys.exit(process._child(int(sys.argv[1]) if len(sys.argv) > 1 else os.getppid()))
+    sys.exit(main(int(sys.argv[1]) if len(sys.argv) > 1 else os.getppid()))
