@@ -53,9 +53,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fswmpc.controllers.mpc import MPCController  # noqa: E402
 from fswmpc.controllers.nmpc import NMPCController  # noqa: E402
 from fswmpc.loop import simulate  # noqa: E402
-from fswmpc.recipe import load_recipe  # noqa: E402
+from fswmpc.recipe import MPCParams, Recipe, load_recipe  # noqa: E402
 from fswmpc.recipe.controllers import QP_SOLVERS  # noqa: E402
-from fswmpc.scenarios import get_scenario  # noqa: E402
+from fswmpc.scenarios import Scenario, get_scenario  # noqa: E402
 
 #: keys whose corners make the multi-stage variants' scenarios, in this order
 SCENARIO_KEYS = ("Kp_T", "K_F", "fn_hz", "Td_F")
@@ -103,7 +103,8 @@ def fmt(a: np.ndarray) -> str:
     return f"{np.median(a):7.3f} {np.percentile(a, 99):7.3f} {a.max():7.2f}"
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
+    """The options; the description is the module docstring's first paragraph."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="fig26", help="scenario (default fig26: both loops always busy)")
     ap.add_argument("--duration", type=float, default=60.0, help="closed-loop seconds (default 60)")
@@ -121,14 +122,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", default="mpc", choices=("mpc", "nmpc"), help="the MPC measured (default mpc)")
     ap.add_argument("--solvers", default="daqp,osqp", help="comma list of QP solvers (default daqp,osqp)")
     ap.add_argument("--plant", default="", help="[plant] keys, ';'-separated: 'Kp_T=0.06;K_F=700' (default: [model])")
-    args = ap.parse_args(argv)
-    weights = args.weights.split(",")
-    solvers = args.solvers.split(",")
-    if not set(solvers) <= set(QP_SOLVERS):
-        ap.error(f"--solvers: {args.solvers!r}; allowed: {', '.join(QP_SOLVERS)}")
-    if not set(weights) <= {"fixed", "adaptive"}:
-        ap.error(f"--weights: {args.weights!r}; allowed: fixed, adaptive")
+    return ap
 
+
+def _recipe_and_scenario(ap: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[Recipe, Scenario]:
+    """The recipe with ``--plant``'s keys as its plant, and the scenario cut to ``--duration``."""
     recipe = load_recipe(args.recipe)
     if args.plant:
         try:
@@ -139,17 +137,14 @@ def main(argv: list[str] | None = None) -> int:
     sc = get_scenario(args.scenario, recipe)
     if args.duration <= sc.settle_s:  # timing only: metrics' settling window does not matter
         sc = dataclasses.replace(sc, settle_s=0.0)
-    sc = sc.with_duration(args.duration)
-    base = recipe.controller(args.controller)
-    blocks = [base.move_blocks] if args.move_blocks is None else [int(b) for b in args.move_blocks.split(",")]
-    steps = int(round(sc.duration_s / recipe.control_period_s))
-    load = os.getloadavg()[0]
-    print(
-        f"{args.controller} per-step time, {sc.name} for {sc.duration_s:g} s ({steps} steps), "
-        f"horizon {base.horizon_s:g} s, eps {base.eps_abs:g}/{base.eps_rel:g} "
-        f"(mpc_robust {recipe.controller('mpc_robust').eps_abs:g}); "
-        f"load average {load:.2f} on {os.cpu_count()} cores"
-    )
+    return recipe, sc.with_duration(args.duration)
+
+
+def _variants(
+    ap: argparse.ArgumentParser, args: argparse.Namespace, recipe: Recipe, base: MPCParams, blocks: list[int]
+) -> list[tuple[str, MPCParams]]:
+    """(name, tuning) of every variant asked for: formulations x move blocks, then the multi-stage counts."""
+    weights = args.weights.split(",")
     variants = []
     for form in args.formulation.split(","):
         for mb in blocks:
@@ -174,30 +169,59 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 tag = "" if w == "fixed" else " adaptive"
                 variants.append((f"multistage S={count} rows/{stride}{tag}", prm))
+    return variants
+
+
+def _time_variant(recipe: Recipe, sc: Scenario, name: str, prm: MPCParams, solvers: list[str], repeat: int) -> None:
+    """One line per run and solver; then, with both solvers, OSQP / DAQP from each one's least disturbed run."""
+    best: dict[str, dict] = {}
+    for solver in ["osqp"] if prm.formulation == "sparse" else solvers:  # the sparse form is OSQP's only
+        sprm = dataclasses.replace(prm, solver=solver)
+        for i in range(repeat):
+            m = measure(recipe, sc, sprm)
+            it = m["iters"]
+            its = f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}" if len(it) else "-"
+            print(
+                f"{name + ' ' + solver:<40} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}     {fmt(m['own'])}"
+                f"      {its:<16} {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
+            )
+            if solver not in best or np.percentile(m["step"], 99) < np.percentile(best[solver]["step"], 99):
+                best[solver] = m
+    if {"daqp", "osqp"} <= set(best):
+        d, o = best["daqp"], best["osqp"]
+        ratio = [np.percentile(o["step"], q) / np.percentile(d["step"], q) for q in (50, 99)]
+        own = np.median(o["own"]) / np.median(d["own"]) if len(d["own"]) and len(o["own"]) else float("nan")
+        print(
+            f"{name:<40}      osqp/daqp: step p50 {ratio[0]:.2f}x, p99 {ratio[1]:.2f}x; "
+            f"solver's own p50 {own:.1f}x; load average {os.getloadavg()[0]:.2f}"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _parser()
+    args = ap.parse_args(argv)
+    solvers = args.solvers.split(",")
+    if not set(solvers) <= set(QP_SOLVERS):
+        ap.error(f"--solvers: {args.solvers!r}; allowed: {', '.join(QP_SOLVERS)}")
+    if not set(args.weights.split(",")) <= {"fixed", "adaptive"}:
+        ap.error(f"--weights: {args.weights!r}; allowed: fixed, adaptive")
+
+    recipe, sc = _recipe_and_scenario(ap, args)
+    base = recipe.controller(args.controller)
+    blocks = [base.move_blocks] if args.move_blocks is None else [int(b) for b in args.move_blocks.split(",")]
+    steps = int(round(sc.duration_s / recipe.control_period_s))
+    load = os.getloadavg()[0]
+    print(
+        f"{args.controller} per-step time, {sc.name} for {sc.duration_s:g} s ({steps} steps), "
+        f"horizon {base.horizon_s:g} s, eps {base.eps_abs:g}/{base.eps_rel:g} "
+        f"(mpc_robust {recipe.controller('mpc_robust').eps_abs:g}); "
+        f"load average {load:.2f} on {os.cpu_count()} cores"
+    )
+    variants = _variants(ap, args, recipe, base, blocks)  # after the header: a bad --scenarios errs below it
     head = "step ms p50     p99     max  solve ms p50     p99     max   own ms p50     p99     max  iter p50 p99 max"
     print(f"{'variant':<40} {'run':>3}  {head} fallb viol rate excess")
     for name, prm in variants:
-        best: dict[str, dict] = {}
-        for solver in ["osqp"] if prm.formulation == "sparse" else solvers:  # the sparse form is OSQP's only
-            sprm = dataclasses.replace(prm, solver=solver)
-            for i in range(args.repeat):
-                m = measure(recipe, sc, sprm)
-                it = m["iters"]
-                its = f"{np.median(it):4.0f} {np.percentile(it, 99):4.0f} {it.max():4d}" if len(it) else "-"
-                print(
-                    f"{name + ' ' + solver:<40} {i + 1:>3}  {fmt(m['step'])}     {fmt(m['solve'])}     {fmt(m['own'])}"
-                    f"      {its:<16} {m['fallback']:>5} {m['violations']:>4} {m['excess']:>11.2e}"
-                )
-                if solver not in best or np.percentile(m["step"], 99) < np.percentile(best[solver]["step"], 99):
-                    best[solver] = m
-        if {"daqp", "osqp"} <= set(best):
-            d, o = best["daqp"], best["osqp"]
-            ratio = [np.percentile(o["step"], q) / np.percentile(d["step"], q) for q in (50, 99)]
-            own = np.median(o["own"]) / np.median(d["own"]) if len(d["own"]) and len(o["own"]) else float("nan")
-            print(
-                f"{name:<40}      osqp/daqp: step p50 {ratio[0]:.2f}x, p99 {ratio[1]:.2f}x; "
-                f"solver's own p50 {own:.1f}x; load average {os.getloadavg()[0]:.2f}"
-            )
+        _time_variant(recipe, sc, name, prm, solvers, args.repeat)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 
