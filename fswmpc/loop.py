@@ -19,8 +19,8 @@ from pathlib import Path
 from fswmpc.cellio import VirtualClock
 from fswmpc.controllers import Controller, make_controller
 from fswmpc.metrics import Metrics, compute_metrics
-from fswmpc.models.cell import SimulatedCell
 from fswmpc.models.io import SimulatedIO
+from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.recipe import Recipe, load_recipe
 from fswmpc.record import SIGNALS
 from fswmpc.runtime.control import plan_for

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from fswmpc.cli import main
 from fswmpc.drivers.robot_protocol import encode_retract, encode_spindle, parse_host_frame
-from fswmpc.models.cell import SimulatedCell
+from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.recipe import Limits, SupervisorParams, recipe_from_dict
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for

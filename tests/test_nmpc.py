@@ -14,7 +14,7 @@ from fswmpc.controllers.mpc.handover import SofteningRule, SofteningWatch
 from fswmpc.controllers.nmpc import build_problem, softening_of
 from fswmpc.controllers.qp_solver import QPAnswer
 from fswmpc.loop import simulate
-from fswmpc.models.cell import softening_factor
+from fswmpc.models.simulated_cell import softening_factor
 from fswmpc.recipe import default_recipe_path, load_recipe, recipe_from_dict
 from fswmpc.scenarios import SCENARIOS
 from fswmpc.schema import ConfigError, load_toml

@@ -22,7 +22,7 @@ import tomli_w
 
 from fswmpc.cli import main
 from fswmpc.controllers import make_controller
-from fswmpc.models.cell import SimulatedCell
+from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.recipe import (
     CONTROLLER_PARAMS,
     CellParams,

@@ -20,7 +20,7 @@ from closed_loop_runs import recipe_with
 
 from fswmpc.controllers import make_controller
 from fswmpc.loop import simulate
-from fswmpc.models.cell import SimulatedCell
+from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.recipe import load_recipe
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for

@@ -20,7 +20,7 @@ from fswmpc.controllers import make_controller
 from fswmpc.controllers.base import Controller, StepResult
 from fswmpc.limits import count_violations
 from fswmpc.measurement import CellStatus
-from fswmpc.models.cell import SimulatedCell
+from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.runtime.cellio import SimulatedIO, StopRequest, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import LogExists, WeldLogWriter

@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 
 from fswmpc.controllers import make_controller
-from fswmpc.models.cell import SimulatedCell
+from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter

@@ -1,6 +1,6 @@
 """N simulated cells advanced together: one scenario, one plant per draw, the same cell physics.
 
-Each draw starts from its own :class:`fswmpc.models.cell.SimulatedCell` (the per-draw
+Each draw starts from its own :class:`fswmpc.models.simulated_cell.SimulatedCell` (the per-draw
 simulator's cell): its delay budget, its exact zero-order-hold blocks, its plant at rest at
 the operating point after the warm-up, its sensor noise and ripple phases. So the noise is
 made in one place for both engines, and draw ``i`` here meets the very numbers it meets in
@@ -32,7 +32,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from fswmpc.batch.sensors import revolution_average_batch
-from fswmpc.models.cell import SimulatedCell, softening_factor
+from fswmpc.models.simulated_cell import SimulatedCell, softening_factor
 from fswmpc.recipe import Recipe
 from fswmpc.scenarios import Scenario
 

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from fswmpc.models.cell import softening_factor
+from fswmpc.models.simulated_cell import softening_factor
 from fswmpc.recipe import Recipe
 from fswmpc.runtime.redundancy import APPLIED_TOL_MM, APPLIED_TOL_RPM, AnalyticalRedundancy
 

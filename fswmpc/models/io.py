@@ -1,12 +1,12 @@
 """The simulated cell behind the cell I/O contract (:mod:`fswmpc.cellio`): :class:`SimulatedIO`,
-beside the simulated cell it drives (:mod:`fswmpc.models.cell`)."""
+beside the simulated cell it drives (:mod:`fswmpc.models.simulated_cell`)."""
 
 from __future__ import annotations
 
 from fswmpc.cellio import Clock, StopRequest
 from fswmpc.limits import Ramp
 from fswmpc.measurement import CellStatus, Measurement
-from fswmpc.models.cell import SimulatedCell
+from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.phases import RobotPhase
 
 __all__ = ["SimulatedIO"]

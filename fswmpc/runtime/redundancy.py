@@ -48,8 +48,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fswmpc.models.cell import softening_factor
 from fswmpc.models.discrete import ModelRun, discretize
+from fswmpc.models.simulated_cell import softening_factor
 from fswmpc.recipe import Recipe
 
 #: The applied values the robot reports carry 1 decimal of rpm and 3 of mm, and the host's

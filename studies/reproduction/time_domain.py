@@ -297,7 +297,7 @@ def fig23_line(recipe: Recipe, name: str, open_run, closed) -> str:
             f"{tr['t_s'][int(np.argmax(tr['F_true_N']))]:.0f} s and ends at {tr['F_true_N'][-1]:.0f} N, so only "
             "the rise is reproduced, not the end. The cause is the model: the softening lowers the force a plunge "
             "gives, while the heat input keeps following the unsoftened force of eq. (8) "
-            "(`fswmpc/models/cell.py`), so the temperature stays in the softening range "
+            "(`fswmpc/models/simulated_cell.py`), so the temperature stays in the softening range "
             f"({tr['T_true_degC'][-1]:.0f} degC at the end) while the force falls"
         )
     else:

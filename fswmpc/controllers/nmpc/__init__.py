@@ -8,7 +8,7 @@ sign change; this one carries it.
 Prediction model (:mod:`fswmpc.controllers.nmpc.problem`): the recipe's linear model with the
 whole-cell delays as delay-line states and drifting input disturbances (the linear MPC's, the
 same move blocks, reference moves, weights, scales, bounds, rate limits and soft ceilings),
-followed by the [material]'s softening of the force, ``fswmpc.models.cell.softening_factor`` (one
+followed by the [material]'s softening of the force, ``fswmpc.models.simulated_cell.softening_factor`` (one
 description, imported: the simulator's):
 
     F = s(T_probe) (F_lin0 + F_lin) - F0

@@ -4,7 +4,7 @@ The prediction model is the recipe's linear model (delay lines as states, drifti
 disturbances: :mod:`fswmpc.controllers.observer`) followed by the material's softening, a static
 map of the model's temperature and unsoftened force onto the force the cell measures:
 
-    F = s(T_probe) (F_lin0 + y_Flin) - F0,     s = fswmpc.models.cell.softening_factor
+    F = s(T_probe) (F_lin0 + y_Flin) - F0,     s = fswmpc.models.simulated_cell.softening_factor
 
 (deviations from the values at start; ``F_lin0`` is the unsoftened force at start). That is the
 simulated cell's own description: the heat input follows the unsoftened force of eq. (8), the
@@ -43,7 +43,7 @@ from fswmpc.controllers.mpc.moves import (
 )
 from fswmpc.controllers.mpc.scenarios import scenario_models
 from fswmpc.controllers.observer import AugmentedModel
-from fswmpc.models.cell import softening_factor
+from fswmpc.models.simulated_cell import softening_factor
 from fswmpc.recipe import Limits, ModelParams
 from fswmpc.recipe.controllers import NMPCParams
 

@@ -1,6 +1,6 @@
 """The virtual weld cell: emulated devices on real OS interfaces, paced by the wall clock.
 
-Behind the devices is the simulator's plant (:class:`fswmpc.models.cell.SimulatedCell`),
+Behind the devices is the simulator's plant (:class:`fswmpc.models.simulated_cell.SimulatedCell`),
 advanced to the wall clock every few milliseconds. The robot, the
 thermocouple receiver and the force ADC sit on pseudo-terminals and speak the
 documented serial protocols; the spindle drive is a pymodbus server on
@@ -41,10 +41,10 @@ import numpy as np
 from fswmpc.drivers.config import CellConfig, load_cell_config
 from fswmpc.drivers.virtual.faults import Fault, FaultSet
 from fswmpc.drivers.virtual.pty import PtyPort
-from fswmpc.drivers.virtual.robot import VirtualRobot
+from fswmpc.drivers.virtual.robot_program import VirtualRobot
 from fswmpc.drivers.virtual.spindle import VirtualSpindleDrive
 from fswmpc.drivers.virtual.streams import VirtualStreams
-from fswmpc.models.cell import SimulatedCell
+from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.phases import RobotPhase
 from fswmpc.realtime import FrozenHeap
 from fswmpc.recipe import Recipe
@@ -104,7 +104,7 @@ class VirtualCell:
     Use as a context manager (or ``start()`` / ``stop()``); ``endpoints`` and
     :meth:`config` tell drivers where to connect; :meth:`inject` scripts faults.
     :meth:`applied` is what the robot applies, :attr:`contact_end_s` when the
-    tool leaves the plate; ``robot`` (the :class:`~fswmpc.drivers.virtual.robot.VirtualRobot`)
+    tool leaves the plate; ``robot`` (the :class:`~fswmpc.drivers.virtual.robot_program.VirtualRobot`)
     records what reached it and its exit (``received``, ``exit_log``, ``retracted_at``,
     ``spindle_stopped_at``, ``program_stop``).
     """

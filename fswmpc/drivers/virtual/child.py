@@ -24,7 +24,7 @@ from fswmpc.drivers.virtual.pipe import REQUEST_TIMEOUT_S, START_TIMEOUT_S, recv
 
 if TYPE_CHECKING:
     from fswmpc.drivers.virtual.cell import VirtualCell
-    from fswmpc.drivers.virtual.robot import VirtualRobot
+    from fswmpc.drivers.virtual.robot_program import VirtualRobot
 
 #: After its parent is gone, the longest the child waits for the robot's own safe stop [s]
 #: beyond the plunge that is left (the watchdog, then the retract and the spindle ramp).

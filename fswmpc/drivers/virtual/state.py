@@ -14,12 +14,12 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from fswmpc.models.cell import WARMUP_S
+from fswmpc.models.simulated_cell import WARMUP_S
 
 if TYPE_CHECKING:
     from fswmpc.drivers.config import CellConfig
     from fswmpc.drivers.virtual.faults import FaultSet
-    from fswmpc.models.cell import SimulatedCell
+    from fswmpc.models.simulated_cell import SimulatedCell
     from fswmpc.recipe import Recipe
 
 __all__ = ["CellState", "stream_grid"]
