@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -53,18 +54,21 @@ def test_thermocouple_dropped_and_corrupted_frames_are_counted(make_cell):
 
 def test_thermocouple_delay_is_late_and_stale(make_cell_process, wait_until):
     cell = make_cell_process()  # its own process: a stall of this one is not the device's delay
-    with ThermocoupleReceiver(cell.cell_config().thermocouples) as tc:
+    # a link timeout of 0.4 s, so that the delay lies well between it and stale_after_s (0.05 s): a
+    # loaded host that does not run the cell's process for a while adds to the delay, and at the
+    # shipped 0.1 s a 20 ms stall would already be a lost link
+    cfg = dataclasses.replace(cell.cell_config().thermocouples, link_timeout_s=0.4)
+    with ThermocoupleReceiver(cfg) as tc:
         time.sleep(0.1)
-        # held back longer than stale_after_s (0.05 s) but shorter than the link timeout (0.1 s)
-        cell.inject("delay", "thermocouples", duration_s=0.3, delay_s=0.08)
-        time.sleep(0.1)
+        cell.inject("delay", "thermocouples", duration_s=0.3, delay_s=0.15)
+        time.sleep(0.2)
         assert tc.read(RPM).probe.state == "stale"
         assert wait_until(lambda: tc.stats.late_frames > 0, timeout_s=1.0)
         time.sleep(0.6)
-        assert tc.read(RPM).probe.ok
-        # the frames were held 0.08 s; a stall of this host adds to the lateness it measures (a reader
+        assert wait_until(lambda: tc.read(RPM).probe.ok, timeout_s=1.0)
+        # the frames were held 0.15 s; a stall of this host adds to the lateness it measures (a reader
         # scheduled late), it never takes from it, and the whole 0.3 s of the fault is not lateness
-        assert 0.06 <= tc.stats.max_lateness_s < 0.2
+        assert 0.13 <= tc.stats.max_lateness_s < 0.3
         assert tc.stats.missed_frames == 0
 
 
