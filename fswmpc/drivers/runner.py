@@ -37,7 +37,7 @@ from fswmpc.drivers.robot import SerialRobotLink
 from fswmpc.drivers.spindle import ModbusSpindleDrive
 from fswmpc.drivers.thermocouples import ThermocoupleReceiver
 from fswmpc.measurement import CellStatus, Measurement
-from fswmpc.phases import RobotPhase
+from fswmpc.phases import procedure_step
 
 _MAX_ERRORS = 10_000
 #: How long an exit request waits for its acknowledgement before it is sent again [s].
@@ -150,8 +150,9 @@ class DriverCell:
 
     # ------------------------------------------------------------------ CellIO
     def prepare(self, stop, clock) -> None:
-        """Wait for PLUNGE, tare the dynamometer (tool out of contact), wait for TRAVERSE."""
-        plunge, traverse = RobotPhase.PLUNGE, RobotPhase.TRAVERSE
+        """The weld procedure's first steps (:data:`fswmpc.phases.WELD_PROCEDURE`): wait for PLUNGE,
+        tare the dynamometer there (tool out of contact), wait for TRAVERSE."""
+        plunge, traverse = procedure_step("tare").phase, procedure_step("traverse").phase
         for phase, timeout in ((plunge, self.plunge_timeout_s), (traverse, self.traverse_timeout_s)):
             deadline = time.monotonic() + timeout
             while True:
