@@ -43,6 +43,7 @@ from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.run import run_weld
 from fswmpc.runtime.safety import RULES
 from fswmpc.scenarios import get_scenario
+from tests.cell_stalls import monotonic_stalls, unexplained_holds
 
 _CELLS_AT_ONCE = 3  # welds side by side: their loops and drivers share this process, each cell has its own
 # cell starts at least this far apart: opening a cell and its drivers and the tare are the busiest
@@ -124,7 +125,7 @@ def _run(w: Weld, recipe_data: dict, tmp: str) -> Weld:
             w.result = run_weld(recipe, ctrl, drivers, plan_for(sc, recipe), w.duration_s, log=log, stop=stop)
         vcell.stop(wait_safe_stop_s=3.0)  # let the robot finish its stop (its own, if the host could not)
         w.robot = vcell.robot
-        w.stalls = [(vcell.t0 + tau, gap) for tau, gap in vcell.stalls]  # monotonic start, length
+        w.stalls = monotonic_stalls(vcell)
         vcell.check()
     with open(path) as fh:
         w.rows = list(csv.DictReader(fh))
@@ -249,22 +250,6 @@ def _tt(w: Weld, t_loop: str | float) -> float:
     return float(t_loop) + w.result.clock_t0 - w.t0_cell
 
 
-def _unexplained_holds(w: Weld) -> list[dict]:
-    """Held periods the virtual cell does not explain. A loaded host may not run the cell's process
-    for longer than a sensor's staleness limit; its sensors then really fall silent, as a real
-    device's never do, and the hold is the right response. A hold in no such stall (from its start
-    to one period after it ended, when the drivers have drained what it then sent) is the weld
-    software's own."""
-    period = w.recipe.control_period_s
-    shortest = 0.02 - 0.004  # the force stream's stale_after_s, less one pacing step of the cell
-
-    def in_stall(r: dict) -> bool:
-        t = float(r["t_s"]) + w.result.clock_t0
-        return any(a <= t <= a + gap + period + SCHEDULING_ALLOWANCE_S for a, gap in w.stalls if gap >= shortest)
-
-    return [r for r in _periods(w) if r["action"] == "hold" and not in_stall(r)]
-
-
 def _holds_after(w: Weld, t_fault: float) -> list[dict]:
     """Held periods from the fault's onset on (traverse time)."""
     return [r for r in _periods(w) if r["action"] == "hold" and _tt(w, r["t_s"]) >= t_fault - 0.06]
@@ -351,7 +336,10 @@ def test_startup_check_keeps_the_cell_disarmed(welds):
 def test_completed_weld_retracts_then_stops_the_spindle(welds):
     w = welds["S03"]
     assert w.result.status == "completed" and w.result.exit_code == 0, _story(w)
-    assert not _unexplained_holds(w), (_story(w), w.stalls)
+    assert not unexplained_holds(_periods(w), w.result.clock_t0, w.stalls, w.recipe.control_period_s), (
+        _story(w),
+        w.stalls,
+    )
     # every period logged; a period the loaded machine made late is skipped and counted (C03), never lost
     assert len(_periods(w)) == w.result.ticks and w.result.ticks + w.result.skipped >= 38
     _assert_commands_safe(w)

@@ -14,6 +14,7 @@ from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.run import run_weld
 from fswmpc.scenarios import get_scenario
+from tests.cell_stalls import monotonic_stalls, unexplained_holds
 
 
 @pytest.fixture(scope="module")
@@ -32,8 +33,12 @@ def test_integral_controller_closes_both_loops_through_the_drivers(make_cell_pro
             recipe, make_controller("integral", recipe), drivers, plan_for(sc, recipe), 2.5, log=WeldLogWriter(path)
         )
         assert drivers.errors == []
+    cell.stop()
+    stalls = monotonic_stalls(cell)
     held = [(r["t_s"], r["event"]) for r in res.rows if r["action"] == "hold" and r["event"]]
-    assert res.status == "completed" and res.hold_ticks == 0, f"held at (t, why): {held}"
+    assert res.status == "completed", res.reason
+    # no hold but where the cell's own process stalled (its sensors then really fell silent)
+    assert not unexplained_holds(res.rows, res.clock_t0, stalls, recipe.control_period_s), (held, stalls)
     tr = res.trace()
     assert np.all(np.isfinite(tr["ack_ms"][1:]))  # every command acknowledged (the row shows the last ACK)
     assert np.nanmax(np.abs(tr["T_degC"] - 550.0)) < 5.0
