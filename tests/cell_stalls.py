@@ -9,9 +9,11 @@ sent) is the weld software's own, and fails the test.
 
 from __future__ import annotations
 
-#: the force stream's stale_after_s (0.02 s) less one pacing step of the cell (4 ms): a shorter
-#: stall cannot leave a reading stale
-SHORTEST_STALL_S = 0.02 - 0.004
+#: Every stall the cell records counts: it records a gap of its 4 ms pacing step longer by 10 ms
+#: (``streams.STALL_S``), and 14 ms without a sample, with the pseudo-terminal's and the reader's
+#: own latency on top, already ages the force past its 20 ms stale_after_s (seen: a 15.7 ms stall
+#: and a stale force in it).
+SHORTEST_STALL_S = 0.0
 #: the loop may wake this much late for a period on a busy host (rule C03's scheduling)
 SCHEDULING_ALLOWANCE_S = 0.05
 

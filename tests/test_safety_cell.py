@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import itertools
 import math
 import os
 import threading
@@ -400,10 +401,24 @@ def test_lost_acknowledgements_hold_then_abort(welds):
 def test_following_error_aborts(welds, axis):
     w = welds["R05z" if axis == "z" else "R05rpm"]
     _assert_aborted(w, "R05")
-    t = float(_periods(w)[-1]["t_s"])  # loop time: the ramp began at loop time 1.0, the robot stalled before
+    rows = _periods(w)
+    t = float(rows[-1]["t_s"])  # loop time: the ramp began at loop time 1.0, the robot stalled before
     p, L = w.recipe.supervisor, w.recipe.limits
+    sent, applied, limit = (
+        ("z_cmd_mm", "z_applied_mm", p.z_follow_mm) if axis == "z" else ("rpm_cmd", "rpm_applied", p.rpm_follow)
+    )
+    # the period whose check first saw |sent - applied| over the limit (the command sent the period before)
+    t_over = next(
+        float(b["t_s"]) for a, b in itertools.pairwise(rows) if abs(float(a[sent]) - float(b[applied])) > limit
+    )
+    assert p.follow_s - 0.06 <= t - t_over <= p.follow_s + SCHEDULING_ALLOWANCE_S + 0.06, (t - t_over, _story(w))
+    # the ramp moves once per period it steps: with none held or skipped, the error crosses the limit
+    # where 80 % of the rate limit puts it; a loaded host's held or skipped periods only delay it
     grow = p.z_follow_mm / (0.8 * L.z_rate) if axis == "z" else p.rpm_follow / (0.8 * L.rpm_rate)
-    assert 1.0 + grow + p.follow_s - 0.06 <= t <= 1.0 + grow + p.follow_s + 0.2, t
+    assert t_over >= 1.0 + grow - 0.06, (t_over, _story(w))
+    ramp = [r for r in rows if 1.0 - 1e-9 <= float(r["t_s"]) <= t_over]
+    if w.result.skipped == 0 and all(r["action"] != "hold" for r in ramp):
+        assert t_over <= 1.0 + grow + 0.1, (t_over, _story(w))
     _assert_exit(w)
 
 
