@@ -4,7 +4,7 @@ Errors a user can fix (bad recipe, unknown scenario, missing file, bad
 argument) end with one line on stderr and exit status 2, never a traceback.
 They are raised where the input is read -- :class:`~fswmpc.schema.ConfigError`
 for TOML files (including binary, oversized or unreadable ones),
-:class:`~fswmpc.commands.CLIError` for arguments and logs, OSError for output
+:class:`~fswmpc.commands.common.CLIError` for arguments and logs, OSError for output
 files -- and only those are caught here: anything else is a bug and keeps
 its traceback.
 """
@@ -15,7 +15,8 @@ import argparse
 import sys
 
 from fswmpc import __version__
-from fswmpc.commands import COMMAND_MODULES, CLIError
+from fswmpc.commands import COMMAND_MODULES
+from fswmpc.commands.common import CLIError
 from fswmpc.schema import ConfigError, one_line
 from fswmpc.threads import one_blas_thread
 

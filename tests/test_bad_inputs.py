@@ -18,7 +18,7 @@ import pytest
 import tomli_w
 
 from fswmpc.cli import main
-from fswmpc.commands import CLIError, check_duration, check_seed
+from fswmpc.commands.common import CLIError, check_duration, check_seed
 from fswmpc.drivers.config import default_cell_path
 from fswmpc.recipe import default_recipe_path, recipe_text
 from fswmpc.schema import MAX_TOML_BYTES, load_toml

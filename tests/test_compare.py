@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fswmpc.cli import main
-from fswmpc.commands import CLIError
+from fswmpc.commands.common import CLIError
 from fswmpc.commands.compare import DEFAULT_CONTROLLERS, format_table, parse_controllers, plot_path
 from fswmpc.scenarios import SCENARIOS
 from tests.closed_loop_runs import run

@@ -2,8 +2,8 @@
 
 A module has ``register(subparsers)``, which adds its parser and sets
 ``func`` to a function taking the parsed arguments and returning an exit code.
-What the commands share (:class:`CLIError`, the argument checks, the JSON output) is
-:mod:`fswmpc.commands.common`, named here too.
+What the commands share (:class:`~fswmpc.commands.common.CLIError`, the argument checks, the JSON
+output) is :mod:`fswmpc.commands.common`.
 """
 
 from __future__ import annotations
@@ -24,36 +24,8 @@ from fswmpc.commands import (
     tune,
     weld,
 )
-from fswmpc.commands.common import (
-    MAX_DURATION_S,
-    PLOT_SUFFIXES,
-    CLIError,
-    check_duration,
-    check_output_path,
-    check_plot_path,
-    check_seed,
-    controller_for,
-    json_text,
-    load_recipe_arg,
-    print_json,
-    resolve_scenario,
-)
 
-__all__ = [
-    "COMMAND_MODULES",
-    "MAX_DURATION_S",
-    "PLOT_SUFFIXES",
-    "CLIError",
-    "check_duration",
-    "check_output_path",
-    "check_plot_path",
-    "check_seed",
-    "controller_for",
-    "json_text",
-    "load_recipe_arg",
-    "print_json",
-    "resolve_scenario",
-]
+__all__ = ["COMMAND_MODULES"]
 
 COMMAND_MODULES = [
     recipe_cmd,
