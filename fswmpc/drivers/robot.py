@@ -20,12 +20,10 @@ judgement's slack); the recorded latency is sent -> read, an upper bound.
 
 from __future__ import annotations
 
-import collections
 import math
 import select
 import threading
 import time
-from dataclasses import dataclass, field
 
 import serial
 
@@ -38,7 +36,7 @@ from fswmpc.drivers.interfaces import (
     RobotAck,
     RobotLink,
 )
-from fswmpc.drivers.robot_fates import CommandFates
+from fswmpc.drivers.robot_fates import CommandFates, RobotLinkStats
 from fswmpc.drivers.robot_protocol import (
     SEQ_MOD,
     LineDecoder,
@@ -53,24 +51,6 @@ from fswmpc.drivers.robot_protocol import (
 from fswmpc.drivers.stream import open_serial, stop_reader
 
 _WAIT_S = 0.02  # the reader thread's longest wait for bytes (the in-time judgement's slack)
-
-
-@dataclass
-class RobotLinkStats:
-    """Counters of the robot link; latencies are command sent -> ACK received [s]."""
-
-    sent: int = 0  # commands: CMD, RET and SPN (heartbeats apart)
-    acked: int = 0
-    refused: int = 0
-    lost: int = 0  # acknowledgement not received within ack_timeout_s (once per command)
-    late: int = 0  # acknowledgements that came for a command already counted lost
-    heartbeats_sent: int = 0
-    heartbeats_received: int = 0
-    frames: int = 0
-    bad_frames: int = 0
-    garbage_bytes: int = 0
-    link_losses: int = 0
-    latencies_s: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
 
 
 class SerialRobotLink(RobotLink):

@@ -12,17 +12,32 @@ every call, so the reader thread and the control thread see one account.
 from __future__ import annotations
 
 import collections
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
 
 from fswmpc.drivers.config import RobotConfig
 from fswmpc.drivers.interfaces import AckOutcome, RobotAck
 from fswmpc.drivers.robot_protocol import RobotNak
 
-if TYPE_CHECKING:
-    from fswmpc.drivers.robot import RobotLinkStats
-
 KEEP = 512  # acknowledgements / send times / lost commands remembered
 KEEP_OUTCOMES = 4096  # outcomes not yet collected by ack_outcomes() (the oldest are dropped)
+
+
+@dataclass
+class RobotLinkStats:
+    """Counters of the robot link; latencies are command sent -> ACK received [s]."""
+
+    sent: int = 0  # commands: CMD, RET and SPN (heartbeats apart)
+    acked: int = 0
+    refused: int = 0
+    lost: int = 0  # acknowledgement not received within ack_timeout_s (once per command)
+    late: int = 0  # acknowledgements that came for a command already counted lost
+    heartbeats_sent: int = 0
+    heartbeats_received: int = 0
+    frames: int = 0
+    bad_frames: int = 0
+    garbage_bytes: int = 0
+    link_losses: int = 0
+    latencies_s: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
 
 
 class CommandFates:
