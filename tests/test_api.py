@@ -13,7 +13,7 @@ import pytest
 
 import fswmpc
 from fswmpc.cli import main
-from fswmpc.models.process import frequency_response
+from fswmpc.process import frequency_response
 
 ROOT = Path(__file__).resolve().parents[1]
 

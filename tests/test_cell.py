@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.signal import lsim
 
-from fswmpc.models.process import force_state_space, temperature_state_space
 from fswmpc.models.simulated_cell import SimulatedCell
+from fswmpc.process import force_state_space, temperature_state_space
 from fswmpc.recipe.delays import delay_budget
 from fswmpc.scenarios import SCENARIOS
 from fswmpc.signals import Profile

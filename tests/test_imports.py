@@ -34,7 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "fswmpc.realtime",
         "fswmpc.threads",
         "fswmpc.verdict",
-        "fswmpc.models.process",
+        "fswmpc.process",
         "fswmpc.cellio",
         "fswmpc.record",
         "fswmpc.phases",
@@ -196,5 +196,5 @@ def test_the_graph_sees_function_level_and_skips_type_checking_imports():
     graph = import_graph()
     assert "fswmpc.runtime.run" in graph["fswmpc.loop"]  # top level
     assert "fswmpc.recipe.writing" in graph["fswmpc.recipe"]  # inside write_derived_recipe
-    assert "fswmpc.recipe" not in graph["fswmpc.models.process"]  # type hints only
+    assert "fswmpc.recipe" not in graph["fswmpc.process"]  # type hints only
     assert len(graph) > 100 and sum(len(t) for t in graph.values()) > 400

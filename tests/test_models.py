@@ -8,7 +8,7 @@ from scipy.signal import lsim
 
 from fswmpc.models.discrete import DelayedBlock, discretize, zoh_delayed
 from fswmpc.models.mechanics import LumpedMechanics, with_compliance, with_stiffness
-from fswmpc.models.process import (
+from fswmpc.process import (
     force_factors,
     force_state_space,
     frequency_response,

@@ -1,7 +1,7 @@
 """Frequency-domain analysis with exact delays: margins, bandwidth, the Fig. 32 map.
 
 All responses are evaluated as exp(-j w Td) times the rational part, with the
-phase summed factor by factor (:class:`fswmpc.models.process.Factors`), so
+phase summed factor by factor (:class:`fswmpc.process.Factors`), so
 crossings are found on a continuous phase and refined with Brent's method.
 Results are objects with a ``stable`` flag callers check.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import brentq
 
-from fswmpc.models.process import Factors, force_factors, temperature_factors
+from fswmpc.process import Factors, force_factors, temperature_factors
 from fswmpc.recipe import IntegralParams, ModelParams, Recipe
 
 W_MIN, W_MAX, N_GRID = 1e-4, 1e3, 6000

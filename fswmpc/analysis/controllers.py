@@ -34,7 +34,7 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from fswmpc.analysis import N_GRID, W_MAX, W_MIN
-from fswmpc.models.process import frequency_response
+from fswmpc.process import frequency_response
 from fswmpc.recipe import Recipe
 
 LOOPS = ("temperature", "force")

@@ -29,7 +29,7 @@ from fswmpc.controllers.integral import IntegralController
 from fswmpc.limits import toward
 from fswmpc.measurement import Measurement
 from fswmpc.models.discrete import ModelRun, discretize
-from fswmpc.models.process import steady_state_gain
+from fswmpc.process import steady_state_gain
 from fswmpc.recipe import Recipe
 
 

@@ -23,7 +23,7 @@ from scipy.signal import lfilter, ss2tf
 from fswmpc.identification.params import unit_block
 from fswmpc.identification.timing import CellTiming, robot_hold
 from fswmpc.models.discrete import zoh_delayed
-from fswmpc.models.process import force_state_space, temperature_state_space
+from fswmpc.process import force_state_space, temperature_state_space
 from fswmpc.recipe import ModelParams
 
 

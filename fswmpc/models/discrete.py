@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from fswmpc.models.process import force_state_space, temperature_state_space
+from fswmpc.process import force_state_space, temperature_state_space
 from fswmpc.recipe import ModelParams
 
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from fswmpc.measurement import Measurement
 from fswmpc.models.discrete import DelayedBlock
-from fswmpc.models.process import force_state_space, temperature_state_space
+from fswmpc.process import force_state_space, temperature_state_space
 from fswmpc.recipe import Recipe
 from fswmpc.recipe.delays import delay_budget
 from fswmpc.scenarios import Scenario

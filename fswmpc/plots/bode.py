@@ -38,7 +38,7 @@ def plot_force_bode(
 
     The legend goes into the phase panel at ``legend_loc``, where the curves leave room.
     """
-    from fswmpc.models.process import force_factors
+    from fswmpc.process import force_factors
 
     fig, axes = _bode_axes(title)
     axm, axp = axes[0, 0], axes[1, 0]
@@ -71,7 +71,7 @@ def _draw_bode(axm, axp, fac, f_hz: np.ndarray = _F_GRID_HZ, **style) -> None:
 
 def plot_process_bode(model, path: str) -> None:
     """Fig. 12: the open-loop process model, (a) T/w* [degC/rpm] and (b) F/z* [N/mm], exact delays."""
-    from fswmpc.models.process import force_factors, temperature_factors
+    from fswmpc.process import force_factors, temperature_factors
 
     fig, axes = _bode_axes("Fig. 12: open-loop process model (Table 1, exact delays)", ncols=2)
     _draw_bode(axes[0, 0], axes[1, 0], temperature_factors(model), color="#1f77b4")

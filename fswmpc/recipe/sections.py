@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from fswmpc.models import process
+from fswmpc import process
 from fswmpc.schema import ConfigError, spec
 
 if TYPE_CHECKING:  # python-control and numpy only where the model is exported
@@ -104,7 +104,7 @@ class ModelParams:
 
     def to_statespace(self) -> control.StateSpace:
         """The model without its delays as a python-control state space (inputs ``rpm_cmd``,
-        ``z_cmd_mm``; outputs ``T_degC``, ``F_N``; deviations): :func:`fswmpc.models.process.to_statespace`."""
+        ``z_cmd_mm``; outputs ``T_degC``, ``F_N``; deviations): :func:`fswmpc.process.to_statespace`."""
         return process.to_statespace(self)
 
     def to_tf(self) -> control.TransferFunction:

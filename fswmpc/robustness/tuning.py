@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
-from fswmpc.models.process import force_factors, temperature_factors
+from fswmpc.process import force_factors, temperature_factors
 from fswmpc.recipe import ModelParams, Recipe
 
 #: Defaults of ``fswmpc tune``: a common robust-control rule of thumb.
