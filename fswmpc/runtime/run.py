@@ -42,10 +42,21 @@ from fswmpc.runtime.safety import reason as rule_reason
 from fswmpc.runtime.supervisor import Supervisor, Verdict
 from fswmpc.runtime.watchdog import LoopWatchdog
 
-__all__ = [  # noqa: RUF022 (the run first, then what it is run with)
-    "run_weld", "WeldRun", "WeldResult", "EXIT_STATUS", "EXIT_SEQUENCE_FAILED", "HOST_LATE_MS", "attribute",
-    "CellIO", "Clock", "SimulatedIO", "StopRequest", "VirtualClock", "WallClock",
-]  # fmt: skip
+__all__ = [
+    "CellIO",
+    "Clock",
+    "EXIT_SEQUENCE_FAILED",
+    "EXIT_STATUS",
+    "HOST_LATE_MS",
+    "SimulatedIO",
+    "StopRequest",
+    "VirtualClock",
+    "WallClock",
+    "WeldResult",
+    "WeldRun",
+    "attribute",
+    "run_weld",
+]
 
 
 class _Ended(Exception):
