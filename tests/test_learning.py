@@ -244,6 +244,7 @@ def test_live_virtual_weld_reads_the_table_by_the_robots_reported_position(tmp_p
     from fswmpc.runtime.log import WeldLogWriter
     from fswmpc.runtime.run import run_weld
     from fswmpc.trace import Trace
+    from tests.cell_stalls import monotonic_stalls, unexplained_holds
 
     start_mm = 100.0
     table = _ff([0.0, 100.0, 130.0], [0.0, 0.0, 90.0])  # 3 rpm per mm beyond 100 mm
@@ -258,9 +259,14 @@ def test_live_virtual_weld_reads_the_table_by_the_robots_reported_position(tmp_p
         with WeldLogWriter(path) as log, DriverCell(vcell.cell_config(), settle_s=0.1) as cell:
             res = run_weld(recipe, make_controller("integral", recipe), cell, plan_for(sc, recipe), 3.0, log=log)
     assert res.status == "completed", res.reason
+    # a loaded host may stall the cell's process past a sensor's staleness: those periods hold (the
+    # controller does not step, so they have no feedforward); no other period holds
+    assert not unexplained_holds(res.rows, res.clock_t0, monotonic_stalls(vcell), recipe.control_period_s)
     tr = Trace.from_log(path, sc, recipe)
     pos, ff = tr["position_mm"], tr["rpm_ff"]
-    ok = np.isfinite(pos)
+    stepped = np.array([r["action"] != "hold" for r in res.rows])
+    assert len(stepped) == len(pos)
+    ok = np.isfinite(pos) & stepped
     assert ok.mean() > 0.9
     assert abs(pos[ok][0] - start_mm) < 1.5 and pos[ok][-1] > start_mm + 10.0  # the robot's positions
     np.testing.assert_allclose(ff[ok], recipe.feedforward.along(pos[ok])[0], atol=1e-6)
