@@ -213,8 +213,9 @@ def test_a_stalled_in_process_device_is_stale_or_silent_not_fresh(make_cell, wai
     stall leaves no fresh sample: the read says so (stale or a lost link), it never reads as fresh."""
     cell = make_cell()
     with Dynamometer(cell.cell_config().force) as fs:
-        time.sleep(0.1)
-        assert fs.read(RPM).ok
+        # fresh first (the in-process device's thread shares this interpreter: on a loaded host it may
+        # take a while to run), then the stall
+        assert wait_until(lambda: _fresh(fs), timeout_s=2.0)
         interval = sys.getswitchinterval()
         sys.setswitchinterval(5.0)
         try:
@@ -230,7 +231,7 @@ def test_a_stalled_in_process_device_is_stale_or_silent_not_fresh(make_cell, wai
             sys.setswitchinterval(interval)
         assert not fresh
         # fresh again once the device runs (on a busy host its thread may take a while to)
-        assert wait_until(lambda: _ok(lambda: fs.read(RPM)), timeout_s=2.0)
+        assert wait_until(lambda: _fresh(fs), timeout_s=2.0)
 
 
 def _raises(fn, exc) -> bool:
@@ -239,6 +240,14 @@ def _raises(fn, exc) -> bool:
     except exc:
         return True
     return False
+
+
+def _fresh(fs) -> bool:
+    """A fresh force reading now (not stale, not silent)."""
+    try:
+        return fs.read(RPM).ok
+    except LinkLost:
+        return False
 
 
 def _ok(fn) -> bool:
