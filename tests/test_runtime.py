@@ -270,6 +270,23 @@ def test_late_period_is_skipped_not_burst(recipe):
     assert count_violations(rpm, z, recipe.limits, recipe.control_period_s, t) == 0
 
 
+def test_a_late_last_period_skips_none_past_the_end(recipe):
+    """Every period of the weld is run or skipped, once: a period late past the weld's end skips none."""
+
+    class StallingLate(_Scripted):
+        def step(self, t_s, meas):
+            out = super().step(t_s, meas)
+            if abs(t_s - 2.9) < 1e-6:
+                clock.advance(0.33)  # the weld's last period (3 s, 0.05 s each) runs 0.33 s long
+            return out
+
+    clock = VirtualClock()
+    io = FaultyIO(SimulatedCell(recipe, SCENARIOS["fig25"]), clock)
+    res = run_weld(recipe, StallingLate(recipe), io, plan_for(SCENARIOS["fig25"], recipe), 3.0, clock=clock)
+    assert res.status == "completed" and res.overruns == 1
+    assert res.ticks + res.skipped == 60 and res.skipped == 1
+
+
 def test_operator_stop_runs_the_exit_sequence(recipe):
     stop = StopRequest()
 

@@ -331,7 +331,9 @@ class WeldRun:
         if late > 0:
             self.overruns += 1
             missed = int(late // self.Ts) + 1
-            self.skipped += missed
+            # only the weld's own periods count as skipped: none at or after its duration
+            n_periods = math.ceil((self.duration_s - 1e-9) / self.Ts)
+            self.skipped += max(0, min(self.k_next + missed, n_periods) - self.k_next)
             self.k_next += missed
             self.next_t = self.t0 + self.k_next * self.Ts
 
