@@ -37,6 +37,9 @@ from fswmpc.schema import ConfigError
 from tests.weld_logs import virtual_weld
 
 ROOT = Path(__file__).resolve().parents[1]
+#: A program (its own process) that has not ended after this long hangs [s]: at once is well under
+#: a second on a quiet host, and a loaded one (two CPU-bound processes beside the suite) took over 10 s
+PROGRAM_HANG_S = 60
 PAPER = str(default_recipe_path())
 #: Longest a command may take on a hostile file [s] (in-process: the imports are done).
 WITHIN_S = 1.0
@@ -336,7 +339,12 @@ def test_the_program_neither_hangs_nor_reads_a_device(tmp_path, weld, command, m
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     try:
         done = subprocess.run(
-            [sys.executable, "-m", "fswmpc", *argv], capture_output=True, text=True, timeout=10, env=env, cwd=tmp_path
+            [sys.executable, "-m", "fswmpc", *argv],
+            capture_output=True,
+            text=True,
+            timeout=PROGRAM_HANG_S,
+            env=env,
+            cwd=tmp_path,
         )
     except subprocess.TimeoutExpired:
         _unblock(path)
@@ -356,7 +364,7 @@ def test_a_recipe_that_is_a_fifo_is_refused_at_once(tmp_path, argv):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     try:
         done = subprocess.run(
-            [sys.executable, "-m", "fswmpc", *argv], capture_output=True, text=True, timeout=10, env=env
+            [sys.executable, "-m", "fswmpc", *argv], capture_output=True, text=True, timeout=PROGRAM_HANG_S, env=env
         )
     except subprocess.TimeoutExpired:
         _unblock(fifo)

@@ -433,7 +433,8 @@ def test_drive_link_cut_degrades_then_aborts(welds):
     degraded = [r for r in _periods(w) if r["action"] == "degrade"]
     # degraded from the first failed poll (a 0.3 s Modbus timeout after the cut; on a loaded machine
     # the polls before the cut may already have been slow, so the abort can come first)
-    assert all("D02" in r["event"] for r in degraded)
+    # (each degraded period's cause names its rules; its event may say "resume" after a hold)
+    assert all("D02" in r["cause"] for r in degraded), _story(w)
     assert degraded or "no reply" in w.result.reason
     stale = w.recipe.supervisor.drive_stale_s
     _assert_aborted(w, "D02", (1.2 + stale - 0.25, 1.2 + stale + 0.3))
