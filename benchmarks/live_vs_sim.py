@@ -66,12 +66,17 @@ def main() -> int:
             for c, p in procs.items():
                 out, err = p.communicate()
                 welds[c] = json.loads(out)
+        incomplete: list[str] = []
         for c in ctrls:
             sim = _json("simulate", "--scenario", args.scenario, "--controller", c)["metrics"]
             rep = _json("report", str(logs[c]))
             live = welds[c]["metrics"]
             w = welds[c]
             print(f"{c}: weld {w['status']}, {w['ticks']} periods, {w['hold_ticks']} held, {w['overruns']} late")
+            if live is None or rep.get("metrics") is None:  # ended before the settling window: nothing to compare
+                print(f"  no metrics to compare: {w.get('reason', '')}")
+                incomplete.append(c)
+                continue
             print(f"  {'metric':<18} {'live':>10} {'simulated':>10} {'live/sim':>9} {'report/live':>12}")
             for k in KEYS:
                 a, b, r = live[k], sim[k], rep["metrics"][k]
@@ -85,6 +90,9 @@ def main() -> int:
     print(
         f"worst |live/sim - 1| over IAE and peak errors: {worst_live:.1%}; worst |report/live - 1|: {worst_report:.4%}"
     )
+    if incomplete:
+        print(f"not compared (the weld did not run its course, e.g. on a starved host): {', '.join(incomplete)}")
+        return 1
     return 0
 
 
