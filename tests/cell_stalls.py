@@ -14,7 +14,10 @@ from __future__ import annotations
 #: own latency on top, already ages the force past its 20 ms stale_after_s (seen: a 15.7 ms stall
 #: and a stale force in it).
 SHORTEST_STALL_S = 0.0
-#: the loop may wake this much late for a period on a busy host (rule C03's scheduling)
+#: Response times are asserted against the rule's bound plus this allowance for scheduling delay: a
+#: busy host (other work on both cores) wakes the loop up to this late for a period, which then
+#: acts at the next instant of its grid (C03). A fault that is missed, or caught a period later
+#: than the allowance, still fails.
 SCHEDULING_ALLOWANCE_S = 0.05
 
 

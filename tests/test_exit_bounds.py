@@ -16,11 +16,12 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from fswmpc.cellio import VirtualClock
 from fswmpc.cli import main
 from fswmpc.drivers.robot_protocol import encode_retract, encode_spindle, parse_host_frame
+from fswmpc.models.io import SimulatedIO
 from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.recipe import Limits, SupervisorParams, recipe_from_dict
-from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.exit import ExitSequence
 from fswmpc.runtime.run import run_weld

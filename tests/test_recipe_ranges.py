@@ -20,8 +20,10 @@ from pathlib import Path
 import pytest
 import tomli_w
 
+from fswmpc.cellio import VirtualClock
 from fswmpc.cli import main
 from fswmpc.controllers import make_controller
+from fswmpc.models.io import SimulatedIO
 from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.recipe import (
     CONTROLLER_PARAMS,
@@ -35,7 +37,6 @@ from fswmpc.recipe import (
     recipe_from_dict,
     shipped_recipes,
 )
-from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.run import run_weld
 from fswmpc.scenarios import SCENARIOS

@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 from closed_loop_runs import recipe_with
 
+from fswmpc.cellio import VirtualClock
 from fswmpc.controllers import make_controller
 from fswmpc.loop import simulate
+from fswmpc.models.io import SimulatedIO
 from fswmpc.models.simulated_cell import SimulatedCell
 from fswmpc.recipe import load_recipe
-from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.redundancy import AnalyticalRedundancy
 from fswmpc.runtime.run import run_weld

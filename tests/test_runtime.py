@@ -16,12 +16,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from fswmpc.cellio import StopRequest, VirtualClock
 from fswmpc.controllers import make_controller
 from fswmpc.controllers.base import Controller, StepResult
 from fswmpc.limits import count_violations
 from fswmpc.measurement import CellStatus
+from fswmpc.models.io import SimulatedIO
 from fswmpc.models.simulated_cell import SimulatedCell
-from fswmpc.runtime.cellio import SimulatedIO, StopRequest, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import LogExists, WeldLogWriter
 from fswmpc.runtime.run import run_weld

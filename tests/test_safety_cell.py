@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from fswmpc.cellio import StopRequest
 from fswmpc.controllers import make_controller
 from fswmpc.controllers.base import Controller, StepResult
 from fswmpc.drivers.config import load_cell_config
@@ -38,23 +39,17 @@ from fswmpc.drivers.virtual import VirtualOptions
 from fswmpc.drivers.virtual.process import CellProcess
 from fswmpc.limits import count_violations
 from fswmpc.recipe import recipe_from_dict
-from fswmpc.runtime.cellio import StopRequest
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.run import run_weld
 from fswmpc.runtime.safety import RULES
 from fswmpc.scenarios import get_scenario
-from tests.cell_stalls import monotonic_stalls, unexplained_holds
+from tests.cell_stalls import SCHEDULING_ALLOWANCE_S, monotonic_stalls, unexplained_holds
 
 _CELLS_AT_ONCE = 3  # welds side by side: their loops and drivers share this process, each cell has its own
 # cell starts at least this far apart: opening a cell and its drivers and the tare are the busiest
 # 0.5 s of a weld, and on a loaded machine two of them at once starve the other cells' streams
 STAGGER_S = 0.4
-#: Response times are asserted against the rule's bound plus this allowance for scheduling delay: a
-#: busy host (other work on both cores) wakes the loop up to this late for a period, which then
-#: acts at the next instant of its grid (C03). A fault that is missed, or caught a period later
-#: than the allowance, still fails.
-SCHEDULING_ALLOWANCE_S = 0.05
 _last_start = [-math.inf]
 _start_lock = threading.Lock()
 APPROACH_S = 0.8  # PLUNGE before the traverse: time to open the drivers and tare

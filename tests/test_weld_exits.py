@@ -428,7 +428,7 @@ ENDING += ["SIGXCPU", "SIGIO", "SIGPWR", "SIGSTKFLT"]
 
 _SEND_EACH = r"""
 import os, signal, sys
-from fswmpc.runtime.cellio import StopRequest
+from fswmpc.cellio import StopRequest
 from fswmpc.runtime.procedure import operator_signals
 
 names = sys.argv[2:]

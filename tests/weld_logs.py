@@ -14,9 +14,10 @@ import dataclasses
 import json
 from pathlib import Path
 
+from fswmpc.cellio import VirtualClock
 from fswmpc.controllers import make_controller
+from fswmpc.models.io import SimulatedIO
 from fswmpc.models.simulated_cell import SimulatedCell
-from fswmpc.runtime.cellio import SimulatedIO, VirtualClock
 from fswmpc.runtime.control import plan_for
 from fswmpc.runtime.log import WeldLogWriter
 from fswmpc.runtime.manifest import finish_manifest, manifest_path, start_manifest

@@ -28,6 +28,7 @@ from fswmpc.loop import TRACE_FIELDS
 from fswmpc.metrics import Metrics, compute_metrics
 from fswmpc.recipe import Recipe
 from fswmpc.runtime.control import plan_for
+from fswmpc.runtime.run import period_count
 from fswmpc.scenarios import Scenario
 from fswmpc.trace import Trace
 
@@ -67,14 +68,6 @@ class _Record:
         return Trace({k: v[:n, i] for k, v in self.cols.items()}, scenario, recipe, controller)
 
 
-def periods(scenario: Scenario, Ts: float) -> int:
-    """Control periods of a run: at k Ts while k Ts < duration (the weld loop's grid)."""
-    n = 0
-    while n * Ts < scenario.duration_s - 1e-9:
-        n += 1
-    return n
-
-
 def simulate_batch(
     recipes: Sequence[Recipe],
     scenario: Scenario,
@@ -95,7 +88,7 @@ def simulate_batch(
     plan = plan_for(scenario, base, feedback)
     law = make_batch_law(controller, recipes, plan, vectorised)
     Ts = base.control_period_s
-    n = periods(scenario, Ts)
+    n = period_count(scenario.duration_s, Ts)
     rec = _Record(n, len(recipes))
     law.start(cell.measure(0.0))
     for k in range(n):

@@ -76,7 +76,7 @@ def run(args) -> int:
         raise CLIError(f"--approach/--traverse: {exc}") from None
     if not 0 <= args.spindle_port <= 65535:
         raise CLIError(f"--spindle-port {args.spindle_port}: must be 0..65535 (0: a free port)")
-    from fswmpc.runtime.cellio import StopRequest
+    from fswmpc.cellio import StopRequest
 
     stop = StopRequest()  # a plain flag: a signal handler must not take a lock (threading.Event does)
 

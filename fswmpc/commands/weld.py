@@ -93,7 +93,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from fswmpc.runtime.cellio import StopRequest
+    from fswmpc.cellio import StopRequest
     from fswmpc.runtime.procedure import operator_signals
 
     stop = StopRequest()

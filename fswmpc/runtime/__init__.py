@@ -5,8 +5,9 @@
   :mod:`~fswmpc.runtime.control` -- the control loop a period steps (limits, budgets, hand-over,
   the shadow); :mod:`~fswmpc.runtime.recorder` and :mod:`~fswmpc.runtime.result` -- a run's rows
   and how it ended; :mod:`~fswmpc.runtime.observe` -- the supervisor in the simulator's mode.
-* :mod:`~fswmpc.runtime.cellio` -- what the loop needs from a cell (:class:`CellIO`), the clocks,
-  the operator's stop request, and the simulated cell behind the same interface.
+* what the loop needs from a cell (:class:`~fswmpc.cellio.CellIO`), the clocks and the operator's
+  stop request are :mod:`fswmpc.cellio`, below drivers and runtime; the simulated cell behind the
+  same interface is :class:`~fswmpc.models.io.SimulatedIO`.
 * :mod:`~fswmpc.runtime.supervisor`, :mod:`~fswmpc.runtime.safety` -- the latched supervisor and
   its rule table (docs/safety.md).
 * :mod:`~fswmpc.runtime.exit`, :mod:`~fswmpc.runtime.watchdog` -- the safe stop and the loop watchdog.

@@ -27,11 +27,11 @@ import dataclasses
 import math
 import time
 
+from fswmpc.cellio import CellIO, CellNotReady, Clock, StopRequest, WallClock
 from fswmpc.controllers import Controller, Plan
 from fswmpc.measurement import CellStatus, Measurement
 from fswmpc.realtime import FrozenHeap
 from fswmpc.recipe import Recipe
-from fswmpc.runtime.cellio import CellIO, CellNotReady, Clock, SimulatedIO, StopRequest, VirtualClock, WallClock
 from fswmpc.runtime.control import ControlLoop, Shadow
 from fswmpc.runtime.exit import ExitSequence
 from fswmpc.runtime.log import WeldLogWriter
@@ -43,20 +43,23 @@ from fswmpc.runtime.supervisor import Supervisor, Verdict
 from fswmpc.runtime.watchdog import LoopWatchdog
 
 __all__ = [
-    "CellIO",
-    "Clock",
     "EXIT_SEQUENCE_FAILED",
     "EXIT_STATUS",
     "HOST_LATE_MS",
-    "SimulatedIO",
-    "StopRequest",
-    "VirtualClock",
-    "WallClock",
     "WeldResult",
     "WeldRun",
     "attribute",
+    "period_count",
     "run_weld",
 ]
+
+
+def period_count(duration_s: float, Ts: float) -> int:
+    """Control periods of a run of ``duration_s``: at k Ts while k Ts < duration (the loop's grid)."""
+    n = 0
+    while n * Ts < duration_s - 1e-9:
+        n += 1
+    return n
 
 
 class _Ended(Exception):
@@ -113,6 +116,7 @@ class WeldRun:
         self.stop = stop or StopRequest()
         p = recipe.supervisor
         self.Ts = recipe.control_period_s
+        self.n_periods = period_count(duration_s, self.Ts)  # the grid's instants before the weld's end
         if observing:  # nor does the controller's own solver budget bind (machine-independent)
             for c in (controller, shadow, switch_to):
                 if c is not None:
@@ -332,8 +336,7 @@ class WeldRun:
             self.overruns += 1
             missed = int(late // self.Ts) + 1
             # only the weld's own periods count as skipped: none at or after its duration
-            n_periods = math.ceil((self.duration_s - 1e-9) / self.Ts)
-            self.skipped += max(0, min(self.k_next + missed, n_periods) - self.k_next)
+            self.skipped += max(0, min(self.k_next + missed, self.n_periods) - self.k_next)
             self.k_next += missed
             self.next_t = self.t0 + self.k_next * self.Ts
 
